@@ -1,0 +1,211 @@
+"""Battery pack: the interface the plants use, and the default equivalent-circuit pack.
+
+The interface :class:`BatteryPack` is what the powertrain needs from any pack model: open-circuit
+voltage and terminal voltage at a state and current, the current that delivers a requested DC
+power, and one time step of SoC and temperature. The default :class:`EquivalentCircuitPack` is the
+192S2P module of section 3.6 built from the 4.4 Ah LFP cell B: a series resistance model after
+Fig. 4.3 / eq. 4.17,
+
+.. math::
+    V = n_s \\left( V_0(\\mathrm{SoC}) + R(\\mathrm{SoC}, \\vartheta) \\, I / n_p \\right)
+
+(current positive when charging, so charging raises the terminal voltage), the coulomb counter of
+eq. 4.11 with the coulombic efficiency of eq. 4.19, and the lumped cell thermal model of eq. 2.24
+with c_p = 833.34 J/K and h_out = 3.686 W/K per cell (section 3.6.3),
+
+.. math::
+    c_p \\dot\\vartheta = h_{out} (\\vartheta_{amb} - \\vartheta) + (I/n_p)^2 R.
+
+The cell tables are data passed in (:class:`CellTables`); the defaults (:data:`LFP_CELL_TABLES`)
+are documented generic LFP/graphite values for a 4.4 Ah cylindrical power cell: a flat OCV
+plateau around 3.3 V (630 V nominal for 192 cells, as section 3.6), 3.0 mΩ at 25 °C and mid SoC,
+rising towards low SoC and by ×1.6 at 10 °C and ×2.3 at 0 °C. They are assumptions, not
+measurements; the virtual cell lab (``nrmm.lab``) or a fitted LMN can supply measured tables.
+The resistance does not depend on the current in the default (eq. 4.17 allows it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+from nrmm.powertrain.maps import Curve, GridMap
+from nrmm.powertrain.parameters import BatteryParameters
+
+__all__ = [
+    "LFP_CELL_TABLES",
+    "BatteryPack",
+    "CellTables",
+    "EquivalentCircuitPack",
+    "PackState",
+]
+
+
+@dataclass(frozen=True)
+class CellTables:
+    """Open-circuit voltage and internal resistance tables of one cell.
+
+    Parameters
+    ----------
+    soc : tuple of float
+        SoC axis of the OCV table, 0..1, increasing.
+    ocv_V : tuple of float
+        Cell OCV at ``soc``.
+    resistance_soc : tuple of float
+        SoC axis of the resistance table.
+    resistance_temperature_degC : tuple of float
+        Temperature axis of the resistance table.
+    resistance_ohm : tuple of tuple of float
+        R[i][j] at ``resistance_soc[i]``, ``resistance_temperature_degC[j]``.
+    source : str
+        Where the tables come from (stated in every result that uses them).
+    """
+
+    soc: tuple[float, ...]
+    ocv_V: tuple[float, ...]
+    resistance_soc: tuple[float, ...]
+    resistance_temperature_degC: tuple[float, ...]
+    resistance_ohm: tuple[tuple[float, ...], ...]
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        soc = np.asarray(self.soc, float)
+        if soc.ndim != 1 or soc.size < 2 or np.any(np.diff(soc) <= 0):
+            raise ValueError("CellTables.soc: expected >= 2 strictly increasing values")
+        if soc[0] < 0 or soc[-1] > 1:
+            raise ValueError(f"CellTables.soc: expected values in 0..1, got {soc[0]}..{soc[-1]}")
+        if len(self.ocv_V) != soc.size or np.any(np.diff(np.asarray(self.ocv_V)) < 0):
+            raise ValueError(
+                f"CellTables.ocv_V: expected {soc.size} non-decreasing voltages, got {self.ocv_V!r}"
+            )
+        r = np.asarray(self.resistance_ohm, float)
+        shape = (len(self.resistance_soc), len(self.resistance_temperature_degC))
+        if r.shape != shape:
+            raise ValueError(f"CellTables.resistance_ohm: expected shape {shape}, got {r.shape}")
+        if not np.all(r > 0):
+            raise ValueError("CellTables.resistance_ohm: expected positive resistances")
+
+
+def _default_resistance() -> tuple[tuple[float, ...], ...]:
+    at_25 = (4.2e-3, 3.4e-3, 3.1e-3, 3.0e-3, 3.05e-3, 3.15e-3, 3.4e-3)
+    factor = (2.3, 1.6, 1.0, 0.8)  # 0, 10, 25, 40 °C
+    return tuple(tuple(r * f for f in factor) for r in at_25)
+
+
+LFP_CELL_TABLES = CellTables(
+    soc=(0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0),
+    ocv_V=(2.80, 3.13, 3.20, 3.245, 3.27, 3.285, 3.295, 3.305, 3.32, 3.33, 3.345, 3.38, 3.50),
+    resistance_soc=(0.0, 0.1, 0.2, 0.5, 0.8, 0.9, 1.0),
+    resistance_temperature_degC=(0.0, 10.0, 25.0, 40.0),
+    resistance_ohm=_default_resistance(),
+    source="generic LFP/graphite 4.4 Ah power cell (nrmm default assumption, not a measurement)",
+)
+
+
+class PackState(NamedTuple):
+    """State of a pack: SoC (0..1) and lumped cell temperature (°C)."""
+
+    soc: float
+    temperature_degC: float
+
+
+@runtime_checkable
+class BatteryPack(Protocol):
+    """What the powertrain needs from a battery pack model (current positive when charging)."""
+
+    params: BatteryParameters
+
+    def initial_state(self) -> PackState:
+        """State at the start of a run."""
+        ...
+
+    def open_circuit_voltage_V(self, state: PackState) -> float:
+        """Pack open-circuit voltage."""
+        ...
+
+    def voltage_V(self, state: PackState, current_A: float) -> float:
+        """Terminal voltage at ``current_A``."""
+        ...
+
+    def current_for_power_A(self, state: PackState, power_W: float) -> tuple[float, bool]:
+        """Current delivering ``power_W`` to the DC bus (positive = discharge), and feasibility."""
+        ...
+
+    def step(self, state: PackState, current_A: float, dt_s: float) -> PackState:
+        """State after ``dt_s`` at constant ``current_A``."""
+        ...
+
+
+class EquivalentCircuitPack:
+    """Series-resistance pack model of n_s x n_p identical cells with lumped temperature.
+
+    Parameters
+    ----------
+    params : BatteryParameters, optional
+        Arrangement, capacity, limits, coulombic efficiencies, thermal constants.
+    cell : CellTables, optional
+        OCV and resistance tables of one cell (default :data:`LFP_CELL_TABLES`).
+    """
+
+    def __init__(
+        self, params: BatteryParameters | None = None, cell: CellTables | None = None
+    ) -> None:
+        self.params = params if params is not None else BatteryParameters()
+        self.cell = cell if cell is not None else LFP_CELL_TABLES
+        self._ocv = Curve(np.asarray(self.cell.soc), np.asarray(self.cell.ocv_V))
+        self._r = GridMap(
+            np.asarray(self.cell.resistance_soc),
+            np.asarray(self.cell.resistance_temperature_degC),
+            np.asarray(self.cell.resistance_ohm),
+        )
+        p = self.params
+        self._ns, self._np = float(p.n_series), float(p.n_parallel)
+        self._coulomb_A_s = p.capacity_Ah * 3600.0
+
+    def initial_state(self) -> PackState:
+        """SoC and temperature from the parameters."""
+        return PackState(self.params.initial_soc, self.params.initial_degC)
+
+    def open_circuit_voltage_V(self, state: PackState) -> float:
+        """n_s · V_0(SoC)."""
+        return self._ns * self._ocv.scalar(state.soc)
+
+    def resistance_ohm(self, state: PackState) -> float:
+        """Pack resistance n_s / n_p · R_cell(SoC, ϑ)."""
+        return self._ns / self._np * self._r.scalar(state.soc, state.temperature_degC)
+
+    def voltage_V(self, state: PackState, current_A: float) -> float:
+        """Terminal voltage V = V_0 + R I (eq. 4.17 with charging-positive current)."""
+        return self.open_circuit_voltage_V(state) + self.resistance_ohm(state) * current_A
+
+    def current_for_power_A(self, state: PackState, power_W: float) -> tuple[float, bool]:
+        """Solve ``P = −V I = −(V_0 + R I) I`` for the current (the root nearer zero).
+
+        Returns the current and whether the power is deliverable; beyond the maximum power
+        ``V_0² / (4 R)`` the current at maximum power is returned with ``False``.
+        """
+        v0 = self.open_circuit_voltage_V(state)
+        r = self.resistance_ohm(state)
+        disc = v0 * v0 - 4.0 * r * power_W
+        if disc < 0.0:
+            return -v0 / (2.0 * r), False
+        return (-v0 + math.sqrt(disc)) / (2.0 * r), True
+
+    def heat_W(self, state: PackState, current_A: float) -> float:
+        """Joule heat of the whole pack, n_s n_p (I/n_p)² R_cell."""
+        return self.resistance_ohm(state) * current_A * current_A
+
+    def step(self, state: PackState, current_A: float, dt_s: float) -> PackState:
+        """Coulomb counting (eq. 4.11, 4.19) and the cell thermal model (eq. 2.24), explicit."""
+        p = self.params
+        eta = p.charge_efficiency if current_A > 0 else p.discharge_efficiency  # eq. 4.19
+        soc = state.soc + eta * current_A * dt_s / self._coulomb_A_s  # eq. 4.11
+        i_cell = current_A / self._np
+        r_cell = self._r.scalar(state.soc, state.temperature_degC)
+        heat = i_cell * i_cell * r_cell
+        flow = p.cell_heat_transfer_W_K * (p.ambient_degC - state.temperature_degC) + heat
+        temperature = state.temperature_degC + dt_s * flow / p.cell_heat_capacity_J_K  # eq. 2.24
+        return PackState(soc, temperature)

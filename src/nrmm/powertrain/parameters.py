@@ -1,0 +1,383 @@
+"""Powertrain parameters: frozen dataclasses in SI units, loaded from TOML.
+
+The shipped file ``nrmm/config/powertrain.toml`` reproduces Table 5.1 of the dissertation and
+documents every assumption beside its value. The TOML holds units for people (rpm, kW, %); the
+dataclasses hold SI (rad/s, W, fractions) and validate themselves in ``__post_init__``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "BatteryParameters",
+    "ControllerParameters",
+    "EngineParameters",
+    "GovernorParameters",
+    "IsgParameters",
+    "PowertrainConfig",
+    "ShaftParameters",
+    "load_powertrain_config",
+    "rpm_to_rad_s",
+]
+
+RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+
+
+def rpm_to_rad_s(speed_rpm: float) -> float:
+    """Convert a speed in rpm to rad/s."""
+    return float(speed_rpm) * RPM_TO_RAD_S
+
+
+def _positive(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{owner}.{name}: expected a finite number > 0, got {value!r}")
+
+
+def _ordered(owner: str, low_name: str, low: float, high_name: str, high: float) -> None:
+    if not low < high:
+        raise ValueError(
+            f"{owner}: expected {low_name} < {high_name}, "
+            f"got {low_name}={low!r}, {high_name}={high!r}"
+        )
+
+
+@dataclass(frozen=True)
+class ShaftParameters:
+    """Shaft of the parallel powertrain (eq. 4.4): inertia and the hybrid speed range."""
+
+    inertia_kg_m2: float = 10.0
+    speed_min_rad_s: float = rpm_to_rad_s(1000.0)
+    speed_max_rad_s: float = rpm_to_rad_s(2000.0)
+
+    def __post_init__(self) -> None:
+        _positive("shaft", inertia_kg_m2=self.inertia_kg_m2, speed_min_rad_s=self.speed_min_rad_s)
+        _ordered(
+            "shaft",
+            "speed_min_rad_s",
+            self.speed_min_rad_s,
+            "speed_max_rad_s",
+            self.speed_max_rad_s,
+        )
+
+
+@dataclass(frozen=True)
+class EngineParameters:
+    """Diesel engine: rating, power limit, torque lag (eq. 4.5), stall speed, soot factor."""
+
+    rated_power_W: float = 290e3
+    source_rated_power_W: float = 205.7e3
+    max_power_W: float = 215e3
+    tau_s: float = 0.1
+    stall_speed_rad_s: float = rpm_to_rad_s(600.0)
+    low_load_fraction: float = 0.25
+    soot_transient_gain: float = 1.0
+    soot_gradient_ref_Nm_s: float = 1000.0
+    fuel_density_g_l: float = 839.0
+    fuel_lhv_J_g: float = 42780.0
+
+    def __post_init__(self) -> None:
+        _positive(
+            "engine",
+            rated_power_W=self.rated_power_W,
+            source_rated_power_W=self.source_rated_power_W,
+            max_power_W=self.max_power_W,
+            tau_s=self.tau_s,
+            stall_speed_rad_s=self.stall_speed_rad_s,
+            soot_gradient_ref_Nm_s=self.soot_gradient_ref_Nm_s,
+            fuel_density_g_l=self.fuel_density_g_l,
+            fuel_lhv_J_g=self.fuel_lhv_J_g,
+        )
+        if self.max_power_W > self.rated_power_W:
+            raise ValueError(
+                f"engine: expected max_power_W <= rated_power_W, got {self.max_power_W!r} > "
+                f"{self.rated_power_W!r}"
+            )
+        if not 0.0 <= self.low_load_fraction < 1.0:
+            raise ValueError(
+                f"engine.low_load_fraction: expected 0 <= value < 1, got {self.low_load_fraction!r}"
+            )
+        if not (math.isfinite(self.soot_transient_gain) and self.soot_transient_gain >= 0.0):
+            raise ValueError(
+                f"engine.soot_transient_gain: expected a finite number >= 0, "
+                f"got {self.soot_transient_gain!r}"
+            )
+
+    @property
+    def torque_scale(self) -> float:
+        """Torque scaling factor of the source maps (290/205.7 on the defaults)."""
+        return self.rated_power_W / self.source_rated_power_W
+
+
+@dataclass(frozen=True)
+class IsgParameters:
+    """ISG + inverter: scaling of the source map, lag (eq. 4.6), lumped thermal model."""
+
+    peak_power_W: float = 120e3
+    source_peak_power_W: float = 100e3
+    speed_scale: float = 0.5
+    reference_voltage_V: float = 630.0
+    tau_s: float = 0.05
+    thermal_capacity_J_K: float = 40e3
+    heat_transfer_W_K: float = 100.0
+    coolant_degC: float = 40.0
+    initial_degC: float = 40.0
+
+    def __post_init__(self) -> None:
+        _positive(
+            "isg",
+            peak_power_W=self.peak_power_W,
+            source_peak_power_W=self.source_peak_power_W,
+            speed_scale=self.speed_scale,
+            reference_voltage_V=self.reference_voltage_V,
+            tau_s=self.tau_s,
+            thermal_capacity_J_K=self.thermal_capacity_J_K,
+            heat_transfer_W_K=self.heat_transfer_W_K,
+        )
+
+    @property
+    def torque_scale(self) -> float:
+        """Torque factor: power scale divided by the speed scale (P = T ω)."""
+        return self.peak_power_W / self.source_peak_power_W / self.speed_scale
+
+
+@dataclass(frozen=True)
+class BatteryParameters:
+    """Pack limits and the 192S2P arrangement of the 4.4 Ah LFP cell (Table 5.1, sec. 3.6)."""
+
+    n_series: int = 192
+    n_parallel: int = 2
+    cell_capacity_Ah: float = 4.4
+    capacity_Ah: float = 8.8
+    current_min_A: float = -200.0
+    current_max_A: float = 200.0
+    voltage_min_V: float = 550.0
+    voltage_max_V: float = 700.0
+    soc_min: float = 0.2
+    soc_max: float = 0.8
+    charge_efficiency: float = 0.99
+    discharge_efficiency: float = 1.0
+    cell_heat_capacity_J_K: float = 833.34
+    cell_heat_transfer_W_K: float = 3.686
+    initial_soc: float = 0.5
+    ambient_degC: float = 25.0
+    initial_degC: float = 25.0
+    temperature_min_degC: float = 0.0
+    temperature_max_degC: float = 40.0
+
+    def __post_init__(self) -> None:
+        for name in ("n_series", "n_parallel"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"battery.{name}: expected an integer >= 1, got {value!r}")
+        _positive(
+            "battery",
+            cell_capacity_Ah=self.cell_capacity_Ah,
+            capacity_Ah=self.capacity_Ah,
+            cell_heat_capacity_J_K=self.cell_heat_capacity_J_K,
+            cell_heat_transfer_W_K=self.cell_heat_transfer_W_K,
+        )
+        expected = self.cell_capacity_Ah * self.n_parallel
+        if abs(expected - self.capacity_Ah) > 1e-9 * expected:
+            raise ValueError(
+                f"battery.capacity_Ah: expected n_parallel x cell_capacity_Ah = {expected!r}, "
+                f"got {self.capacity_Ah!r}"
+            )
+        _ordered(
+            "battery", "current_min_A", self.current_min_A, "current_max_A", self.current_max_A
+        )
+        _ordered(
+            "battery", "voltage_min_V", self.voltage_min_V, "voltage_max_V", self.voltage_max_V
+        )
+        _ordered("battery", "soc_min", self.soc_min, "soc_max", self.soc_max)
+        _ordered(
+            "battery",
+            "temperature_min_degC",
+            self.temperature_min_degC,
+            "temperature_max_degC",
+            self.temperature_max_degC,
+        )
+        for name in ("soc_min", "soc_max", "initial_soc"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"battery.{name}: expected a fraction in 0..1, got {value!r}")
+        for name in ("charge_efficiency", "discharge_efficiency"):
+            value = getattr(self, name)
+            if not 0.0 < value <= 1.0:
+                raise ValueError(f"battery.{name}: expected 0 < value <= 1, got {value!r}")
+
+
+@dataclass(frozen=True)
+class GovernorParameters:
+    """ECU speed governor of the conventional machine (PI with back-calculation anti-windup)."""
+
+    idle_speed_rad_s: float = rpm_to_rad_s(800.0)
+    max_speed_rad_s: float = rpm_to_rad_s(2100.0)
+    kp_Nm_s_rad: float = 60.0
+    ki_Nm_rad: float = 90.0
+    anti_windup_gain: float = 1.0
+
+    def __post_init__(self) -> None:
+        _positive(
+            "governor",
+            idle_speed_rad_s=self.idle_speed_rad_s,
+            kp_Nm_s_rad=self.kp_Nm_s_rad,
+            ki_Nm_rad=self.ki_Nm_rad,
+        )
+        _ordered(
+            "governor",
+            "idle_speed_rad_s",
+            self.idle_speed_rad_s,
+            "max_speed_rad_s",
+            self.max_speed_rad_s,
+        )
+        if not (math.isfinite(self.anti_windup_gain) and self.anti_windup_gain >= 0.0):
+            raise ValueError(
+                f"governor.anti_windup_gain: expected a finite number >= 0, "
+                f"got {self.anti_windup_gain!r}"
+            )
+
+    def speed_demand_rad_s(self, accelerator: float) -> float:
+        """Speed demand proportional to the accelerator angle α in 0..1 (section 5.2.3)."""
+        return self.idle_speed_rad_s + accelerator * (self.max_speed_rad_s - self.idle_speed_rad_s)
+
+
+@dataclass(frozen=True)
+class ControllerParameters:
+    """MPC tuning of Table 5.1, for the hybrid energy manager."""
+
+    dt_master_s: float = 0.25
+    horizon_master: int = 100
+    q_master: tuple[float, ...] = (0.1, 10.0)
+    r_master: float = 0.01
+    horizon_slave: int = 25
+    q_slave: float = 100.0
+    r_slave: tuple[float, float] = (10.0, 2.0)
+    r_tilde_slave: tuple[float, float] = (0.5, 1.0)
+    torque_gradient_max_Nm_s: float = 1000.0
+
+    def __post_init__(self) -> None:
+        _positive(
+            "controller",
+            dt_master_s=self.dt_master_s,
+            r_master=self.r_master,
+            q_slave=self.q_slave,
+            torque_gradient_max_Nm_s=self.torque_gradient_max_Nm_s,
+        )
+        for name in ("horizon_master", "horizon_slave"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"controller.{name}: expected an integer >= 1, got {value!r}")
+        for name in ("r_slave", "r_tilde_slave"):
+            value = getattr(self, name)
+            if len(value) != 2 or min(value) <= 0:
+                raise ValueError(f"controller.{name}: expected two positive numbers, got {value!r}")
+
+
+@dataclass(frozen=True)
+class PowertrainConfig:
+    """All powertrain parameters; :func:`load_powertrain_config` builds it from TOML."""
+
+    dt_s: float = 0.01
+    shaft: ShaftParameters = ShaftParameters()
+    engine: EngineParameters = EngineParameters()
+    isg: IsgParameters = IsgParameters()
+    battery: BatteryParameters = BatteryParameters()
+    governor: GovernorParameters = GovernorParameters()
+    controller: ControllerParameters = ControllerParameters()
+
+    def __post_init__(self) -> None:
+        _positive("simulation", dt_s=self.dt_s)
+
+
+# TOML key -> (dataclass field, factor to SI)
+_CONVERSIONS: dict[str, tuple[str, float]] = {
+    "speed_min_rpm": ("speed_min_rad_s", RPM_TO_RAD_S),
+    "speed_max_rpm": ("speed_max_rad_s", RPM_TO_RAD_S),
+    "stall_speed_rpm": ("stall_speed_rad_s", RPM_TO_RAD_S),
+    "idle_speed_rpm": ("idle_speed_rad_s", RPM_TO_RAD_S),
+    "max_speed_rpm": ("max_speed_rad_s", RPM_TO_RAD_S),
+    "rated_power_kW": ("rated_power_W", 1e3),
+    "source_rated_power_kW": ("source_rated_power_W", 1e3),
+    "max_power_kW": ("max_power_W", 1e3),
+    "peak_power_kW": ("peak_power_W", 1e3),
+    "source_peak_power_kW": ("source_peak_power_W", 1e3),
+    "soc_min_percent": ("soc_min", 0.01),
+    "soc_max_percent": ("soc_max", 0.01),
+    "initial_soc_percent": ("initial_soc", 0.01),
+}
+
+
+def _section(cls: type, name: str, raw: dict[str, Any]) -> Any:
+    allowed = {f.name for f in fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in raw.items():
+        field_name, factor = _CONVERSIONS.get(key, (key, 1.0))
+        if field_name not in allowed:
+            raise ValueError(
+                f"[{name}] {key}: unknown parameter; expected one of "
+                f"{sorted(allowed | {k for k, (f, _) in _CONVERSIONS.items() if f in allowed})}"
+            )
+        if isinstance(value, list):
+            value = tuple(float(v) for v in value)
+        elif factor != 1.0:
+            value = float(value) * factor
+        kwargs[field_name] = value
+    return cls(**kwargs)
+
+
+def load_powertrain_config(path: str | Path | None = None) -> PowertrainConfig:
+    """Load and validate a powertrain TOML file (default: the shipped Table 5.1 file).
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A TOML file with the sections of ``nrmm/config/powertrain.toml``; missing sections and
+        keys take the defaults.
+
+    Returns
+    -------
+    PowertrainConfig
+    """
+    if path is None:
+        text = (resources.files("nrmm") / "config" / "powertrain.toml").read_text(encoding="utf-8")
+        source = "nrmm/config/powertrain.toml"
+    else:
+        source = str(path)
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ValueError(f"{source}: cannot read the powertrain configuration ({exc})") from exc
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{source}: not valid TOML ({exc})") from exc
+    sections = {
+        "shaft": ShaftParameters,
+        "engine": EngineParameters,
+        "isg": IsgParameters,
+        "battery": BatteryParameters,
+        "governor": GovernorParameters,
+        "controller": ControllerParameters,
+    }
+    unknown = set(raw) - set(sections) - {"simulation"}
+    if unknown:
+        raise ValueError(
+            f"{source}: unknown sections {sorted(unknown)}; "
+            f"expected {sorted([*sections, 'simulation'])}"
+        )
+    kwargs: dict[str, Any] = {
+        name: _section(cls, name, raw.get(name, {})) for name, cls in sections.items()
+    }
+    simulation = raw.get("simulation", {})
+    if set(simulation) - {"dt_s"}:
+        raise ValueError(f"{source}: [simulation] expects only dt_s, got {sorted(simulation)}")
+    if "dt_s" in simulation:
+        kwargs["dt_s"] = float(simulation["dt_s"])
+    return PowertrainConfig(**kwargs)
