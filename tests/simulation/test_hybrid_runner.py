@@ -1,0 +1,65 @@
+"""The runner with the hybrid plant and a strategy plugged in through the interface."""
+
+import numpy as np
+import pytest
+
+from nrmm.cycles import reference_cycle
+from nrmm.powertrain import ParallelHybridPlant
+from nrmm.simulation import Observation, Strategy, simulate
+
+
+class LoadSharing:
+    """A test strategy: engine holds 60 kW, the ISG covers the rest; P-control on 1300 rpm."""
+
+    name = "test-sharing"
+
+    def reset(self, plant, first):
+        self.plant = plant
+        return 136.0
+
+    def step(self, obs: Observation):
+        w = obs.speed_rad_s
+        demand = obs.load_power_W / w + 60.0 * (136.0 - w)
+        t_ice = min(60e3 / w, demand)
+        return t_ice, demand - t_ice
+
+
+@pytest.fixture(scope="module")
+def run():
+    plant = ParallelHybridPlant()
+    assert isinstance(LoadSharing(), Strategy)
+    return plant, simulate(reference_cycle(1), LoadSharing(), plant, n_repeats=2)
+
+
+def test_hybrid_run_reports_battery_quantities(run):
+    _, result = run
+    s = result.summary
+    assert not s["stalled"]
+    assert s["strategy"] == "test-sharing"
+    assert 0.05 < s["eec_share"] < 0.9
+    assert s["delta_soc"] < 0  # the ISG covers the peaks from the battery
+    t = result.table
+    assert t["voltage_V"].between(500, 720).all()
+    assert np.isfinite(t["soc"]).all()
+
+
+def test_battery_energy_equals_isg_shaft_energy_plus_map_losses(run):
+    plant, result = run
+    t = result.table
+    w, torque = t["speed_rad_s"].to_numpy(), t["torque_isg_Nm"].to_numpy()
+    terminal = np.sum(-t["voltage_V"].to_numpy() * t["current_A"].to_numpy()) * 0.01
+    shaft = np.sum(torque * w) * 0.01
+    eta = plant.isg.efficiency(w, torque)
+    mech = torque * w
+    loss = np.where(mech >= 0, mech * (1 / eta - 1), -mech * (1 - eta))
+    assert terminal == pytest.approx(shaft + np.sum(loss) * 0.01, rel=1e-9)
+    assert np.sum(loss) > 0
+
+
+def test_soc_follows_coulomb_counting(run):
+    _, result = run
+    t = result.table
+    current = t["current_A"].to_numpy()[:-1]
+    eta = np.where(current > 0, 0.99, 1.0)
+    expected = t["soc"].iloc[0] + np.sum(eta * current) * 0.01 / (8.8 * 3600)
+    assert t["soc"].iloc[-1] == pytest.approx(expected, abs=1e-12)
