@@ -70,11 +70,10 @@ def test_anti_windup_limits_the_integrator_during_saturation():
         x_aw, u_aw = governor_step(x_aw, 200.0, 100.0, -300.0, 1500.0, params, 0.01)
         x_plain, _ = governor_step(x_plain, 200.0, 100.0, -300.0, 1500.0, no_aw, 0.01)
     assert u_aw == 1500.0
-    # back-calculation keeps Kp e + x_I near the limit; the plain integrator winds up
+    # with back-calculation the integrator settles; the plain one winds up without bound
     kp_e = params.kp_Nm_s_rad * 100.0
     # steady back-calculation: u − u_sat = K_p e / g_aw, i.e. u = T_max + K_p e for g_aw = 1
     assert kp_e + x_aw == pytest.approx(1500.0 + kp_e, rel=0.05)
-    )
     assert x_plain == pytest.approx(params.ki_Nm_rad * 100.0 * 5.0, rel=1e-9)
     assert x_plain > 10 * abs(x_aw)
 
