@@ -1,0 +1,103 @@
+"""``nrmm cycles generate``: synthetic duty cycles -> a duty-cycle table (CSV or Parquet)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from nrmm.cli.common import emit, fail
+
+__all__ = ["CYCLE_CHOICES", "add_parser", "run_generate"]
+
+CYCLE_CHOICES = (
+    "y",
+    "v",
+    "load-carry",
+    "session",
+    "reference-1",
+    "reference-2",
+    "reference-3",
+    "reference-4",
+)
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``cycles`` with its ``generate`` subcommand."""
+    parser = subparsers.add_parser(
+        "cycles", help="synthetic duty cycles (type, duration, seed) -> duty-cycle table"
+    )
+    sub = parser.add_subparsers(dest="cycles_command", metavar="SUBCOMMAND")
+    gen = sub.add_parser(
+        "generate",
+        help="generate a wheel-loader duty cycle",
+        description=(
+            "Generate a wheel-loader duty cycle at 0.01 s from the phase model: Y, V or "
+            "load-and-carry cycles repeated for --duration seconds, an operating session (cycle "
+            "types changing after a few repetitions, labelled), or one of the four reference "
+            "cycles of Table 5.2 (fixed duration and seed)."
+        ),
+    )
+    gen.add_argument("--type", required=True, choices=CYCLE_CHOICES, dest="cycle_type")
+    gen.add_argument("--duration", type=float, default=None, help="seconds (not for reference-N)")
+    gen.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    gen.add_argument("--out", required=True, help="output file, .csv or .parquet")
+    gen.add_argument("--json", action="store_true", help="print one JSON summary line last")
+    gen.set_defaults(func=run_generate)
+    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+    return parser
+
+
+def run_generate(args: argparse.Namespace) -> int:
+    """Generate, write and summarise a duty cycle; return the exit status."""
+    from nrmm.cycles import (
+        REFERENCE_CYCLES,
+        generate_cycle,
+        operating_session,
+        reference_cycle,
+        write_duty_cycle,
+    )
+
+    kind = args.cycle_type
+    try:
+        if kind.startswith("reference-"):
+            spec = REFERENCE_CYCLES[int(kind.removeprefix("reference-"))]
+            if args.duration is not None and abs(args.duration - spec.duration_s) > 1e-9:
+                return fail(
+                    f"--duration: {kind} has the fixed duration {spec.duration_s} s of Table 5.2, "
+                    f"got {args.duration}",
+                    args.json,
+                )
+            table = reference_cycle(kind)
+        else:
+            if args.duration is None:
+                return fail(f"--duration: expected seconds for --type {kind}, got none", args.json)
+            if kind == "session":
+                table = operating_session(args.duration, seed=args.seed)
+            else:
+                table = generate_cycle(kind, args.duration, seed=args.seed)
+        path = write_duty_cycle(table, args.out)
+    except ValueError as exc:
+        return fail(str(exc), args.json)
+    load = table["load_power_W"]
+    payload = {
+        "ok": True,
+        "type": kind,
+        "seed": None if kind.startswith("reference-") else args.seed,
+        "path": str(path),
+        "n_samples": len(table),
+        "duration_s": len(table) * 0.01,
+        "mean_load_power_W": float(load.mean()),
+        "max_load_power_W": float(load.max()),
+        "min_load_power_W": float(load.min()),
+        "mean_accelerator": float(table["accelerator"].mean()),
+    }
+    if "cycle_index" in table.columns:
+        payload["n_work_cycles"] = int(table["cycle_index"].max() + 1)
+    text = (
+        f"wrote {path}: {kind}, {payload['duration_s']:.2f} s, "
+        f"mean load {payload['mean_load_power_W'] / 1e3:.1f} kW "
+        f"(min {payload['min_load_power_W'] / 1e3:.1f}, "
+        f"max {payload['max_load_power_W'] / 1e3:.1f})"
+    )
+    emit(payload, args.json, text)
+    return 0

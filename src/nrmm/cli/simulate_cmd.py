@@ -1,0 +1,100 @@
+"""``nrmm simulate``: a duty cycle + strategy -> results table + summary in an output folder."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from nrmm.cli.common import emit, fail
+
+__all__ = ["STRATEGIES", "add_parser", "run_simulate"]
+
+STRATEGIES = ("conventional",)
+_PROGRESS_STEPS = 20_000  # runs longer than 200 s simulated show a progress bar
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``simulate``."""
+    parser = subparsers.add_parser(
+        "simulate",
+        help="a duty cycle + strategy -> results table + summary",
+        description=(
+            "Run the 10 ms closed loop on a reference cycle of Table 5.2 or a duty-cycle file "
+            "(CSV/Parquet: time_s, load_power_W, accelerator[, driving_speed_m_s]). Writes "
+            "results.parquet (one row per step), per_repetition.csv and summary.json to --out."
+        ),
+    )
+    parser.add_argument(
+        "--cycle", required=True, help="reference-1 .. reference-4, or a duty-cycle file"
+    )
+    parser.add_argument("--strategy", default="conventional", choices=STRATEGIES)
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="run the cycle N times back to back (paper: 10)"
+    )
+    parser.add_argument("--config", default=None, help="powertrain TOML (default: Table 5.1)")
+    parser.add_argument(
+        "--soot-k-tr", type=float, default=None, help="soot transient gain k_tr (default 1)"
+    )
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--json", action="store_true", help="print one JSON summary line last")
+    parser.set_defaults(func=run_simulate)
+    return parser
+
+
+def _load_cycle(name: str) -> Any:
+    from nrmm.cycles import read_duty_cycle, reference_cycle
+
+    if name.startswith("reference-"):
+        return reference_cycle(name)
+    return read_duty_cycle(name)
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    """Run the simulation, write the outputs; return the exit status."""
+    from nrmm.powertrain import ConventionalPlant, load_powertrain_config
+    from nrmm.simulation import ConventionalStrategy, simulate
+
+    try:
+        config = load_powertrain_config(args.config)
+        cycle = _load_cycle(args.cycle)
+        if args.repeat < 1:
+            raise ValueError(f"--repeat: expected an integer >= 1, got {args.repeat}")
+        plant = ConventionalPlant(config)
+        strategy = ConventionalStrategy()
+        progress = len(cycle) * args.repeat > _PROGRESS_STEPS
+        result = simulate(
+            cycle,
+            strategy,
+            plant,
+            n_repeats=args.repeat,
+            progress=progress,
+            soot_transient_gain=args.soot_k_tr,
+        )
+    except (ValueError, TypeError) as exc:
+        return fail(str(exc), args.json)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result.table.to_parquet(out / "results.parquet", index=False)
+    result.per_repetition.to_csv(out / "per_repetition.csv", index=False)
+    summary = dict(result.summary)
+    summary["cycle"] = args.cycle
+    summary["n_repeats"] = args.repeat
+    clean = {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+        for k, v in summary.items()
+    }
+    (out / "summary.json").write_text(json.dumps(clean, indent=2, sort_keys=True) + "\n")
+    s = summary
+    text = (
+        f"{args.cycle}, {args.strategy}, {args.repeat}x: per cycle fuel {s['fuel_g']:.1f} g "
+        f"({s['fuel_l']:.3f} l), CO {s['co_g']:.2f} g, HC {s['hc_g']:.2f} g, "
+        f"NOx {s['nox_g']:.2f} g, soot {s['soot_g']:.3f} g; mean speed "
+        f"{s['mean_speed_rpm']:.0f} rpm, mean load {s['mean_load_power_W'] / 1e3:.1f} kW; "
+        f"stalled: {'yes' if s['stalled'] else 'no'}; "
+        f"{s['realtime_factor']:.0f}x real time; wrote {out}/"
+    )
+    emit({"ok": True, **summary, "out": str(out)}, args.json, text)
+    return 0

@@ -1,0 +1,47 @@
+"""``nrmm simulate`` through its parser."""
+
+import argparse
+import json
+
+import pandas as pd
+import pytest
+
+from nrmm.cli import cycles_cmd, simulate_cmd
+
+
+def run(argv):
+    parser = argparse.ArgumentParser(prog="nrmm")
+    sub = parser.add_subparsers(dest="command")
+    cycles_cmd.add_parser(sub)
+    simulate_cmd.add_parser(sub)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def test_simulate_reference_cycle_writes_table_and_summary(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["simulate", "--cycle", "reference-1", "--strategy", "conventional", "--repeat", "2"]
+    assert run([*argv, "--out", str(out), "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert payload["ok"] and payload["n_repetitions"] == 2 and payload["stalled"] is False
+    assert payload["delta_soc"] is None  # no battery on the conventional machine
+    table = pd.read_parquet(out / "results.parquet")
+    assert len(table) == 2 * 3848
+    for column in ("speed_rad_s", "torque_ice_Nm", "fuel_g_s", "soot_g_s", "soc", "voltage_V"):
+        assert column in table.columns
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fuel_g"] == pytest.approx(payload["fuel_g"])
+    assert len(pd.read_csv(out / "per_repetition.csv")) == 2
+
+
+def test_simulate_a_generated_file(tmp_path, capsys):
+    cycle = tmp_path / "y.csv"
+    assert run(["cycles", "generate", "--type", "y", "--duration", "30", "--out", str(cycle)]) == 0
+    assert run(["simulate", "--cycle", str(cycle), "--out", str(tmp_path / "o")]) == 0
+    assert "stalled: no" in capsys.readouterr().out
+
+
+def test_simulate_errors(tmp_path, capsys):
+    assert run(["simulate", "--cycle", "missing.csv", "--out", str(tmp_path), "--json"]) == 1
+    assert "no such" in json.loads(capsys.readouterr().out.strip())["error"]
+    assert run(["simulate", "--cycle", "reference-1", "--repeat", "0", "--out", str(tmp_path)]) == 1
