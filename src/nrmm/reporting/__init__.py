@@ -1,0 +1,1 @@
+"""Plots and tables for people (matplotlib is imported inside the plotting functions)."""
