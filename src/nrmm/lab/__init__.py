@@ -1,0 +1,1 @@
+"""Layer 2: the virtual battery test bench (PyBaMM, imported lazily)."""

@@ -1,0 +1,63 @@
+"""Sampling of a measurement table: its rate, its gaps, and the lag of the voltage response."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["estimate_response_lag", "sampling_summary", "split_at_gaps"]
+
+
+def sampling_summary(table: pd.DataFrame) -> dict[str, float]:
+    """Median, minimum and maximum sampling interval in s, and whether sampling is uniform.
+
+    Uniform means every interval lies within 1 % of the median.
+    """
+    dt = np.diff(table["time_s"].to_numpy(float))
+    median = float(np.median(dt))
+    return {
+        "dt_median_s": median,
+        "dt_min_s": float(dt.min()),
+        "dt_max_s": float(dt.max()),
+        "uniform": bool(np.all(np.abs(dt - median) <= 0.01 * median)),
+    }
+
+
+def split_at_gaps(table: pd.DataFrame, max_gap_s: float) -> list[pd.DataFrame]:
+    """Split ``table`` into contiguous records wherever the time step exceeds ``max_gap_s``."""
+    if not max_gap_s > 0.0:
+        raise ValueError(f"max_gap_s: expected a positive interval, got {max_gap_s}")
+    dt = np.diff(table["time_s"].to_numpy(float))
+    cuts = np.flatnonzero(dt > max_gap_s) + 1
+    bounds = [0, *cuts.tolist(), len(table)]
+    parts = []
+    for start, stop in itertools.pairwise(bounds):
+        part = table.iloc[start:stop].reset_index(drop=True)
+        part.attrs = dict(table.attrs)
+        parts.append(part)
+    return parts
+
+
+def estimate_response_lag(table: pd.DataFrame, max_lag: int = 10) -> int:
+    """Samples by which the voltage follows the current (the ohmic step's peak lag).
+
+    The cross-correlation of the current and voltage increments peaks where the voltage
+    step answers the current step; a negative result would mean the voltage leads.
+    """
+    di = np.diff(table["current_A"].to_numpy(float))
+    dv = np.diff(table["voltage_V"].to_numpy(float))
+    if np.allclose(di, 0.0):
+        raise ValueError("estimate_response_lag: the current never changes, no lag to estimate")
+    lags = np.arange(-max_lag, max_lag + 1)
+    scores = [_shifted_dot(di, dv, int(k)) for k in lags]
+    return int(lags[int(np.argmax(scores))])
+
+
+def _shifted_dot(a: np.ndarray, b: np.ndarray, k: int) -> float:
+    """sum_j a[j] * b[j + k] over the overlap."""
+    n = len(a)
+    if k >= 0:
+        return float(np.dot(a[: n - k], b[k:]))
+    return float(np.dot(a[-k:], b[: n + k]))

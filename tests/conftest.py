@@ -1,0 +1,37 @@
+"""Shared fixtures: the committed data excerpts and, where present, the full shared data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+DATA = Path(__file__).parent / "data"
+PANASONIC_EXCERPTS = DATA / "panasonic-18650pf"
+SHARED_CELLS = (
+    Path(__file__).resolve().parents[2] / "shared" / "data" / "cells" / "panasonic-18650pf"
+)
+
+
+@pytest.fixture
+def simple_table() -> pd.DataFrame:
+    """A valid 10 Hz measurement table of a cell discharging at 1 A for 10 s."""
+    t = np.arange(101) * 0.1
+    return pd.DataFrame(
+        {
+            "time_s": t,
+            "current_A": np.full_like(t, -1.0),
+            "voltage_V": 3.6 - 0.01 * t,
+            "temperature_degC": np.full_like(t, 25.0),
+        }
+    )
+
+
+def shared_file(relative: str) -> Path:
+    """A file of the full shared cell data; the test is skipped where it is not present."""
+    path = SHARED_CELLS / relative
+    if not path.exists():
+        pytest.skip(f"full shared data not present: {path}")
+    return path
