@@ -81,9 +81,9 @@ def summarize_repetitions(
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Per-repetition summaries and their average (the dissertation's 10x repetition)."""
     rows = []
-    for rep, part in table.groupby("repetition", sort=True):
+    for _, part in table.groupby("repetition", sort=True):
         row = summarize(part, dt_s, config)
-        row["repetition"] = int(rep)
+        row["repetition"] = int(part["repetition"].iloc[0])
         rows.append(row)
     per = pd.DataFrame(rows)
     mean: dict[str, Any] = {}
