@@ -15,6 +15,22 @@ SHARED_CELLS = (
 )
 
 
+@pytest.fixture(scope="session")
+def lab_cache(tmp_path_factory):
+    """One lab cache for the whole test session, so the capacity check runs once."""
+    from nrmm.lab import RunCache
+
+    return RunCache(tmp_path_factory.mktemp("lab-cache"))
+
+
+@pytest.fixture(scope="session")
+def check(lab_cache):
+    """The capacity check of the default virtual cell (about 20 s, once per session)."""
+    from nrmm.lab import cached_capacity_check
+
+    return cached_capacity_check(cache=lab_cache)
+
+
 @pytest.fixture
 def simple_table() -> pd.DataFrame:
     """A valid 10 Hz measurement table of a cell discharging at 1 A for 10 s."""

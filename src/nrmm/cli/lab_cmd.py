@@ -3,12 +3,129 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser"]
+import numpy as np
+
+from nrmm.cli.common import emit, fail
+
+__all__ = ["add_parser", "read_profile"]
+
+NAMED = (
+    "capacity-check",
+    "step",
+    "random",
+    "soc-validation",
+    "temperature-validation",
+    "load-cycle",
+)
 
 
 def add_parser(subparsers: Any) -> None:
-    """Register ``nrmm lab`` (filled in with the virtual lab)."""
+    """Register ``nrmm lab``."""
     lab = subparsers.add_parser("lab", help="the virtual battery test bench (PyBaMM)")
-    lab.set_defaults(func=lambda args: lab.print_help() or 2)
+    lab_sub = lab.add_subparsers(dest="lab_command", metavar="SUBCOMMAND", required=True)
+    run = lab_sub.add_parser(
+        "run",
+        help="measure a signal on the virtual cell through the procedure of section 3.1.1",
+        description="Runs the capacity check (cached), full charge, discharge to the signal's "
+        "initial SoC and the signal itself on the virtual LFP cell; writes the measurement table.",
+    )
+    run.add_argument(
+        "--cell",
+        choices=["lfp"],
+        default="lfp",
+        help="virtual cell (lfp: 4.4 Ah LFP power cell after Cell B)",
+    )
+    run.add_argument(
+        "--signal",
+        required=True,
+        help=f"one of {', '.join(NAMED)}, or a CSV/Parquet file with time_s, current_A "
+        "(A, positive charges) at a uniform step [and ambient_degC]",
+    )
+    run.add_argument("--temperature", type=float, default=25.0, help="chamber temperature in degC")
+    run.add_argument(
+        "--initial-soc",
+        type=float,
+        default=0.5,
+        help="SoC before a signal FILE starts (named signals bring their own)",
+    )
+    run.add_argument("--duration", type=float, default=None, help="cut the signal to S seconds")
+    run.add_argument("--seed", type=int, default=0, help="seed of the signal and sensor noise")
+    run.add_argument(
+        "--cache", default=None, help="cache folder (default $NRMM_CACHE or .cache/nrmm-lab)"
+    )
+    run.add_argument("--out", required=True, help="measurement table to write (.parquet)")
+    run.add_argument("--json", action="store_true", help="print one JSON object last")
+    run.set_defaults(func=run_lab)
+
+
+def read_profile(path: str, initial_soc: float) -> Any:
+    """A current profile file as a :class:`nrmm.lab.Signal` (uniform sampling required)."""
+    import pandas as pd
+
+    from nrmm.lab import Signal
+
+    file = Path(path)
+    if file.suffix.lower() not in (".csv", ".parquet"):
+        raise ValueError(f"{path}: expected a .csv or .parquet current profile")
+    if not file.exists():
+        raise ValueError(f"{path}: no such file")
+    frame = pd.read_csv(file) if file.suffix.lower() == ".csv" else pd.read_parquet(file)
+    for column in ("time_s", "current_A"):
+        if column not in frame.columns:
+            raise ValueError(f"{path}: missing column '{column}' (found {list(frame.columns)})")
+    t = frame["time_s"].to_numpy(float)
+    current = frame["current_A"].to_numpy(float)
+    if not np.isfinite(current).all() or not np.isfinite(t).all():
+        raise ValueError(f"{path}: columns time_s and current_A must be finite")
+    dt = np.diff(t)
+    if dt.size == 0 or dt.min() <= 0 or np.ptp(dt) > 1e-6 * max(dt.mean(), 1e-12) + 1e-9:
+        raise ValueError(
+            f"{path}: column 'time_s' must increase in uniform steps "
+            "(resample it first: nrmm.signals.resample_uniform)"
+        )
+    if not 0.0 <= initial_soc <= 1.0:
+        raise ValueError(f"--initial-soc: expected 0..1, got {initial_soc}")
+    ambient = frame["ambient_degC"].to_numpy(float) if "ambient_degC" in frame.columns else None
+    return Signal(
+        "file",
+        float(dt.mean()),
+        current,
+        initial_soc,
+        ambient,
+        params={"file": str(file.resolve())},
+    )
+
+
+def run_lab(args: argparse.Namespace) -> int:
+    """Run ``nrmm lab run``."""
+    from nrmm.lab import VoltageLimitError, run_signal
+    from nrmm.signals import summarize
+    from nrmm.signals.io import atomic_write_parquet
+
+    try:
+        signal = None if args.signal in NAMED else read_profile(args.signal, args.initial_soc)
+        name = args.signal if signal is None else "file"
+        table = run_signal(
+            name,
+            temperature_degC=args.temperature,
+            seed=args.seed,
+            duration_s=args.duration,
+            cache_dir=args.cache,
+            signal=signal,
+            progress=True,
+        )
+    except VoltageLimitError as err:
+        return fail(f"the bench stopped the signal: {err}", args.json)
+    except ValueError as err:
+        return fail(str(err), args.json)
+    atomic_write_parquet(table, Path(args.out))
+    summary = {**summarize(table), **{k: v for k, v in table.attrs.items() if k != "cache_key"}}
+    text = (
+        f"{args.out}: {summary['n_samples']} samples, {summary['duration_s']:.1f} s, "
+        f"capacity {table.attrs.get('capacity_Ah', float('nan')):.4f} Ah"
+    )
+    emit({"ok": True, "out": args.out, **summary}, args.json, text)
+    return 0

@@ -1,0 +1,44 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+import nrmm.lab.runs as runs
+from nrmm.lab import RunCache, build_signal, run_signal
+
+
+def test_runs_are_cached_and_reused(lab_cache, check, monkeypatch):
+    first = run_signal("load-cycle", duration_s=5.0, cache_dir=lab_cache.root)
+    monkeypatch.setattr(runs, "measure", lambda *a, **k: pytest.fail("not served from cache"))
+    again = run_signal("load-cycle", duration_s=5.0, cache_dir=lab_cache.root)
+    pd.testing.assert_frame_equal(first, again)
+    assert again.attrs["capacity_Ah"] == check.capacity_Ah
+
+
+def test_a_failed_run_leaves_no_table_behind(lab_cache, check, monkeypatch):
+    before = set(lab_cache.root.iterdir())
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("solver crashed")
+
+    monkeypatch.setattr(runs, "measure", broken)
+    with pytest.raises(RuntimeError):
+        run_signal("load-cycle", duration_s=3.0, seed=9, cache_dir=lab_cache.root)
+    assert set(lab_cache.root.iterdir()) == before
+
+
+def test_cache_key_changes_with_configuration():
+    assert RunCache.key({"a": 1}) == RunCache.key({"a": 1})
+    assert RunCache.key({"a": 1}) != RunCache.key({"a": 2})
+
+
+def test_unknown_signal_and_bad_parameters():
+    with pytest.raises(ValueError, match="signal: expected one of"):
+        build_signal("sine", 4.4)
+    with pytest.raises(ValueError, match="bad parameters"):
+        build_signal("step", 4.4, nonsense=1)
+
+
+def test_truncation_keeps_the_start(lab_cache, check):
+    table = run_signal("random", duration_s=2.0, seed=4, cache_dir=lab_cache.root)
+    assert len(table) == 200
+    assert np.diff(table.time_s).max() == pytest.approx(0.01)
