@@ -1,0 +1,228 @@
+"""Model inputs of the LMN cell model from a uniformly sampled measurement table (section 2.2.3).
+
+* **SoC** by coulomb counting, eq. 2.33, with the coulombic efficiency of eq. 4.19
+  (``η = 0.99`` while charging, ``1`` while discharging); current positive charges the cell.
+* **Relaxation input**, eq. 2.7: ``u_relax = filt(Δ i)``, a third-order low pass of the current
+  increment, so its DC gain from the current is zero: it converges to zero at rest and under
+  constant current. The filter is three equal first-order stages of ``τ/3`` each, so the mean
+  delay of its impulse response is ``τ``; the output is scaled by ``τ/dt_s`` so it reads in A
+  (``τ · d/dt`` of the low-passed current), independent of the sampling rate.
+* **Relaxation time constant** ``τ`` from the rest-voltage convergence after a pulse
+  (:func:`estimate_relaxation_time_constant`): an exponential fitted to every rest that follows
+  a current pulse, the median taken.
+* **Hysteresis state**: ``sign(i)``, held at its last value while ``|i| <= zero_current_A``.
+
+The column names of the features are fixed here: :data:`SOC_COLUMN`, :data:`RELAX_COLUMN`,
+:data:`HYST_COLUMN`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike
+
+__all__ = [
+    "DEFAULT_COULOMBIC_EFFICIENCY",
+    "HYST_COLUMN",
+    "RELAX_COLUMN",
+    "SOC_COLUMN",
+    "add_features",
+    "coulomb_count",
+    "estimate_relaxation_time_constant",
+    "hysteresis_state",
+    "relaxation_input",
+]
+
+SOC_COLUMN = "soc_counted"
+RELAX_COLUMN = "relax_A"
+HYST_COLUMN = "hyst"
+DEFAULT_COULOMBIC_EFFICIENCY = 0.99  # η_cha of eq. 4.19
+
+
+def coulomb_count(
+    current_A: ArrayLike,
+    dt_s: float,
+    capacity_Ah: float,
+    soc_start: float,
+    coulombic_efficiency: float = DEFAULT_COULOMBIC_EFFICIENCY,
+) -> np.ndarray:
+    r"""State of charge by coulomb counting (eq. 2.33 with η of eq. 4.19).
+
+    .. math::
+        \mathrm{SoC}(k) = \mathrm{SoC}(k-1) + \frac{t_s}{Q_c}\,\eta(I(k))\,I(k),
+        \quad \eta = \eta_{cha} \text{ if } I > 0 \text{ else } 1
+
+    ``SoC(0) = soc_start``; the current of sample ``k`` flows over ``(t_{k-1}, t_k]``.
+    """
+    i = _vector(current_A, "current_A")
+    if not dt_s > 0.0:
+        raise ValueError(f"dt_s: expected a positive interval, got {dt_s}")
+    if not capacity_Ah > 0.0:
+        raise ValueError(f"capacity_Ah: expected a positive capacity, got {capacity_Ah}")
+    if not 0.0 < coulombic_efficiency <= 1.0:
+        raise ValueError(f"coulombic_efficiency: expected 0 < η <= 1, got {coulombic_efficiency}")
+    eta = np.where(i > 0.0, coulombic_efficiency, 1.0)  # eq. 4.19
+    increments = dt_s / (3600.0 * capacity_Ah) * eta * i  # eq. 2.33
+    increments[0] = 0.0
+    return float(soc_start) + np.cumsum(increments)
+
+
+def relaxation_input(current_A: ArrayLike, dt_s: float, time_constant_s: float) -> np.ndarray:
+    """Relaxation input ``u_relax = filt(Δi)`` of eq. 2.7, in A (see the module notes).
+
+    The filter starts at rest at the first current (the increment before the record is zero).
+    """
+    from scipy.signal import lfilter
+
+    i = _vector(current_A, "current_A")
+    if not dt_s > 0.0:
+        raise ValueError(f"dt_s: expected a positive interval, got {dt_s}")
+    if not time_constant_s > 0.0:
+        raise ValueError(
+            f"time_constant_s: expected a positive time constant, got {time_constant_s}"
+        )
+    a = np.exp(-dt_s / (time_constant_s / 3.0))
+    increment = np.diff(i, prepend=i[0])  # Δu_Current, eq. 2.7
+    out = increment
+    for _ in range(3):  # three first-order stages: x(k) = a x(k-1) + (1-a) u(k)
+        out = lfilter([1.0 - a], [1.0, -a], out)
+    return out * (time_constant_s / dt_s)
+
+
+def hysteresis_state(
+    current_A: ArrayLike, zero_current_A: float = 0.1, initial: float = -1.0
+) -> np.ndarray:
+    """``sign(i)``, held at its last value while ``|i| <= zero_current_A`` (section 2.2.3).
+
+    ``initial`` (+1 or -1) is the state before the record: -1 after the procedure of section
+    3.1.1 (charge, then discharge to the start SoC).
+    """
+    i = _vector(current_A, "current_A")
+    if not zero_current_A >= 0.0:
+        raise ValueError(f"zero_current_A: expected a threshold >= 0, got {zero_current_A}")
+    if initial not in (-1.0, 1.0):
+        raise ValueError(f"initial: expected +1 or -1, got {initial}")
+    active = np.abs(i) > zero_current_A
+    index = np.where(active, np.arange(i.size), -1)
+    last = np.maximum.accumulate(index)
+    return np.where(last >= 0, np.sign(i[np.maximum(last, 0)]), float(initial))
+
+
+def add_features(
+    table: pd.DataFrame,
+    dt_s: float,
+    capacity_Ah: float,
+    soc_start: float,
+    relaxation_time_constant_s: float | None,
+    zero_current_A: float = 0.1,
+    hysteresis_start: float = -1.0,
+    coulombic_efficiency: float = DEFAULT_COULOMBIC_EFFICIENCY,
+) -> pd.DataFrame:
+    """A copy of a uniformly sampled ``table`` with the columns ``soc_counted, relax_A, hyst``.
+
+    ``relax_A`` is left out when ``relaxation_time_constant_s`` is None.
+    """
+    i = table["current_A"].to_numpy(float)
+    out = table.copy()
+    out.attrs = dict(table.attrs)
+    out[SOC_COLUMN] = coulomb_count(i, dt_s, capacity_Ah, soc_start, coulombic_efficiency)
+    if relaxation_time_constant_s is not None:
+        out[RELAX_COLUMN] = relaxation_input(i, dt_s, relaxation_time_constant_s)
+    out[HYST_COLUMN] = hysteresis_state(i, zero_current_A, hysteresis_start)
+    return out
+
+
+def estimate_relaxation_time_constant(
+    table: pd.DataFrame,
+    rest_current_A: float = 0.1,
+    min_pulse_A: float = 0.5,
+    min_rest_s: float = 20.0,
+    max_window_s: float = 1800.0,
+    skip_s: float = 1.0,
+) -> dict[str, Any]:
+    r"""Relaxation time constant from the rest-voltage convergence after current pulses.
+
+    Every rest (``|i| <= rest_current_A`` for at least ``min_rest_s``) that follows a sample
+    with ``|i| >= min_pulse_A`` is fitted, from ``skip_s`` after its start (past the ohmic step)
+    up to ``max_window_s``, by
+
+    .. math:: v(t) = v_\infty + c\, e^{-t/\tau}
+
+    (nonlinear least squares); the result is the median ``τ`` over the rests.
+
+    Returns
+    -------
+    dict
+        ``time_constant_s`` (median), ``n_rests`` and ``rests``: one dict per fitted rest with
+        ``start_s, duration_s, time_constant_s, v_inf_V, rms_residual_V``.
+
+    Raises
+    ------
+    ValueError
+        If the table holds no rest after a pulse.
+    """
+    t = table["time_s"].to_numpy(float)
+    i = table["current_A"].to_numpy(float)
+    v = table["voltage_V"].to_numpy(float)
+    rest = np.abs(i) <= rest_current_A
+    edges = np.diff(np.concatenate([[0], rest.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    fits = []
+    for start, stop in zip(starts, stops, strict=True):
+        if start == 0 or abs(i[start - 1]) < min_pulse_A:
+            continue
+        if t[stop - 1] - t[start] < min_rest_s:
+            continue
+        tr = t[start:stop] - t[start]
+        keep = (tr >= skip_s) & (tr <= max_window_s)
+        if keep.sum() < 10:
+            continue
+        fit = _fit_exponential(tr[keep], v[start:stop][keep])
+        if fit is not None:
+            fits.append({"start_s": float(t[start]), "duration_s": float(tr[-1]), **fit})
+    if not fits:
+        raise ValueError(
+            "estimate_relaxation_time_constant: expected at least one rest "
+            f"(|i| <= {rest_current_A} A for >= {min_rest_s} s) after a pulse "
+            f"(|i| >= {min_pulse_A} A), found none"
+        )
+    taus = np.array([f["time_constant_s"] for f in fits])
+    return {"time_constant_s": float(np.median(taus)), "n_rests": len(fits), "rests": fits}
+
+
+def _fit_exponential(t: np.ndarray, v: np.ndarray) -> dict[str, float] | None:
+    from scipy.optimize import least_squares
+
+    span = float(t[-1] - t[0])
+    if np.ptp(v) <= 0.0 or span <= 0.0:
+        return None
+    t0 = t - t[0]
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        return p[0] + p[1] * np.exp(-t0 / np.exp(p[2])) - v
+
+    guess = np.array([v[-1], v[0] - v[-1], np.log(span / 3.0)])
+    bounds = ([-np.inf, -np.inf, np.log(1e-2 * span)], [np.inf, np.inf, np.log(20.0 * span)])
+    sol = least_squares(residual, guess, bounds=bounds, x_scale=[1e-2, 1e-2, 1.0])
+    if not sol.success:
+        return None
+    return {
+        "time_constant_s": float(np.exp(sol.x[2])),
+        "v_inf_V": float(sol.x[0]),
+        "rms_residual_V": float(np.sqrt(np.mean(sol.fun**2))),
+    }
+
+
+def _vector(values: ArrayLike, name: str) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if array.ndim != 1 or array.size == 0:
+        raise ValueError(f"{name}: expected a non-empty 1-D array, got shape {array.shape}")
+    if not np.isfinite(array).all():
+        raise ValueError(
+            f"{name}: expected finite values, got "
+            f"{np.count_nonzero(~np.isfinite(array))} non-finite"
+        )
+    return array
