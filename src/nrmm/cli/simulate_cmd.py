@@ -12,7 +12,7 @@ from nrmm.cli.common import emit, fail
 
 __all__ = ["STRATEGIES", "add_parser", "run_simulate"]
 
-STRATEGIES = ("conventional",)
+STRATEGIES = ("conventional", "hybrid-rule")
 _PROGRESS_STEPS = 20_000  # runs longer than 200 s simulated show a progress bar
 
 
@@ -38,6 +38,18 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     parser.add_argument(
         "--soot-k-tr", type=float, default=None, help="soot transient gain k_tr (default 1)"
     )
+    parser.add_argument(
+        "--qp-backend", default="daqp", help="hybrid-rule: QP solver of the slave MPC"
+    )
+    parser.add_argument(
+        "--load-prediction",
+        action="store_true",
+        help="hybrid-rule: Bayesian short-term load prediction, trained on a generated session",
+    )
+    parser.add_argument(
+        "--lp-train-s", type=float, default=3600.0, help="load prediction: training session s"
+    )
+    parser.add_argument("--lp-seed", type=int, default=1, help="load prediction: training seed")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--json", action="store_true", help="print one JSON summary line last")
     parser.set_defaults(func=run_simulate)
@@ -52,18 +64,34 @@ def _load_cycle(name: str) -> Any:
     return read_duty_cycle(name)
 
 
+def _plant_and_strategy(args: argparse.Namespace, config: Any) -> tuple[Any, Any]:
+    from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant
+    from nrmm.simulation import ConventionalStrategy
+
+    if args.strategy == "conventional":
+        return ConventionalPlant(config), ConventionalStrategy()
+    from nrmm.control import BayesianLoadPredictor, HybridRuleStrategy
+    from nrmm.cycles import operating_session
+
+    predictor = None
+    if args.load_prediction:
+        session = operating_session(args.lp_train_s, seed=args.lp_seed)
+        predictor = BayesianLoadPredictor(dt_s=config.dt_s).fit(session)
+    strategy = HybridRuleStrategy(backend=args.qp_backend, load_predictor=predictor)
+    return ParallelHybridPlant(config), strategy
+
+
 def run_simulate(args: argparse.Namespace) -> int:
     """Run the simulation, write the outputs; return the exit status."""
-    from nrmm.powertrain import ConventionalPlant, load_powertrain_config
-    from nrmm.simulation import ConventionalStrategy, simulate
+    from nrmm.powertrain import load_powertrain_config
+    from nrmm.simulation import simulate
 
     try:
         config = load_powertrain_config(args.config)
         cycle = _load_cycle(args.cycle)
         if args.repeat < 1:
             raise ValueError(f"--repeat: expected an integer >= 1, got {args.repeat}")
-        plant = ConventionalPlant(config)
-        strategy = ConventionalStrategy()
+        plant, strategy = _plant_and_strategy(args, config)
         progress = len(cycle) * args.repeat > _PROGRESS_STEPS
         result = simulate(
             cycle,
@@ -96,5 +124,12 @@ def run_simulate(args: argparse.Namespace) -> int:
         f"stalled: {'yes' if s['stalled'] else 'no'}; "
         f"{s['realtime_factor']:.0f}x real time; wrote {out}/"
     )
+    if "controller_step_ms_p50" in s:
+        text += (
+            f"\ncontroller step p50 {s['controller_step_ms_p50']:.3f} ms, "
+            f"p99 {s['controller_step_ms_p99']:.3f} ms, max {s['controller_step_ms_max']:.3f} ms "
+            f"(slave MPC p50 {s['slave_step_ms_p50']:.3f} ms, {s['qp_backend']}); "
+            f"fallback moves {s['fallback_count']}; SoC change {s['total_delta_soc']:+.4f}"
+        )
     emit({"ok": True, **summary, "out": str(out)}, args.json, text)
     return 0

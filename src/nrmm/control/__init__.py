@@ -1,5 +1,20 @@
-"""Energy management controllers: slave MPC, constraints, QP adapter, load prediction."""
+"""Energy management controllers: slave MPC (eq. 4.35-4.47), structured constraints
+(eq. 4.24-4.34), the QP solver adapter, the ``hybrid-rule`` stand-in supervisor and the
+Bayesian short-term load prediction (eq. 4.75-4.78).
 
+Import-light: this package imports only numpy/scipy at import time; a QP backend (DAQP,
+quadprog, OSQP, ProxSuite) is imported when a solver is created.
+"""
+
+from nrmm.control.constraints import (
+    Phlegmatisation,
+    SlaveConstraintParameters,
+    SlaveLimits,
+    phlegmatisation_step,
+    structured_limits,
+)
+from nrmm.control.load_prediction import BayesianLoadPredictor, incremental_trajectory
+from nrmm.control.qp import QP_BACKENDS, QpResult, QpSolver, available_backends, make_qp_solver
 from nrmm.control.slave_model import (
     SlaveModel,
     augment,
@@ -7,5 +22,49 @@ from nrmm.control.slave_model import (
     prediction_matrices,
     slave_model,
 )
+from nrmm.control.slave_mpc import (
+    SlaveMpc,
+    SlaveMpcParameters,
+    SlaveMpcProblem,
+    SlaveState,
+    SlaveStatus,
+    build_slave_problem,
+    slave_step,
+)
+from nrmm.control.supervisor_rule import (
+    HybridRuleStrategy,
+    OperatingLine,
+    RuleSupervisorParameters,
+    rule_demands,
+)
 
-__all__ = ["SlaveModel", "augment", "dare_terminal_weight", "prediction_matrices", "slave_model"]
+__all__ = [
+    "QP_BACKENDS",
+    "BayesianLoadPredictor",
+    "HybridRuleStrategy",
+    "OperatingLine",
+    "Phlegmatisation",
+    "QpResult",
+    "QpSolver",
+    "RuleSupervisorParameters",
+    "SlaveConstraintParameters",
+    "SlaveLimits",
+    "SlaveModel",
+    "SlaveMpc",
+    "SlaveMpcParameters",
+    "SlaveMpcProblem",
+    "SlaveState",
+    "SlaveStatus",
+    "augment",
+    "available_backends",
+    "build_slave_problem",
+    "dare_terminal_weight",
+    "incremental_trajectory",
+    "make_qp_solver",
+    "phlegmatisation_step",
+    "prediction_matrices",
+    "rule_demands",
+    "slave_model",
+    "slave_step",
+    "structured_limits",
+]

@@ -139,8 +139,10 @@ def prediction_matrices(
     ``Φ_u`` has ``n_c`` block columns (Δu(k+j), zero after n_c), ``Φ_z`` has ``n_p``.
     """
     if not (isinstance(n_p, int) and isinstance(n_c, int) and 1 <= n_c <= n_p and n_p >= 2):
-        raise ValueError(f"n_p, n_c: expected integers with 1 <= n_c <= n_p, n_p >= 2, "
-                         f"got n_p={n_p!r}, n_c={n_c!r}")  # fmt: skip
+        raise ValueError(
+            f"n_p, n_c: expected integers with 1 <= n_c <= n_p, n_p >= 2, "
+            f"got n_p={n_p!r}, n_c={n_c!r}"
+        )
     n_x, n_u = B_s.shape
     n_z = E_s.shape[1]
     powers = [np.eye(n_x)]

@@ -9,7 +9,9 @@ Summary quantities (SI; ``mean_speed_rpm`` and the litres for people):
   (the "rate of electrical and overall energy conversion" of section 5.2.3);
 * ``stalled``, ``stall_time_s``;
 * time outside limits: speed below/above the hybrid range (Table 5.1), SoC, current, voltage;
-* ``wall_clock_s``, ``realtime_factor`` (simulated time / wall-clock time).
+* ``wall_clock_s``, ``realtime_factor`` (simulated time / wall-clock time);
+* from controllers that have ``controller_stats()`` (e.g. ``hybrid-rule``): step-time statistics
+  ``controller_step_ms_p50/_p99/_max``, ``slave_step_ms_p50/_p99/_max``, ``fallback_count``.
 """
 
 from __future__ import annotations

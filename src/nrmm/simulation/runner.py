@@ -137,6 +137,9 @@ def simulate(
     )
     summary["wall_clock_s"] = wall
     summary["realtime_factor"] = n * dt / wall if wall > 0 else math.inf
+    stats = getattr(strategy, "controller_stats", None)
+    if callable(stats):  # controllers report step times (ms) and fallback moves
+        summary.update(stats())
     return SimulationResult(out, summary, per, final_speed_rad_s=state.speed_rad_s)
 
 

@@ -1,0 +1,250 @@
+"""``hybrid-rule``: a documented stand-in for the master MPC that feeds the slave MPC.
+
+Until the master MPC (eq. 4.48-4.59) exists, the slave's demands ``(ω_dmd, T_ice,dmd,
+T_isg,dmd)`` come from a rule, evaluated every 10 ms:
+
+1. **ICE power**: ``P_ice,dmd = filt(P_load) + k_SoC (SoC_dmd − SoC)``, clipped to
+   ``[0, P_ice,max]``; ``filt`` a first-order low-pass (τ = 0.5 s): the engine follows the mean
+   load, the ISG the transients, and the proportional SoC correction holds the charge.
+2. **Speed (downspeeding)**: ``ω_dmd = ω_OOL(P)``, the optimal operating line of the engine,
+   at ``P = P_ice,dmd`` or, with load prediction, ``max(P_ice,dmd, max Z_LP)`` (the speed is raised
+   before a predicted peak). The line is built from the fuel map: for each power the *lowest*
+   speed of the hybrid range whose fuel flow is within ``ool_fuel_tolerance`` (2 %) of the
+   minimum, made non-decreasing in power (the shipped map is flat over speed, its exact
+   minimum jumps between 1300 and 1600 rpm). Clipped to ``[ω̂_min, ω_max]`` (eq. 4.24).
+3. **Torques**: ``T_ice,dmd = P_ice,dmd/ω_dmd``; ``T_isg,dmd = P_load/ω_dmd − T_ice,dmd``
+   (eq. 4.13), clipped to the ISG window of the structured constraints; what the ISG cannot
+   take goes back to the engine (clipped to its window).
+
+:class:`HybridRuleStrategy` wires rule, load prediction, structured constraints and the slave
+MPC into the :class:`nrmm.simulation.Strategy` protocol and times every controller step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from nrmm.control.constraints import SlaveLimits, structured_limits
+from nrmm.control.load_prediction import BayesianLoadPredictor, incremental_trajectory
+from nrmm.control.slave_mpc import SlaveMpc, SlaveMpcParameters
+
+__all__ = ["HybridRuleStrategy", "OperatingLine", "RuleSupervisorParameters", "rule_demands"]
+
+
+@dataclass(frozen=True)
+class RuleSupervisorParameters:
+    """Parameters of the stand-in supervisor (assumptions, see the module docstring)."""
+
+    soc_target: float = 0.5
+    soc_gain_W: float = 5e5  # k_SoC: W of extra ICE power per unit SoC below the target
+    load_filter_tau_s: float = 0.5
+    ool_fuel_tolerance: float = 0.02
+    ool_power_step_W: float = 2500.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.soc_target < 1.0:
+            raise ValueError(
+                f"supervisor.soc_target: expected 0 < value < 1, got {self.soc_target!r}"
+            )
+        for name in ("soc_gain_W", "load_filter_tau_s", "ool_power_step_W"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"supervisor.{name}: expected a number > 0, got {value!r}")
+        if not 0.0 <= self.ool_fuel_tolerance < 0.5:
+            raise ValueError(
+                f"supervisor.ool_fuel_tolerance: expected 0 <= value < 0.5, "
+                f"got {self.ool_fuel_tolerance!r}"
+            )
+
+
+@dataclass(frozen=True)
+class OperatingLine:
+    """Speed of the engine's (near-)optimal operating line over power, tabulated."""
+
+    power_W: np.ndarray
+    speed_rad_s: np.ndarray
+
+    @classmethod
+    def from_engine(
+        cls,
+        engine: Any,
+        speed_min_rad_s: float,
+        speed_max_rad_s: float,
+        fuel_tolerance: float = 0.02,
+        power_step_W: float = 2500.0,
+    ) -> OperatingLine:
+        """Lowest speed within ``fuel_tolerance`` of the minimum fuel flow, non-decreasing."""
+        w = np.linspace(speed_min_rad_s, speed_max_rad_s, 201)
+        p_max = engine.params.max_power_W
+        power = np.arange(power_step_W, p_max + 0.5 * power_step_W, power_step_W)
+        torque = power[:, None] / w[None, :]
+        feasible = torque <= engine.max_torque_Nm(w)[None, :]
+        fuel = np.where(feasible, engine.fuel_rate_g_s(w[None, :], torque), np.inf)
+        best = fuel.min(axis=1, keepdims=True)
+        first = np.argmax(fuel <= best * (1.0 + fuel_tolerance), axis=1)
+        speed = np.maximum.accumulate(w[first])
+        return cls(np.concatenate([[0.0], power]), np.concatenate([[speed[0]], speed]))
+
+    def speed(self, power_W: float) -> float:
+        """ω_OOL at ``power_W`` (held at the ends)."""
+        return float(np.interp(power_W, self.power_W, self.speed_rad_s))
+
+
+def rule_demands(
+    line: OperatingLine,
+    params: RuleSupervisorParameters,
+    max_power_W: float,
+    filtered_load_W: float,
+    load_power_W: float,
+    soc: float,
+    predicted_peak_W: float | None,
+    limits: SlaveLimits,
+    speed_max_rad_s: float,
+) -> tuple[float, float, float]:
+    """``(ω_dmd, T_ice,dmd, T_isg,dmd)`` of the rule (module docstring, steps 1-3)."""
+    p_ice = filtered_load_W + params.soc_gain_W * (params.soc_target - soc)
+    p_ice = min(max(p_ice, 0.0), max_power_W)
+    p_speed = p_ice if predicted_peak_W is None else max(p_ice, predicted_peak_W)
+    w = min(max(line.speed(p_speed), limits.speed_min_rad_s), speed_max_rad_s)
+    t_ice = p_ice / w
+    t_isg = load_power_W / w - t_ice  # eq. 4.13
+    t_isg_c = min(max(t_isg, limits.isg_min_Nm), limits.isg_max_Nm)
+    t_ice = min(max(t_ice + (t_isg - t_isg_c), limits.ice_min_Nm), limits.ice_max_Nm)
+    return w, t_ice, t_isg_c
+
+
+def _percentiles_ms(times_s: list[float]) -> tuple[float, float, float]:
+    if not times_s:
+        return math.nan, math.nan, math.nan
+    t = np.asarray(times_s) * 1e3
+    return float(np.percentile(t, 50)), float(np.percentile(t, 99)), float(t.max())
+
+
+@dataclass
+class HybridRuleStrategy:
+    """Rule supervisor + slave MPC (+ optional Bayesian load prediction) as a Strategy.
+
+    Parameters
+    ----------
+    supervisor : RuleSupervisorParameters
+    slave : SlaveMpcParameters, optional
+        Default: Table 5.1 from the plant's configuration.
+    backend : str
+        QP backend of the slave.
+    load_predictor : BayesianLoadPredictor, optional
+        A fitted predictor; ``None`` runs without load prediction (persistence).
+    solver : optional
+        A ready QP solver object for the slave (fault injection in tests).
+    """
+
+    supervisor: RuleSupervisorParameters = field(default_factory=RuleSupervisorParameters)
+    slave: SlaveMpcParameters | None = None
+    backend: str = "daqp"
+    load_predictor: BayesianLoadPredictor | None = None
+    solver: Any = None
+    name: str = "hybrid-rule"
+
+    def reset(self, plant: Any, first: Any) -> float:
+        """Build line, slave and predictor state for ``plant``; return the initial speed."""
+        if not getattr(plant, "has_battery", False):
+            raise ValueError(
+                f"plant: hybrid-rule needs a ParallelHybridPlant, got {type(plant).__name__}"
+            )
+        c = plant.config
+        self.plant_ = plant
+        self.dt_s_ = plant.dt_s
+        self.line_ = OperatingLine.from_engine(
+            plant.engine,
+            c.shaft.speed_min_rad_s,
+            c.shaft.speed_max_rad_s,
+            self.supervisor.ool_fuel_tolerance,
+            self.supervisor.ool_power_step_W,
+        )
+        params = self.slave if self.slave is not None else SlaveMpcParameters.from_config(c)
+        self.mpc_ = SlaveMpc(params, c, backend=self.backend, solver=self.solver)
+        self.filter_a_ = math.exp(-self.dt_s_ / self.supervisor.load_filter_tau_s)
+        self.filtered_load_W_ = float(first.load_power_W)
+        if self.load_predictor is not None:
+            self.lp_state_ = self.load_predictor.initial_state(first.load_power_W)
+        self.step_times_s_: list[float] = []
+        self.stalled_steps_ = 0
+        self.demands_: list[tuple[float, float, float]] = []
+        w0 = min(
+            max(self.line_.speed(max(first.load_power_W, 0.0)), c.shaft.speed_min_rad_s),
+            c.shaft.speed_max_rad_s,
+        )
+        self.mpc_.reset(np.array([w0, 0.0, 0.0]), first.load_power_W / w0)
+        return w0
+
+    def step(self, obs: Any) -> tuple[float, float]:
+        """Set-points for this 10 ms sample (zero once the machine has stalled)."""
+        start = time.perf_counter()
+        w = obs.speed_rad_s
+        if not (math.isfinite(w) and w > self.plant_.config.engine.stall_speed_rad_s):
+            self.stalled_steps_ += 1
+            return 0.0, 0.0
+        plant, c = self.plant_, self.plant_.config
+        a = self.filter_a_
+        self.filtered_load_W_ = a * self.filtered_load_W_ + (1.0 - a) * obs.load_power_W
+        peak, dz = None, None
+        if self.load_predictor is not None:
+            self.lp_state_, z_lp = self.load_predictor.predict_step(
+                self.lp_state_, obs.accelerator, abs(obs.driving_speed_m_s), obs.load_power_W
+            )
+            peak = float(z_lp.max())
+            dz = incremental_trajectory(z_lp, obs.load_power_W)[:-1] / w  # ΔZ_LP in N·m
+        w_guess = self.demands_[-1][0] if self.demands_ else w
+        limits = structured_limits(
+            plant.engine,
+            plant.isg,
+            plant.pack,
+            c.battery,
+            c.shaft,
+            self.mpc_.params.constraints,
+            w,
+            w_guess,
+            obs.load_power_W,
+            obs.accelerator,
+            obs.soc,
+            obs.voltage_V,
+            obs.battery_degC,
+            obs.isg_degC,
+        )
+        demand = rule_demands(
+            self.line_,
+            self.supervisor,
+            c.engine.max_power_W,
+            self.filtered_load_W_,
+            obs.load_power_W,
+            obs.soc,
+            peak,
+            limits,
+            c.shaft.speed_max_rad_s,
+        )
+        self.demands_.append(demand)
+        x_d = np.array([w, obs.torque_ice_Nm, obs.torque_isg_Nm])
+        u = self.mpc_.step(x_d, obs.load_power_W / w, dz, demand, limits)
+        self.step_times_s_.append(time.perf_counter() - start)
+        return float(u[0]), float(u[1])
+
+    def controller_stats(self) -> dict[str, Any]:
+        """Step-time statistics (ms) of the whole controller and of the slave alone, fallbacks."""
+        c50, c99, cmax = _percentiles_ms(self.step_times_s_)
+        s50, s99, smax = _percentiles_ms(self.mpc_.step_times_s_)
+        return {
+            "controller_step_ms_p50": c50,
+            "controller_step_ms_p99": c99,
+            "controller_step_ms_max": cmax,
+            "slave_step_ms_p50": s50,
+            "slave_step_ms_p99": s99,
+            "slave_step_ms_max": smax,
+            "fallback_count": int(self.mpc_.fallback_count_),
+            "controller_steps": len(self.step_times_s_),
+            "qp_backend": self.mpc_.backend,
+            "load_prediction": self.load_predictor is not None,
+        }
