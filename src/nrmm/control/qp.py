@@ -276,7 +276,7 @@ class QpSolver:
     def _solve_osqp(self) -> tuple[np.ndarray, str, int]:
         lo, hi = self._osqp_bounds()
         self._osqp.update(q=self.q_, l=lo, u=hi)
-        res = self._osqp.solve()
+        res = self._osqp.solve(raise_error=False)
         name = str(res.info.status).lower()
         if name.startswith("solved") and "inaccurate" not in name:
             status = "solved"

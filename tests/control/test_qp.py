@@ -1,0 +1,78 @@
+"""QP adapter: every installed backend against analytic solutions, statuses, bad input."""
+
+import numpy as np
+import pytest
+
+from nrmm.control import QP_BACKENDS, available_backends, make_qp_solver
+
+BACKENDS = [b for b in QP_BACKENDS if b in available_backends()]
+TOL = {"daqp": 1e-8, "quadprog": 1e-8, "osqp": 1e-4, "proxsuite": 1e-5}
+
+
+def _box_problem():
+    """min ½ Σ h_i x_i² + q_i x_i, lb <= x <= ub: x* = clip(-q/h, lb, ub) (separable)."""
+    h = np.array([2.0, 1.0, 4.0, 0.5])
+    q = np.array([-4.0, 3.0, 1.0, -0.2])
+    lb = np.array([-1.0, -1.0, -np.inf, 0.0])
+    ub = np.array([1.0, np.inf, 0.1, 10.0])
+    return np.diag(h), q, lb, ub, np.clip(-q / h, lb, ub)
+
+
+def test_daqp_is_installed():
+    assert "daqp" in BACKENDS
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_box_qp_matches_the_clipped_unconstrained_minimum(backend):
+    H, q, lb, ub, expected = _box_problem()
+    A = np.array([[1.0, 1.0, 0.0, 0.0]])
+    s = make_qp_solver(backend)
+    s.setup(H, q, lb, ub, A, np.array([-np.inf]), np.array([np.inf]))
+    r = s.solve()
+    assert r.ok
+    np.testing.assert_allclose(r.x, expected, atol=TOL[backend])
+    # update q only; the new optimum is again analytic
+    s.update(q=-q)
+    r = s.solve()
+    np.testing.assert_allclose(r.x, np.clip(q / np.diag(H), lb, ub), atol=TOL[backend])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_general_constraint_active_matches_kkt(backend):
+    # min ½|x|² - [1, 1]ᵀx s.t. x1 + x2 <= 1  ->  x = [0.5, 0.5]
+    s = make_qp_solver(backend)
+    inf = np.full(2, np.inf)
+    s.setup(np.eye(2), -np.ones(2), -inf, inf, np.ones((1, 2)), np.array([-np.inf]),
+            np.array([1.0]))  # fmt: skip
+    r = s.solve()
+    np.testing.assert_allclose(r.x, [0.5, 0.5], atol=TOL[backend])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_infeasible_is_a_status_not_an_exception(backend):
+    s = make_qp_solver(backend)
+    inf = np.full(2, np.inf)
+    A = np.array([[1.0, 0.0], [1.0, 0.0]])
+    s.setup(
+        np.eye(2), np.zeros(2), -inf, inf, A, np.array([1.0, -np.inf]), np.array([np.inf, -1.0])
+    )
+    r = s.solve()
+    assert not r.ok
+    assert r.status in ("infeasible", "iteration_limit") or r.status.startswith("failed")
+    assert np.all(np.isnan(r.x))
+
+
+def test_bad_input_names_expected_and_got():
+    with pytest.raises(ValueError, match="backend: expected one of"):
+        make_qp_solver("cvx")
+    s = make_qp_solver("daqp")
+    inf = np.full(2, np.inf)
+    with pytest.raises(ValueError, match=r"H: expected a symmetric square matrix"):
+        s.setup(np.array([[1.0, 2.0], [0.0, 1.0]]), np.zeros(2), -inf, inf, np.eye(2), -inf, inf)
+    s.setup(np.eye(2), np.zeros(2), -inf, inf, np.eye(2), -inf, inf)
+    with pytest.raises(ValueError, match=r"q: expected shape \(2,\), got \(3,\)"):
+        s.update(q=np.zeros(3))
+    with pytest.raises(ValueError, match=r"l/u\[0\]: expected ordered"):
+        s.update(l=np.array([1.0, 0.0]), u=np.array([0.0, 1.0]))
+    with pytest.raises(ValueError, match="expected setup"):
+        make_qp_solver("daqp").solve()
