@@ -10,11 +10,25 @@ from nrmm.signals import read_parquet_table
 
 def test_lab_run_applies_a_profile_file(tmp_path, lab_cache, check, capsys):
     profile = tmp_path / "profile.csv"
-    pd.DataFrame({"time_s": 0.01 * np.arange(300), "current_A": np.repeat([0.0, -20.0, 10.0], 100)}
-                 ).to_csv(profile, index=False)
+    pd.DataFrame(
+        {"time_s": 0.01 * np.arange(300), "current_A": np.repeat([0.0, -20.0, 10.0], 100)}
+    ).to_csv(profile, index=False)
     out = tmp_path / "meas.parquet"
-    status = main(["lab", "run", "--signal", str(profile), "--initial-soc", "0.6",
-                   "--cache", str(lab_cache.root), "--out", str(out), "--json"])
+    status = main(
+        [
+            "lab",
+            "run",
+            "--signal",
+            str(profile),
+            "--initial-soc",
+            "0.6",
+            "--cache",
+            str(lab_cache.root),
+            "--out",
+            str(out),
+            "--json",
+        ]
+    )
     payload = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert status == 0 and payload["ok"]
     table = read_parquet_table(out)
@@ -24,7 +38,9 @@ def test_lab_run_applies_a_profile_file(tmp_path, lab_cache, check, capsys):
 
 def test_lab_run_refuses_a_non_uniform_profile(tmp_path, capsys):
     profile = tmp_path / "bad.csv"
-    pd.DataFrame({"time_s": [0.0, 0.01, 0.03], "current_A": [0.0, 1.0, 2.0]}).to_csv(profile, index=False)
+    pd.DataFrame({"time_s": [0.0, 0.01, 0.03], "current_A": [0.0, 1.0, 2.0]}).to_csv(
+        profile, index=False
+    )
     status = main(["lab", "run", "--signal", str(profile), "--out", str(tmp_path / "x.parquet")])
     assert status == 1
     assert "uniform steps" in capsys.readouterr().err

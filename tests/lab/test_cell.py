@@ -24,7 +24,9 @@ def test_thermal_parameters_reach_pybamm():
     values = parameter_values(LfpCellConfig())
     assert total_heat_capacity_J_K(values) == pytest.approx(833.34)
     area = float(values["Cell cooling surface area [m2]"])
-    assert float(values["Total heat transfer coefficient [W.m-2.K-1]"]) * area == pytest.approx(3.686)
+    assert float(values["Total heat transfer coefficient [W.m-2.K-1]"]) * area == pytest.approx(
+        3.686
+    )
 
 
 def test_cell_cools_with_the_lumped_time_constant():

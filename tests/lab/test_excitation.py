@@ -1,3 +1,5 @@
+import itertools
+
 import numpy as np
 import pytest
 
@@ -15,7 +17,7 @@ def _runs(current):
     """(level, length) of each constant run."""
     edges = np.flatnonzero(np.diff(current)) + 1
     bounds = np.concatenate([[0], edges, [current.size]])
-    return [(current[a], (b - a)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    return [(current[a], (b - a)) for a, b in itertools.pairwise(bounds)]
 
 
 def test_step_profile_walks_down_to_10_percent_and_back():

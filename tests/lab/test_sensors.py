@@ -24,8 +24,14 @@ def test_ideal_sensors_change_nothing():
 
 
 def test_noise_offset_gain_and_quantisation():
-    sensors = SensorModel(voltage_noise_V=1e-3, voltage_step_V=0.0, current_noise_A=0.1,
-                          current_offset_A=0.05, current_gain=0.01, temperature_lag_s=0.0)
+    sensors = SensorModel(
+        voltage_noise_V=1e-3,
+        voltage_step_V=0.0,
+        current_noise_A=0.1,
+        current_offset_A=0.05,
+        current_gain=0.01,
+        temperature_lag_s=0.0,
+    )
     out = apply_sensors(_frame(), sensors, seed=2)
     assert out.voltage_V.std() == pytest.approx(1e-3, rel=0.05)
     assert out.current_A.mean() == pytest.approx(10.0 * 1.01 + 0.05, abs=0.005)

@@ -52,7 +52,9 @@ def test_hysteresis_rest_voltage_after_charge_exceeds_after_discharge():
     after_charge.run_protocol(["Discharge at 1C for 720 seconds", "Charge at 1C for 360 seconds"])
     up = after_charge.run_protocol(["Rest for 1800 seconds"]).voltage_V.iloc[-1]
     after_discharge = VirtualCell(initial_soc=0.5)
-    after_discharge.run_protocol(["Charge at 1C for 720 seconds", "Discharge at 1C for 1080 seconds"])
+    after_discharge.run_protocol(
+        ["Charge at 1C for 720 seconds", "Discharge at 1C for 1080 seconds"]
+    )
     down = after_discharge.run_protocol(["Rest for 1800 seconds"]).voltage_V.iloc[-1]
     # both end at SoC 0.4 (0.5 - 0.2 + 0.1 and 0.5 + 0.2 - 0.3), one from below, one from above
     assert up - down == pytest.approx(0.030, abs=0.008)  # twice the 15 mV half-gap

@@ -43,7 +43,7 @@ def test_tester_csv_with_column_map_and_mv_scale(tmp_path, simple_table):
         "Voltage(mV)": "voltage_V",
         "Temp(C)": "temperature_degC",
     }
-    with pytest.raises(ValueError, match=r"export.csv: column 'voltage_V' row 0: .*mV"):
+    with pytest.raises(ValueError, match=r"export\.csv: column 'voltage_V' row 0: .*mV"):
         read_csv_table(path, column_map=mapping)
     table = read_csv_table(path, column_map=mapping, scale={"voltage_V": 1e-3})
     assert list(table.columns) == ["time_s", "current_A", "voltage_V", "temperature_degC"]
@@ -59,7 +59,7 @@ def test_column_map_naming_an_absent_column(tmp_path, simple_table):
 
 def test_dispatch_refuses_unknown_suffix_and_missing_file(tmp_path):
     (tmp_path / "a.xlsx").write_text("x")
-    with pytest.raises(ValueError, match="unsupported file type '.xlsx'"):
+    with pytest.raises(ValueError, match=r"unsupported file type '\.xlsx'"):
         read_measurement(tmp_path / "a.xlsx")
     with pytest.raises(ValueError, match="no such file"):
         read_measurement(tmp_path / "missing.csv")
@@ -68,5 +68,5 @@ def test_dispatch_refuses_unknown_suffix_and_missing_file(tmp_path):
 def test_garbage_parquet_is_a_clear_error(tmp_path):
     path = tmp_path / "a.parquet"
     path.write_bytes(b"not parquet")
-    with pytest.raises(ValueError, match="a.parquet: cannot be read as Parquet"):
+    with pytest.raises(ValueError, match=r"a\.parquet: cannot be read as Parquet"):
         read_measurement(path)

@@ -37,7 +37,7 @@ def test_discharge_lowers_soc_by_the_coulomb_count():
 
 def test_hidden_pause_becomes_a_gap_and_splits_the_record():
     table = read_panasonic_mat(PANASONIC_EXCERPTS / "25degC_Cycle_1_pause.mat")
-    ((start, duration),) = table.attrs["pauses"]
+    ((_, duration),) = table.attrs["pauses"]
     assert duration / 3600.0 == pytest.approx(16.42, abs=0.01)
     parts = split_at_gaps(table, max_gap_s=60.0)
     assert len(parts) == 2

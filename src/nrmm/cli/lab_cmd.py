@@ -122,7 +122,8 @@ def run_lab(args: argparse.Namespace) -> int:
     except ValueError as err:
         return fail(str(err), args.json)
     atomic_write_parquet(table, Path(args.out))
-    summary = {**summarize(table), **{k: v for k, v in table.attrs.items() if k != "cache_key"}}
+    attrs: dict[str, Any] = {str(k): v for k, v in table.attrs.items() if k != "cache_key"}
+    summary = {**summarize(table), **attrs}
     text = (
         f"{args.out}: {summary['n_samples']} samples, {summary['duration_s']:.1f} s, "
         f"capacity {table.attrs.get('capacity_Ah', float('nan')):.4f} Ah"

@@ -180,7 +180,7 @@ def random_excitation(
     pieces, n, soc, walking_down = [], 0, initial_soc, True
     while n < n_total:
         walking_down = (walking_down and soc > low) or (not walking_down and soc >= high)
-        ratio_dis, ratio_ch = limitation_ratio(soc, low - 0.05, high + 0.05)
+        ratio_dis, ratio_ch = (float(r) for r in limitation_ratio(soc, low - 0.05, high + 0.05))
         draw = rng.uniform()
         if draw < rest_probability:
             level = 0.0
@@ -340,7 +340,7 @@ def temperature_validation(
             current_parts.append(move)
             ambient_parts.append(np.full(move.size, base_degC))
             soc = level
-        cycles = []
+        cycles: list[np.ndarray] = []
         while sum(c.size for c in cycles) < programme.size:
             cycles.append(
                 load_cycle(

@@ -123,7 +123,12 @@ def cached_capacity_check(
         result, _ = capacity_check(VirtualCell(config), procedure=procedure)
         record = result.to_dict()
         cache.store_record(key, record)
-    return CapacityCheck(**{k: tuple(v) if isinstance(v, list) else v for k, v in record.items()})
+    return CapacityCheck(
+        capacity_Ah=float(record["capacity_Ah"]),
+        rates_C=tuple(record["rates_C"]),
+        discharge_Ah=tuple(record["discharge_Ah"]),
+        charge_efficiency=tuple(record["charge_efficiency"]),
+    )
 
 
 def run_signal(
@@ -158,7 +163,8 @@ def run_signal(
             kwargs["duration_s"] = duration_s
         if name not in ("load-cycle",):
             kwargs.setdefault("seed", seed)
-        signal = build_signal(name, config.capacity_Ah, **kwargs)
+        # C-rates and SoC walks refer to the capacity this cell showed in its capacity check
+        signal = build_signal(name, check.capacity_Ah, **kwargs)
     if duration_s is not None and duration_s < signal.duration_s:
         signal = _truncate(signal, duration_s)
     key = cache.key(
@@ -207,7 +213,7 @@ def _capacity_check_table(
     if table is None:
         result, frame = capacity_check(VirtualCell(config), procedure=procedure)
         table = frame.drop(columns="charge_As")
-        table.attrs = {"capacity_Ah": result.capacity_Ah, **result.to_dict()}
+        table.attrs.update(result.to_dict())
         cache.store_table(key, table)
     return table
 

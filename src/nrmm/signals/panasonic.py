@@ -182,9 +182,10 @@ def _column(meas: object, field: str, path: Path) -> np.ndarray:
 def _hidden_pauses(
     meas: object, time_s: np.ndarray, path: Path, threshold_s: float
 ) -> list[tuple[float, float]]:
-    stamps = pd.Series(np.atleast_1d(np.asarray(meas.TimeStamp)).astype(str))  # type: ignore[attr-defined]
+    raw = np.atleast_1d(np.asarray(meas.TimeStamp)).astype(str)  # type: ignore[attr-defined]
     # At midnight the logger writes the date alone ("3/19/2017"): that is 12:00:00 AM.
-    stamps = stamps.where(stamps.str.contains(":"), stamps + " 12:00:00 AM")
+    has_time = np.char.find(raw, ":") >= 0
+    stamps = pd.Series(np.where(has_time, raw, np.char.add(raw, " 12:00:00 AM")))
     try:
         clock = pd.to_datetime(stamps, format="%m/%d/%Y %I:%M:%S %p")
     except ValueError as err:
