@@ -18,11 +18,20 @@ def plant():
 
 def _limits(plant, **kw):
     c = plant.config
-    args = dict(speed_rad_s=140.0, speed_demand_rad_s=140.0, load_power_W=60e3, accelerator=0.3,
-                soc=0.5, voltage_V=630.0, battery_degC=25.0, isg_degC=40.0)  # fmt: skip
+    args = dict(
+        speed_rad_s=140.0,
+        speed_demand_rad_s=140.0,
+        load_power_W=60e3,
+        accelerator=0.3,
+        soc=0.5,
+        voltage_V=630.0,
+        battery_degC=25.0,
+        isg_degC=40.0,
+    )
     args.update(kw)
-    return structured_limits(plant.engine, plant.isg, plant.pack, c.battery, c.shaft,
-                             SlaveConstraintParameters(), **args)  # fmt: skip
+    return structured_limits(
+        plant.engine, plant.isg, plant.pack, c.battery, c.shaft, SlaveConstraintParameters(), **args
+    )
 
 
 def test_phlegmatisation_relaxes_after_exactly_15_active_samples():

@@ -42,8 +42,9 @@ def test_general_constraint_active_matches_kkt(backend):
     # min ½|x|² - [1, 1]ᵀx s.t. x1 + x2 <= 1  ->  x = [0.5, 0.5]
     s = make_qp_solver(backend)
     inf = np.full(2, np.inf)
-    s.setup(np.eye(2), -np.ones(2), -inf, inf, np.ones((1, 2)), np.array([-np.inf]),
-            np.array([1.0]))  # fmt: skip
+    s.setup(
+        np.eye(2), -np.ones(2), -inf, inf, np.ones((1, 2)), np.array([-np.inf]), np.array([1.0])
+    )
     r = s.solve()
     np.testing.assert_allclose(r.x, [0.5, 0.5], atol=TOL[backend])
 

@@ -35,8 +35,9 @@ def _dare_by_iteration(A, B, Q, R, n=50000):
 
 @pytest.mark.parametrize("horizon", [25, 60])
 def test_unconstrained_first_move_equals_lqr_move(horizon):
-    params = SlaveMpcParameters(n_p=horizon, n_c=horizon, r_tilde_s=(0.0, 0.0),
-                                constraints=FREE_RATES)  # fmt: skip
+    params = SlaveMpcParameters(
+        n_p=horizon, n_c=horizon, r_tilde_s=(0.0, 0.0), constraints=FREE_RATES
+    )
     mpc = SlaveMpc(params)
     m = mpc.problem.model
     R = np.diag(params.r_s)
@@ -154,9 +155,22 @@ def test_applied_inputs_never_violate_the_constraints(plant, seed, peak_W, w_dmd
         w = state.speed_rad_s
         if state.stalled:
             break
-        lim = structured_limits(plant.engine, plant.isg, plant.pack, c.battery, c.shaft, cp, w,
-                                w_dmd, load[k], 0.5, state.soc, state.voltage_V,
-                                state.battery_degC, state.isg_degC)  # fmt: skip
+        lim = structured_limits(
+            plant.engine,
+            plant.isg,
+            plant.pack,
+            c.battery,
+            c.shaft,
+            cp,
+            w,
+            w_dmd,
+            load[k],
+            0.5,
+            state.soc,
+            state.voltage_V,
+            state.battery_degC,
+            state.isg_degC,
+        )
         t_ice_dmd = float(np.clip(load[k] / w_dmd, lim.ice_min_Nm, lim.ice_max_Nm))
         u_prev = mpc.state_.u_prev.copy()
         x = np.array([w, state.torque_ice_Nm, state.torque_isg_Nm])

@@ -13,9 +13,9 @@ joint input configuration Φ:
     P(\\psi_{hj} \\mid \\Phi) = \\frac{P(\\Phi \\mid \\psi_{hj}) P(\\psi_{hj})}{P(\\Phi)}
     = \\frac{N_h(\\Phi, j)}{N_h(\\Phi)}
 
-Where the configuration was seen fewer than ``min_joint_count`` times, the likelihood is
+Where the configuration was seen, but fewer than ``min_joint_count`` times, the likelihood is
 factored (naive Bayes): ``P(Φ|ψ) ≈ Π_i P(φ_i|ψ)`` with Laplace smoothing ``λ``, over the inputs
-whose class occurs in training; with no such input the prior is returned.
+whose class occurs in training; a configuration never seen in training gets the prior.
 
 The trajectory ``Z_LP`` (eq. 4.76) takes per step the most probable class and its upper edge
 ("the corresponding maximum load value", ``representative="max"``) or the mean training load of
@@ -119,8 +119,7 @@ class BayesianLoadPredictor:
             )
         if self.representative not in ("max", "mean", "expected"):
             raise ValueError(
-                f"representative: expected 'max', 'mean' or 'expected', "
-                f"got {self.representative!r}"
+                f"representative: expected 'max', 'mean' or 'expected', got {self.representative!r}"
             )
         if not (self.filter_tau_s > 0 and self.dt_s > 0 and self.laplace >= 0):
             raise ValueError(
@@ -218,10 +217,12 @@ class BayesianLoadPredictor:
         joint = self.joint_counts_[h].astype(float)
         seen = joint.sum(axis=1)
         posterior = joint / np.maximum(seen, 1.0)[:, None]  # eq. 4.75 with counted frequencies
-        rare = seen < self.min_joint_count
+        rare = (seen > 0) & (seen < self.min_joint_count)
         if np.any(rare):
             configs = np.flatnonzero(rare)
             posterior[configs] = self._factored(h, configs)
+        prior = self.prior_counts_[h] / max(self.prior_counts_[h].sum(), 1)
+        posterior[seen == 0] = prior  # unseen configuration: the prior
         return posterior
 
     def _factored(self, h: int, configs: np.ndarray) -> np.ndarray:
@@ -262,6 +263,9 @@ class BayesianLoadPredictor:
         joint = self.joint_counts_[h - 1, config].astype(float)
         if joint.sum() >= self.min_joint_count:
             return joint / joint.sum()  # eq. 4.75
+        if joint.sum() == 0:
+            prior = self.prior_counts_[h - 1].astype(float)
+            return prior / prior.sum()
         return self._factored(h - 1, np.array([config]))[0]
 
     def predict(self, table: pd.DataFrame) -> np.ndarray:
