@@ -24,3 +24,17 @@ def test_data_check_reports_the_error_and_exits_nonzero(tmp_path, simple_table, 
     assert status == 1
     assert "ok.csv: usable" in out
     assert "mv.csv: NOT usable" in out and "column 'voltage_V' row 0" in out
+
+
+def test_data_check_reads_a_duty_cycle(tmp_path, capsys):
+    import numpy as np
+    import pandas as pd
+
+    path = tmp_path / "cycle.csv"
+    t = 0.01 * np.arange(500)
+    pd.DataFrame({"time_s": t, "load_power_W": 50e3 + 0.0 * t}).to_csv(path, index=False)
+    status = main(["data", "check", str(path), "--json"])
+    payload = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert status == 0
+    assert payload["files"][str(path)]["kind"] == "duty-cycle"
+    assert payload["files"][str(path)]["mean_load_power_W"] == 50e3

@@ -31,15 +31,68 @@ def add_parser(subparsers: Any) -> None:
 
 
 def check_file(path: str, capacity_Ah: float | None = None) -> dict[str, Any]:
-    """Summary of one file, or ``{"ok": False, "error": ...}`` if it is not usable."""
+    """Summary of one file, or ``{"ok": False, "error": ...}`` if it is not usable.
+
+    A file with a ``load_power_W`` column is read as a duty cycle, any other as a measurement.
+    """
     from nrmm.signals import read_measurement, summarize
 
+    if _is_duty_cycle(path):
+        return _check_duty_cycle(path)
     kwargs = {"capacity_Ah": capacity_Ah} if capacity_Ah and path.lower().endswith(".mat") else {}
     try:
         table = read_measurement(path, **kwargs)
     except (ValueError, TypeError) as err:
         return {"ok": False, "error": str(err)}
     return {"ok": True, "kind": "measurement", **summarize(table)}
+
+
+def _is_duty_cycle(path: str) -> bool:
+    import pandas as pd
+
+    suffix = path.lower().rsplit(".", 1)[-1]
+    try:
+        if suffix == "csv":
+            columns = pd.read_csv(path, nrows=0).columns
+        elif suffix == "parquet":
+            import pyarrow.parquet as pq
+
+            columns = pq.read_schema(path).names
+        else:
+            return False
+    except Exception:  # unreadable: let the measurement reader name the problem
+        return False
+    return "load_power_W" in columns
+
+
+def _check_duty_cycle(path: str) -> dict[str, Any]:
+    from nrmm.cycles import read_duty_cycle
+
+    try:
+        table = read_duty_cycle(path)
+    except (ValueError, TypeError) as err:
+        return {"ok": False, "error": str(err)}
+    t = table["time_s"].to_numpy(float)
+    power = table["load_power_W"].to_numpy(float)
+    return {
+        "ok": True,
+        "kind": "duty-cycle",
+        "n_samples": len(table),
+        "duration_s": float(t[-1] - t[0]),
+        "dt_s": float(t[1] - t[0]),
+        "mean_load_power_W": float(power.mean()),
+        "max_load_power_W": float(power.max()),
+        "columns": list(table.columns),
+    }
+
+
+def _format_duty_cycle(path: str, result: dict[str, Any]) -> str:
+    return (
+        f"{path}: usable duty cycle\n  samples   {result['n_samples']}, duration "
+        f"{result['duration_s']:.2f} s at {result['dt_s']:g} s\n  load      mean "
+        f"{result['mean_load_power_W'] / 1e3:.1f} kW, max {result['max_load_power_W'] / 1e3:.1f} kW"
+        f"\n  columns   {', '.join(result['columns'])}"
+    )
 
 
 def run_check(args: argparse.Namespace) -> int:
@@ -49,11 +102,12 @@ def run_check(args: argparse.Namespace) -> int:
     results = {path: check_file(path, args.capacity_Ah) for path in args.files}
     lines = []
     for path, result in results.items():
-        lines.append(
-            format_summary(path, result)
-            if result["ok"]
-            else f"{path}: NOT usable\n  {result['error']}"
-        )
+        if not result["ok"]:
+            lines.append(f"{path}: NOT usable\n  {result['error']}")
+        elif result["kind"] == "duty-cycle":
+            lines.append(_format_duty_cycle(path, result))
+        else:
+            lines.append(format_summary(path, result))
     all_ok = all(r["ok"] for r in results.values())
     emit({"ok": all_ok, "files": results}, args.json, "\n".join(lines))
     return 0 if all_ok else 1
