@@ -318,16 +318,16 @@ def markdown(data: dict) -> str:
     lines = [
         "### Load prediction (part 0)",
         "",
-        "| h (10 ms) | persistence kW | max kW | mean kW | expected kW | onset: persistence | onset: max | onset: expected |",
+        "| h (10 ms) | persistence kW | max kW | mean kW | expected kW | onset: persistence | onset: max | onset: expected |",  # noqa: E501
         "|---|---|---|---|---|---|---|---|",
     ]
     lp = data["load_prediction"]
     for h in (1, 5, 10, 15, 20, 25):
         i = h - 1
         lines.append(
-            f"| {h} | {lp['persistence']['rmse_W'][i] / 1e3:.2f} | {lp['max']['rmse_W'][i] / 1e3:.2f} | "
+            f"| {h} | {lp['persistence']['rmse_W'][i] / 1e3:.2f} | {lp['max']['rmse_W'][i] / 1e3:.2f} | "  # noqa: E501
             f"{lp['mean']['rmse_W'][i] / 1e3:.2f} | {lp['expected']['rmse_W'][i] / 1e3:.2f} | "
-            f"{lp['persistence']['rmse_onset_W'][i] / 1e3:.1f} | {lp['max']['rmse_onset_W'][i] / 1e3:.1f} | "
+            f"{lp['persistence']['rmse_onset_W'][i] / 1e3:.1f} | {lp['max']['rmse_onset_W'][i] / 1e3:.1f} | "  # noqa: E501
             f"{lp['expected']['rmse_onset_W'][i] / 1e3:.1f} |"
         )
     lines += [
@@ -336,45 +336,48 @@ def markdown(data: dict) -> str:
         "",
         "### Peak events (part 1)",
         "",
-        "| scenario | prediction | events | min speed p5 / median / min rpm | stalls | undershoots < 1000 rpm | mean time below s | fuel g | soot g | fallbacks |",
+        "| scenario | prediction | events | min speed p5 / median / min rpm | stalls | undershoots < 1000 rpm | mean time below s | fuel g | soot g | fallbacks |",  # noqa: E501
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, rows in data["peak_events"].items():
         for key in ("off", "on"):
             s = _stats(rows[key])
             lines.append(
-                f"| {name} | {key} | {s['n']} | {s['min_speed_rpm_p5']:.0f} / {s['min_speed_rpm_median']:.0f} / "
+                f"| {name} | {key} | {s['n']} | {s['min_speed_rpm_p5']:.0f} / {s['min_speed_rpm_median']:.0f} / "  # noqa: E501
                 f"{s['min_speed_rpm_min']:.0f} | {s['stalls']} | {s['undershoots']} | "
-                f"{s['time_below_min_s_mean']:.3f} | {s['fuel_g_mean']:.2f} | {s['soot_g_mean']:.4f} | {s['fallbacks']} |"
+                f"{s['time_below_min_s_mean']:.3f} | {s['fuel_g_mean']:.2f} | {s['soot_g_mean']:.4f} | {s['fallbacks']} |"  # noqa: E501
             )
     lines += [
         "",
         f"### Reference cycles, {data['n_repeats']}x (part 2)",
         "",
-        "| cycle | fuel g conv → hybrid (Δ) | SoC-corrected Δ fuel | CO Δ | HC Δ | NOx Δ | soot Δ | mean speed rpm conv / hybrid | ΔSoC total | EEC share | fallbacks |",
+        "| cycle | fuel g conv → hybrid (Δ) | SoC-corrected Δ fuel | CO Δ | HC Δ | NOx Δ | soot Δ | mean speed rpm conv / hybrid | ΔSoC total | EEC share | fallbacks |",  # noqa: E501
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for number, r in data["reference"].items():
         c, h = r["conventional"], r["hybrid"]
-        d = lambda k: 100.0 * (h[k] / c[k] - 1.0)  # noqa: E731
+
+        def d(k: str, h: dict = h, c: dict = c) -> float:
+            return 100.0 * (h[k] / c[k] - 1.0)
+
         corr = 100.0 * (r["hybrid_fuel_soc_corrected_g"] / c["fuel_g"] - 1.0)
         lines.append(
-            f"| {number} | {c['fuel_g']:.1f} → {h['fuel_g']:.1f} ({d('fuel_g'):+.1f} %) | {corr:+.1f} % | "
-            f"{d('co_g'):+.0f} % | {d('hc_g'):+.0f} % | {d('nox_g'):+.0f} % | {d('soot_g'):+.0f} % | "
-            f"{c['mean_speed_rpm']:.0f} / {h['mean_speed_rpm']:.0f} | {h['total_delta_soc']:+.4f} | "
+            f"| {number} | {c['fuel_g']:.1f} → {h['fuel_g']:.1f} ({d('fuel_g'):+.1f} %) | {corr:+.1f} % | "  # noqa: E501
+            f"{d('co_g'):+.0f} % | {d('hc_g'):+.0f} % | {d('nox_g'):+.0f} % | {d('soot_g'):+.0f} % | "  # noqa: E501
+            f"{c['mean_speed_rpm']:.0f} / {h['mean_speed_rpm']:.0f} | {h['total_delta_soc']:+.4f} | "  # noqa: E501
             f"{h['eec_share']:.2f} | {h['fallback_count']} |"
         )
     lines += [
         "",
         "### Convergence (part 3)",
         "",
-        "| initial state | time to enter the speed window s | settles to ±1 rad/s after s | final error rad/s | leaves window again | rate violations | fallbacks |",
+        "| initial state | time to enter the speed window s | settles to ±1 rad/s after s | final error rad/s | leaves window again | rate violations | fallbacks |",  # noqa: E501
         "|---|---|---|---|---|---|---|",
     ]
     for name, r in data["convergence"].items():
         lines.append(
             f"| {name} | {r['time_to_window_s']:.2f} | {r['settling_time_1rad_s']:.2f} | "
-            f"{r['final_error_rad_s']:.3f} | {'yes' if r['leaves_window_after_entering'] else 'no'} | "
+            f"{r['final_error_rad_s']:.3f} | {'yes' if r['leaves_window_after_entering'] else 'no'} | "  # noqa: E501
             f"{r['rate_violations']} | {r['fallbacks']} |"
         )
     return "\n".join(lines) + "\n"
