@@ -37,3 +37,18 @@ def test_measure_gives_a_valid_table_with_coulomb_counted_soc(check):
     assert table.soc.to_numpy() == pytest.approx(expected, abs=0.002)
     assert (table.ambient_degC == 20.0).all()
     assert table.temperature_degC.max() - 20.0 < 2.0  # stays near the chamber
+
+
+def test_coulomb_counted_soc_matches_the_charge_the_cell_still_holds(check):
+    # Independent route to the reference SoC: after a profile, discharge the cell at 1C to the
+    # lower limit; what comes out must be soc * capacity (the capacity check's 1C capacity).
+    cell = VirtualCell(initial_soc=0.5)
+    cell.run_protocol(full_charge_steps(LfpCellConfig(), ProcedureConfig()))
+    rng = np.random.default_rng(7)
+    current = np.repeat(rng.uniform(-40.0, 10.0, 120), 100)  # 120 s, net discharge
+    cell.apply_current(current, 0.01)
+    counted = 1.0 + np.sum(current) * 0.01 / 3600.0 / check.capacity_Ah
+    cell.run_protocol(["Rest for 1800 seconds"])
+    remaining_As = -cell.run_protocol(["Discharge at 1C until 2.0 V"]).attrs["step_charge_As"][0]
+    assert counted < 0.95
+    assert remaining_As / 3600.0 / check.capacity_Ah == pytest.approx(counted, abs=0.01)
