@@ -53,6 +53,19 @@ def add_parser(subparsers: Any) -> None:
     )
     run.add_argument("--duration", type=float, default=None, help="cut the signal to S seconds")
     run.add_argument("--seed", type=int, default=0, help="seed of the signal and sensor noise")
+    run.add_argument("--model", choices=["spme", "dfn"], default="spme", help="PyBaMM model")
+    run.add_argument(
+        "--ideal-sensors",
+        action="store_true",
+        help="no sensor noise, quantisation, offset or lag (default: a good tester)",
+    )
+    run.add_argument(
+        "--current-offset",
+        type=float,
+        default=0.0,
+        metavar="A",
+        help="constant current-sensor offset in A",
+    )
     run.add_argument(
         "--cache", default=None, help="cache folder (default $NRMM_CACHE or .cache/nrmm-lab)"
     )
@@ -101,19 +114,24 @@ def read_profile(path: str, initial_soc: float) -> Any:
 
 def run_lab(args: argparse.Namespace) -> int:
     """Run ``nrmm lab run``."""
-    from nrmm.lab import VoltageLimitError, run_signal
+    from nrmm.lab import IDEAL_SENSORS, LfpCellConfig, SensorModel, VoltageLimitError, run_signal
     from nrmm.signals import summarize
     from nrmm.signals.io import atomic_write_parquet
 
     try:
         signal = None if args.signal in NAMED else read_profile(args.signal, args.initial_soc)
         name = args.signal if signal is None else "file"
+        sensors = IDEAL_SENSORS if args.ideal_sensors else SensorModel()
+        if args.current_offset:
+            sensors = SensorModel(**{**sensors.to_dict(), "current_offset_A": args.current_offset})
         table = run_signal(
             name,
             temperature_degC=args.temperature,
             seed=args.seed,
             duration_s=args.duration,
             cache_dir=args.cache,
+            config=LfpCellConfig(model=args.model),
+            sensors=sensors,
             signal=signal,
             progress=True,
         )
