@@ -207,7 +207,7 @@ def prepare_records(
     if not dt_s > 0.0:
         raise ValueError(f"dt_s: expected a positive interval, got {dt_s}")
     hyst = hysteresis_state(table["current_A"].to_numpy(float), zero_current_A, hysteresis_start)
-    records = []
+    records: list[pd.DataFrame] = []
     offset = 0
     for part in split_at_gaps(table, max_gap_s):
         before = hyst[offset - 1] if offset > 0 else hysteresis_start

@@ -98,7 +98,7 @@ class LocalModelNetwork:
         self,
         inputs: Sequence[InputTerm],
         partition_columns: Sequence[str],
-        k_sigma: Sequence[float],
+        k_sigma: Sequence[float] | np.ndarray,
         output_order: int,
         scalers: dict[str, tuple[float, float]],
         lower: np.ndarray,

@@ -112,39 +112,33 @@ class Lolimot:
         p = template.n_parameters
         min_weight = 10.0 * p if self.min_weight is None else float(self.min_weight)
         allowed = self._allowed_dims()
+        k_sigma = np.asarray(self.k_sigma, float)
 
         prior = _solve_wls(*_normal_equations(x, y, np.ones(y.size)), None, 0.0)
-        theta = self._fit_all(x, y, z, lower, upper, prior)
+        # cached per local model: log-memberships (eq. 2.5) and local outputs (eq. 2.2)
+        log_mu = log_memberships(z, *centers_and_sigmas(lower, upper, k_sigma))
+        phi = _softmax(log_mu)
+        theta = np.vstack([self._wls(x, y, phi[:, i], prior) for i in range(len(lower))])
+        y_loc = x @ theta.T
         self.history_: list[dict[str, Any]] = []
         self.splits_: list[dict[str, Any]] = []
+        state = _State(lower, upper, theta, log_mu, y_loc, phi)
         net = self._network(template, lower, upper, theta)
-        self._record(net, frames, x, y, z, None, None)
-        while len(lower) < self.n_local_models:
-            local_loss = self._local_losses(net, frames, x, y, z)
+        local_loss = self._record(net, frames, y, state, None)
+        while len(state.lower) < self.n_local_models:
             best = None
             for worst in np.argsort(local_loss)[::-1]:
                 best = self._best_split(
-                    template,
-                    frames,
-                    x,
-                    y,
-                    z,
-                    lower,
-                    upper,
-                    theta,
-                    int(worst),
-                    allowed,
-                    prior,
-                    min_weight,
+                    template, frames, x, y, z, state, int(worst), allowed, prior, min_weight
                 )
                 if best is not None:
                     break
             if best is None:
                 break
-            lower, upper, theta, info = best
-            net = self._network(template, lower, upper, theta)
+            state, info = best
+            net = self._network(template, state.lower, state.upper, state.theta)
             self.splits_.append(info)
-            self._record(net, frames, x, y, z, info["model"], info["column"])
+            local_loss = self._record(net, frames, y, state, info)
         self.network_ = net
         if not self.track_free_run:
             self.history_[-1]["free_run_rmse_V"] = self._free_run_rmse(net, frames)
@@ -232,73 +226,38 @@ class Lolimot:
         return [self.partition_columns.index(c) for c in self.split_columns]
 
     # -- estimation ------------------------------------------------------------------------
-    def _fit_all(
-        self,
-        x: np.ndarray,
-        y: np.ndarray,
-        z: np.ndarray,
-        lower: np.ndarray,
-        upper: np.ndarray,
-        prior: np.ndarray,
-    ) -> np.ndarray:
-        """WLS estimates of every local model for the given partitions."""
-        centers, sigmas = centers_and_sigmas(lower, upper, np.asarray(self.k_sigma, float))
-        m, p = len(lower), x.shape[1]
-        grams, rhss, weights = np.zeros((m, p, p)), np.zeros((m, p)), np.zeros(m)
-        for sl in _blocks(y.size):
-            phi = _phi(z[sl], centers, sigmas)
-            for i in range(m):
-                grams[i] += x[sl].T @ (phi[:, i : i + 1] * x[sl])
-            rhss += phi.T @ (y[sl, None] * x[sl])
-            weights += phi.sum(axis=0)
-        return np.vstack(
-            [
-                _solve_wls(grams[i], rhss[i], prior, self.regularization * max(weights[i], 1.0))
-                for i in range(m)
-            ]
-        )
+    def _wls(self, x: np.ndarray, y: np.ndarray, w: np.ndarray, prior: np.ndarray) -> np.ndarray:
+        """Regularised weighted least squares of one local model (validities ``w``)."""
+        gram, rhs = _normal_equations(x, y, w)
+        return _solve_wls(gram, rhs, prior, self.regularization * max(float(w.sum()), 1.0))
 
-    def _best_split(
-        self, template, frames, x, y, z, lower, upper, theta, worst, allowed, prior, min_weight
-    ):
+    def _best_split(self, template, frames, x, y, z, state, worst, allowed, prior, min_weight):
         best, best_loss = None, np.inf
         k_sigma = np.asarray(self.k_sigma, float)
         for dim in allowed:
-            mid = 0.5 * (lower[worst, dim] + upper[worst, dim])
-            lo_a, up_a = lower[worst].copy(), upper[worst].copy()
-            up_a[dim] = mid
-            lo_b, up_b = lower[worst].copy(), upper[worst].copy()
-            lo_b[dim] = mid
-            new_lower = np.vstack([np.delete(lower, worst, 0), lo_a, lo_b])
-            new_upper = np.vstack([np.delete(upper, worst, 0), up_a, up_b])
-            kept = np.delete(theta, worst, 0)
-            centers, sigmas = centers_and_sigmas(new_lower, new_upper, k_sigma)
-            p, m = x.shape[1], len(new_lower)
-            grams, rhss, weights = np.zeros((2, p, p)), np.zeros((2, p)), np.zeros(2)
-            phi_new, y_kept = np.empty((y.size, 2)), np.empty(y.size)
-            for sl in _blocks(y.size):
-                phi = _phi(z[sl], centers, sigmas)
-                phi_new[sl] = phi[:, m - 2 :]
-                y_kept[sl] = np.einsum("km,km->k", phi[:, : m - 2], x[sl] @ kept.T)
-                for h in range(2):
-                    w = phi[:, m - 2 + h]
-                    grams[h] += x[sl].T @ (w[:, None] * x[sl])
-                    rhss[h] += x[sl].T @ (w * y[sl])
-                    weights[h] += float(w.sum())
-            if weights.min() < min_weight:
+            mid = 0.5 * (state.lower[worst, dim] + state.upper[worst, dim])
+            halves_lower = np.repeat(state.lower[worst : worst + 1], 2, axis=0)
+            halves_upper = np.repeat(state.upper[worst : worst + 1], 2, axis=0)
+            halves_upper[0, dim], halves_lower[1, dim] = mid, mid
+            lower = np.vstack([np.delete(state.lower, worst, 0), halves_lower])
+            upper = np.vstack([np.delete(state.upper, worst, 0), halves_upper])
+            log_mu = np.hstack(
+                [
+                    np.delete(state.log_mu, worst, 1),
+                    log_memberships(z, *centers_and_sigmas(halves_lower, halves_upper, k_sigma)),
+                ]
+            )
+            phi = _softmax(log_mu)
+            if phi[:, -2:].sum(axis=0).min() < min_weight:
                 continue
-            new = [
-                _solve_wls(grams[h], rhss[h], prior, self.regularization * weights[h])
-                for h in range(2)
-            ]
-            new_theta = np.vstack([kept, *new])
+            new = np.vstack([self._wls(x, y, phi[:, -1 - h], prior) for h in (1, 0)])
+            theta = np.vstack([np.delete(state.theta, worst, 0), new])
+            y_loc = np.hstack([np.delete(state.y_loc, worst, 1), x @ new.T])
+            candidate = _State(lower, upper, theta, log_mu, y_loc, phi)
             if self.selection == "free-run":
-                loss = self._free_run_rmse(
-                    self._network(template, new_lower, new_upper, new_theta), frames
-                )
+                loss = self._free_run_rmse(self._network(template, lower, upper, theta), frames)
             else:
-                y_hat = y_kept + phi_new[:, 0] * (x @ new[0]) + phi_new[:, 1] * (x @ new[1])
-                loss = float(np.mean((y - y_hat) ** 2))
+                loss = float(np.mean((y - candidate.output()) ** 2))
             if loss < best_loss:
                 low, high = template.scalers[self.partition_columns[dim]]
                 info = {
@@ -307,40 +266,30 @@ class Lolimot:
                     "at": float(low + mid * (high - low)),
                     "loss": loss,
                 }
-                best, best_loss = (new_lower, new_upper, new_theta, info), loss
+                best, best_loss = (candidate, info), loss
         return best
 
-    def _local_losses(self, net, frames, x, y, z) -> np.ndarray:
-        centers, sigmas = centers_and_sigmas(net.lower, net.upper, net.k_sigma)
-        losses = np.zeros(net.n_local_models)
+    def _record(self, net, frames, y, state, info) -> np.ndarray:
+        """Append the iteration to ``history_``; return the local losses for the next split."""
+        err2 = (y - state.output()) ** 2
+        low, high = net.scalers[OUTPUT_COLUMN]
+        entry = {
+            "n_local_models": net.n_local_models,
+            "split_model": None if info is None else info["model"],
+            "split_column": None if info is None else info["column"],
+            "one_step_rmse_V": float(np.sqrt(err2.mean())) * (high - low),
+            "free_run_rmse_V": None,
+        }
+        if self.track_free_run or self.selection == "free-run":
+            entry["free_run_rmse_V"] = self._free_run_rmse(net, frames)
+        self.history_.append(entry)
         if self.selection == "free-run":
+            losses = np.zeros(net.n_local_models)
             for frame in frames:
                 err = (net.simulate(frame) - frame[OUTPUT_COLUMN].to_numpy(float))[net.max_lag :]
                 losses += (err**2) @ net.validities(frame)[net.max_lag :]
             return losses
-        for sl in _blocks(y.size):
-            phi = _phi(z[sl], centers, sigmas)
-            err = y[sl] - np.einsum("km,km->k", phi, x[sl] @ net.theta.T)
-            losses += (err**2) @ phi
-        return losses
-
-    def _record(self, net, frames, x, y, z, model, column) -> None:
-        centers, sigmas = centers_and_sigmas(net.lower, net.upper, net.k_sigma)
-        sse = 0.0
-        for sl in _blocks(y.size):
-            phi = _phi(z[sl], centers, sigmas)
-            sse += float(np.sum((y[sl] - np.einsum("km,km->k", phi, x[sl] @ net.theta.T)) ** 2))
-        low, high = net.scalers[OUTPUT_COLUMN]
-        entry = {
-            "n_local_models": net.n_local_models,
-            "split_model": model,
-            "split_column": column,
-            "one_step_rmse_V": float(np.sqrt(sse / y.size)) * (high - low),
-            "free_run_rmse_V": None,
-        }
-        if self.track_free_run:
-            entry["free_run_rmse_V"] = self._free_run_rmse(net, frames)
-        self.history_.append(entry)
+        return err2 @ state.phi  # validity-weighted one-step loss per local model
 
     @staticmethod
     def _free_run_rmse(net: LocalModelNetwork, frames: list[pd.DataFrame]) -> float:
@@ -376,11 +325,26 @@ class Lolimot:
             check_sampling(frame, self.dt_s)
 
 
-def _phi(z: np.ndarray, centers: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
-    log_mu = log_memberships(z, centers, sigmas)
-    log_mu -= log_mu.max(axis=1, keepdims=True)
-    mu = np.exp(log_mu)
-    return mu / mu.sum(axis=1, keepdims=True)  # eq. 2.4
+class _State:
+    """Partitions, parameters and the per-model caches of one LOLIMOT iteration."""
+
+    def __init__(self, lower, upper, theta, log_mu, y_loc, phi) -> None:
+        self.lower, self.upper, self.theta = lower, upper, theta
+        self.log_mu, self.y_loc, self.phi = log_mu, y_loc, phi
+
+    def output(self) -> np.ndarray:
+        """Global one-step output (eq. 2.3), normalised."""
+        return np.einsum("km,km->k", self.phi, self.y_loc)
+
+
+def _softmax(log_mu: np.ndarray) -> np.ndarray:
+    """Normalised validities (eq. 2.4) from log-memberships, blocked over samples."""
+    out = np.empty_like(log_mu)
+    for sl in _blocks(log_mu.shape[0]):
+        block = log_mu[sl] - log_mu[sl].max(axis=1, keepdims=True)
+        np.exp(block, out=block)
+        out[sl] = block / block.sum(axis=1, keepdims=True)
+    return out
 
 
 def _normal_equations(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

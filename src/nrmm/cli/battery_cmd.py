@@ -1,0 +1,241 @@
+"""``nrmm battery``: cell models from measurement tables (identify) and their errors (validate).
+
+``identify`` reads measurement files (our Parquet/CSV tables or the Panasonic 18650PF ``.mat``
+files), splits them at gaps longer than ``--max-gap`` and resamples each contiguous record to
+the model's ``--dt`` (an explicit, reported step), fits an LMN structure (Γ1..Γ5, a preset) or
+the ``ecm2rc`` baseline and writes the model as JSON. ``validate`` simulates a model (free run)
+on measurement files and reports MSE, NRMSE, maximum and mean absolute error per file.
+(Later subcommands of this group: ``doe``, ``estimate``.)
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from nrmm.cli.common import emit, fail
+
+__all__ = ["STRUCTURE_CHOICES", "add_parser", "load_records", "run_identify", "run_validate"]
+
+PANASONIC_DT_S = 0.1
+STRUCTURE_CHOICES = ("gamma1", "gamma2", "gamma3", "gamma4", "gamma5", "panasonic18650pf", "ecm2rc")
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``battery`` with its ``identify`` and ``validate`` subcommands."""
+    parser = subparsers.add_parser(
+        "battery", help="battery cell models: identify from data, validate against data"
+    )
+    sub = parser.add_subparsers(dest="battery_command", metavar="SUBCOMMAND")
+    ident = sub.add_parser(
+        "identify",
+        help="measurement tables -> fitted cell model (JSON)",
+        description=(
+            "Fit a local model network (LOLIMOT, structure gamma1..gamma5 of Tables 3.1/3.2 or "
+            "the Panasonic preset) or the 2-RC equivalent-circuit baseline ecm2rc to measurement "
+            "files (.parquet, .csv, Panasonic .mat) and save it as JSON."
+        ),
+    )
+    ident.add_argument("--structure", required=True, choices=STRUCTURE_CHOICES)
+    ident.add_argument("--data", required=True, nargs="+", help="training files")
+    ident.add_argument("--out", required=True, help="model file to write (.json)")
+    ident.add_argument(
+        "--dt",
+        type=float,
+        default=None,
+        help="model sampling interval in s "
+        "(default: the median step of the first file; 0.1 for .mat files)",
+    )
+    ident.add_argument(
+        "--capacity-Ah",
+        type=float,
+        default=None,
+        dest="capacity_Ah",
+        help="capacity for coulomb counting (default: stated by the tables)",
+    )
+    ident.add_argument(
+        "--max-gap",
+        type=float,
+        default=120.0,
+        dest="max_gap_s",
+        help="split records at time steps longer than this, s (default 120)",
+    )
+    ident.add_argument("--n-local-models", type=int, default=None, help="override M")
+    ident.add_argument(
+        "--relaxation-time-constant",
+        type=float,
+        default=None,
+        dest="tau_s",
+        help="τ of the relaxation input in s (default: estimated from rests)",
+    )
+    ident.add_argument("--selection", choices=("one-step", "free-run"), default="one-step")
+    ident.add_argument(
+        "--current-delay",
+        type=int,
+        default=None,
+        help="ecm2rc: current dead time in samples (default 0)",
+    )
+    ident.add_argument("--json", action="store_true", help="print one JSON summary line last")
+    ident.set_defaults(func=run_identify)
+
+    val = sub.add_parser(
+        "validate",
+        help="model + measurement tables -> MSE, NRMSE, max and mean error per file",
+        description="Simulate a saved model (free run) on measurement files; report the errors.",
+    )
+    val.add_argument("--model", required=True, help="model file (.json)")
+    val.add_argument("--data", required=True, nargs="+", help="validation files")
+    val.add_argument("--plot", default=None, help="write a plot of measured vs simulated (.png)")
+    val.add_argument("--max-gap", type=float, default=120.0, dest="max_gap_s")
+    val.add_argument(
+        "--capacity-Ah",
+        type=float,
+        default=None,
+        dest="capacity_Ah",
+        help="capacity for the reference SoC of .mat files (default: the model's)",
+    )
+    val.add_argument("--json", action="store_true", help="print one JSON summary line last")
+    val.set_defaults(func=run_validate)
+    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+    return parser
+
+
+def load_records(
+    path: str | Path, dt_s: float | None, max_gap_s: float, capacity_Ah: float | None
+) -> tuple[list[Any], float, dict[str, Any]]:
+    """Read one file and cut it into uniform records at ``dt_s``; return them, dt and notes."""
+    import numpy as np
+
+    from nrmm.battery.cell import prepare_records
+    from nrmm.signals import read_measurement
+
+    path = Path(path)
+    kwargs = {"capacity_Ah": capacity_Ah} if path.suffix.lower() == ".mat" and capacity_Ah else {}
+    table = read_measurement(path, **kwargs)
+    if capacity_Ah is not None:
+        table.attrs["capacity_Ah"] = float(capacity_Ah)
+    steps = np.diff(table["time_s"].to_numpy(float))
+    if dt_s is None:
+        # Panasonic 18650PF drive cycles are logged at a nominal 0.1 s (the logger clock runs
+        # 1 % fast or slow in some files); other tables: their median step
+        dt_s = PANASONIC_DT_S if path.suffix.lower() == ".mat" else float(f"{np.median(steps):.4g}")
+    uniform = bool(np.all(np.abs(steps - dt_s) <= 1e-3 * dt_s))
+    records = prepare_records(table, dt_s, max_gap_s=max_gap_s)
+    notes = {
+        "file": str(path),
+        "n_samples": len(table),
+        "n_records": len(records),
+        "resampled_to_dt_s": None if uniform else dt_s,
+    }
+    return records, dt_s, notes
+
+
+def run_identify(args: argparse.Namespace) -> int:
+    """Fit and save a model; return the exit status."""
+    from nrmm.battery.ecm import Ecm2RcModel
+    from nrmm.battery.model_io import save_model
+
+    try:
+        records, notes, dt_s = [], [], args.dt
+        for path in args.data:
+            recs, dt_s, note = load_records(path, dt_s, args.max_gap_s, args.capacity_Ah)
+            records += recs
+            notes.append(note)
+        if args.structure == "ecm2rc":
+            model: Any = Ecm2RcModel(
+                dt_s=dt_s, capacity_Ah=args.capacity_Ah, current_delay=args.current_delay or 0
+            ).fit(records)
+            train_rmse = model.fit_info_["rmse_V"]
+            summary = {"tau1_s": model.tau1_s_, "tau2_s": model.tau2_s_}
+        else:
+            from nrmm.battery.cell import LmnCellModel
+
+            if args.current_delay is not None:
+                return fail(
+                    "--current-delay applies to ecm2rc only (an LMN structure sets its dead times)",
+                    args.json,
+                )
+            model = LmnCellModel(
+                args.structure,
+                dt_s=dt_s,
+                capacity_Ah=args.capacity_Ah,
+                relaxation_time_constant_s=args.tau_s,
+                n_local_models=args.n_local_models,
+                selection=args.selection,
+            ).fit(records)
+            train_rmse = model.history_[-1]["free_run_rmse_V"]
+            summary = {
+                "n_local_models": model.network_.n_local_models,
+                "relaxation_time_constant_s": model.relaxation_time_constant_s_,
+                "one_step_rmse_V": model.history_[-1]["one_step_rmse_V"],
+            }
+        path = save_model(model, args.out)
+    except (ValueError, TypeError) as exc:
+        return fail(str(exc), args.json)
+    payload = {
+        "ok": True,
+        "model": str(path),
+        "kind": model.kind,
+        "structure": args.structure,
+        "dt_s": dt_s,
+        "capacity_Ah": model.capacity_Ah_,
+        "n_training_samples": int(sum(len(r) for r in records)),
+        "training_free_run_rmse_V": train_rmse,
+        "files": notes,
+        **summary,
+    }
+    resampled = [n["file"] for n in notes if n["resampled_to_dt_s"]]
+    text = (
+        f"{args.structure}: {payload['n_training_samples']} samples at dt {dt_s:g} s from "
+        f"{len(notes)} file(s) ({sum(n['n_records'] for n in notes)} records"
+        f"{'; resampled: ' + ', '.join(Path(r).name for r in resampled) if resampled else ''}); "
+        f"training free-run RMSE {1e3 * train_rmse:.2f} mV -> {path}"
+    )
+    emit(payload, args.json, "" if args.json else text)
+    return 0
+
+
+def run_validate(args: argparse.Namespace) -> int:
+    """Simulate a saved model on files and report the errors; return the exit status."""
+    import numpy as np
+
+    from nrmm.battery.model_io import load_model
+    from nrmm.signals import error_metrics
+
+    try:
+        model = load_model(args.model)
+        capacity = args.capacity_Ah if args.capacity_Ah is not None else model.capacity_Ah_
+        per_file, traces = [], []
+        for path in args.data:
+            records, _, note = load_records(path, model.dt_s_, args.max_gap_s, capacity)
+            warm = model.warmup_samples
+            y = np.concatenate([r["voltage_V"].to_numpy(float)[warm:] for r in records])
+            y_hat = np.concatenate([model.simulate(r)[warm:] for r in records])
+            t = np.concatenate([r["time_s"].to_numpy(float)[warm:] for r in records])
+            metrics = error_metrics(y, y_hat)
+            per_file.append({**note, **metrics})
+            traces.append(
+                {"name": Path(path).name, "time_s": t, "measured_V": y, "simulated_V": y_hat}
+            )
+        if args.plot:
+            from nrmm.reporting.battery_plots import plot_validation
+
+            plot_validation(traces, args.plot)
+    except (ValueError, TypeError) as exc:
+        return fail(str(exc), args.json)
+    lines = [f"{'file':40s} {'MSE V²':>10s} {'NRMSE %':>8s} {'max mV':>8s} {'mean mV':>8s}"]
+    for row in per_file:
+        lines.append(
+            f"{Path(row['file']).name[:40]:40s} {row['mse']:10.3e} {100 * row['nrmse']:8.3f} "
+            f"{1e3 * row['max_abs']:8.1f} {1e3 * row['mean_abs']:8.2f}"
+        )
+    payload = {
+        "ok": True,
+        "model": args.model,
+        "kind": model.kind,
+        "files": per_file,
+        "plot": args.plot,
+    }
+    emit(payload, args.json, "" if args.json else "\n".join(lines))
+    return 0

@@ -1,0 +1,125 @@
+"""``nrmm battery identify`` and ``nrmm battery validate`` on a synthetic table and a .mat file."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from nrmm.cli.main import main
+from nrmm.signals import write_parquet
+
+from ..conftest import PANASONIC_EXCERPTS
+from .conftest import synthetic_cell
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    root = tmp_path_factory.mktemp("battery-cli")
+    train, check = root / "train.parquet", root / "check.parquet"
+    write_parquet(synthetic_cell(duration_s=3000.0), train)
+    write_parquet(synthetic_cell(duration_s=1500.0, seed=4), check)
+    return root, train, check
+
+
+def _last_json(capsys):
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("structure", ["gamma5", "ecm2rc"])
+def test_identify_then_validate(files, capsys, structure):
+    root, train, check = files
+    out = root / f"{structure}.json"
+    args = [
+        "battery",
+        "identify",
+        "--structure",
+        structure,
+        "--data",
+        str(train),
+        "--out",
+        str(out),
+        "--json",
+    ]
+    if structure == "gamma5":
+        args += ["--n-local-models", "8", "--relaxation-time-constant", "10"]
+    assert main(args) == 0
+    summary = _last_json(capsys)
+    assert summary["ok"] and summary["kind"] in ("lmn", "ecm2rc")
+    assert summary["capacity_Ah"] == 2.0 and summary["dt_s"] == 0.1
+    plot = root / f"{structure}.png"
+    assert (
+        main(
+            [
+                "battery",
+                "validate",
+                "--model",
+                str(out),
+                "--data",
+                str(check),
+                "--plot",
+                str(plot),
+                "--json",
+            ]
+        )
+        == 0
+    )
+    result = _last_json(capsys)
+    (row,) = result["files"]
+    assert set(row) >= {"mse", "nrmse", "max_abs", "mean_abs"}
+    assert row["mean_abs"] < 0.02
+    assert plot.stat().st_size > 0
+
+
+def test_identify_reads_panasonic_mat(tmp_path, capsys):
+    mat = PANASONIC_EXCERPTS / "25degC_NN_head.mat"
+    out = tmp_path / "pan.json"
+    assert (
+        main(
+            [
+                "battery",
+                "identify",
+                "--structure",
+                "ecm2rc",
+                "--data",
+                str(mat),
+                "--out",
+                str(out),
+                "--capacity-Ah",
+                "2.79",
+                "--current-delay",
+                "1",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    summary = _last_json(capsys)
+    assert summary["files"][0]["resampled_to_dt_s"] == 0.1
+    assert main(["battery", "validate", "--model", str(out), "--data", str(mat)]) == 0
+    assert "NRMSE" in capsys.readouterr().out
+
+
+def test_bad_input_fails_with_a_message(files, tmp_path, capsys):
+    _, train, _ = files
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    assert main(["battery", "validate", "--model", str(bad), "--data", str(train), "--json"]) == 1
+    assert "expected format" in _last_json(capsys)["error"]
+    assert (
+        main(
+            [
+                "battery",
+                "identify",
+                "--structure",
+                "gamma4",
+                "--data",
+                str(train),
+                "--out",
+                str(tmp_path / "m.json"),
+                "--current-delay",
+                "1",
+            ]
+        )
+        == 1
+    )
