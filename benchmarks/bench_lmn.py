@@ -9,7 +9,9 @@ the ratio.
 * ``lolimot``: Γ5 to M = 30 on 10⁶ samples of the lab's random excitation (5 temperatures).
 
 Prints a table and writes ``results/bench/lmn.json``. Run: ``python benchmarks/bench_lmn.py``.
-BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1``): one core, as the target says.
+BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1``): one core, as the target says. The
+figures are CPU seconds of this process (``time.process_time``), the one-core cost that does not
+depend on what else shares the machine; wall seconds are recorded beside them.
 """
 
 from __future__ import annotations
@@ -31,13 +33,14 @@ SIMULATE_TARGET = 300_000.0
 LOLIMOT_TARGET_S = 120.0
 
 
-def _best(fn, repeats: int) -> float:
-    best = float("inf")
+def _best(fn, repeats: int) -> tuple[float, float]:
+    """Best CPU seconds (this process: the one-core figure) and best wall seconds."""
+    cpu = wall = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        c0, w0 = time.process_time(), time.perf_counter()
         fn()
-        best = min(best, time.perf_counter() - start)
-    return best
+        cpu, wall = min(cpu, time.process_time() - c0), min(wall, time.perf_counter() - w0)
+    return cpu, wall
 
 
 def main() -> int:
@@ -59,22 +62,22 @@ def main() -> int:
     train = [r.iloc[:n_each].copy() for r in runs]
     for part, run in zip(train, runs, strict=True):
         part.attrs = dict(run.attrs)
-    start = time.perf_counter()
+    c0, w0 = time.process_time(), time.perf_counter()
     model = LmnCellModel(GAMMA5, dt_s=0.01, relaxation_time_constant_s=30.0).fit(train)
-    lolimot_s = time.perf_counter() - start
+    lolimot_s, lolimot_wall_s = time.process_time() - c0, time.perf_counter() - w0
     n_train = int(sum(len(t) for t in train))
 
     profile = run_signal("soc-validation", temperature_degC=25.0, seed=0).iloc[:360_000]
-    sim_s = _best(lambda: model.simulate(profile), args.repeats)
+    sim_s, sim_wall_s = _best(lambda: model.simulate(profile), args.repeats)
     rate = len(profile) / sim_s
 
     n_py = int(args.pybamm_seconds / 0.01)
     current = profile["current_A"].to_numpy()[:n_py]
-    start = time.perf_counter()
+    c0, w0 = time.process_time(), time.perf_counter()
     VirtualCell(
         LfpCellConfig(model="spme"), initial_soc=float(profile["soc"].iloc[0])
     ).apply_current(current, 0.01)
-    pybamm_s = time.perf_counter() - start
+    pybamm_s, pybamm_wall_s = time.process_time() - c0, time.perf_counter() - w0
     pybamm_rate = n_py / pybamm_s
 
     result = {
@@ -83,17 +86,24 @@ def main() -> int:
             "structure": "gamma5",
             "n_local_models": model.network_.n_local_models,
             "samples": len(profile),
-            "wall_s": sim_s,
+            "cpu_s": sim_s,
+            "wall_s": sim_wall_s,
             "samples_per_s": rate,
             "target_samples_per_s": SIMULATE_TARGET,
             "meets_target": rate >= SIMULATE_TARGET,
         },
-        "pybamm_spme": {"samples": n_py, "wall_s": pybamm_s, "samples_per_s": pybamm_rate},
+        "pybamm_spme": {
+            "samples": n_py,
+            "cpu_s": pybamm_s,
+            "wall_s": pybamm_wall_s,
+            "samples_per_s": pybamm_rate,
+        },
         "ratio_lmn_over_pybamm": rate / pybamm_rate,
         "lolimot": {
             "samples": n_train,
             "n_local_models": model.network_.n_local_models,
-            "wall_s": lolimot_s,
+            "cpu_s": lolimot_s,
+            "wall_s": lolimot_wall_s,
             "target_s": LOLIMOT_TARGET_S,
             "meets_target": lolimot_s <= LOLIMOT_TARGET_S,
             "free_run_rmse_V": model.history_[-1]["free_run_rmse_V"],
@@ -106,6 +116,10 @@ def main() -> int:
     print(
         f"{f'LOLIMOT to M=30 on {n_train:,} samples, s':34s} {lolimot_s:16.1f} "
         f"{LOLIMOT_TARGET_S:12.0f}"
+    )
+    print(
+        f"(CPU seconds; wall: simulate {sim_wall_s:.2f} s, SPMe {pybamm_wall_s:.1f} s, "
+        f"LOLIMOT {lolimot_wall_s:.1f} s)"
     )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

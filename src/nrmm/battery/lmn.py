@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from nrmm.battery.recursion import solve_ltv_recursion
-from nrmm.battery.validity import validity
+from nrmm.battery.validity import memberships, validity
 
 __all__ = ["InputTerm", "LocalModelNetwork", "check_sampling"]
 
@@ -240,10 +240,12 @@ class LocalModelNetwork:
     def _recursion_terms(self, frame: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
         """Interpolated output coefficients ``a(k)`` (N-L, n) and exogenous part ``e(k)``."""
         lag, n = self.max_lag, self.output_order
-        phi = self.validities(frame)[lag:]
+        mu, total = memberships(
+            self.partition_matrix(frame)[lag:], self.lower, self.upper, self.k_sigma
+        )
         x_u = self.exogenous_regressors(frame)
-        a = phi @ self.theta[:, :n]
-        e = np.einsum("km,km->k", phi, x_u @ self.theta[:, n:].T)
+        a = (mu @ self.theta[:, :n]) / total[:, None]  # Σ_i Φ_i a_i, eq. 2.3-2.4
+        e = np.einsum("km,km->k", mu, x_u @ self.theta[:, n:].T) / total
         return a, e
 
     # -- checks ----------------------------------------------------------------------------

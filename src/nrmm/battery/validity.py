@@ -9,16 +9,16 @@ partition space; its centre is ``c_ij = (lower_ij + upper_ij)/2`` and its spread
     \quad \sigma_{ij} = k_{\sigma,j}\,\Delta_{ij},
     \quad \Phi_i = \frac{\mu_i}{\sum_l \mu_l}
 
-The normalisation is computed from the log-memberships shifted by their row maximum, so it is
-exact where every ``μ_i`` underflows (sharp ``k_σ`` far from every centre): the validities
-always sum to 1.
+Where every ``μ_i`` of a sample underflows (sharp ``k_σ`` far from every centre), the
+log-memberships of that sample are shifted by their maximum before the normalisation, so the
+validities always sum to 1.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["centers_and_sigmas", "log_memberships", "validity"]
+__all__ = ["centers_and_sigmas", "log_memberships", "memberships", "validity"]
 
 
 def centers_and_sigmas(
@@ -42,8 +42,8 @@ def centers_and_sigmas(
 def log_memberships(z: np.ndarray, centers: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
     """``log μ_i(z(k))`` of eq. 2.5 for every sample and partition, shape (N, M).
 
-    The squared distances are expanded into two small matrix products,
-    ``Σ_j w_ij (z_j - c_ij)² = z² wᵀ - 2 z (c w)ᵀ + Σ_j c_ij² w_ij`` with ``w = 1/σ²``.
+    The squared distances are expanded into one matrix product,
+    ``-½ Σ_j w_ij (z_j - c_ij)² = [z², z, 1] · [-½ w, c w, -½ Σ_j c² w]ᵀ`` with ``w = 1/σ²``.
     """
     z = np.asarray(z, float)
     if z.ndim != 2 or z.shape[1] != centers.shape[1]:
@@ -51,16 +51,35 @@ def log_memberships(z: np.ndarray, centers: np.ndarray, sigmas: np.ndarray) -> n
             f"z: expected shape (N, {centers.shape[1]}) in the partition space, got {z.shape}"
         )
     w = 1.0 / sigmas**2
-    quad = (z * z) @ w.T - 2.0 * z @ (centers * w).T + np.sum(centers**2 * w, axis=1)[None, :]
-    return -0.5 * np.maximum(quad, 0.0)  # eq. 2.5
+    features = np.hstack([z * z, z, np.ones((z.shape[0], 1))])
+    weights = np.hstack([-0.5 * w, centers * w, -0.5 * np.sum(centers**2 * w, axis=1)[:, None]])
+    return np.minimum(features @ weights.T, 0.0)  # eq. 2.5 (≤ 0 up to rounding)
+
+
+def memberships(
+    z: np.ndarray, lower: np.ndarray, upper: np.ndarray, k_sigma: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unnormalised memberships ``μ`` (N, M), each row scaled by a positive factor, and their
+    row sums, so that ``Φ = μ / sum`` (eq. 2.4).
+
+    Rows are exponentiated directly; only rows whose memberships all underflow are shifted by
+    their maximum log-membership first (exact, and rare: far outside every partition).
+    """
+    centers, sigmas = centers_and_sigmas(lower, upper, k_sigma)
+    log_mu = log_memberships(z, centers, sigmas)
+    mu = np.exp(log_mu)
+    total = mu.sum(axis=1)
+    small = np.flatnonzero(total < 1e-200)
+    if small.size:
+        shifted = np.exp(log_mu[small] - log_mu[small].max(axis=1, keepdims=True))
+        mu[small] = shifted
+        total[small] = shifted.sum(axis=1)
+    return mu, total
 
 
 def validity(
     z: np.ndarray, lower: np.ndarray, upper: np.ndarray, k_sigma: np.ndarray
 ) -> np.ndarray:
     """Normalised validities ``Φ_i(k)`` (eq. 2.4), shape (N, M); every row sums to 1."""
-    centers, sigmas = centers_and_sigmas(lower, upper, k_sigma)
-    log_mu = log_memberships(z, centers, sigmas)
-    log_mu -= log_mu.max(axis=1, keepdims=True)
-    mu = np.exp(log_mu)
-    return mu / mu.sum(axis=1, keepdims=True)  # eq. 2.4
+    mu, total = memberships(z, lower, upper, k_sigma)
+    return mu / total[:, None]  # eq. 2.4
