@@ -7,8 +7,9 @@ cycle 3 >= 20x faster than real time.
 Prints a table and writes ``results/bench/control.json``. Run:
 ``python benchmarks/bench_control.py [--repeats 3] [--backends daqp,quadprog,osqp,proxsuite]``.
 Slave step times are collected over a full closed-loop run of reference cycle 3 (18 984 steps)
-per backend; the wall-clock figures are the best of ``--repeats`` runs. The machine is shared
-(other jobs run), so p99/max include scheduling noise; p50 is the robust figure.
+per backend, in wall-clock time (what a real-time loop sees) and, replaying the recorded inputs
+(identical QPs), in thread CPU time (without the preemption of a shared machine: other jobs
+ran beside this benchmark). Real-time factors are the best of ``--repeats`` runs.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nrmm.control import BayesianLoadPredictor, HybridRuleStrategy, available_backends
+from nrmm.control import BayesianLoadPredictor, HybridRuleStrategy, SlaveMpc, available_backends
 from nrmm.cycles import operating_session, reference_cycle
 from nrmm.powertrain import ParallelHybridPlant
 from nrmm.simulation import simulate
@@ -29,11 +30,47 @@ from nrmm.simulation import simulate
 TARGETS = {"slave_p50_ms": 0.2, "slave_p99_ms": 1.0, "lp_us": 50.0, "realtime_factor": 20.0}
 
 
+class _Recorder(SlaveMpc):
+    """A SlaveMpc that records its inputs, for the CPU-time replay."""
+
+    def step(self, *args):
+        self.inputs_.append(args)
+        return super().step(*args)
+
+
+def _replay_cpu_ms(plant, inputs, backend: str) -> np.ndarray:
+    """Replay the recorded inputs (identical QPs) timing each step in thread CPU time."""
+    mpc = SlaveMpc(config=plant.config, backend=backend)
+    x0, z0 = inputs[0][0], inputs[0][1]
+    mpc.reset(np.array([x0[0], 0.0, 0.0]), z0)  # as the recorded run: at rest in torque
+    cpu = np.empty(len(inputs))
+    for k, args in enumerate(inputs):
+        start = time.thread_time()
+        mpc.step(*args)
+        cpu[k] = time.thread_time() - start
+    return cpu * 1e3
+
+
 def _slave_times(plant, cycle, backend: str) -> dict:
     strategy = HybridRuleStrategy(backend=backend)
+    strategy_reset = strategy.reset
+
+    def reset(p, first):
+        w0 = strategy_reset(p, first)
+        recorder = _Recorder(strategy.mpc_.params, p.config, backend=backend)
+        recorder.inputs_ = []
+        recorder.reset(np.array([w0, 0.0, 0.0]), first.load_power_W / w0)
+        strategy.mpc_ = recorder
+        return w0
+
+    strategy.reset = reset
     result = simulate(cycle, strategy, plant)
     t = np.asarray(strategy.mpc_.step_times_s_) * 1e3
+    cpu = _replay_cpu_ms(plant, strategy.mpc_.inputs_, backend)
     return {
+        "slave_cpu_p50_ms": float(np.percentile(cpu, 50)),
+        "slave_cpu_p99_ms": float(np.percentile(cpu, 99)),
+        "slave_cpu_max_ms": float(cpu.max()),
         "backend": backend,
         "steps": int(t.size),
         "slave_p50_ms": float(np.percentile(t, 50)),
@@ -90,13 +127,14 @@ def main() -> int:
     backends = [b for b in args.backends.split(",") if b]
     slave = [_slave_times(plant, cycle, b) for b in backends]
     print(
-        f"{'slave MPC step, reference-3':32s} {'steps':>6s} {'p50 ms':>8s} {'p99 ms':>8s} "
-        f"{'max ms':>8s} {'fallbacks':>9s}"
+        f"{'slave MPC step, reference-3':28s} {'steps':>6s} {'p50 ms':>7s} {'p99 ms':>7s} "
+        f"{'max ms':>7s} {'cpu p50':>8s} {'cpu p99':>8s} {'cpu max':>8s} {'fallbacks':>9s}"
     )
     for r in slave:
         print(
-            f"{r['backend']:32s} {r['steps']:6d} {r['slave_p50_ms']:8.3f} "
-            f"{r['slave_p99_ms']:8.3f} {r['slave_max_ms']:8.2f} {r['fallbacks']:9d}"
+            f"{r['backend']:28s} {r['steps']:6d} {r['slave_p50_ms']:7.3f} "
+            f"{r['slave_p99_ms']:7.3f} {r['slave_max_ms']:7.2f} {r['slave_cpu_p50_ms']:8.3f} "
+            f"{r['slave_cpu_p99_ms']:8.3f} {r['slave_cpu_max_ms']:8.2f} {r['fallbacks']:9d}"
         )
     lp = _lp_us(args.repeats)
     print(
@@ -118,6 +156,7 @@ def main() -> int:
     met = {
         "slave_p50": daqp is not None and daqp["slave_p50_ms"] <= TARGETS["slave_p50_ms"],
         "slave_p99": daqp is not None and daqp["slave_p99_ms"] <= TARGETS["slave_p99_ms"],
+        "slave_p99_cpu": daqp is not None and daqp["slave_cpu_p99_ms"] <= TARGETS["slave_p99_ms"],
         "load_prediction": lp["us_per_step"] <= TARGETS["lp_us"],
         "realtime": rt["hybrid-rule"]["realtime_factor"] >= TARGETS["realtime_factor"],
     }
