@@ -33,7 +33,13 @@ from nrmm.battery.ecm import Ecm2RcModel
 from nrmm.battery.interpret import lookup_tables
 from nrmm.battery.lmn import InputTerm
 from nrmm.battery.model_io import save_model
-from nrmm.battery.structures import GAMMA3, GAMMA4, GAMMA5, PartitionTerm
+from nrmm.battery.structures import (
+    GAMMA3,
+    GAMMA4,
+    GAMMA5,
+    PANASONIC_18650PF,
+    PartitionTerm,
+)
 from nrmm.signals import c20_capacity_Ah, error_metrics, read_measurement
 
 OUT = Path("results/experiments/lmn")
@@ -95,9 +101,8 @@ def _pan_candidates() -> dict[str, Any]:
         "hyst2-split-soc-T": GAMMA5.with_changes(
             name="hyst2-split-soc-T", inputs=delayed, partitions=(soc, hyst, t_free)
         ),
-        "no-hyst-Tcut": GAMMA5.with_changes(
-            name="no-hyst-Tcut", inputs=delayed, partitions=(soc, t_cut)
-        ),
+        # the candidate that became the preset PANASONIC_18650PF
+        "no-hyst-Tcut": PANASONIC_18650PF.with_changes(name="no-hyst-Tcut"),
     }
 
 

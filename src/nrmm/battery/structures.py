@@ -192,13 +192,18 @@ GAMMA5 = LmnStructure(
     description="Table 3.2: Z = [SoC, hyst, T], Q = [SoC, current, relax]",
 )
 
-# The Panasonic 18650PF (NCA) drive-cycle data at 0, 10 and 25 degC, 0.1 s: chosen by
-# held-out error on the training cycles (docs/battery-models.md, "Choosing the Panasonic
-# structure"). The voltage answers one sample after the logged current: dead time 1 on the
-# current and the relaxation input. The temperature is prepartitioned at the physical
-# mid-points between the chamber temperatures; there is no regenerative charge below 10 degC,
-# so the hysteresis is not crossed with temperature (its charge half would be empty at 0 degC):
-# hysteresis enters as a prepartition of its own and LOLIMOT splits SoC and temperature.
+# The Panasonic 18650PF (NCA) drive-cycle data at 0, 10 and 25 degC, 0.1 s: chosen among four
+# candidates by the held-out error on the training cycles (train Cycle_1..3, check Cycle_4 at
+# each temperature; docs/battery-models.md, "Choosing the Panasonic structure"):
+# * the voltage answers one sample after the logged current: dead time 1 on the current and
+#   the relaxation input;
+# * the data's temperatures (cell 0..30 degC) lie outside Γ5's 12.5..35 degC: the temperature
+#   is prepartitioned at the physical mid-points between the chamber temperatures (5, 17.5 degC)
+#   rather than in equal thirds of the range, and not split further;
+# * no hysteresis partition: below 10 degC the cycles have no regenerative charge, so a charge
+#   half would be empty at 0 degC, and where both halves have data (Γ5 with the same
+#   temperature cuts) it gained nothing on the held-out cycles (NCA shows little hysteresis);
+# * LOLIMOT splits along SoC only, M = 30.
 PANASONIC_18650PF = LmnStructure(
     "panasonic18650pf",
     inputs=(
@@ -208,11 +213,13 @@ PANASONIC_18650PF = LmnStructure(
     ),
     partitions=(
         PartitionTerm(SOC_COLUMN, 0.6),
-        PartitionTerm(HYST_COLUMN, 0.05, cuts=(0.0,), splittable=False),
         PartitionTerm(TEMPERATURE, 0.6, cuts=(5.0, 17.5), splittable=False),
     ),
     zero_current_A=0.1,
-    description="Panasonic 18650PF preset: Γ5 with current dead time 1 and T cut at 5/17.5 degC",
+    description=(
+        "Panasonic 18650PF preset: Z = [SoC, T cut at 5/17.5 degC], Q = [SoC, current (d=1), "
+        "relax (d=1)]"
+    ),
 )
 
 STRUCTURES = {s.name: s for s in (GAMMA1, GAMMA2, GAMMA3, GAMMA4, GAMMA5, PANASONIC_18650PF)}
