@@ -195,3 +195,44 @@ def test_bad_inputs_raise_with_what_was_expected(model, check_table):
         FuzzySocObserver(model, validity_at="later")
     with pytest.raises(ValueError, match="measurement_noise"):
         FuzzySocObserver(model, measurement_noise=0.0)
+
+
+# -- the EKF baseline --------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ecm(cell_table):
+    from nrmm.battery.ecm import Ecm2RcModel
+
+    return Ecm2RcModel().fit(cell_table)
+
+
+@pytest.mark.parametrize("soc_init", [0.0, 2.0])
+def test_ekf_converges_from_a_wrong_start_and_bounds_its_output(ecm, check_table, soc_init):
+    from nrmm.battery.ekf import EkfSocEstimator
+
+    short = check_table.iloc[:10000].reset_index(drop=True)
+    est = EkfSocEstimator(ecm).estimate(short, soc_init=soc_init)
+    err = est.soc_internal - short["soc"].to_numpy()
+    assert np.abs(err[2000:]).max() < 0.01
+    assert np.all((est.soc >= 0.0) & (est.soc <= 1.0))
+    assert np.count_nonzero(est.flags & FLAG_SOC_OUTSIDE) == np.count_nonzero(
+        (est.soc_internal < 0.0) | (est.soc_internal > 1.0)
+    )
+
+
+def test_ekf_survives_missing_and_repeated_samples(ecm, check_table):
+    from nrmm.battery.ekf import EkfSocEstimator, ekf_update
+
+    table = check_table.iloc[:6000].copy()
+    table.loc[100:104, "voltage_V"] = np.nan
+    table.loc[200, "current_A"] = np.nan
+    table = pd.concat([table, table.iloc[[50]]]).sort_values("time_s", kind="stable")
+    est = EkfSocEstimator(ecm).estimate(table.reset_index(drop=True), soc_init=0.5)
+    assert np.isfinite(est.soc).all() and np.isfinite(est.voltage_hat_V).all()
+    assert np.count_nonzero(est.flags & FLAG_VOLTAGE_IMPLAUSIBLE) == 5
+    # Joseph form keeps P symmetric positive definite
+    P = np.diag([0.1, 0.2, 0.3])
+    _, P_post = ekf_update(np.zeros(3), P, 0.1, np.array([1.0, 0.5, 0.2]), 1e-4)
+    np.testing.assert_allclose(P_post, P_post.T, atol=1e-15)
+    assert np.all(np.linalg.eigvalsh(P_post) > 0.0)
+    with pytest.raises(ValueError, match="process_noise"):
+        EkfSocEstimator(ecm, process_noise=(1.0, 2.0))
