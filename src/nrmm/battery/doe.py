@@ -195,26 +195,36 @@ def log_det_and_gradient(
     y_init_V: float | None = None,
     noise_std_V: float = 1e-3,
     gradient: bool = True,
+    active: np.ndarray | None = None,
 ) -> tuple[float, np.ndarray | None]:
     """``J_D = log det I`` and ``dJ_D/dI(r)`` for every sample (1/A), by reverse accumulation.
 
-    Returns ``(-inf, None)`` when the FIM is singular.
+    ``active`` (indices of local models) restricts the FIM to the parameters of those models:
+    a design that never visits a partition carries no information on its parameters, and the
+    full FIM would be singular. Returns ``(-inf, None)`` when the (restricted) FIM is singular.
     """
     net = model.network_
     sens = sensitivities(model, current_A, soc_start, temperature_degC, hysteresis_start, y_init_V)
     low, high = net.scalers[OUTPUT_COLUMN]
     sigma = noise_std_V / (high - low)
     # QR of Ψ instead of the Gram matrix: the FIM squares the condition number of Ψ
-    q, r = np.linalg.qr(sens.psi)
+    n_models, p = sens.phi.shape[1], net.n_parameters
+    keep = np.arange(n_models) if active is None else np.asarray(active, int)
+    if keep.ndim != 1 or keep.size == 0 or keep.min() < 0 or keep.max() >= n_models:
+        raise ValueError(f"active: expected indices of local models 0..{n_models - 1}, got {keep}")
+    columns = (keep[:, None] * p + np.arange(p)[None, :]).reshape(-1)
+    psi = sens.psi[:, columns]
+    q, r = np.linalg.qr(psi)
     diag = np.abs(np.diag(r))
-    if diag.size < sens.psi.shape[1] or not np.all(diag > 1e-12 * max(diag.max(), 1e-300)):
+    if diag.size < psi.shape[1] or not np.all(diag > 1e-12 * max(diag.max(), 1e-300)):
         return float("-inf"), None
     value = 2.0 * float(np.sum(np.log(diag))) - diag.size * np.log(sigma**2)  # log det, eq. 2.14
     if not gradient:
         return value, None
     # eq. 2.18 for the log-det: dJ/dΨ = 2 Ψ (ΨᵀΨ)⁻¹ = 2 Q R⁻ᵀ
-    big_g = 2.0 * solve_triangular(r, q.T).T
-    big_g = big_g.reshape((*sens.phi.shape, net.n_parameters))
+    big_g = np.zeros(sens.psi.shape)
+    big_g[:, columns] = 2.0 * solve_triangular(r, q.T).T
+    big_g = big_g.reshape((*sens.phi.shape, p))
     return value, _pull_back(model, sens, big_g, np.asarray(current_A, float))
 
 
@@ -322,10 +332,14 @@ class DOptimalDesign:
         Conditions of the design (constant temperature, hysteresis state before the record).
     seed
         Seed of the random start (uniform within the bounds) when no start is given.
+    min_validity
+        Local models whose mean validity over the start signal is below this are left out of
+        the FIM (``active_models_``): the design cannot inform them.
 
     Attributes
     ----------
-    current_A_, log_det_, n_iter_, history_ (``J_D`` after every accepted step), initial_log_det_
+    current_A_, log_det_, n_iter_, history_ (``J_D`` after every accepted step),
+    initial_log_det_, active_models_
     """
 
     def __init__(
@@ -337,7 +351,9 @@ class DOptimalDesign:
         temperature_degC: float = 22.5,
         hysteresis_start: float = -1.0,
         seed: int = 0,
+        min_validity: float = 1e-3,
     ) -> None:
+        self.min_validity = min_validity
         self.max_iter = max_iter
         self.tol = tol
         self.initial_step = initial_step
@@ -371,6 +387,9 @@ class DOptimalDesign:
                 raise ValueError(f"initial_A: expected shape {lower.shape}, got {u.shape}")
             u = np.clip(u, lower, upper)
 
+        phi = sensitivities(model, u, soc_start, self.temperature_degC, self.hysteresis_start).phi
+        active = np.flatnonzero(phi.mean(axis=0) > self.min_validity)
+
         def evaluate(x: np.ndarray, grad: bool) -> tuple[float, np.ndarray | None]:
             return log_det_and_gradient(
                 model,
@@ -381,6 +400,7 @@ class DOptimalDesign:
                 None,
                 self.noise_std_V,
                 gradient=grad,
+                active=active,
             )
 
         value, g = evaluate(u, True)
@@ -408,6 +428,7 @@ class DOptimalDesign:
             value, g = evaluate(u, True)
             history.append(value)
             eta *= 1.5
+        self.active_models_ = active
         self.current_A_ = u
         self.log_det_ = value
         self.n_iter_ = n_iter
