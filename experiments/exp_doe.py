@@ -8,8 +8,8 @@ the SoC window 0.48..0.72:
   (one local model, Table 3.1 inputs, partition on SoC only: M = 1);
 * Γ1 training: the step profile walking 0.72 -> 0.48 -> 0.72 (rates 1/2/3C, holds 10-40 s);
 * Γ2 training: the extended optimal excitation (3 SoC levels × 300 s of D-optimal current,
-  bounds from the histogram of the lab's load cycle and the limitation ratio, pulses with 8×
-  rests between the levels);
+  bounds from the histogram of the lab's load cycle and the limitation ratio, each sequence
+  charge-neutral, pulses with 8× rests between the levels);
 * validation: the SoC validation signal 0.7 -> 0.5 -> 0.65 (load cycles ± 1C).
 
 Both models: Table 3.1 structure (Z = [SoC, hyst], Q = [current], orders 5/5, M = 30).
@@ -46,7 +46,14 @@ STEP_KW = dict(
 )
 VALID_KW = dict(soc_targets=(0.7, 0.5, 0.65))
 APRIORI_KW = dict(soc_range=(0.45, 0.75), initial_soc=0.6)
-DESIGN_KW = dict(n_levels=3, sequence_s=300.0, n_intervals=6, pulse_crate=5.0, min_pulse_s=10.0)
+DESIGN_KW = dict(
+    n_levels=3,
+    sequence_s=300.0,
+    n_intervals=6,
+    pulse_crate=5.0,
+    min_pulse_s=10.0,
+    charge_neutral=True,  # each sequence stays at its SoC level (the bounds are asymmetric)
+)
 LINEAR = GAMMA1.with_changes(
     name="linear-reference",
     partitions=(PartitionTerm(SOC_COLUMN, 0.75),),

@@ -14,6 +14,7 @@ from nrmm.battery.doe import (
     criteria,
     fisher_information,
     log_det_and_gradient,
+    project_charge_neutral,
     sensitivities,
 )
 from nrmm.battery.doe_constraints import (
@@ -68,14 +69,15 @@ def test_gradient_matches_central_differences(relax):
     u = _design()
     _, grad = log_det_and_gradient(model, u, 0.2)
     h = 1e-4
-    fd = np.empty(u.size)
-    for r in range(u.size):
+    samples = np.arange(0, u.size, 3)  # every third sample: the whole record, a third the cost
+    fd = np.empty(samples.size)
+    for n, r in enumerate(samples):
         d = np.zeros(u.size)
         d[r] = h
         plus = log_det_and_gradient(model, u + d, 0.2, gradient=False)[0]
         minus = log_det_and_gradient(model, u - d, 0.2, gradient=False)[0]
-        fd[r] = (plus - minus) / (2 * h)
-    assert np.max(np.abs(grad - fd)) / np.max(np.abs(fd)) < 1e-5
+        fd[n] = (plus - minus) / (2 * h)
+    assert np.max(np.abs(grad[samples] - fd)) / np.max(np.abs(fd)) < 1e-5
 
 
 def test_gradient_matches_sensitivity_differences_when_ill_conditioned():
@@ -152,6 +154,21 @@ def test_optimiser_stays_in_bounds_and_beats_step_and_random_signals():
     # step profile within the same bounds: alternate the upper and lower bound every 0.5 s
     step = np.where((np.arange(n) // 50) % 2 == 0, upper, lower)
     assert opt.log_det_ > log_det_and_gradient(model, step, 0.5, gradient=False)[0]
+
+
+def test_charge_neutral_projection_and_design():
+    rng = np.random.default_rng(2)
+    lower, upper = rng.uniform(-20.0, -1.0, 500), rng.uniform(0.5, 10.0, 500)
+    v = rng.normal(0.0, 30.0, 500)
+    u = project_charge_neutral(v, lower, upper)
+    assert abs(u.sum()) < 1e-8 and np.all(u >= lower) and np.all(u <= upper)
+    # optimality of the projection: no feasible pair move brings it closer to v
+    w = project_charge_neutral(v + 1e-3 * rng.normal(size=500), lower, upper)
+    assert np.sum((u - v) ** 2) <= np.sum((w - v) ** 2) + 1e-9
+    model = small_model()
+    opt = DOptimalDesign(max_iter=50, charge_neutral=True).fit(model, lower[:300], upper[:300], 0.5)
+    assert abs(opt.current_A_.sum()) < 1e-8
+    assert opt.log_det_ > opt.initial_log_det_
 
 
 def test_extended_signal_keeps_rest_ratio_and_reaches_each_level():

@@ -60,6 +60,7 @@ __all__ = [
     "design_frame",
     "fisher_information",
     "log_det_and_gradient",
+    "project_charge_neutral",
     "rest_output_V",
     "sensitivities",
 ]
@@ -228,6 +229,28 @@ def log_det_and_gradient(
     return value, _pull_back(model, sens, big_g, np.asarray(current_A, float))
 
 
+def project_charge_neutral(v: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Euclidean projection of ``v`` onto ``{lower <= u <= upper, Σ u = 0}``.
+
+    The projection is ``clip(v - λ, lower, upper)`` with the scalar ``λ`` that makes the sum
+    zero (the sum falls monotonically in ``λ``): found by bisection.
+    """
+    if lower.sum() > 0.0 or upper.sum() < 0.0:
+        raise ValueError(
+            f"charge_neutral: expected Σ lower <= 0 <= Σ upper, got {lower.sum():g}, "
+            f"{upper.sum():g}"
+        )
+    lo = float(np.min(v - upper))
+    hi = float(np.max(v - lower))
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if np.clip(v - mid, lower, upper).sum() > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return np.clip(v - 0.5 * (lo + hi), lower, upper)
+
+
 def _pull_back(
     model: LmnCellModel, sens: Sensitivities, big_g: np.ndarray, current: np.ndarray
 ) -> np.ndarray:
@@ -295,6 +318,8 @@ def _to_current(
         return out
     if column == RELAX_COLUMN:  # eq. 2.7: relax = (τ/t_s) F(ΔI); adjoint = reversed filter
         tau = model.relaxation_time_constant_s_
+        if tau is None:
+            raise ValueError("doe: the model uses relax_A but states no relaxation time constant")
         a = np.exp(-model.dt_s_ / (tau / 3.0))
         out = bar[::-1] * (tau / model.dt_s_)
         for _ in range(3):
@@ -335,6 +360,11 @@ class DOptimalDesign:
     min_validity
         Local models whose mean validity over the start signal is below this are left out of
         the FIM (``active_models_``): the design cannot inform them.
+    charge_neutral
+        Also keep the net charge of the sequence at zero (the SoC ends where it started): the
+        projection of eq. 2.23 is then onto the bounds intersected with ``Σ I(k) = 0``
+        (:func:`project_charge_neutral`), an option beyond the dissertation that keeps each
+        sequence at its SoC level.
 
     Attributes
     ----------
@@ -352,7 +382,9 @@ class DOptimalDesign:
         hysteresis_start: float = -1.0,
         seed: int = 0,
         min_validity: float = 1e-3,
+        charge_neutral: bool = False,
     ) -> None:
+        self.charge_neutral = charge_neutral
         self.min_validity = min_validity
         self.max_iter = max_iter
         self.tol = tol
@@ -390,6 +422,14 @@ class DOptimalDesign:
         phi = sensitivities(model, u, soc_start, self.temperature_degC, self.hysteresis_start).phi
         active = np.flatnonzero(phi.mean(axis=0) > self.min_validity)
 
+        if self.charge_neutral:
+            u = project_charge_neutral(u, lower, upper)
+
+        def project(x: np.ndarray) -> np.ndarray:
+            if self.charge_neutral:
+                return project_charge_neutral(x, lower, upper)
+            return np.clip(x, lower, upper)
+
         def evaluate(x: np.ndarray, grad: bool) -> tuple[float, np.ndarray | None]:
             return log_det_and_gradient(
                 model,
@@ -413,7 +453,7 @@ class DOptimalDesign:
         while n_iter < int(self.max_iter):
             improved = False
             for _ in range(30):  # adaptive step: halve until the step improves J_D
-                trial = np.clip(u + eta * g, lower, upper)  # eq. 2.23 with the projection
+                trial = project(u + eta * g)  # eq. 2.23 with the projection
                 if np.array_equal(trial, u):
                     break
                 trial_value, _ = evaluate(trial, False)

@@ -168,13 +168,15 @@ def design_excitation(
     temperature_degC: float = 22.5,
     max_iter: int = 200,
     seed: int = 0,
+    charge_neutral: bool = False,
 ) -> ExcitationDesign:
     """D-optimal sequences at ``n_levels`` SoC levels, joined by pulses and rests (section 2.3.4).
 
     ``max_discharge_A`` / ``max_charge_A`` default to the largest discharge / charge of the
     load cycle. Each sequence is optimised by :class:`~nrmm.battery.doe.DOptimalDesign` from a
     random start (seed ``seed + level``) under the histogram bounds clipped by the limitation
-    ratio at its level.
+    ratio at its level; ``charge_neutral`` keeps each sequence's net charge at zero
+    (:class:`~nrmm.battery.doe.DOptimalDesign`), else the next pulse compensates its drift.
     """
     model._check_fitted()
     low, high = (float(s) for s in soc_range)
@@ -215,6 +217,7 @@ def design_excitation(
             temperature_degC=temperature_degC,
             hysteresis_start=hyst,
             seed=seed + j,
+            charge_neutral=charge_neutral,
         ).fit(model, lo, hi, soc_start=float(level))
         u = opt.current_A_
         drift = float(u.sum() * dt_s / (3600.0 * capacity))

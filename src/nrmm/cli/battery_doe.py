@@ -53,6 +53,11 @@ def add_doe_parser(battery_subparsers: Any) -> argparse.ArgumentParser:
     doe.add_argument("--temperature", type=float, default=22.5, help="degC (default 22.5)")
     doe.add_argument("--max-iter", type=int, default=200, help="gradient steps per level")
     doe.add_argument("--seed", type=int, default=0, help="seed of the random starts")
+    doe.add_argument(
+        "--charge-neutral",
+        action="store_true",
+        help="keep each optimised sequence's net charge at zero (stays at its SoC level)",
+    )
     doe.add_argument("--json", action="store_true", help="print one JSON summary line last")
     doe.set_defaults(func=run_doe)
     return doe
@@ -106,6 +111,7 @@ def run_doe(args: argparse.Namespace) -> int:
             temperature_degC=args.temperature,
             max_iter=args.max_iter,
             seed=args.seed,
+            charge_neutral=args.charge_neutral,
         )
         atomic_write_parquet(design.to_frame(), Path(args.out))
     except (ValueError, TypeError, OSError) as err:
