@@ -26,7 +26,9 @@ cycle  type         duration  mean load  mean speed
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 import pandas as pd
@@ -57,12 +59,14 @@ class ReferenceCycleSpec:
     speed_offset_rad_s: float = 0.0
 
 
-REFERENCE_CYCLES: dict[int, ReferenceCycleSpec] = {
-    1: ReferenceCycleSpec(1, "y", 1, 38.48, 70.1e3, rpm_to_rad_s(1236.0), 501, -3.25),
-    2: ReferenceCycleSpec(2, "v", 1, 54.15, 61.3e3, rpm_to_rad_s(1215.0), 502, -3.71),
-    3: ReferenceCycleSpec(3, "load-carry", 1, 189.84, 58.4e3, rpm_to_rad_s(1360.0), 503, -2.68),
-    4: ReferenceCycleSpec(4, "y", 2, 90.44, 66.5e3, rpm_to_rad_s(1277.0), 504, -4.23),
-}
+REFERENCE_CYCLES: Mapping[int, ReferenceCycleSpec] = MappingProxyType(
+    {
+        1: ReferenceCycleSpec(1, "y", 1, 38.48, 70.1e3, rpm_to_rad_s(1236.0), 501, -3.25),
+        2: ReferenceCycleSpec(2, "v", 1, 54.15, 61.3e3, rpm_to_rad_s(1215.0), 502, -3.71),
+        3: ReferenceCycleSpec(3, "load-carry", 1, 189.84, 58.4e3, rpm_to_rad_s(1360.0), 503, -2.68),
+        4: ReferenceCycleSpec(4, "y", 2, 90.44, 66.5e3, rpm_to_rad_s(1277.0), 504, -4.23),
+    }
+)
 
 
 def fit_accelerator_to_speed(

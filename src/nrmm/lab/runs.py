@@ -11,8 +11,9 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import pandas as pd
@@ -38,13 +39,15 @@ __all__ = [
 # Raise when a change of the lab alters its results: old cache entries then stop matching.
 LAB_VERSION = 1
 
-SIGNALS: dict[str, Callable[..., Signal]] = {
-    "step": excitation.step_profile,
-    "random": excitation.random_excitation,
-    "soc-validation": excitation.soc_validation,
-    "temperature-validation": excitation.temperature_validation,
-    "load-cycle": excitation.load_cycle,
-}
+SIGNALS: Mapping[str, Callable[..., Signal]] = MappingProxyType(
+    {
+        "step": excitation.step_profile,
+        "random": excitation.random_excitation,
+        "soc-validation": excitation.soc_validation,
+        "temperature-validation": excitation.temperature_validation,
+        "load-cycle": excitation.load_cycle,
+    }
+)
 
 
 def default_cache_dir() -> Path:

@@ -9,7 +9,9 @@ it is usable everywhere in nrmm.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 import pandas as pd
@@ -37,18 +39,26 @@ class Range:
 
 # Wide enough for a single cell (2..4.5 V, ±250 A) and a 192S module (≈ 700 V, ±250 A);
 # narrow enough that a column logged in mV, mA, K or % is caught.
-PLAUSIBLE_RANGES = {
-    "voltage_V": Range(0.0, 1000.0, "volts expected: a column in mV reads about 1000x too high"),
-    "current_A": Range(-2000.0, 2000.0, "amperes expected: a column in mA reads 1000x too high"),
-    "temperature_degC": Range(-60.0, 150.0, "degrees Celsius expected: kelvin reads about +273"),
-    "ambient_degC": Range(-60.0, 150.0, "degrees Celsius expected: kelvin reads about +273"),
-    "soc": Range(
-        -0.25,
-        1.25,
-        "a fraction 0..1 expected (a column in % reads 100x too high; "
-        "a wrong start SoC or capacity drifts out)",
-    ),
-}
+PLAUSIBLE_RANGES: Mapping[str, Range] = MappingProxyType(
+    {
+        "voltage_V": Range(
+            0.0, 1000.0, "volts expected: a column in mV reads about 1000x too high"
+        ),
+        "current_A": Range(
+            -2000.0, 2000.0, "amperes expected: a column in mA reads 1000x too high"
+        ),
+        "temperature_degC": Range(
+            -60.0, 150.0, "degrees Celsius expected: kelvin reads about +273"
+        ),
+        "ambient_degC": Range(-60.0, 150.0, "degrees Celsius expected: kelvin reads about +273"),
+        "soc": Range(
+            -0.25,
+            1.25,
+            "a fraction 0..1 expected (a column in % reads 100x too high; "
+            "a wrong start SoC or capacity drifts out)",
+        ),
+    }
+)
 
 
 def validate_measurement(table: pd.DataFrame, source: str = "<table>") -> pd.DataFrame:
