@@ -65,7 +65,8 @@ def estimate_records(
 
 
 def soc_errors(frame: pd.DataFrame, band: float = 0.02) -> dict[str, Any]:
-    """RMSE and max error (whole run and after convergence), time to enter and stay in ``band``."""
+    """RMSE and max error: whole run; after convergence (entering ``band`` to stay); after the
+    first entry into ``band``."""
     if "soc_reference" not in frame.columns:
         raise ValueError("soc_errors: expected a 'soc_reference' column (a reference SoC)")
     err = frame["soc"].to_numpy(float) - frame["soc_reference"].to_numpy(float)
@@ -78,6 +79,9 @@ def soc_errors(frame: pd.DataFrame, band: float = 0.02) -> dict[str, Any]:
     else:
         start = None
     after = err[start:] if start is not None else np.array([])
+    inside = np.flatnonzero(np.abs(err) <= band)
+    entry = int(inside[0]) if inside.size else None
+    after_entry = err[entry:] if entry is not None else np.array([])
     return {
         "rmse": float(np.sqrt(np.mean(err**2))),
         "max_abs": float(np.abs(err).max()),
@@ -85,6 +89,9 @@ def soc_errors(frame: pd.DataFrame, band: float = 0.02) -> dict[str, Any]:
         "convergence_time_s": None if start is None else float(t[start] - t[0]),
         "rmse_after_convergence": float(np.sqrt(np.mean(after**2))) if after.size else None,
         "max_abs_after_convergence": float(np.abs(after).max()) if after.size else None,
+        "first_entry_time_s": None if entry is None else float(t[entry] - t[0]),
+        "rmse_after_entry": float(np.sqrt(np.mean(after_entry**2))) if after_entry.size else None,
+        "max_abs_after_entry": float(np.abs(after_entry).max()) if after_entry.size else None,
         "final_error": float(err[-1]),
         "band": band,
         "n_flagged": int(np.count_nonzero(frame["flags"].to_numpy() & ~1)),
