@@ -1,0 +1,354 @@
+"""Experiment: SoC estimation (issue 5) on the real Panasonic 18650PF cell.
+
+Models: the Panasonic LMN (M = 30, SoC/current/relaxation inputs) and the ``ecm2rc`` baseline
+of ``experiments/exp_lmn.py --stage panasonic`` (trained on Cycle_1..4 at 0/10/25 °C;
+``results/experiments/lmn/panasonic_{lmn,ecm2rc}.json``: run that stage first). Reference SoC:
+coulomb-counted from the full charge at the start of each file with the capacity the LMN
+experiment measured. The validation files are not in the training set.
+
+Stages (each cached as JSON under ``results/experiments/soc/``; ``--force`` recomputes):
+
+* ``panasonic``: HWFET (``HWFTa`` at 25 °C) and NN at 25, 10, 0 °C. Fuzzy observer (Q = 1,
+  R = 25000, section 3.7.1) and EKF from a wrong initial SoC of 50 %; coulomb counting from the
+  right start with a current offset of 1 % of the file's largest current (a full-scale sensor
+  error). RMSE and max error over the run, after the first entry into the 2 % band, and after
+  convergence (entering the band to stay).
+* ``convergence``: NN at 25 °C from SoC_init 0 % and 200 % (Fig. 3.21/3.23 analog): time to
+  enter and stay within 2 %, fuzzy and EKF.
+* ``q``: the fuzzy observer on NN at 25 °C for Q = 0.01 .. 10 (Fig. 3.20 analog), from 50 %.
+* ``lab``: the virtual LFP cell at 25 °C (Γ5 with M = 10 and ecm2rc fitted on 2000 s of the
+  random excitation; the SoC validation signal cut to its first 30 min), from SoC − 30 %.
+
+Writes ``results/experiments/soc/*.json``, ``soc.md`` (the README tables) and plots
+``soc_panasonic.png``, ``soc_convergence.png``, ``soc_q.png``, ``soc_lab.png``.
+Run: ``python experiments/exp_soc.py [--stage panasonic|convergence|q|lab|all] [--force]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded BLAS only spins
+
+import numpy as np
+
+from nrmm.battery.cell import prepare_records
+from nrmm.battery.model_io import load_model
+from nrmm.battery.soc_runs import estimate_records, make_estimator, soc_errors
+from nrmm.signals import read_measurement
+
+OUT = Path("results/experiments/soc")
+MODELS = Path("results/experiments/lmn")
+PANASONIC = Path(__file__).resolve().parents[2] / "shared/data/cells/panasonic-18650pf"
+PAN_DT = 0.1
+WRONG_INIT = 0.5
+LAB_CHECK_S = 1800.0
+TRACE_POINTS = 1500
+COMMAND = "python experiments/exp_soc.py"
+
+
+def _cached(name: str, force: bool, compute) -> dict[str, Any]:
+    path = OUT / f"{name}.json"
+    if path.exists() and not force:
+        return json.loads(path.read_text())
+    t0 = time.perf_counter()
+    result = compute()
+    result["wall_s"] = time.perf_counter() - t0
+    OUT.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=1))
+    return result
+
+
+def _models():
+    lmn, ecm = MODELS / "panasonic_lmn.json", MODELS / "panasonic_ecm2rc.json"
+    if not (lmn.exists() and ecm.exists()):
+        raise SystemExit(
+            f"missing {lmn} / {ecm}: run `python experiments/exp_lmn.py --stage panasonic` first"
+        )
+    return load_model(lmn), load_model(ecm)
+
+
+def _records(temp: str, name: str, capacity_Ah: float) -> list:
+    hits = sorted(PANASONIC.glob(f"{temp}/*/*{temp}_{name}_*.mat"))
+    if len(hits) != 1:
+        raise FileNotFoundError(f"Panasonic file {temp} {name}: found {hits}")
+    table = read_measurement(hits[0], capacity_Ah=capacity_Ah)
+    return prepare_records(table, PAN_DT, max_gap_s=120.0)
+
+
+def _run(model, method: str, records, soc_init: float, **options) -> tuple[dict, dict]:
+    c0 = time.process_time()
+    frame = estimate_records(make_estimator(model, method, **options), records, soc_init)
+    cpu = time.process_time() - c0
+    errors = {**soc_errors(frame), "cpu_s": cpu, "n_samples": len(frame)}
+    step = max(1, len(frame) // TRACE_POINTS)
+    t = frame["time_s"].to_numpy(float)
+    trace = {
+        "time_s": (t - t[0])[::step].tolist(),
+        "soc": frame["soc"].to_numpy(float)[::step].tolist(),
+        "soc_internal": frame["soc_internal"].to_numpy(float)[::step].tolist(),
+        "soc_reference": frame["soc_reference"].to_numpy(float)[::step].tolist(),
+    }
+    return errors, trace
+
+
+def stage_panasonic() -> dict[str, Any]:
+    lmn, ecm = _models()
+    cases = []
+    for temp in ("25degC", "10degC", "0degC"):
+        for name in ("HWFTa" if temp == "25degC" else "HWFET", "NN"):
+            records = _records(temp, name, lmn.capacity_Ah_)
+            true_init = float(records[0]["soc"].iloc[0])
+            i_max = max(float(np.abs(r["current_A"]).max()) for r in records)
+            offset = 0.01 * i_max
+            fuzzy, t_fuzzy = _run(lmn, "fuzzy", records, WRONG_INIT)
+            ekf, t_ekf = _run(ecm, "ekf", records, WRONG_INIT)
+            coulomb, t_cc = _run(lmn, "coulomb", records, true_init, current_offset_A=offset)
+            cases.append(
+                {
+                    "temperature": temp,
+                    "cycle": name,
+                    "true_initial_soc": true_init,
+                    "current_offset_A": offset,
+                    "fuzzy": fuzzy,
+                    "ekf": ekf,
+                    "coulomb_offset": coulomb,
+                    "traces": {"fuzzy": t_fuzzy, "ekf": t_ekf, "coulomb +1 %": t_cc},
+                }
+            )
+            summary = [fuzzy["rmse_after_entry"], ekf["rmse_after_entry"], coulomb["rmse"]]
+            print(f"{temp} {name}: fuzzy / ekf / coulomb {summary}", flush=True)
+    return {"wrong_initial_soc": WRONG_INIT, "capacity_Ah": lmn.capacity_Ah_, "cases": cases}
+
+
+def stage_convergence() -> dict[str, Any]:
+    lmn, ecm = _models()
+    records = _records("25degC", "NN", lmn.capacity_Ah_)
+    runs = []
+    for init in (0.0, 2.0):
+        for method, model in (("fuzzy", lmn), ("ekf", ecm)):
+            errors, trace = _run(model, method, records, init)
+            runs.append({"initial_soc": init, "method": method, **errors, "trace": trace})
+            print(f"init {init} {method}: {errors['convergence_time_s']} s", flush=True)
+    return {"file": "25degC NN", "runs": runs}
+
+
+def stage_q() -> dict[str, Any]:
+    lmn, _ = _models()
+    records = _records("25degC", "NN", lmn.capacity_Ah_)
+    runs = []
+    for q in (0.01, 0.1, 1.0, 10.0):
+        errors, trace = _run(lmn, "fuzzy", records, WRONG_INIT, process_noise=q)
+        runs.append({"q": q, "r": 25000.0, **errors, "trace": trace})
+        print(f"Q {q}: rmse after entry {errors['rmse_after_entry']:.4f}", flush=True)
+    return {"file": "25degC NN", "runs": runs}
+
+
+def stage_lab() -> dict[str, Any]:
+    """Virtual LFP cell at 25 °C: Γ5 (M = 10) and ecm2rc fitted on 2000 s of the random
+    excitation, SoC validation signal shortened to its first LAB_CHECK_S seconds."""
+    from nrmm.battery.cell import LmnCellModel
+    from nrmm.battery.ecm import Ecm2RcModel
+    from nrmm.battery.structures import GAMMA5, PartitionTerm
+    from nrmm.lab import run_signal
+
+    tau_path = MODELS / "lab_tau.json"
+    tau = json.loads(tau_path.read_text())["time_constant_s"] if tau_path.exists() else None
+    train = run_signal("random", temperature_degC=25.0, seed=105, duration_s=2000.0)
+    structure = GAMMA5.with_changes(
+        name="gamma5-25degC",
+        partitions=(
+            PartitionTerm("soc_counted", 0.6),
+            PartitionTerm("hyst", 0.05, cuts=(0.0,), splittable=False),
+        ),
+        n_local_models=10,
+    )
+    lmn = LmnCellModel(structure, relaxation_time_constant_s=tau).fit(train)
+    ecm = Ecm2RcModel().fit(train)
+    check = run_signal("soc-validation", 25.0, seed=0, duration_s=LAB_CHECK_S)
+    true_init = float(check["soc"].iloc[0])
+    offset = 0.01 * float(np.abs(check["current_A"]).max())
+    fuzzy, t_fuzzy = _run(lmn, "fuzzy", [check], true_init - 0.3)
+    ekf, t_ekf = _run(ecm, "ekf", [check], true_init - 0.3)
+    coulomb, t_cc = _run(lmn, "coulomb", [check], true_init, current_offset_A=offset)
+    return {
+        "train": "random excitation, 25 °C, 2000 s, seed 105",
+        "check": f"SoC validation, 25 °C, first {LAB_CHECK_S:.0f} s",
+        "capacity_Ah": lmn.capacity_Ah_,
+        "true_initial_soc": true_init,
+        "initial_soc": true_init - 0.3,
+        "current_offset_A": offset,
+        "fuzzy": fuzzy,
+        "ekf": ekf,
+        "coulomb_offset": coulomb,
+        "traces": {"fuzzy": t_fuzzy, "ekf": t_ekf, "coulomb +1 %": t_cc},
+    }
+
+
+def _pct(value: float | None) -> str:
+    return "-" if value is None else f"{100.0 * value:.2f}"
+
+
+def _seconds(value: float | None) -> str:
+    return "never" if value is None else f"{value:.0f}"
+
+
+def report(results: dict[str, dict[str, Any]]) -> None:
+    from nrmm.reporting.soc_plots import plot_soc_runs
+
+    lines: list[str] = []
+    if "panasonic" in results:
+        pan = results["panasonic"]
+        lines += [
+            "### Panasonic 18650PF: SoC estimation on unseen drive cycles",
+            "",
+            f"`{COMMAND} --stage panasonic`. Fuzzy observer (Q = 1, R = 25000) and EKF start at "
+            f"SoC {100 * pan['wrong_initial_soc']:.0f} % (true: 100 %); coulomb counting starts "
+            "right with a +1 % full-scale current offset. Errors in % SoC: RMSE over the run, "
+            "RMSE / max after the first entry into the 2 % band, time to enter and stay.",
+            "",
+            "| T | cycle | method | RMSE | first in 2 % / s | RMSE after | max after "
+            "| stays in 2 % from / s | CPU s |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for case in pan["cases"]:
+            for key, label in (("fuzzy", "fuzzy"), ("ekf", "EKF"), ("coulomb_offset", "CC +1 %")):
+                e = case[key]
+                lines.append(
+                    f"| {case['temperature']} | {case['cycle']} | {label} | {_pct(e['rmse'])} | "
+                    f"{_seconds(e['first_entry_time_s'])} | {_pct(e['rmse_after_entry'])} | "
+                    f"{_pct(e['max_abs_after_entry'])} | {_seconds(e['convergence_time_s'])} | "
+                    f"{e['cpu_s']:.1f} |"
+                )
+        lines.append("")
+        panels = [
+            {
+                "title": f"Panasonic {c['temperature']} {c['cycle']}",
+                "time_s": c["traces"]["fuzzy"]["time_s"],
+                "soc_reference": c["traces"]["fuzzy"]["soc_reference"],
+                "estimates": {k: v["soc"] for k, v in c["traces"].items()},
+            }
+            for c in pan["cases"]
+            if c["temperature"] in ("25degC", "0degC") and c["cycle"] == "NN"
+        ]
+        plot_soc_runs(panels, OUT / "soc_panasonic.png")
+        lines += [f"![SoC, Panasonic NN at 25 and 0 °C]({OUT}/soc_panasonic.png)", ""]
+    if "convergence" in results:
+        conv = results["convergence"]
+        lines += [
+            "### Convergence from SoC_init 0 % and 200 % (Fig. 3.21/3.23 analog)",
+            "",
+            f"`{COMMAND} --stage convergence`, Panasonic NN at 25 °C.",
+            "",
+            "| SoC_init | method | first in 2 % / s | stays in 2 % from / s | RMSE after entry |",
+            "|---|---|---|---|---|",
+        ]
+        for r in conv["runs"]:
+            lines.append(
+                f"| {100 * r['initial_soc']:.0f} % | {r['method']} | "
+                f"{_seconds(r['first_entry_time_s'])} | {_seconds(r['convergence_time_s'])} | "
+                f"{_pct(r['rmse_after_entry'])} |"
+            )
+        lines.append("")
+        panels = []
+        for init in (0.0, 2.0):
+            runs = [r for r in conv["runs"] if r["initial_soc"] == init]
+            panels.append(
+                {
+                    "title": f"NN 25 °C from SoC_init {100 * init:.0f} % (internal state shown)",
+                    "time_s": runs[0]["trace"]["time_s"],
+                    "soc_reference": runs[0]["trace"]["soc_reference"],
+                    "estimates": {r["method"]: r["trace"]["soc_internal"] for r in runs},
+                }
+            )
+        plot_soc_runs(panels, OUT / "soc_convergence.png")
+        lines += [f"![convergence]({OUT}/soc_convergence.png)", ""]
+    if "q" in results:
+        qr = results["q"]
+        lines += [
+            "### Fuzzy observer: process noise Q (Fig. 3.20 analog)",
+            "",
+            f"`{COMMAND} --stage q`, Panasonic NN at 25 °C from 50 %, R = 25000.",
+            "",
+            "| Q | first in 2 % / s | RMSE after entry | max after entry |",
+            "|---|---|---|---|",
+        ]
+        for r in qr["runs"]:
+            lines.append(
+                f"| {r['q']:g} | {_seconds(r['first_entry_time_s'])} | "
+                f"{_pct(r['rmse_after_entry'])} | {_pct(r['max_abs_after_entry'])} |"
+            )
+        lines.append("")
+        panels = [
+            {
+                "title": "fuzzy observer, NN 25 °C, Q sweep",
+                "time_s": qr["runs"][0]["trace"]["time_s"],
+                "soc_reference": qr["runs"][0]["trace"]["soc_reference"],
+                "estimates": {f"Q = {r['q']:g}": r["trace"]["soc"] for r in qr["runs"]},
+            }
+        ]
+        plot_soc_runs(panels, OUT / "soc_q.png")
+        lines += [f"![Q sweep]({OUT}/soc_q.png)", ""]
+    if "lab" in results:
+        lab = results["lab"]
+        lines += [
+            "### Virtual LFP cell (25 °C)",
+            "",
+            f"`{COMMAND} --stage lab`: Γ5 (M = 10) and ecm2rc trained on {lab['train']}; "
+            f"estimated on the {lab['check']} (shortened: lab time is expensive), fuzzy and "
+            f"EKF from SoC {100 * lab['initial_soc']:.0f} % "
+            f"(true {100 * lab['true_initial_soc']:.0f} %), coulomb counting from the true "
+            "start with +1 % full-scale offset.",
+            "",
+            "| method | RMSE | first in 2 % / s | RMSE after | max after | CPU s |",
+            "|---|---|---|---|---|---|",
+        ]
+        for key, label in (("fuzzy", "fuzzy"), ("ekf", "EKF"), ("coulomb_offset", "CC +1 %")):
+            e = lab[key]
+            lines.append(
+                f"| {label} | {_pct(e['rmse'])} | {_seconds(e['first_entry_time_s'])} | "
+                f"{_pct(e['rmse_after_entry'])} | {_pct(e['max_abs_after_entry'])} | "
+                f"{e['cpu_s']:.1f} |"
+            )
+        lines.append("")
+        panel = {
+            "title": "virtual LFP cell, SoC validation 25 °C",
+            "time_s": lab["traces"]["fuzzy"]["time_s"],
+            "soc_reference": lab["traces"]["fuzzy"]["soc_reference"],
+            "estimates": {k: v["soc"] for k, v in lab["traces"].items()},
+        }
+        plot_soc_runs([panel], OUT / "soc_lab.png")
+        lines += [f"![virtual cell]({OUT}/soc_lab.png)", ""]
+    (OUT / "soc.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument(
+        "--stage", choices=("panasonic", "convergence", "q", "lab", "all"), default="all"
+    )
+    parser.add_argument("--force", action="store_true")
+    args = parser.parse_args()
+    stages = {
+        "panasonic": stage_panasonic,
+        "convergence": stage_convergence,
+        "q": stage_q,
+        "lab": stage_lab,
+    }
+    chosen = list(stages) if args.stage == "all" else [args.stage]
+    results = {}
+    for name in stages:
+        if name in chosen or (OUT / f"{name}.json").exists():
+            results[name] = _cached(name, args.force and name in chosen, stages[name])
+    report(results)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
