@@ -81,11 +81,13 @@ def _records(temp: str, name: str, capacity_Ah: float) -> list:
     return prepare_records(table, PAN_DT, max_gap_s=120.0)
 
 
-def _run(model, method: str, records, soc_init: float, **options) -> tuple[dict, dict]:
+def _run(
+    model, method: str, records, soc_init: float, column: str = "soc", **options
+) -> tuple[dict, dict]:
     c0 = time.process_time()
     frame = estimate_records(make_estimator(model, method, **options), records, soc_init)
     cpu = time.process_time() - c0
-    errors = {**soc_errors(frame), "cpu_s": cpu, "n_samples": len(frame)}
+    errors = {**soc_errors(frame, column=column), "cpu_s": cpu, "n_samples": len(frame)}
     step = max(1, len(frame) // TRACE_POINTS)
     t = frame["time_s"].to_numpy(float)
     trace = {
@@ -132,7 +134,7 @@ def stage_convergence() -> dict[str, Any]:
     runs = []
     for init in (0.0, 2.0):
         for method, model in (("fuzzy", lmn), ("ekf", ecm)):
-            errors, trace = _run(model, method, records, init)
+            errors, trace = _run(model, method, records, init, column="soc_internal")
             runs.append({"initial_soc": init, "method": method, **errors, "trace": trace})
             print(f"init {init} {method}: {errors['convergence_time_s']} s", flush=True)
     return {"file": "25degC NN", "runs": runs}
@@ -243,7 +245,8 @@ def report(results: dict[str, dict[str, Any]]) -> None:
         lines += [
             "### Convergence from SoC_init 0 % and 200 % (Fig. 3.21/3.23 analog)",
             "",
-            f"`{COMMAND} --stage convergence`, Panasonic NN at 25 °C.",
+            f"`{COMMAND} --stage convergence`, Panasonic NN at 25 °C (true start 100 %); errors "
+            "of the internal state (the bounded output is trivially right at a 200 % start).",
             "",
             "| SoC_init | method | first in 2 % / s | stays in 2 % from / s | RMSE after entry |",
             "|---|---|---|---|---|",

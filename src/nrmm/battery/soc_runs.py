@@ -64,12 +64,15 @@ def estimate_records(
     return pd.concat(frames, ignore_index=True)
 
 
-def soc_errors(frame: pd.DataFrame, band: float = 0.02) -> dict[str, Any]:
+def soc_errors(frame: pd.DataFrame, band: float = 0.02, column: str = "soc") -> dict[str, Any]:
     """RMSE and max error: whole run; after convergence (entering ``band`` to stay); after the
-    first entry into ``band``."""
+    first entry into ``band``. ``column``: ``soc`` (the bounded output) or ``soc_internal``
+    (the observer's state: what a start outside [0, 1] has to converge from)."""
     if "soc_reference" not in frame.columns:
         raise ValueError("soc_errors: expected a 'soc_reference' column (a reference SoC)")
-    err = frame["soc"].to_numpy(float) - frame["soc_reference"].to_numpy(float)
+    if column not in ("soc", "soc_internal"):
+        raise ValueError(f"column: expected 'soc' or 'soc_internal', got {column!r}")
+    err = frame[column].to_numpy(float) - frame["soc_reference"].to_numpy(float)
     t = frame["time_s"].to_numpy(float)
     outside = np.flatnonzero(np.abs(err) > band)
     if outside.size == 0:
@@ -94,6 +97,7 @@ def soc_errors(frame: pd.DataFrame, band: float = 0.02) -> dict[str, Any]:
         "max_abs_after_entry": float(np.abs(after_entry).max()) if after_entry.size else None,
         "final_error": float(err[-1]),
         "band": band,
+        "column": column,
         "n_flagged": int(np.count_nonzero(frame["flags"].to_numpy() & ~1)),
     }
 
