@@ -185,7 +185,33 @@ def stage_panasonic(force: bool) -> dict[str, Any]:
             "ecm_fit": ecm.fit_info_,
         }
 
-    return {"info": info, "selection": sel, "final": _cached("panasonic_final", force, final)}
+    fin = _cached("panasonic_final", force, final)
+
+    def lookup() -> dict[str, Any]:
+        from nrmm.battery.model_io import load_model
+        from nrmm.reporting.battery_plots import plot_lookup_tables
+
+        lmn = load_model(OUT / "panasonic_lmn.json")
+        ecm = load_model(OUT / "panasonic_ecm2rc.json")
+        tables = lookup_tables(
+            lmn, soc_grid=np.arange(0.1, 0.951, 0.1), temperature_grid_degC=(0.0, 10.0, 25.0)
+        )
+        plot_lookup_tables(tables, OUT / "panasonic_lookup.png")
+        dc = ecm.r0_ohm_ + ecm.r1_ohm_ + ecm.r2_ohm_
+        return {
+            "lmn": tables,
+            "ecm_soc_grid": ecm.soc_grid_.tolist(),
+            "ecm_temperature_grid_degC": ecm.temperature_grid_.tolist(),
+            "ecm_dc_resistance_ohm": dc.tolist(),
+            "ecm_ocv_V": ecm.ocv_V_.tolist(),
+        }
+
+    return {
+        "info": info,
+        "selection": sel,
+        "final": fin,
+        "lookup": _cached("panasonic_lookup", force, lookup),
+    }
 
 
 # -- virtual LFP cell ------------------------------------------------------------------------
@@ -202,28 +228,39 @@ def stage_lab(force: bool) -> dict[str, Any]:
         run_signal("random", temperature_degC=t, seed=100 + k, duration_s=2000.0)
         for k, t in enumerate(LAB_TEMPS)
     ]
-    checks = {"temperature validation": run_signal("temperature-validation", 25.0, seed=0)}
-    for t in (20.0, 25.0, 30.0):
-        checks[f"SoC validation {t:g} °C"] = run_signal("soc-validation", t, seed=0)
+    structures = {"gamma3": GAMMA3, "gamma4": GAMMA4, "gamma5": GAMMA5, "ecm2rc": None}
+    fit_s = {}
+    for name, structure in structures.items():  # fit first (resumable: one file per model)
+        path = OUT / f"lab_{name}.json"
+        if path.exists() and not force:
+            continue
+        t0 = time.perf_counter()
+        if structure is None:
+            model: Any = Ecm2RcModel(dt_s=0.01).fit(train)
+        else:
+            model = LmnCellModel(structure, dt_s=0.01, relaxation_time_constant_s=tau_s).fit(train)
+        fit_s[name] = time.perf_counter() - t0
+        save_model(model, path)
+        print(f"  {name}: fitted in {fit_s[name]:.0f} s", flush=True)
 
     def table33() -> dict[str, Any]:
+        from nrmm.battery.model_io import load_model
+
+        checks = {"temperature validation": run_signal("temperature-validation", 25.0, seed=0)}
+        for t in (20.0, 25.0, 30.0):
+            checks[f"SoC validation {t:g} °C"] = run_signal("soc-validation", t, seed=0)
         out = {}
-        models = {"gamma3": GAMMA3, "gamma4": GAMMA4, "gamma5": GAMMA5, "ecm2rc": None}
-        for name, structure in models.items():
-            t0 = time.perf_counter()
-            if structure is None:
-                model: Any = Ecm2RcModel(dt_s=0.01).fit(train)
-            else:
-                model = LmnCellModel(structure, dt_s=0.01, relaxation_time_constant_s=tau_s).fit(
-                    train
-                )
-            fit_s = time.perf_counter() - t0
-            save_model(model, OUT / f"lab_{name}.json")
-            out[name] = {"fit_s": fit_s, **{k: _errors(model, [v]) for k, v in checks.items()}}
-            if structure is GAMMA5:
+        for name in structures:
+            model = load_model(OUT / f"lab_{name}.json")
+            out[name] = {k: _errors(model, [v]) for k, v in checks.items()}
+            if name == "gamma5":
                 out[name]["lookup"] = lookup_tables(model, temperature_grid_degC=(15.0, 25.0, 35.0))
-            print(f"  {name}: {fit_s:.0f} s", flush=True)
-        return {"tau_s": tau_s, "models": out, "n_train_samples": int(sum(len(t) for t in train))}
+        return {
+            "tau_s": tau_s,
+            "models": out,
+            "fit_s": fit_s,
+            "n_train_samples": int(sum(len(t) for t in train)),
+        }
 
     return _cached("lab_table33", force, table33)
 
@@ -263,8 +300,37 @@ def markdown(pan: dict[str, Any] | None, lab: dict[str, Any] | None) -> str:
                 f"{1e3 * a['mean_abs']:.1f} | {100 * b['nrmse']:.2f} | "
                 f"{1e3 * b['max_abs']:.0f} | {1e3 * b['mean_abs']:.1f} |"
             )
+        if "lookup" in pan:
+            lk = pan["lookup"]
+            r_dis = np.asarray(lk["lmn"]["r_int_discharge_ohm"])
+            v0 = np.asarray(lk["lmn"]["v0_V"])
+            dc = np.asarray(lk["ecm_dc_resistance_ohm"])
+            lines += [
+                "",
+                "### Panasonic 18650PF: interpretation (Fig. 2.8 analog), R_int "
+                "(discharge branch) and V0 of the LMN; ECM R0+R1+R2 beside",
+                "",
+                "| SoC | "
+                + " | ".join(f"R_int {t:g} °C mΩ" for t in lk["lmn"]["temperature_degC"])
+                + " | "
+                + " | ".join(f"ECM {t:g} °C mΩ" for t in lk["ecm_temperature_grid_degC"])
+                + " | V0 25 °C V |",
+                "|---"
+                * (2 + len(lk["lmn"]["temperature_degC"]) + len(lk["ecm_temperature_grid_degC"]))
+                + "|",
+            ]
+            soc_e = np.asarray(lk["ecm_soc_grid"])
+            for n, soc in enumerate(lk["lmn"]["soc"]):
+                ecm_r = [np.interp(soc, soc_e, dc[:, j]) for j in range(dc.shape[1])]
+                lines.append(
+                    f"| {soc:.1f} | "
+                    + " | ".join(f"{1e3 * r:.0f}" for r in r_dis[n])
+                    + " | "
+                    + " | ".join(f"{1e3 * r:.0f}" for r in ecm_r)
+                    + f" | {v0[n, -1]:.3f} |"
+                )
     if lab is not None:
-        signals = [k for k in next(iter(lab["models"].values())) if k not in ("fit_s", "lookup")]
+        signals = [k for k in next(iter(lab["models"].values())) if k != "lookup"]
         lines += [
             "",
             f"### Table 3.3 analog: virtual LFP cell, {lab['n_train_samples']} training "
