@@ -90,7 +90,7 @@ def _case(model: LmnCellModel, n: int) -> dict[str, float]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[1500, 3000, 6000, 12000, 24000])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1500, 3000, 6000, 12000])
     parser.add_argument("--out", default="results/bench/doe.json")
     args = parser.parse_args()
     models = _models()

@@ -7,7 +7,7 @@ the SoC window 0.48..0.72:
 * a priori data: 300 s of the lab's random excitation (seed 1) -> the *linear* reference LMN
   (one local model, Table 3.1 inputs, partition on SoC only: M = 1);
 * Γ1 training: the step profile walking 0.72 -> 0.48 -> 0.72 (rates 1/2/3C, holds 10-40 s);
-* Γ2 training: the extended optimal excitation (3 SoC levels × 300 s of D-optimal current,
+* Γ2 training: the extended optimal excitation (4 SoC levels × 120 s of D-optimal current,
   bounds from the histogram of the lab's load cycle and the limitation ratio, each sequence
   charge-neutral, pulses with 8× rests between the levels);
 * validation: the SoC validation signal 0.7 -> 0.5 -> 0.65 (load cycles ± 1C).
@@ -47,8 +47,8 @@ STEP_KW = dict(
 VALID_KW = dict(soc_targets=(0.7, 0.5, 0.65))
 APRIORI_KW = dict(soc_range=(0.45, 0.75), initial_soc=0.6)
 DESIGN_KW = dict(
-    n_levels=3,
-    sequence_s=300.0,
+    n_levels=4,
+    sequence_s=120.0,
     n_intervals=6,
     pulse_crate=5.0,
     min_pulse_s=10.0,

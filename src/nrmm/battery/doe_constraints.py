@@ -169,6 +169,7 @@ def design_excitation(
     max_iter: int = 200,
     seed: int = 0,
     charge_neutral: bool = False,
+    limit_passes: int = 3,
 ) -> ExcitationDesign:
     """D-optimal sequences at ``n_levels`` SoC levels, joined by pulses and rests (section 2.3.4).
 
@@ -177,11 +178,16 @@ def design_excitation(
     random start (seed ``seed + level``) under the histogram bounds clipped by the limitation
     ratio at its level; ``charge_neutral`` keeps each sequence's net charge at zero
     (:class:`~nrmm.battery.doe.DOptimalDesign`), else the next pulse compensates its drift.
+    The limitation ratio is applied along the sequence's own SoC trajectory: up to
+    ``limit_passes`` warm-started re-optimisations under the bounds of the previous trajectory;
+    ``levels[j]["limit_violation_A"]`` reports what remains (0 when the bounds hold).
     """
     model._check_fitted()
     low, high = (float(s) for s in soc_range)
     if not 0.0 < low < high < 1.0:
         raise ValueError(f"soc_range: expected 0 < low < high < 1, got {soc_range}")
+    if int(limit_passes) != limit_passes or limit_passes < 1:
+        raise ValueError(f"limit_passes: expected an integer >= 1, got {limit_passes!r}")
     if int(n_levels) != n_levels or n_levels < 1:
         raise ValueError(f"n_levels: expected an integer >= 1, got {n_levels!r}")
     if not rest_ratio >= 0.0 or not pulse_crate > 0.0 or not min_pulse_s > 0.0:
@@ -211,23 +217,36 @@ def design_excitation(
 
     for j, level in enumerate(levels):
         pulse(float(level), float(level))
-        lo, hi = limit_bounds(seq_lower, seq_upper, level, max_dis, max_ch, ratio)
-        opt = DOptimalDesign(
-            max_iter=max_iter,
-            temperature_degC=temperature_degC,
-            hysteresis_start=hyst,
-            seed=seed + j,
-            charge_neutral=charge_neutral,
-        ).fit(model, lo, hi, soc_start=float(level))
-        u = opt.current_A_
+        # the limitation ratio along the sequence's own SoC: re-optimise (warm start) under the
+        # bounds of the last trajectory until they hold along the new one
+        soc_path, u, start_log_det = np.full(n_seq, float(level)), None, None
+        for _ in range(int(limit_passes)):
+            lo, hi = limit_bounds(seq_lower, seq_upper, soc_path, max_dis, max_ch, ratio)
+            opt = DOptimalDesign(
+                max_iter=max_iter,
+                temperature_degC=temperature_degC,
+                hysteresis_start=hyst,
+                seed=seed + j,
+                charge_neutral=charge_neutral,
+            ).fit(model, lo, hi, soc_start=float(level), initial_A=u)
+            start_log_det = opt.initial_log_det_ if start_log_det is None else start_log_det
+            u = opt.current_A_
+            soc_path = level + np.cumsum(u) * dt_s / (3600.0 * capacity)
+            lo_now, hi_now = limit_bounds(seq_lower, seq_upper, soc_path, max_dis, max_ch, ratio)
+            violation = float(max(0.0, np.max(lo_now - u), np.max(u - hi_now)))
+            if violation <= 1e-9:
+                break
         drift = float(u.sum() * dt_s / (3600.0 * capacity))
         info.append(
             {
                 "level": float(level),
-                "log_det_start": float(opt.initial_log_det_),
+                "log_det_start": float(start_log_det),
                 "log_det": float(opt.log_det_),
                 "n_iter": int(opt.n_iter_),
                 "soc_drift": drift,
+                "soc_min": float(soc_path.min()),
+                "soc_max": float(soc_path.max()),
+                "limit_violation_A": violation,
             }
         )
         pieces.append(("optimal", float(level), u, lo, hi, float(level) + drift))
