@@ -16,6 +16,9 @@ Stages (each cached as JSON under ``results/experiments/soc/``; ``--force`` reco
 * ``convergence``: NN at 25 °C from SoC_init 0 % and 200 % (Fig. 3.21/3.23 analog): time to
   enter and stay within 2 %, fuzzy and EKF.
 * ``q``: the fuzzy observer on NN at 25 °C for Q = 0.01 .. 10 (Fig. 3.20 analog), from 50 %.
+* ``module``: Table 3.4 analog: Σ1..Σ4 on the lab cell's Γ5 for the virtual 192S2P module
+  (two representative-cell classes to keep lab time modest), trained on steps at three current
+  levels, validated on the first 15 min of the module SoC validation signal.
 * ``lab``: the virtual LFP cell at 25 °C (Γ5 with M = 10 and ecm2rc fitted on 2000 s of the
   random excitation; the SoC validation signal cut to its first 30 min), from SoC − 30 %.
 
@@ -38,7 +41,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded B
 import numpy as np
 
 from nrmm.battery.cell import prepare_records
-from nrmm.battery.model_io import load_model
+from nrmm.battery.model_io import load_model, save_model
 from nrmm.battery.soc_runs import estimate_records, make_estimator, soc_errors
 from nrmm.signals import read_measurement
 
@@ -48,6 +51,9 @@ PANASONIC = Path(__file__).resolve().parents[2] / "shared/data/cells/panasonic-1
 PAN_DT = 0.1
 WRONG_INIT = 0.5
 LAB_CHECK_S = 1800.0
+MODULE_CLASSES = 2
+MODULE_OFFSET_V = 0.5
+MODULE_CHECK_S = 900.0
 TRACE_POINTS = 1500
 COMMAND = "python experiments/exp_soc.py"
 
@@ -172,6 +178,7 @@ def stage_lab() -> dict[str, Any]:
     )
     lmn = LmnCellModel(structure, relaxation_time_constant_s=tau).fit(train)
     ecm = Ecm2RcModel().fit(train)
+    save_model(lmn, OUT / "lab_gamma5.json")  # reused by the module stage
     check = run_signal("soc-validation", 25.0, seed=0, duration_s=LAB_CHECK_S)
     true_init = float(check["soc"].iloc[0])
     offset = 0.01 * float(np.abs(check["current_A"]).max())
@@ -189,6 +196,58 @@ def stage_lab() -> dict[str, Any]:
         "ekf": ekf,
         "coulomb_offset": coulomb,
         "traces": {"fuzzy": t_fuzzy, "ekf": t_ekf, "coulomb +1 %": t_cc},
+    }
+
+
+def _module_steps(capacity_Ah: float, dt_s: float) -> np.ndarray:
+    """Step profile at three current levels (Fig. 3.15): ±0.5C, ±1C, ±2C, 30 s each, 30 s rest."""
+    pieces = []
+    for crate in (0.5, 1.0, 2.0):
+        for sign in (-1.0, 1.0, -1.0, 1.0, -1.0):
+            pieces += [np.full(round(30.0 / dt_s), sign * crate * capacity_Ah)]
+            pieces += [np.zeros(round(30.0 / dt_s))]
+    return np.concatenate(pieces)
+
+
+def stage_module() -> dict[str, Any]:
+    """Table 3.4 analog on the virtual 192S2P module (two representative-cell classes)."""
+    from nrmm.battery.module_models import MODULE_MODELS, ModuleModel
+    from nrmm.lab import build_signal, cached_capacity_check
+    from nrmm.lab.module import ModuleConfig, VirtualModule, measure_module
+    from nrmm.signals import error_metrics
+
+    lmn_path = OUT / "lab_gamma5.json"
+    if not lmn_path.exists():
+        raise SystemExit(f"missing {lmn_path}: run `{COMMAND} --stage lab` first")
+    cell_model = load_model(lmn_path)
+    config = ModuleConfig(n_classes=MODULE_CLASSES, seed=0)
+    capacity = config.n_parallel * cached_capacity_check().capacity_Ah
+    dt_s = cell_model.dt_s_
+
+    def measure(current: np.ndarray, initial_soc: float, seed: int):
+        table = measure_module(
+            VirtualModule(config), current, dt_s, initial_soc, capacity,
+            voltage_offset_V=MODULE_OFFSET_V, seed=seed,
+        )  # fmt: skip
+        table.attrs["soc_start"] = float(table["soc"].iloc[0])
+        return table
+
+    train = measure(_module_steps(config.nominal_capacity_Ah, dt_s), 0.7, seed=1)
+    check_signal = build_signal("soc-validation", config.nominal_capacity_Ah, seed=0)
+    n_check = round(MODULE_CHECK_S / dt_s)
+    check = measure(check_signal.current_A[:n_check], 0.85, seed=2)
+    rows = {}
+    for kind in MODULE_MODELS:
+        model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind).fit(train)
+        warm = cell_model.warmup_samples
+        y = check["voltage_V"].to_numpy(float)[warm:]
+        rows[kind] = {**error_metrics(y, model.simulate(check)[warm:]), **model.parameters()}
+    return {
+        "config": config.to_dict(),
+        "voltage_offset_V": MODULE_OFFSET_V,
+        "train": "steps ±0.5C/1C/2C, 30 s + 30 s rest, from SoC 70 %",
+        "check": f"SoC validation (module), first {MODULE_CHECK_S:.0f} s from 85 %",
+        "models": rows,
     }
 
 
@@ -327,6 +386,35 @@ def report(results: dict[str, dict[str, Any]]) -> None:
         }
         plot_soc_runs([panel], OUT / "soc_lab.png")
         lines += [f"![virtual cell]({OUT}/soc_lab.png)", ""]
+    if "module" in results:
+        mod = results["module"]
+        cfg = mod["config"]
+        lines += [
+            "### Module models Σ1..Σ4 (Table 3.4 analog)",
+            "",
+            f"`{COMMAND} --stage module`: virtual {cfg['n_series']}S{cfg['n_parallel']}P module "
+            f"({cfg['n_classes']} representative-cell classes, connection resistance "
+            f"{cfg['connection_resistance_ohm']} Ω, voltage sensor offset "
+            f"{mod['voltage_offset_V']} V) on the lab cell's Γ5; trained on {mod['train']}, "
+            f"validated on the {mod['check']}.",
+            "",
+            "| model | MSE / V² | NRMSE / % | max / V | R / mΩ | V_off / V |",
+            "|---|---|---|---|---|---|",
+        ]
+        for kind, r in mod["models"].items():
+            if kind == "sigma4":
+                res = (
+                    f"{1e3 * r['resistance_charge_ohm']:.1f} / "
+                    f"{1e3 * r['resistance_discharge_ohm']:.1f}"
+                )
+                off = f"{r['offset_charge_V']:.3f} / {r['offset_discharge_V']:.3f}"
+            else:
+                res, off = f"{1e3 * r['resistance_ohm']:.1f}", f"{r['offset_V']:.3f}"
+            lines.append(
+                f"| Σ{kind[-1]} | {r['mse']:.3g} | {100 * r['nrmse']:.2f} | {r['max_abs']:.3f} | "
+                f"{res} | {off} |"
+            )
+        lines.append("")
     (OUT / "soc.md").write_text("\n".join(lines))
     print("\n".join(lines))
 
@@ -334,7 +422,7 @@ def report(results: dict[str, dict[str, Any]]) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument(
-        "--stage", choices=("panasonic", "convergence", "q", "lab", "all"), default="all"
+        "--stage", choices=("panasonic", "convergence", "q", "lab", "module", "all"), default="all"
     )
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
@@ -343,6 +431,7 @@ def main() -> int:
         "convergence": stage_convergence,
         "q": stage_q,
         "lab": stage_lab,
+        "module": stage_module,
     }
     chosen = list(stages) if args.stage == "all" else [args.stage]
     results = {}

@@ -202,7 +202,7 @@ def test_bad_inputs_raise_with_what_was_expected(model, check_table):
 def ecm(cell_table):
     from nrmm.battery.ecm import Ecm2RcModel
 
-    return Ecm2RcModel().fit(cell_table)
+    return Ecm2RcModel(soc_nodes=6).fit(cell_table.iloc[:30000])  # 3000 s: enough for 2 RC
 
 
 @pytest.mark.parametrize("soc_init", [0.0, 2.0])
