@@ -14,6 +14,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from nrmm.cli.battery_estimate import add_estimate_parser
 from nrmm.cli.common import emit, fail
 
 __all__ = ["STRUCTURE_CHOICES", "add_parser", "load_records", "run_identify", "run_validate"]
@@ -97,6 +98,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     val.add_argument("--json", action="store_true", help="print one JSON summary line last")
     val.set_defaults(func=run_validate)
+    add_estimate_parser(sub)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
     return parser
 
