@@ -70,3 +70,13 @@ def test_soc_errors_convergence_time():
         make_estimator(None, "magic")
     with pytest.raises(ValueError, match="at least one record"):
         estimate_records(None, [], 0.5)
+
+
+def test_estimate_is_a_subcommand_of_nrmm_battery(files, capsys):
+    from nrmm.cli.main import main
+
+    model, data = files
+    status = main(["battery", "estimate", "--model", str(model), "--data", str(data),
+                   "--method", "coulomb", "--initial-soc", "0.8", "--json"])  # fmt: skip
+    assert status == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["method"] == "coulomb"
