@@ -159,7 +159,7 @@ class EkfSocEstimator:
             time_s=t, soc=np.clip(soc, 0.0, 1.0), soc_internal=soc, voltage_hat_V=v_hat, flags=flags
         )
 
-    def _temperature_blend(self, temp: np.ndarray) -> np.ndarray:
+    def _temperature_blend(self, temp: np.ndarray) -> np.ndarray | _LazyBlend:
         """Tables interpolated in temperature for every sample, (N, 4, n_soc) (lazy per row)."""
         grid = self.model.temperature_grid_
         tabs = self.tables_
