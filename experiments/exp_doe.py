@@ -201,6 +201,42 @@ def _plots(tables, optimal, excitation, gamma1, gamma2) -> None:
     )
 
 
+def variance_stage() -> dict[str, Any]:
+    """Per-parameter variances diag(I⁻¹) of the linear reference's 12 parameters, both signals
+    at equal length (the first N samples of the longer one: the optimal excitation's length)."""
+    import pandas as pd
+
+    from nrmm.battery.doe import fisher_information, sensitivities
+    from nrmm.battery.model_io import load_model
+
+    ref = load_model(OUT / "reference.json")
+    tables = measure_fixed()
+    design = pd.read_parquet(OUT / "excitation.parquet")
+    optimal = measure_design_frame(design)
+    n = min(len(optimal), len(tables["step"]))
+    out = {}
+    for label, table in (("step", tables["step"]), ("optimal", optimal)):
+        cut = table.iloc[:n]
+        sens = sensitivities(ref, cut["current_A"].to_numpy(float), float(cut["soc"].iloc[0]), TEMP)
+        fim = fisher_information(sens.psi, 1e-3 / np.ptp(ref.network_.scalers["voltage_V"]))
+        out[label] = np.diag(np.linalg.inv(fim)).tolist()
+    ratio = np.asarray(out["optimal"]) / np.asarray(out["step"])
+    return {"n_samples": n, "variance": out, "ratio_optimal_over_step": ratio.tolist()}
+
+
+def measure_design_frame(design):
+    from nrmm.lab import Signal, run_signal
+
+    signal = Signal(
+        "optimal-doe",
+        0.01,
+        design["current_A"].to_numpy(float),
+        SOC_WINDOW[1],  # design_excitation starts at the top of the SoC range
+        params={"design": DESIGN_KW, "soc_window": list(SOC_WINDOW)},
+    )
+    return run_signal("file", TEMP, seed=0, signal=signal)
+
+
 def write_markdown(result: dict[str, Any]) -> None:
     g1, g2 = result["gamma1"], result["gamma2"]
     d = result["d_criterion_reference"]
@@ -232,6 +268,20 @@ def write_markdown(result: dict[str, Any]) -> None:
         f"{d['geometric_variance_ratio_optimal_vs_step_as_measured']:.3g} as measured, "
         f"{d['geometric_variance_ratio_optimal_vs_step_same_length']:.3g} at equal length.",
     ]
+    if "variance" in result:
+        v = result["variance"]
+        ratio = np.asarray(v["ratio_optimal_over_step"])
+        lines += [
+            "",
+            f"Variance of each reference parameter, optimal / step, first {v['n_samples']} "
+            "samples of each signal (a_1..a_5, b_0..b_5, bias):",
+            "",
+            "| "
+            + " | ".join([*(f"a{j}" for j in range(1, 6)), *(f"b{j}" for j in range(6)), "c"])
+            + " |",
+            "|" + "---|" * ratio.size,
+            "| " + " | ".join(f"{r:.3g}" for r in ratio) + " |",
+        ]
     (OUT.parent / "doe.md").write_text("\n".join(lines) + "\n")
 
 
@@ -245,6 +295,7 @@ def main() -> None:
         print({k: len(v) for k, v in tables.items()})
         return
     result = _cached("doe", args.force, lambda: stage_all(args.force))
+    result["variance"] = _cached("variance", args.force, variance_stage)
     write_markdown(result)
     print(json.dumps(result, indent=1))
 

@@ -199,6 +199,7 @@ def test_extended_signal_keeps_rest_ratio_and_reaches_each_level():
     assert np.all(design.current_A <= design.upper_A + 1e-12)
     for row in levels.itertuples():
         assert soc[row.start - 1] == pytest.approx(row.level, abs=1e-9)
+    assert all(level["limit_violation_A"] == 0.0 for level in design.levels)
     crit = signal_log_det(model, design.current_A, design.initial_soc)
     assert np.isfinite(crit["log_det"])
 
