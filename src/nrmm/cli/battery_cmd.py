@@ -14,6 +14,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from nrmm.cli.battery_doe import add_doe_parser
 from nrmm.cli.battery_estimate import add_estimate_parser
 from nrmm.cli.common import emit, fail
 
@@ -98,6 +99,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     val.add_argument("--json", action="store_true", help="print one JSON summary line last")
     val.set_defaults(func=run_validate)
+    add_doe_parser(sub)
     add_estimate_parser(sub)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
     return parser
