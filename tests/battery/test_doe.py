@@ -215,30 +215,22 @@ def test_bad_input_names_expected_and_got():
 
 
 def test_cli_writes_a_profile_the_lab_can_read(tmp_path, capsys):
-    import argparse
-
-    from nrmm.cli.battery_doe import add_doe_parser
     from nrmm.cli.lab_cmd import read_profile
+    from nrmm.cli.main import main
 
     model = small_model(n_models=1, capacity_Ah=0.05)
     ref = save_model(model, tmp_path / "ref.json")
-    parser = argparse.ArgumentParser()
-    add_doe_parser(parser.add_subparsers())
     out = tmp_path / "excitation.parquet"
-    args = parser.parse_args(
-        [
-            "doe", "--reference", str(ref), "--load-cycle", "lab-load-cycle", "--soc-range",
-            "0.3", "0.7", "--out", str(out), "--sequence", "2", "--levels", "2",
-            "--current-scale", "0.2", "--max-iter", "10", "--json",
-        ]
-    )  # fmt: skip
-    assert args.func(args) == 0
+    argv = [
+        "battery", "doe", "--reference", str(ref), "--load-cycle", "lab-load-cycle",
+        "--soc-range", "0.3", "0.7", "--out", str(out), "--sequence", "2", "--levels", "2",
+        "--current-scale", "0.2", "--max-iter", "10", "--charge-neutral", "--json",
+    ]  # fmt: skip
+    assert main(argv) == 0
     payload = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert payload["ok"] and 0.3 <= payload["soc_min"] and payload["soc_max"] <= 0.7 + 1e-9
     signal = read_profile(str(out), payload["initial_soc"])
     assert signal.dt_s == pytest.approx(0.01)
-    bad = parser.parse_args(
-        ["doe", "--reference", str(ref), "--load-cycle", "x.txt", "--soc-range", "0.3", "0.7",
-         "--out", str(out)]
-    )  # fmt: skip
-    assert bad.func(bad) == 1
+    bad = [*argv[:5], "x.txt", *argv[6:]]
+    assert main(bad) == 1
+    assert "x.txt" in capsys.readouterr().err
