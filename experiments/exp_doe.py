@@ -17,7 +17,7 @@ Reported: mean absolute error (dissertation: 56.25 mV Γ1, 5.44 mV Γ2), MSE, NR
 D-criterion (log det FIM under the linear reference and under each fitted model) of both
 training signals and the parameter variance reduction.
 
-Run: ``python experiments/exp_doe.py [--stage lab|all] [--force]``; writes
+Run: ``python experiments/exp_doe.py [--stage lab|all|plots] [--force]``; writes
 ``results/experiments/doe/*.json``, ``doe.md`` and the plots ``doe_fig37.png``, ``doe_fig39.png``.
 """
 
@@ -247,9 +247,9 @@ def write_markdown(result: dict[str, Any]) -> None:
     ]
     for name, label, r in (("Γ1", "step profile", g1), ("Γ2", "optimal excitation", g2)):
         lines.append(
-            f"| {name} | {label} | {1e3 * r['training']['mean_abs_error']:.2f} | "
-            f"{1e3 * r['validation']['mean_abs_error']:.2f} | {r['validation']['nrmse']:.4f} | "
-            f"{1e3 * r['validation']['max_abs_error']:.1f} |"
+            f"| {name} | {label} | {1e3 * r['training']['mean_abs']:.2f} | "
+            f"{1e3 * r['validation']['mean_abs']:.2f} | {r['validation']['nrmse']:.4f} | "
+            f"{1e3 * r['validation']['max_abs']:.1f} |"
         )
     lines += [
         "",
@@ -287,12 +287,26 @@ def write_markdown(result: dict[str, Any]) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--stage", choices=("lab", "all"), default="all")
+    parser.add_argument("--stage", choices=("lab", "all", "plots"), default="all")
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
     if args.stage == "lab":
         tables = measure_fixed()
         print({k: len(v) for k, v in tables.items()})
+        return
+    if args.stage == "plots":  # redraw from the saved models and the cached lab runs
+        import pandas as pd
+
+        from nrmm.battery.model_io import load_model
+
+        design = pd.read_parquet(OUT / "excitation.parquet")
+
+        class _Design:
+            def to_frame(self):
+                return design
+
+        gammas = [load_model(OUT / f"gamma{k}.json") for k in (1, 2)]
+        _plots(measure_fixed(), measure_design_frame(design), _Design(), *gammas)
         return
     result = _cached("doe", args.force, lambda: stage_all(args.force))
     result["variance"] = _cached("variance", args.force, variance_stage)

@@ -41,12 +41,15 @@ def plot_optimal_excitation(
     ax_v, ax_i, ax_s = fig.subplots(3, 1, sharex=True)
     ax_v.plot(t[::step], measured["voltage_V"].to_numpy()[::step], lw=0.6, label="measured")
     ax_v.plot(t[::step], np.asarray(simulated_V)[::step], lw=0.6, label="Γ2 (free run)")
+    v = measured["voltage_V"].to_numpy(float)
+    ax_v.set_ylim(v.min() - 0.3, v.max() + 0.3)  # a diverging free run stays readable
     ax_v.set_ylabel("voltage / V")
     ax_v.legend(loc="lower left", fontsize=8)
     ax_v.set_title("optimal excitation (training data of Γ2)")
-    ax_i.plot(t[::step], measured["current_A"].to_numpy()[::step], lw=0.5, color="k")
-    ax_i.plot(t[::step], design["upper_A"].to_numpy()[::step], lw=0.8, color="g", label="upper")
-    ax_i.plot(t[::step], design["lower_A"].to_numpy()[::step], lw=0.8, color="r", label="lower")
+    ax_i.plot(t[::step], design["upper_A"].to_numpy()[::step], lw=1.2, color="g", label="upper")
+    ax_i.plot(t[::step], design["lower_A"].to_numpy()[::step], lw=1.2, color="r", label="lower")
+    current = measured["current_A"].to_numpy()[::step]
+    ax_i.plot(t[::step], current, lw=0.4, color="k", label="current", zorder=3)
     ax_i.set_ylabel("current / A")
     ax_i.legend(loc="lower left", fontsize=8)
     ax_s.plot(t[::step], measured["soc"].to_numpy()[::step], lw=0.8)
