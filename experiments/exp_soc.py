@@ -51,6 +51,7 @@ PANASONIC = Path(__file__).resolve().parents[2] / "shared/data/cells/panasonic-1
 PAN_DT = 0.1
 WRONG_INIT = 0.5
 LAB_CHECK_S = 1800.0
+LAB_Q = 0.01  # 100 Hz: ten times the steps per second of the Panasonic data
 MODULE_CLASSES = 2
 MODULE_OFFSET_V = 0.5
 MODULE_CHECK_S = 900.0
@@ -183,6 +184,7 @@ def stage_lab() -> dict[str, Any]:
     true_init = float(check["soc"].iloc[0])
     offset = 0.01 * float(np.abs(check["current_A"]).max())
     fuzzy, t_fuzzy = _run(lmn, "fuzzy", [check], true_init - 0.3)
+    fuzzy_low_q, t_low_q = _run(lmn, "fuzzy", [check], true_init - 0.3, process_noise=LAB_Q)
     ekf, t_ekf = _run(ecm, "ekf", [check], true_init - 0.3)
     coulomb, t_cc = _run(lmn, "coulomb", [check], true_init, current_offset_A=offset)
     return {
@@ -193,9 +195,19 @@ def stage_lab() -> dict[str, Any]:
         "initial_soc": true_init - 0.3,
         "current_offset_A": offset,
         "fuzzy": fuzzy,
+        "fuzzy_low_q": fuzzy_low_q,
+        "lab_q": LAB_Q,
+        "lmn_free_run_rmse_V": float(
+            np.sqrt(np.mean((lmn.simulate(check) - check["voltage_V"].to_numpy()) ** 2))
+        ),
         "ekf": ekf,
         "coulomb_offset": coulomb,
-        "traces": {"fuzzy": t_fuzzy, "ekf": t_ekf, "coulomb +1 %": t_cc},
+        "traces": {
+            "fuzzy Q = 1": t_fuzzy,
+            f"fuzzy Q = {LAB_Q:g}": t_low_q,
+            "ekf": t_ekf,
+            "coulomb +1 %": t_cc,
+        },
     }
 
 
@@ -216,7 +228,10 @@ def stage_module() -> dict[str, Any]:
     from nrmm.lab.module import ModuleConfig, VirtualModule, measure_module
     from nrmm.signals import error_metrics
 
-    lmn_path = OUT / "lab_gamma5.json"
+    # the Γ5 of exp_lmn.py --stage lab (M = 30, ten temperatures) when present, else this stage's
+    lmn_path = MODELS / "lab_gamma5.json"
+    if not lmn_path.exists():
+        lmn_path = OUT / "lab_gamma5.json"
     if not lmn_path.exists():
         raise SystemExit(f"missing {lmn_path}: run `{COMMAND} --stage lab` first")
     cell_model = load_model(lmn_path)
@@ -247,6 +262,7 @@ def stage_module() -> dict[str, Any]:
         "voltage_offset_V": MODULE_OFFSET_V,
         "train": "steps ±0.5C/1C/2C, 30 s + 30 s rest, from SoC 70 %",
         "check": f"SoC validation (module), first {MODULE_CHECK_S:.0f} s from 85 %",
+        "cell_model": str(lmn_path),
         "models": rows,
     }
 
@@ -365,12 +381,19 @@ def report(results: dict[str, dict[str, Any]]) -> None:
             f"estimated on the {lab['check']} (shortened: lab time is expensive), fuzzy and "
             f"EKF from SoC {100 * lab['initial_soc']:.0f} % "
             f"(true {100 * lab['true_initial_soc']:.0f} %), coulomb counting from the true "
-            "start with +1 % full-scale offset.",
+            "start with +1 % full-scale offset. The Γ5's free-run voltage RMSE on this signal: "
+            f"{1e3 * lab['lmn_free_run_rmse_V']:.0f} mV.",
             "",
             "| method | RMSE | first in 2 % / s | RMSE after | max after | CPU s |",
             "|---|---|---|---|---|---|",
         ]
-        for key, label in (("fuzzy", "fuzzy"), ("ekf", "EKF"), ("coulomb_offset", "CC +1 %")):
+        labels = (
+            ("fuzzy", "fuzzy Q = 1"),
+            ("fuzzy_low_q", f"fuzzy Q = {lab['lab_q']:g}"),
+            ("ekf", "EKF"),
+            ("coulomb_offset", "CC +1 %"),
+        )
+        for key, label in labels:
             e = lab[key]
             lines.append(
                 f"| {label} | {_pct(e['rmse'])} | {_seconds(e['first_entry_time_s'])} | "
@@ -380,8 +403,8 @@ def report(results: dict[str, dict[str, Any]]) -> None:
         lines.append("")
         panel = {
             "title": "virtual LFP cell, SoC validation 25 °C",
-            "time_s": lab["traces"]["fuzzy"]["time_s"],
-            "soc_reference": lab["traces"]["fuzzy"]["soc_reference"],
+            "time_s": lab["traces"]["ekf"]["time_s"],
+            "soc_reference": lab["traces"]["ekf"]["soc_reference"],
             "estimates": {k: v["soc"] for k, v in lab["traces"].items()},
         }
         plot_soc_runs([panel], OUT / "soc_lab.png")
@@ -395,7 +418,8 @@ def report(results: dict[str, dict[str, Any]]) -> None:
             f"`{COMMAND} --stage module`: virtual {cfg['n_series']}S{cfg['n_parallel']}P module "
             f"({cfg['n_classes']} representative-cell classes, connection resistance "
             f"{cfg['connection_resistance_ohm']} Ω, voltage sensor offset "
-            f"{mod['voltage_offset_V']} V) on the lab cell's Γ5; trained on {mod['train']}, "
+            f"{mod['voltage_offset_V']} V) on the lab cell's Γ5 "
+            f"(`{mod.get('cell_model', OUT / 'lab_gamma5.json')}`); trained on {mod['train']}, "
             f"validated on the {mod['check']}.",
             "",
             "| model | MSE / V² | NRMSE / % | max / V | R / mΩ | V_off / V |",
