@@ -93,22 +93,28 @@ def main() -> int:
     cpu_est, wall_est = _best(lambda: observer.estimate(table, soc_init=0.2), args.repeats)
 
     d = observer.design
-    rng = np.random.default_rng(0)
-    x_u = model.network_.exogenous_regressors(model.features(table))[:20000]
-    z = model.network_.partition_matrix(model.features(table))[-20000:]
-    log_terms, blend_terms = observer.step_terms(x_u, np.full(len(x_u), 1e-6), z)
-    x0 = np.r_[np.full(d.n_output, 0.5), np.full(d.soc_lags, 0.5)]
-    y = rng.uniform(0.4, 0.6, len(x_u)).tolist()
+    net, lag = model.network_, model.network_.max_lag
+    frame = model.features(table)
+    n_loop = min(20000, n_steps)
+    x_u = net.exogenous_regressors(frame)[:n_loop]
+    z = net.partition_matrix(frame)[lag : lag + n_loop]
+    delta = np.diff(frame["soc_counted"].to_numpy(), prepend=0.0)[lag : lag + n_loop]
+    log_terms, blend_terms = observer.step_terms(x_u, delta, z)
+    y_norm = net.normalise("voltage_V", table["voltage_V"].to_numpy())
+    x0 = np.r_[y_norm[lag - 1 :: -1][: d.n_output], np.full(d.soc_lags, 0.2)]
+    y, d_k = y_norm[lag : lag + n_loop].tolist(), delta.tolist()
 
-    def loop() -> None:
+    def loop() -> None:  # the loop of FuzzySocObserver.estimate, on real data terms
         x = x0
-        for j in range(len(y)):
-            x, _ = observer_step(d, x, y[j], 1e-6, log_terms[j], blend_terms[j], x[d.soc_index])
+        for j in range(n_loop):
+            x, _ = observer_step(
+                d, x, y[j], d_k[j], log_terms[j], blend_terms[j], x[d.soc_index] + d_k[j]
+            )
 
     cpu_step, wall_step = _best(loop, args.repeats)
     rows = {
         "estimate": (1e6 * cpu_est / n_steps, 1e6 * wall_est / n_steps),
-        "step": (1e6 * cpu_step / len(y), 1e6 * wall_step / len(y)),
+        "step": (1e6 * cpu_step / n_loop, 1e6 * wall_step / n_loop),
     }
     ekf_path = MODEL_DIR / "panasonic_ecm2rc.json"
     if ekf_path.exists():
