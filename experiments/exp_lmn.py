@@ -243,18 +243,25 @@ def stage_lab(force: bool) -> dict[str, Any]:
         save_model(model, path)
         print(f"  {name}: fitted in {fit_s[name]:.0f} s", flush=True)
 
+    def errors_on(name: str, temperature: float):
+        def compute() -> dict[str, Any]:
+            from nrmm.battery.model_io import load_model
+
+            check = run_signal(name, temperature, seed=0)
+            return {m: _errors(load_model(OUT / f"lab_{m}.json"), [check]) for m in structures}
+
+        return _cached(f"lab_errors_{name}_{temperature:g}", force, compute)
+
     def table33() -> dict[str, Any]:
         from nrmm.battery.model_io import load_model
 
-        checks = {"temperature validation": run_signal("temperature-validation", 25.0, seed=0)}
-        for t in (20.0, 25.0, 30.0):
-            checks[f"SoC validation {t:g} °C"] = run_signal("soc-validation", t, seed=0)
-        out = {}
-        for name in structures:
-            model = load_model(OUT / f"lab_{name}.json")
-            out[name] = {k: _errors(model, [v]) for k, v in checks.items()}
-            if name == "gamma5":
-                out[name]["lookup"] = lookup_tables(model, temperature_grid_degC=(15.0, 25.0, 35.0))
+        per_signal = {"temperature validation": errors_on("temperature-validation", 25.0)}
+        for t in (25.0, 20.0, 30.0):
+            per_signal[f"SoC validation {t:g} °C"] = errors_on("soc-validation", t)
+        out: dict[str, Any] = {m: {k: v[m] for k, v in per_signal.items()} for m in structures}
+        out["gamma5"]["lookup"] = lookup_tables(
+            load_model(OUT / "lab_gamma5.json"), temperature_grid_degC=(15.0, 25.0, 35.0)
+        )
         return {
             "tau_s": tau_s,
             "models": out,
