@@ -19,6 +19,7 @@ Stages (each cached as JSON under ``results/experiments/soc/``; ``--force`` reco
 * ``module``: Table 3.4 analog: Σ1..Σ4 on the lab cell's Γ5 for the virtual 192S2P module
   (two representative-cell classes to keep lab time modest), trained on steps at three current
   levels, validated on the first 15 min of the module SoC validation signal.
+* ``thermal``: eq. 2.24 fitted on the Panasonic 25 °C Cycle_1/2 records, validated on HWFTa/NN.
 * ``lab``: the virtual LFP cell at 25 °C (Γ5 with M = 10 and ecm2rc fitted on 2000 s of the
   random excitation; the SoC validation signal cut to its first 30 min), from SoC − 30 %.
 
@@ -209,6 +210,40 @@ def stage_lab() -> dict[str, Any]:
             "coulomb +1 %": t_cc,
         },
     }
+
+
+def stage_thermal() -> dict[str, Any]:
+    """Eq. 2.24 on the Panasonic cell at 25 °C: fit on Cycle_1..2, validate on HWFTa and NN."""
+    from nrmm.battery.thermal import ThermalModel, fit_thermal, lmn_internal_resistance
+
+    lmn, _ = _models()
+
+    def signals(name: str):
+        record = max(_records("25degC", name, lmn.capacity_Ah_), key=len)
+        i = record["current_A"].to_numpy(float)
+        theta = record["temperature_degC"].to_numpy(float)
+        soc = np.clip(record["soc"].to_numpy(float), 0.0, 1.0)
+        r_int = np.clip(lmn_internal_resistance(lmn, soc, theta, i), 0.0, None)
+        return i, theta, record["ambient_degC"].to_numpy(float), r_int
+
+    fits = {}
+    for name in ("Cycle_1", "Cycle_2"):
+        i, theta, amb, r_int = signals(name)
+        fit = fit_thermal(PAN_DT, i, theta, amb, r_int)
+        fits[name] = {"c_p_J_K": fit.heat_capacity_J_K, "h_out_W_K": fit.heat_transfer_W_K,
+                      **fit.fit_info}  # fmt: skip
+    c_p = float(np.mean([f["c_p_J_K"] for f in fits.values()]))
+    h = float(np.mean([f["h_out_W_K"] for f in fits.values()]))
+    model = ThermalModel(c_p, h)
+    checks = {}
+    for name in ("HWFTa", "NN"):
+        i, theta, amb, r_int = signals(name)
+        sim = model.simulate(PAN_DT, i, amb, r_int, initial_degC=theta[0])
+        err = sim - theta
+        checks[name] = {"rmse_K": float(np.sqrt(np.mean(err**2))),
+                        "max_abs_K": float(np.abs(err).max()),
+                        "rise_K": float(theta.max() - theta[0])}  # fmt: skip
+    return {"fits": fits, "c_p_J_K": c_p, "h_out_W_K": h, "checks": checks}
 
 
 def _module_steps(capacity_Ah: float, dt_s: float) -> np.ndarray:
@@ -439,6 +474,34 @@ def report(results: dict[str, dict[str, Any]]) -> None:
                 f"{res} | {off} |"
             )
         lines.append("")
+    if "thermal" in results:
+        th = results["thermal"]
+        lines += [
+            "### Thermal model (eq. 2.24) on the Panasonic cell",
+            "",
+            f"`{COMMAND} --stage thermal`: c_p and h_out fitted on the 25 °C Cycle_1 and Cycle_2 "
+            "records (R_int from the Panasonic LMN at the reference SoC, the measured cell "
+            "temperature and current), their mean validated on HWFTa and NN (free run from the "
+            "first measured temperature, measured ambient).",
+            "",
+            "| fitted on | c_p / (W·s/K) | h_out / (W/K) | RMSE / K |",
+            "|---|---|---|---|",
+        ]
+        for name, f in th["fits"].items():
+            lines.append(
+                f"| {name} | {f['c_p_J_K']:.1f} | {f['h_out_W_K']:.3f} | {f['rmse_K']:.2f} |"
+            )
+        lines += [
+            f"| mean | {th['c_p_J_K']:.1f} | {th['h_out_W_K']:.3f} | |",
+            "",
+            "| validated on | RMSE / K | max / K | measured rise / K |",
+            "|---|---|---|---|",
+        ]
+        for name, c in th["checks"].items():
+            lines.append(
+                f"| {name} | {c['rmse_K']:.2f} | {c['max_abs_K']:.2f} | {c['rise_K']:.2f} |"
+            )
+        lines.append("")
     (OUT / "soc.md").write_text("\n".join(lines))
     print("\n".join(lines))
 
@@ -446,7 +509,9 @@ def report(results: dict[str, dict[str, Any]]) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument(
-        "--stage", choices=("panasonic", "convergence", "q", "lab", "module", "all"), default="all"
+        "--stage",
+        choices=("panasonic", "convergence", "q", "lab", "module", "thermal", "all"),
+        default="all",
     )
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
@@ -456,6 +521,7 @@ def main() -> int:
         "q": stage_q,
         "lab": stage_lab,
         "module": stage_module,
+        "thermal": stage_thermal,
     }
     chosen = list(stages) if args.stage == "all" else [args.stage]
     results = {}
