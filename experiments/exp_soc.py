@@ -19,7 +19,8 @@ Stages (each cached as JSON under ``results/experiments/soc/``; ``--force`` reco
 * ``module``: Table 3.4 analog: Σ1..Σ4 on the lab cell's Γ5 for the virtual 192S2P module
   (two representative-cell classes to keep lab time modest), trained on steps at three current
   levels, validated on the first 15 min of the module SoC validation signal.
-* ``thermal``: eq. 2.24 fitted on the Panasonic 25 °C Cycle_1/2 records, validated on HWFTa/NN.
+* ``thermal``: eq. 2.24 fitted on the Panasonic 25 °C Cycle_1/2 records, validated on HWFTa/NN;
+  on the virtual cell (known Cell B values) with R_int from the ``lab`` stage's Γ5.
 * ``lab``: the virtual LFP cell at 25 °C (Γ5 with M = 10 and ecm2rc fitted on 2000 s of the
   random excitation; the SoC validation signal cut to its first 30 min), from SoC − 30 %.
 
@@ -243,7 +244,26 @@ def stage_thermal() -> dict[str, Any]:
         checks[name] = {"rmse_K": float(np.sqrt(np.mean(err**2))),
                         "max_abs_K": float(np.abs(err).max()),
                         "rise_K": float(theta.max() - theta[0])}  # fmt: skip
-    return {"fits": fits, "c_p_J_K": c_p, "h_out_W_K": h, "checks": checks}
+    virtual = {}
+    lab_path = OUT / "lab_gamma5.json"
+    if lab_path.exists():  # the virtual cell: true values c_p = 833.34 W·s/K, h_out = 3.686 W/K
+        from nrmm.lab import run_signal
+
+        lab_model = load_model(lab_path)
+        runs = {
+            "random 25 °C, 2000 s": run_signal("random", 25.0, seed=105, duration_s=2000.0),
+            f"SoC validation 25 °C, {LAB_CHECK_S:.0f} s": run_signal(
+                "soc-validation", 25.0, seed=0, duration_s=LAB_CHECK_S
+            ),
+        }
+        for name, t in runs.items():
+            i, theta = t["current_A"].to_numpy(float), t["temperature_degC"].to_numpy(float)
+            soc = np.clip(t["soc"].to_numpy(float), 0.0, 1.0)
+            r_int = np.clip(lmn_internal_resistance(lab_model, soc, theta, i), 0.0, None)
+            fit = fit_thermal(lab_model.dt_s_, i, theta, t["ambient_degC"].to_numpy(float), r_int)
+            virtual[name] = {"c_p_J_K": fit.heat_capacity_J_K,
+                             "h_out_W_K": fit.heat_transfer_W_K, **fit.fit_info}  # fmt: skip
+    return {"fits": fits, "c_p_J_K": c_p, "h_out_W_K": h, "checks": checks, "virtual": virtual}
 
 
 def _module_steps(capacity_Ah: float, dt_s: float) -> np.ndarray:
@@ -502,6 +522,19 @@ def report(results: dict[str, dict[str, Any]]) -> None:
                 f"| {name} | {c['rmse_K']:.2f} | {c['max_abs_K']:.2f} | {c['rise_K']:.2f} |"
             )
         lines.append("")
+        if th.get("virtual"):
+            lines += [
+                "Virtual LFP cell (PyBaMM lumped thermal model with the dissertation's Cell B: "
+                "c_p = 833.34 W·s/K, h_out = 3.686 W/K), R_int from the lab Γ5 of the `lab` stage:",
+                "",
+                "| fitted on | c_p / (W·s/K) | h_out / (W/K) | RMSE / K |",
+                "|---|---|---|---|",
+            ]
+            for name, f in th["virtual"].items():
+                lines.append(
+                    f"| {name} | {f['c_p_J_K']:.1f} | {f['h_out_W_K']:.3f} | {f['rmse_K']:.3f} |"
+                )
+            lines.append("")
     (OUT / "soc.md").write_text("\n".join(lines))
     print("\n".join(lines))
 
