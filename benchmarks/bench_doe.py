@@ -30,8 +30,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 
 from nrmm.battery.cell import LmnCellModel
-from nrmm.battery.doe import DOptimalDesign, log_det_and_gradient
+from nrmm.battery.doe import log_det_and_gradient
 from nrmm.battery.doe_constraints import histogram_bounds, limit_bounds
+from nrmm.battery.doe_optimizer import DOptimalDesign
 from nrmm.battery.features import SOC_COLUMN
 from nrmm.battery.structures import GAMMA1, PartitionTerm
 

@@ -10,11 +10,9 @@ import pytest
 
 from nrmm.battery.cell import LmnCellModel
 from nrmm.battery.doe import (
-    DOptimalDesign,
     criteria,
     fisher_information,
     log_det_and_gradient,
-    project_charge_neutral,
     sensitivities,
 )
 from nrmm.battery.doe_constraints import (
@@ -24,6 +22,7 @@ from nrmm.battery.doe_constraints import (
     load_histogram,
     signal_log_det,
 )
+from nrmm.battery.doe_optimizer import DOptimalDesign, project_charge_neutral
 from nrmm.battery.lmn import InputTerm, LocalModelNetwork
 from nrmm.battery.model_io import save_model
 from nrmm.battery.structures import GAMMA1, GAMMA5

@@ -35,7 +35,8 @@ import numpy as np
 import pandas as pd
 
 from nrmm.battery.cell import LmnCellModel
-from nrmm.battery.doe import DOptimalDesign, criteria, fisher_information, sensitivities
+from nrmm.battery.doe import criteria, fisher_information, sensitivities
+from nrmm.battery.doe_optimizer import DOptimalDesign
 
 __all__ = [
     "ExcitationDesign",
@@ -219,8 +220,10 @@ def design_excitation(
         pulse(float(level), float(level))
         # the limitation ratio along the sequence's own SoC: re-optimise (warm start) under the
         # bounds of the last trajectory until they hold along the new one
-        soc_path, u, start_log_det = np.full(n_seq, float(level)), None, None
-        for _ in range(int(limit_passes)):
+        soc_path = np.full(n_seq, float(level))
+        initial: np.ndarray | None = None
+        start_log_det = float("nan")
+        for n_pass in range(int(limit_passes)):
             lo, hi = limit_bounds(seq_lower, seq_upper, soc_path, max_dis, max_ch, ratio)
             opt = DOptimalDesign(
                 max_iter=max_iter,
@@ -228,9 +231,11 @@ def design_excitation(
                 hysteresis_start=hyst,
                 seed=seed + j,
                 charge_neutral=charge_neutral,
-            ).fit(model, lo, hi, soc_start=float(level), initial_A=u)
-            start_log_det = opt.initial_log_det_ if start_log_det is None else start_log_det
-            u = opt.current_A_
+            ).fit(model, lo, hi, soc_start=float(level), initial_A=initial)
+            if n_pass == 0:
+                start_log_det = float(opt.initial_log_det_)
+            u = np.asarray(opt.current_A_, float)
+            initial = u
             soc_path = level + np.cumsum(u) * dt_s / (3600.0 * capacity)
             lo_now, hi_now = limit_bounds(seq_lower, seq_upper, soc_path, max_dis, max_ch, ratio)
             violation = float(max(0.0, np.max(lo_now - u), np.max(u - hi_now)))
@@ -240,7 +245,7 @@ def design_excitation(
         info.append(
             {
                 "level": float(level),
-                "log_det_start": float(start_log_det),
+                "log_det_start": start_log_det,
                 "log_det": float(opt.log_det_),
                 "n_iter": int(opt.n_iter_),
                 "soc_drift": drift,
