@@ -237,6 +237,23 @@ def measure_design_frame(design):
     return run_signal("file", TEMP, seed=0, signal=signal)
 
 
+def free_run_stage() -> dict[str, Any]:
+    """Γ1 and Γ2 again with LOLIMOT's free-run selection (splits judged by the simulated, not
+    the one-step-predicted output): does Γ2 stay stable on its own training signal?"""
+    import pandas as pd
+
+    tables = measure_fixed()
+    optimal = measure_design_frame(pd.read_parquet(OUT / "excitation.parquet"))
+    out: dict[str, Any] = {}
+    for name, structure, train in (("gamma1", GAMMA1, tables["step"]), ("gamma2", GAMMA2, optimal)):
+        model = LmnCellModel(structure, selection="free-run").fit(train)
+        out[name] = {
+            "training": _errors(model, train),
+            "validation": _errors(model, tables["validation"]),
+        }
+    return out
+
+
 def write_markdown(result: dict[str, Any]) -> None:
     g1, g2 = result["gamma1"], result["gamma2"]
     d = result["d_criterion_reference"]
@@ -287,7 +304,7 @@ def write_markdown(result: dict[str, Any]) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--stage", choices=("lab", "all", "plots"), default="all")
+    parser.add_argument("--stage", choices=("lab", "all", "plots", "free-run"), default="all")
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
     if args.stage == "lab":
@@ -307,6 +324,9 @@ def main() -> None:
 
         gammas = [load_model(OUT / f"gamma{k}.json") for k in (1, 2)]
         _plots(measure_fixed(), measure_design_frame(design), _Design(), *gammas)
+        return
+    if args.stage == "free-run":
+        print(json.dumps(_cached("free_run", args.force, free_run_stage), indent=1))
         return
     result = _cached("doe", args.force, lambda: stage_all(args.force))
     result["variance"] = _cached("variance", args.force, variance_stage)
