@@ -351,6 +351,33 @@ def markdown(pan: dict[str, Any] | None, lab: dict[str, Any] | None) -> str:
                 lines.append(
                     f"| {sig} | {name} | {m[sig]['mse']:.3e} | {100 * m[sig]['nrmse']:.3f} |"
                 )
+        lk = lab["models"].get("gamma5", {}).get("lookup")
+        if lk is not None:
+            r_ch, r_dis = np.asarray(lk["r_int_charge_ohm"]), np.asarray(lk["r_int_discharge_ohm"])
+            v_ch, v_dis = np.asarray(lk["v0_charge_V"]), np.asarray(lk["v0_discharge_V"])
+            temps = lk["temperature_degC"]
+            lines += [
+                "",
+                "### Virtual LFP cell: Γ5 interpretation (Fig. 2.8 analog)",
+                "",
+                "| SoC | "
+                + " | ".join(f"R_int dis {t:g} °C mΩ" for t in temps)
+                + " | "
+                + " | ".join(f"R_int ch {t:g} °C mΩ" for t in temps)
+                + " | V0 dis 25 °C V | V0 ch 25 °C V |",
+                "|---" * (3 + 2 * len(temps)) + "|",
+            ]
+            mid = len(temps) // 2
+            for n, soc in enumerate(lk["soc"]):
+                if n % 2:
+                    continue
+                lines.append(
+                    f"| {soc:.2f} | "
+                    + " | ".join(f"{1e3 * r:.1f}" for r in r_dis[n])
+                    + " | "
+                    + " | ".join(f"{1e3 * r:.1f}" for r in r_ch[n])
+                    + f" | {v_dis[n, mid]:.3f} | {v_ch[n, mid]:.3f} |"
+                )
     return "\n".join(lines) + "\n"
 
 
