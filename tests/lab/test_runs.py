@@ -42,3 +42,14 @@ def test_truncation_keeps_the_start(lab_cache, check):
     table = run_signal("random", duration_s=2.0, seed=4, cache_dir=lab_cache.root)
     assert len(table) == 200
     assert np.diff(table.time_s).max() == pytest.approx(0.01)
+
+
+def test_the_same_current_from_another_start_is_another_run(lab_cache, check):
+    from nrmm.lab import Signal
+
+    current = np.full(100, -4.4)
+    a = run_signal("file", signal=Signal("file", 0.01, current, 0.8), cache_dir=lab_cache.root)
+    b = run_signal("file", signal=Signal("file", 0.01, current, 0.4), cache_dir=lab_cache.root)
+    assert a.soc.iloc[0] == pytest.approx(0.8, abs=1e-3)
+    assert b.soc.iloc[0] == pytest.approx(0.4, abs=1e-3)
+    assert a.attrs["cache_key"] != b.attrs["cache_key"]

@@ -16,6 +16,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from nrmm.lab import excitation
@@ -37,7 +38,7 @@ __all__ = [
 ]
 
 # Raise when a change of the lab alters its results: old cache entries then stop matching.
-LAB_VERSION = 1
+LAB_VERSION = 2  # 2: the key holds the signal's initial SoC and ambient profile
 
 SIGNALS: Mapping[str, Callable[..., Signal]] = MappingProxyType(
     {
@@ -179,7 +180,9 @@ def run_signal(
             "procedure": _jsonable(procedure),
             "signal": signal.name,
             "params": signal.params,
-            "current": hashlib.sha256(signal.current_A.tobytes()).hexdigest(),
+            "current": _digest(signal.current_A),
+            "initial_soc": signal.initial_soc,
+            "ambient": None if signal.ambient_degC is None else _digest(signal.ambient_degC),
             "temperature_degC": temperature_degC,
             "seed": seed,
         }
@@ -219,6 +222,10 @@ def _capacity_check_table(
         table.attrs.update(result.to_dict())
         cache.store_table(key, table)
     return table
+
+
+def _digest(values: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(values, dtype=float).tobytes()).hexdigest()
 
 
 def _truncate(signal: Signal, duration_s: float) -> Signal:
