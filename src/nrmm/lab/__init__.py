@@ -16,6 +16,7 @@ from nrmm.lab.excitation import (
     step_profile,
     temperature_validation,
 )
+from nrmm.lab.ocv import true_ocv
 from nrmm.lab.procedure import CapacityCheck, ProcedureConfig, capacity_check, measure
 from nrmm.lab.runs import RunCache, build_signal, cached_capacity_check, run_signal
 from nrmm.lab.sensors import IDEAL_SENSORS, SensorModel
@@ -43,4 +44,5 @@ __all__ = [
     "soc_validation",
     "step_profile",
     "temperature_validation",
+    "true_ocv",
 ]
