@@ -6,6 +6,10 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test bench experiments lint format clean
 
+# One BLAS thread: on this 2-core class of machine a threaded BLAS spins against the other work
+# (measured: it roughly triples LOLIMOT's wall time). Override with OPENBLAS_NUM_THREADS=2 make ...
+export OPENBLAS_NUM_THREADS ?= 1
+
 $(STAMP): pyproject.toml
 	test -d $(VENV) || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip

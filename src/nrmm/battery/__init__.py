@@ -13,7 +13,15 @@ Modules (each one concept):
 * :mod:`nrmm.battery.cell` — :class:`LmnCellModel`: measurement tables -> fitted cell model;
 * :mod:`nrmm.battery.interpret` — R_int and V0 lookup tables (section 2.4, Fig. 2.8);
 * :mod:`nrmm.battery.ecm` — the 2-RC equivalent-circuit baseline ``ecm2rc``;
-* :mod:`nrmm.battery.model_io` — versioned JSON save/load (never pickle).
+* :mod:`nrmm.battery.model_io` — versioned JSON save/load (never pickle);
+* :mod:`nrmm.battery.doe`, :mod:`nrmm.battery.doe_optimizer`, :mod:`nrmm.battery.doe_constraints`
+  — optimal model-based design of experiments (section 2.3, eq. 2.9-2.23);
+* :mod:`nrmm.battery.thermal` — the lumped thermal model (eq. 2.24) and its identification;
+* :mod:`nrmm.battery.module_models` — module models Σ1..Σ4 (eq. 2.25-2.30);
+* :mod:`nrmm.battery.coulomb` — coulomb counting with sensor offset and gain (eq. 2.32-2.33);
+* :mod:`nrmm.battery.fuzzy_observer` — the LMN fuzzy observer (eq. 2.34-2.46);
+* :mod:`nrmm.battery.ekf` — the extended Kalman filter on ``ecm2rc`` (comparison estimator);
+* :mod:`nrmm.battery.soc_runs` — estimators over the records of a file, and their errors.
 
 The package namespace is import-light: import from the submodules.
 """
