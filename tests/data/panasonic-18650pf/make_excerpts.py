@@ -23,7 +23,8 @@ EXCERPTS = [
         "25degC_Cycle_1_pause.mat",
     ),
     (
-        "25degC/C20 OCV and 1C discharge tests_start_of_tests/05-08-17_13.26 C20 OCV Test_C20_25dC.mat",
+        "25degC/C20 OCV and 1C discharge tests_start_of_tests/"
+        "05-08-17_13.26 C20 OCV Test_C20_25dC.mat",
         0,
         None,
         "25degC_C20_OCV.mat",
