@@ -23,10 +23,18 @@ Stages (each cached as JSON under ``results/experiments/soc/``; ``--force`` reco
   on the virtual cell (known Cell B values) with R_int from the ``lab`` stage's Γ5.
 * ``lab``: the virtual LFP cell at 25 °C (Γ5 with M = 10 and ecm2rc fitted on 2000 s of the
   random excitation; the SoC validation signal cut to its first 30 min), from SoC − 30 %.
+* ``module-soc``: Fig. 3.20/3.21 analog on the virtual module (the ``module`` stage's data):
+  the fuzzy observer on the lab Γ5 of ``exp_lmn.py --stage lab`` through each Σ relation
+  (cell current I / p, cell voltage (V − R I − V_off) / n), Q = 0.01 .. 1 from SoC − 30 %, and
+  from SoC_init 0 % and 200 %. Writes ``soc_extra.md`` and ``soc_module.png``.
+* ``lab-temps``: the virtual cell at 20, 25, 30 °C (SoC validation, first 15 min), the lab Γ5
+  (M = 30, ten temperatures) against the ``lab`` stage's Γ5, Q = 0.01 and 1, from SoC − 30 %.
+  Writes ``soc_extra.md`` and ``soc_lab_temps.png``.
 
 Writes ``results/experiments/soc/*.json``, ``soc.md`` (the README tables) and plots
 ``soc_panasonic.png``, ``soc_convergence.png``, ``soc_q.png``, ``soc_lab.png``.
-Run: ``python experiments/exp_soc.py [--stage panasonic|convergence|q|lab|all] [--force]``.
+Run: ``python experiments/exp_soc.py [--stage panasonic|convergence|q|lab|module|thermal|
+module-soc|lab-temps|all] [--force]``.
 """
 
 from __future__ import annotations
@@ -322,6 +330,131 @@ def stage_module() -> dict[str, Any]:
     }
 
 
+MODULE_SOC_OFFSET = 0.3  # start the module observer 30 % below the true SoC
+MODULE_SOC_Q = (0.01, 0.1, 1.0)
+TEMPS_DEGC = (20.0, 25.0, 30.0)
+TEMPS_CHECK_S = 900.0
+
+
+def _module_terms(model, current: np.ndarray) -> np.ndarray:
+    """The identified module terms ``R I + V_off`` of a fitted Σ (per current sign for Σ4)."""
+    branch = np.where(current > 0.0, 0, 1)
+    return model.resistance_ohm_[branch] * current + model.offset_V_[branch]
+
+
+def stage_module_soc() -> dict[str, Any]:
+    """Fig. 3.20/3.21 analog on the virtual 192S2P module: the fuzzy observer works on one
+    cell's signals, so it runs through the Σ relation: ``I_cell = I / p`` (eq. 2.26),
+    ``V_cell = (V − R I − V_off) / n`` (eq. 2.25-2.30, R and V_off identified on the steps)."""
+    from nrmm.battery.module_models import MODULE_MODELS, ModuleModel
+    from nrmm.lab import build_signal, cached_capacity_check
+    from nrmm.lab.module import ModuleConfig, VirtualModule, measure_module
+
+    lmn_path = MODELS / "lab_gamma5.json"
+    if not lmn_path.exists():
+        raise SystemExit(f"missing {lmn_path}: run `python experiments/exp_lmn.py --stage lab`")
+    cell_model = load_model(lmn_path)
+    config = ModuleConfig(n_classes=MODULE_CLASSES, seed=0)
+    capacity = config.n_parallel * cached_capacity_check().capacity_Ah
+    dt_s = cell_model.dt_s_
+
+    def measure(current: np.ndarray, initial_soc: float, seed: int):
+        table = measure_module(
+            VirtualModule(config), current, dt_s, initial_soc, capacity,
+            voltage_offset_V=MODULE_OFFSET_V, seed=seed,
+        )  # fmt: skip
+        table.attrs["soc_start"] = float(table["soc"].iloc[0])
+        return table
+
+    # the same data as the module stage (same config, seeds, signals)
+    train = measure(_module_steps(config.nominal_capacity_Ah, dt_s), 0.7, seed=1)
+    check_signal = build_signal("soc-validation", config.nominal_capacity_Ah, seed=0)
+    check = measure(check_signal.current_A[: round(MODULE_CHECK_S / dt_s)], 0.85, seed=2)
+    true_init = float(check["soc"].iloc[0])
+    current = check["current_A"].to_numpy(float)
+    cells, relations = {}, {}
+    for kind in MODULE_MODELS:
+        model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind).fit(train)
+        cell = model.cell_table(check)
+        volts = check["voltage_V"].to_numpy(float) - _module_terms(model, current)
+        volts = volts / model.n_series
+        cell["voltage_V"] = volts
+        cells[kind] = cell
+        free = cell_model.simulate(cell)
+        warm = cell_model.warmup_samples
+        relations[kind] = {
+            **model.parameters(),
+            "cell_free_run_rmse_V": float(np.sqrt(np.mean((free - volts)[warm:] ** 2))),
+        }
+    runs = []
+    for kind in MODULE_MODELS:  # the Σ relations at the lab tuning
+        errors, trace = _run(cell_model, "fuzzy", [cells[kind]], true_init - MODULE_SOC_OFFSET,
+                             process_noise=LAB_Q)  # fmt: skip
+        runs.append({"relation": kind, "q": LAB_Q, "initial_soc": true_init - MODULE_SOC_OFFSET,
+                     **errors, "trace": trace})  # fmt: skip
+        print(f"module {kind}: rmse after entry {errors['rmse_after_entry']}", flush=True)
+    best = min(relations, key=lambda k: relations[k]["cell_free_run_rmse_V"])
+    q_runs = []
+    for q in MODULE_SOC_Q:  # Fig. 3.20 analog
+        errors, trace = _run(cell_model, "fuzzy", [cells[best]], true_init - MODULE_SOC_OFFSET,
+                             process_noise=q)  # fmt: skip
+        q_runs.append({"q": q, **errors, "trace": trace})
+        print(f"module Q {q}: rmse after entry {errors['rmse_after_entry']}", flush=True)
+    conv = []
+    for q in (LAB_Q, 1.0):  # Fig. 3.21 analog
+        for init in (0.0, 2.0):
+            errors, trace = _run(cell_model, "fuzzy", [cells[best]], init, column="soc_internal",
+                                 process_noise=q)  # fmt: skip
+            conv.append({"q": q, "initial_soc": init, **errors, "trace": trace})
+            print(f"module Q {q} init {init}: {errors['convergence_time_s']} s", flush=True)
+    return {
+        "config": config.to_dict(),
+        "voltage_offset_V": MODULE_OFFSET_V,
+        "cell_model": str(lmn_path),
+        "check": f"SoC validation (module), first {MODULE_CHECK_S:.0f} s from 85 %",
+        "true_initial_soc": true_init,
+        "relations": relations,
+        "best_relation": best,
+        "runs": runs,
+        "q_runs": q_runs,
+        "convergence": conv,
+    }
+
+
+def stage_lab_temps() -> dict[str, Any]:
+    """The virtual LFP cell at several temperatures: the lab Γ5 of ``exp_lmn.py --stage lab``
+    (M = 30, ten temperatures) against this file's ``lab`` Γ5 (M = 10, 25 °C only), on the
+    SoC validation signal cut to TEMPS_CHECK_S, from SoC − 30 %."""
+    from nrmm.lab import run_signal
+
+    models = {"lab Γ5 M = 30, 10 temperatures": MODELS / "lab_gamma5.json",
+              "lab-stage Γ5 M = 10, 25 °C": OUT / "lab_gamma5.json"}  # fmt: skip
+    loaded = {name: load_model(path) for name, path in models.items() if path.exists()}
+    cases = []
+    for temp in TEMPS_DEGC:
+        check = run_signal("soc-validation", temp, seed=0, duration_s=TEMPS_CHECK_S)
+        true_init = float(check["soc"].iloc[0])
+        volts = check["voltage_V"].to_numpy(float)
+        for name, model in loaded.items():
+            free = model.simulate(check)
+            warm = model.warmup_samples
+            rmse = float(np.sqrt(np.mean((free - volts)[warm:] ** 2)))
+            case: dict[str, Any] = {"temperature_degC": temp, "model": name}
+            case.update(true_initial_soc=true_init, free_run_rmse_V=rmse)
+            traces = {}
+            for q in (LAB_Q, 1.0):
+                errors, traces[f"Q = {q:g}"] = _run(
+                    model, "fuzzy", [check], true_init - 0.3, process_noise=q
+                )
+                case[f"q_{q:g}"] = errors
+            case["traces"] = traces
+            cases.append(case)
+            low_q = case[f"q_{LAB_Q:g}"]["rmse_after_entry"]
+            print(f"{temp} °C {name}: free run {rmse:.4f} V, rmse after entry {low_q}", flush=True)
+    return {"check": f"SoC validation, first {TEMPS_CHECK_S:.0f} s, seed 0",
+            "models": {k: str(v) for k, v in models.items()}, "cases": cases}  # fmt: skip
+
+
 def _pct(value: float | None) -> str:
     return "-" if value is None else f"{100.0 * value:.2f}"
 
@@ -539,11 +672,124 @@ def report(results: dict[str, dict[str, Any]]) -> None:
     print("\n".join(lines))
 
 
+def report_extra(results: dict[str, dict[str, Any]]) -> None:
+    """``soc_extra.md``: the module SoC and several-temperature stages (tables and plots)."""
+    from nrmm.reporting.soc_plots import plot_soc_runs
+
+    lines: list[str] = []
+    if "module-soc" in results:
+        mod = results["module-soc"]
+        cfg = mod["config"]
+        lines += [
+            "### Module SoC estimation (Fig. 3.20/3.21 analog)",
+            "",
+            f"`{COMMAND} --stage module-soc`: virtual {cfg['n_series']}S{cfg['n_parallel']}P "
+            f"module ({cfg['n_classes']} cell classes, {cfg['connection_resistance_ohm']} Ω "
+            f"connection resistance, {mod['voltage_offset_V']} V sensor offset), "
+            f"{mod['check']} (true start {100 * mod['true_initial_soc']:.1f} %). The fuzzy "
+            f"observer runs on the lab Γ5 (`{mod['cell_model']}`) with the cell signals of the Σ "
+            "relation: I_cell = I / p, V_cell = (V − R I − V_off) / n, R and V_off identified "
+            "on the module stage's step set. Errors in % SoC.",
+            "",
+            "| Σ relation | cell free-run RMSE / mV | Q | start / % | RMSE | enter 2 % / s | "
+            "RMSE / max after entry | enter and stay / s | final |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in mod["runs"]:
+            rel = mod["relations"][r["relation"]]
+            lines.append(
+                f"| Σ{r['relation'][-1]} | {1e3 * rel['cell_free_run_rmse_V']:.1f} | {r['q']:g} "
+                f"| {100 * r['initial_soc']:.1f} | {_pct(r['rmse'])} | "
+                f"{_seconds(r['first_entry_time_s'])} | {_pct(r['rmse_after_entry'])} / "
+                f"{_pct(r['max_abs_after_entry'])} | {_seconds(r['convergence_time_s'])} | "
+                f"{_pct(r['final_error'])} |"
+            )
+        best = mod["best_relation"]
+        lines += [
+            "",
+            f"Q sweep and convergence through Σ{best[-1]} (smallest cell free-run error):",
+            "",
+            "| Q | start / % | RMSE | enter 2 % / s | RMSE / max after entry | "
+            "enter and stay / s | final |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in mod["q_runs"] + mod["convergence"]:
+            start = r.get("initial_soc", mod["true_initial_soc"] - MODULE_SOC_OFFSET)
+            lines.append(
+                f"| {r['q']:g} | {100 * start:.0f} | {_pct(r['rmse'])} | "
+                f"{_seconds(r['first_entry_time_s'])} | {_pct(r['rmse_after_entry'])} / "
+                f"{_pct(r['max_abs_after_entry'])} | {_seconds(r['convergence_time_s'])} | "
+                f"{_pct(r['final_error'])} |"
+            )
+        lines.append("")
+        panels = []
+        for title, runs, key in (
+            ("module, Q sweep", mod["q_runs"], "soc"),
+            ("module, SoC_init 0 % / 200 %", mod["convergence"], "soc_internal"),
+        ):
+            first = runs[0]["trace"]
+            panels.append({
+                "title": title, "time_s": first["time_s"], "soc_reference": first["soc_reference"],
+                "estimates": {f"Q = {r['q']:g}, start {100 * r.get('initial_soc', 0):.0f} %"
+                              if "initial_soc" in r else f"Q = {r['q']:g}": r["trace"][key]
+                              for r in runs},
+            })  # fmt: skip
+        plot_soc_runs(panels, OUT / "soc_module.png")
+        lines += [f"![module SoC]({OUT}/soc_module.png)", ""]
+    if "lab-temps" in results:
+        lt = results["lab-temps"]
+        lines += [
+            "### Virtual LFP cell at several temperatures",
+            "",
+            f"`{COMMAND} --stage lab-temps`: {lt['check']}, fuzzy observer from SoC − 30 %. "
+            "Errors in % SoC.",
+            "",
+            "| θ / °C | model | free-run RMSE / mV | Q | RMSE | enter 2 % / s | "
+            "RMSE / max after entry | enter and stay / s | final |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for c in lt["cases"]:
+            for key in (f"q_{LAB_Q:g}", "q_1"):
+                e = c[key]
+                lines.append(
+                    f"| {c['temperature_degC']:.0f} | {c['model']} | "
+                    f"{1e3 * c['free_run_rmse_V']:.1f} | {key[2:]} | {_pct(e['rmse'])} | "
+                    f"{_seconds(e['first_entry_time_s'])} | {_pct(e['rmse_after_entry'])} / "
+                    f"{_pct(e['max_abs_after_entry'])} | {_seconds(e['convergence_time_s'])} | "
+                    f"{_pct(e['final_error'])} |"
+                )
+        lines.append("")
+        panels = []
+        for c in lt["cases"]:
+            if "M = 30" not in c["model"]:
+                continue
+            first = next(iter(c["traces"].values()))
+            panels.append({"title": f"virtual LFP cell {c['temperature_degC']:.0f} °C, lab Γ5",
+                           "time_s": first["time_s"], "soc_reference": first["soc_reference"],
+                           "estimates": {k: v["soc"] for k, v in c["traces"].items()}})  # fmt: skip
+        if panels:
+            plot_soc_runs(panels, OUT / "soc_lab_temps.png")
+            lines += [f"![cell temperatures]({OUT}/soc_lab_temps.png)", ""]
+    if lines:
+        (OUT / "soc_extra.md").write_text("\n".join(lines))
+        print("\n".join(lines))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument(
         "--stage",
-        choices=("panasonic", "convergence", "q", "lab", "module", "thermal", "all"),
+        choices=(
+            "panasonic",
+            "convergence",
+            "q",
+            "lab",
+            "module",
+            "thermal",
+            "module-soc",
+            "lab-temps",
+            "all",
+        ),
         default="all",
     )
     parser.add_argument("--force", action="store_true")
@@ -555,13 +801,16 @@ def main() -> int:
         "lab": stage_lab,
         "module": stage_module,
         "thermal": stage_thermal,
+        "module-soc": stage_module_soc,
+        "lab-temps": stage_lab_temps,
     }
     chosen = list(stages) if args.stage == "all" else [args.stage]
     results = {}
     for name in stages:
         if name in chosen or (OUT / f"{name}.json").exists():
             results[name] = _cached(name, args.force and name in chosen, stages[name])
-    report(results)
+    report({k: v for k, v in results.items() if k not in ("module-soc", "lab-temps")})
+    report_extra(results)
     return 0
 
 
