@@ -33,6 +33,7 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores
 
 import numpy as np
+from _cache import cached_json
 
 from nrmm.battery.cell import LmnCellModel
 from nrmm.battery.features import SOC_COLUMN
@@ -63,15 +64,7 @@ LINEAR = GAMMA1.with_changes(
 
 
 def _cached(name: str, force: bool, compute) -> dict[str, Any]:
-    path = OUT / f"{name}.json"
-    if path.exists() and not force:
-        return json.loads(path.read_text())
-    t0 = time.perf_counter()
-    result = compute()
-    result["wall_s"] = time.perf_counter() - t0
-    OUT.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=1))
-    return result
+    return cached_json(OUT, name, force, compute)
 
 
 def measure_fixed() -> dict[str, Any]:

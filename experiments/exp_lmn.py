@@ -18,7 +18,6 @@ Run: ``python experiments/exp_lmn.py [--stage panasonic|lab|all] [--force]``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from pathlib import Path
@@ -27,6 +26,7 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded BLAS only spins
 
 import numpy as np
+from _cache import cached_json
 
 from nrmm.battery.cell import LmnCellModel, prepare_records
 from nrmm.battery.ecm import Ecm2RcModel
@@ -51,15 +51,7 @@ LAB_TEMPS = tuple(12.5 + 2.5 * k for k in range(10))
 
 # -- helpers ---------------------------------------------------------------------------------
 def _cached(name: str, force: bool, compute) -> dict[str, Any]:
-    path = OUT / f"{name}.json"
-    if path.exists() and not force:
-        return json.loads(path.read_text())
-    t0 = time.perf_counter()
-    result = compute()
-    result["wall_s"] = time.perf_counter() - t0
-    OUT.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=1))
-    return result
+    return cached_json(OUT, name, force, compute)
 
 
 def _errors(model, records) -> dict[str, float]:

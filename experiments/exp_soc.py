@@ -49,6 +49,7 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded BLAS only spins
 
 import numpy as np
+from _cache import cached_json
 
 from nrmm.battery.cell import prepare_records
 from nrmm.battery.model_io import load_model, save_model
@@ -70,15 +71,7 @@ COMMAND = "python experiments/exp_soc.py"
 
 
 def _cached(name: str, force: bool, compute) -> dict[str, Any]:
-    path = OUT / f"{name}.json"
-    if path.exists() and not force:
-        return json.loads(path.read_text())
-    t0 = time.perf_counter()
-    result = compute()
-    result["wall_s"] = time.perf_counter() - t0
-    OUT.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=1))
-    return result
+    return cached_json(OUT, name, force, compute)
 
 
 def _models():
