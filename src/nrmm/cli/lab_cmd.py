@@ -82,7 +82,9 @@ def read_profile(path: str, initial_soc: float) -> Any:
 
     file = Path(path)
     if file.suffix.lower() not in (".csv", ".parquet"):
-        raise ValueError(f"{path}: expected a .csv or .parquet current profile")
+        raise ValueError(
+            f"--signal {path!r}: expected one of {', '.join(NAMED)} or a .csv/.parquet current profile"
+        )
     if not file.exists():
         raise ValueError(f"{path}: no such file")
     frame = pd.read_csv(file) if file.suffix.lower() == ".csv" else pd.read_parquet(file)
