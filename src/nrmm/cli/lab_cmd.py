@@ -83,7 +83,8 @@ def read_profile(path: str, initial_soc: float) -> Any:
     file = Path(path)
     if file.suffix.lower() not in (".csv", ".parquet"):
         raise ValueError(
-            f"--signal {path!r}: expected one of {', '.join(NAMED)} or a .csv/.parquet current profile"
+            f"--signal {path!r}: expected one of {', '.join(NAMED)} "
+            "or a .csv/.parquet current profile"
         )
     if not file.exists():
         raise ValueError(f"{path}: no such file")
