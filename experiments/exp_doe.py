@@ -37,6 +37,7 @@ from _cache import cached_json
 
 from nrmm.battery.cell import LmnCellModel
 from nrmm.battery.features import SOC_COLUMN
+from nrmm.battery.model_io import save_model
 from nrmm.battery.structures import GAMMA1, GAMMA2, PartitionTerm
 
 OUT = Path("results/experiments/doe")
@@ -247,6 +248,148 @@ def free_run_stage() -> dict[str, Any]:
     return out
 
 
+# -- retrain the Table 3.3 analog (exp_lmn --stage lab) on the optimal excitation ------------
+RETRAIN_TEMPS = (12.5, 20.0, 27.5, 35.0)  # 4 of exp_lmn's ten LAB_TEMPS (indices 0, 3, 6, 9)
+RETRAIN_MODELS = ("gamma3", "gamma4", "gamma5")
+
+
+def _retrain_tables():
+    """The optimal excitation (designed once at 22.5 °C, cached excitation.parquet) measured at
+    each RETRAIN_TEMPS (cached by the lab), and the equal-budget random baseline: the first
+    len(optimal) samples of exp_lmn's cached 2000 s random runs at the same temperatures."""
+    import pandas as pd
+    from exp_lmn import LAB_TEMPS
+
+    from nrmm.lab import Signal, run_signal
+
+    design = pd.read_parquet(OUT / "excitation.parquet")
+    signal = Signal(
+        "optimal-doe",
+        0.01,
+        design["current_A"].to_numpy(float),
+        SOC_WINDOW[1],
+        params={"design": DESIGN_KW, "soc_window": list(SOC_WINDOW)},
+    )
+    optimal, random = [], []
+    for t in RETRAIN_TEMPS:
+        k = LAB_TEMPS.index(t)
+        t0 = time.perf_counter()
+        table = run_signal("file", t, seed=100 + k, signal=signal)
+        print(
+            f"  optimal @ {t:g} °C: {len(table)} samples, {time.perf_counter() - t0:.0f} s",
+            flush=True,
+        )
+        optimal.append(table)
+        full = run_signal("random", temperature_degC=t, seed=100 + k, duration_s=2000.0)
+        random.append(full.iloc[: len(table)].reset_index(drop=True))
+    return optimal, random
+
+
+def retrain_stage(force: bool, with_random: bool) -> dict[str, Any]:
+    """Γ3..Γ5 with exp_lmn's lab settings (dt 0.01 s, τ from its cached lab_tau) trained on the
+    optimal excitation (and, if ``with_random``, on equal-budget random excitation), validated
+    on exp_lmn's validation runs (same run_signal arguments: cache hits)."""
+    import exp_lmn
+
+    from nrmm.battery.model_io import load_model
+    from nrmm.battery.structures import GAMMA3, GAMMA4, GAMMA5
+    from nrmm.lab import run_signal
+
+    structures = {"gamma3": GAMMA3, "gamma4": GAMMA4, "gamma5": GAMMA5}
+    tau_s = json.loads((exp_lmn.OUT / "lab_tau.json").read_text())["time_constant_s"]
+    optimal, random = _retrain_tables()
+    sets = {"optimal": optimal, **({"random-equal": random} if with_random else {})}
+    fit_s: dict[str, float] = {}
+    for label, train in sets.items():
+        for name in RETRAIN_MODELS:  # resumable: one file per model
+            path = OUT / f"retrain_{label}_{name}.json"
+            if path.exists() and not force:
+                continue
+            t0 = time.perf_counter()
+            model = LmnCellModel(structures[name], dt_s=0.01, relaxation_time_constant_s=tau_s)
+            model.fit(train)
+            fit_s[f"{label}/{name}"] = time.perf_counter() - t0
+            save_model(model, path)
+            print(f"  {label}/{name}: fitted in {fit_s[f'{label}/{name}']:.0f} s", flush=True)
+    checks = {"temperature validation": ("temperature-validation", 25.0)}
+    for t in (25.0, 20.0, 30.0):
+        checks[f"SoC validation {t:g} °C"] = ("soc-validation", t)
+    tables = {sig: run_signal(n, t, seed=0) for sig, (n, t) in checks.items()}
+    lo = min(float(t["soc"].min()) for t in optimal)
+    hi = max(float(t["soc"].max()) for t in optimal)
+    out: dict[str, Any] = {}
+    inside: dict[str, Any] = {}
+    paths = {label: f"retrain_{label}_{{}}.json" for label in sets}
+    for label in [*sets, "random-table33"]:
+        for name in RETRAIN_MODELS:
+            if label == "random-table33":  # exp_lmn's models, recomputed for the SoC mask
+                model = load_model(exp_lmn.OUT / f"lab_{name}.json")
+            else:
+                model = load_model(OUT / paths[label].format(name))
+            for sig, tab in tables.items():
+                full, part = _window_errors(model, tab, lo, hi)
+                out.setdefault(label, {}).setdefault(name, {})[sig] = full
+                inside.setdefault(label, {}).setdefault(name, {})[sig] = part
+    table33 = json.loads((exp_lmn.OUT / "lab_table33.json").read_text())
+    check_diff = max(  # consistency with the published Table 3.3 analog (should be ~0)
+        abs(out["random-table33"][n][sig]["nrmse"] - table33["models"][n][sig]["nrmse"])
+        for n in RETRAIN_MODELS
+        for sig in checks
+    )
+    return {
+        "temperatures": list(RETRAIN_TEMPS),
+        "n_train_samples": {k: int(sum(len(t) for t in v)) for k, v in sets.items()}
+        | {"random-table33": table33["n_train_samples"]},
+        "soc_range_optimal": [
+            float(min(t["soc"].min() for t in optimal)),
+            float(max(t["soc"].max() for t in optimal)),
+        ],
+        "tau_s": tau_s,
+        "fit_s": fit_s,
+        "errors": out,
+        "errors_inside_soc_window": inside,
+        "max_nrmse_diff_vs_lab_table33": float(check_diff),
+    }
+
+
+def _window_errors(model, table, lo: float, hi: float):
+    """Error metrics of the free run over the whole signal and over the samples whose SoC lies
+    in [lo, hi] (the SoC range the optimal excitation covers); the run itself is not cut."""
+    from nrmm.signals import error_metrics
+
+    warm = model.warmup_samples
+    y = table["voltage_V"].to_numpy(float)[warm:]
+    y_hat = model.simulate(table)[warm:]
+    soc = table["soc"].to_numpy(float)[warm:]
+    mask = (soc >= lo) & (soc <= hi)
+    full = {k: float(v) for k, v in error_metrics(y, y_hat).items()}
+    part = {k: float(v) for k, v in error_metrics(y[mask], y_hat[mask]).items()}
+    part["fraction_of_samples"] = float(mask.mean())
+    return full, part
+
+
+def retrain_markdown(res: dict[str, Any], key: str = "errors") -> str:
+    cols = [c for c in ("random-table33", "random-equal", "optimal") if c in res["errors"]]
+    head = {
+        "random-table33": "random, 10 T (Table 3.3 analog)",
+        "random-equal": "random, 4 T, equal budget",
+        "optimal": "optimal DoE, 4 T",
+    }
+    n = res["n_train_samples"]
+    lines = [
+        "| model | validation signal | "
+        + " | ".join(f"NRMSE % {head[c]} ({n[c]} samples)" for c in cols)
+        + " |",
+        "|---|---|" + "---|" * len(cols),
+    ]
+    sigs = list(res[key]["optimal"]["gamma3"])
+    for name in RETRAIN_MODELS:
+        for sig in sigs:
+            vals = [100 * res[key][c][name][sig]["nrmse"] for c in cols]
+            lines.append(f"| {name} | {sig} | " + " | ".join(f"{v:.3f}" for v in vals) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def write_markdown(result: dict[str, Any]) -> None:
     g1, g2 = result["gamma1"], result["gamma2"]
     d = result["d_criterion_reference"]
@@ -297,9 +440,34 @@ def write_markdown(result: dict[str, Any]) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--stage", choices=("lab", "all", "plots", "free-run"), default="all")
+    parser.add_argument(
+        "--stage", choices=("lab", "all", "plots", "free-run", "retrain"), default="all"
+    )
     parser.add_argument("--force", action="store_true")
+    parser.add_argument(
+        "--no-random-baseline",
+        action="store_true",
+        help="retrain: skip the equal-budget random fits",
+    )
     args = parser.parse_args()
+    if args.stage == "retrain":
+        res = _cached(
+            "retrain_errors",
+            args.force,
+            lambda: retrain_stage(args.force, not args.no_random_baseline),
+        )
+        lo, hi = res["soc_range_optimal"]
+        text = (
+            "All validation samples:\n\n"
+            + retrain_markdown(res)
+            + f"\nOnly the validation samples with SoC in {lo:.3f}..{hi:.3f} (the optimal "
+            "excitation's range; same free runs):\n\n"
+            + retrain_markdown(res, "errors_inside_soc_window")
+        )
+        (OUT.parent / "doe_retrain.md").write_text(text)
+        print(json.dumps({k: v for k, v in res.items() if not k.startswith("errors")}, indent=1))
+        print(text)
+        return
     if args.stage == "lab":
         tables = measure_fixed()
         print({k: len(v) for k, v in tables.items()})
