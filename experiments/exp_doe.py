@@ -249,7 +249,7 @@ def free_run_stage() -> dict[str, Any]:
 
 
 # -- retrain the Table 3.3 analog (exp_lmn --stage lab) on the optimal excitation ------------
-RETRAIN_TEMPS = (12.5, 20.0, 27.5, 35.0)  # 4 of exp_lmn's ten LAB_TEMPS (indices 0, 3, 6, 9)
+RETRAIN_TEMPS = (12.5, 25.0, 35.0)  # 3 of exp_lmn's ten LAB_TEMPS (indices 0, 5, 9)
 RETRAIN_MODELS = ("gamma3", "gamma4", "gamma5")
 
 
@@ -372,8 +372,8 @@ def retrain_markdown(res: dict[str, Any], key: str = "errors") -> str:
     cols = [c for c in ("random-table33", "random-equal", "optimal") if c in res["errors"]]
     head = {
         "random-table33": "random, 10 T (Table 3.3 analog)",
-        "random-equal": "random, 4 T, equal budget",
-        "optimal": "optimal DoE, 4 T",
+        "random-equal": "random, 3 T, equal budget",
+        "optimal": "optimal DoE, 3 T",
     }
     n = res["n_train_samples"]
     lines = [
