@@ -277,25 +277,26 @@ def _module_steps(capacity_Ah: float, dt_s: float) -> np.ndarray:
     return np.concatenate(pieces)
 
 
-def stage_module() -> dict[str, Any]:
-    """Table 3.4 analog on the virtual 192S2P module (two representative-cell classes)."""
-    from nrmm.battery.module_models import MODULE_MODELS, ModuleModel
+def _module_data(stage_model_fallback: bool) -> tuple[Any, Any, Any, Any, Path]:
+    """Cell model, module config, training steps, validation and model path of the module stages.
+
+    Both module stages use the same data (same config, seeds, signals); the Γ5 is exp_lmn.py's
+    lab model (M = 30, ten temperatures), or with ``stage_model_fallback`` this script's own.
+    """
     from nrmm.lab import build_signal, cached_capacity_check
     from nrmm.lab.module import ModuleConfig, VirtualModule, measure_module
-    from nrmm.signals import error_metrics
 
-    # the Γ5 of exp_lmn.py --stage lab (M = 30, ten temperatures) when present, else this stage's
     lmn_path = MODELS / "lab_gamma5.json"
-    if not lmn_path.exists():
+    if not lmn_path.exists() and stage_model_fallback:
         lmn_path = OUT / "lab_gamma5.json"
     if not lmn_path.exists():
-        raise SystemExit(f"missing {lmn_path}: run `{COMMAND} --stage lab` first")
+        raise SystemExit(f"missing {lmn_path}: run `python experiments/exp_lmn.py --stage lab`")
     cell_model = load_model(lmn_path)
     config = ModuleConfig(n_classes=MODULE_CLASSES, seed=0)
     capacity = config.n_parallel * cached_capacity_check().capacity_Ah
     dt_s = cell_model.dt_s_
 
-    def measure(current: np.ndarray, initial_soc: float, seed: int):
+    def measure(current: np.ndarray, initial_soc: float, seed: int) -> Any:
         table = measure_module(
             VirtualModule(config), current, dt_s, initial_soc, capacity,
             voltage_offset_V=MODULE_OFFSET_V, seed=seed,
@@ -305,8 +306,16 @@ def stage_module() -> dict[str, Any]:
 
     train = measure(_module_steps(config.nominal_capacity_Ah, dt_s), 0.7, seed=1)
     check_signal = build_signal("soc-validation", config.nominal_capacity_Ah, seed=0)
-    n_check = round(MODULE_CHECK_S / dt_s)
-    check = measure(check_signal.current_A[:n_check], 0.85, seed=2)
+    check = measure(check_signal.current_A[: round(MODULE_CHECK_S / dt_s)], 0.85, seed=2)
+    return cell_model, config, train, check, lmn_path
+
+
+def stage_module() -> dict[str, Any]:
+    """Table 3.4 analog on the virtual 192S2P module (two representative-cell classes)."""
+    from nrmm.battery.module_models import MODULE_MODELS, ModuleModel
+    from nrmm.signals import error_metrics
+
+    cell_model, config, train, check, lmn_path = _module_data(stage_model_fallback=True)
     rows = {}
     for kind in MODULE_MODELS:
         model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind).fit(train)
@@ -340,29 +349,8 @@ def stage_module_soc() -> dict[str, Any]:
     cell's signals, so it runs through the Σ relation: ``I_cell = I / p`` (eq. 2.26),
     ``V_cell = (V − R I − V_off) / n`` (eq. 2.25-2.30, R and V_off identified on the steps)."""
     from nrmm.battery.module_models import MODULE_MODELS, ModuleModel
-    from nrmm.lab import build_signal, cached_capacity_check
-    from nrmm.lab.module import ModuleConfig, VirtualModule, measure_module
 
-    lmn_path = MODELS / "lab_gamma5.json"
-    if not lmn_path.exists():
-        raise SystemExit(f"missing {lmn_path}: run `python experiments/exp_lmn.py --stage lab`")
-    cell_model = load_model(lmn_path)
-    config = ModuleConfig(n_classes=MODULE_CLASSES, seed=0)
-    capacity = config.n_parallel * cached_capacity_check().capacity_Ah
-    dt_s = cell_model.dt_s_
-
-    def measure(current: np.ndarray, initial_soc: float, seed: int):
-        table = measure_module(
-            VirtualModule(config), current, dt_s, initial_soc, capacity,
-            voltage_offset_V=MODULE_OFFSET_V, seed=seed,
-        )  # fmt: skip
-        table.attrs["soc_start"] = float(table["soc"].iloc[0])
-        return table
-
-    # the same data as the module stage (same config, seeds, signals)
-    train = measure(_module_steps(config.nominal_capacity_Ah, dt_s), 0.7, seed=1)
-    check_signal = build_signal("soc-validation", config.nominal_capacity_Ah, seed=0)
-    check = measure(check_signal.current_A[: round(MODULE_CHECK_S / dt_s)], 0.85, seed=2)
+    cell_model, config, train, check, lmn_path = _module_data(stage_model_fallback=False)
     true_init = float(check["soc"].iloc[0])
     current = check["current_A"].to_numpy(float)
     cells, relations = {}, {}
