@@ -1,13 +1,14 @@
 """Benchmark: cycle detection (eq. 4.79-4.80) per 10 ms update, per detection, per forecast.
 
-Feeds a generated operating session through :class:`nrmm.control.cycle_detection.CycleDetector`
-and times every call in thread CPU time (``time.thread_time``; other jobs share the machine):
+Feeds a generated operating session through
+:class:`nrmm.control.forecast.cycle_detection.CycleDetector` and times every call in thread CPU time
+(``time.thread_time``; other jobs share the machine):
 
 * ``update``: all 10 ms updates, split into the 24 of 25 that only add to the block sum and the
   one per master sample that writes y_CD and runs the detection;
 * ``detect_cycle`` alone on a full y_CD (``history_s`` = 680 s, 2720 master samples, 4 parts);
 * ``forecast`` of the master's Z_CD: N_p = 100 steps × 8 points
-  (:func:`nrmm.control.master_mpc.forecast_means`).
+  (:func:`nrmm.control.mpc.master.forecast_means`).
 
 The first ``history_s`` of the session (y_CD filling up) are not timed. Prints a table and writes
 ``results/bench/cycle_detection.json``. Run:
@@ -24,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from nrmm.control.cycle_detection import CycleDetector, detect_cycle
-from nrmm.control.master_model import prediction_steps
-from nrmm.control.master_mpc import MasterMpcParameters, forecast_means
+from nrmm.control.forecast.cycle_detection import CycleDetector, detect_cycle
+from nrmm.control.mpc.master import MasterMpcParameters, forecast_means
+from nrmm.control.mpc.master_model import prediction_steps
 from nrmm.cycles import operating_session
 
 DT = 0.01

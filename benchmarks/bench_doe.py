@@ -29,12 +29,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
-from nrmm.battery.cell import LmnCellModel
-from nrmm.battery.doe import log_det_and_gradient
-from nrmm.battery.doe_constraints import histogram_bounds, limit_bounds
-from nrmm.battery.doe_optimizer import DOptimalDesign
-from nrmm.battery.features import SOC_COLUMN
-from nrmm.battery.structures import GAMMA1, PartitionTerm
+from nrmm.battery.doe.constraints import histogram_bounds, limit_bounds
+from nrmm.battery.doe.fisher import log_det_and_gradient
+from nrmm.battery.doe.optimizer import DOptimalDesign
+from nrmm.battery.models.cell import LmnCellModel
+from nrmm.battery.models.features import SOC_COLUMN
+from nrmm.battery.models.structures import GAMMA1, PartitionTerm
 
 TARGET_S = 60.0
 SOC = 0.6

@@ -26,8 +26,8 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
-from nrmm.battery.cell import LmnCellModel
-from nrmm.battery.structures import GAMMA5
+from nrmm.battery.models.cell import LmnCellModel
+from nrmm.battery.models.structures import GAMMA5
 
 SIMULATE_TARGET = 300_000.0
 LOLIMOT_TARGET_S = 120.0

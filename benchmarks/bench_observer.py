@@ -31,7 +31,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 import pandas as pd
 
-from nrmm.battery.fuzzy_observer import FuzzySocObserver, observer_step
+from nrmm.battery.estimation.fuzzy import FuzzySocObserver, observer_step
 
 TARGET_US = 25.0
 MODEL_DIR = Path("results/experiments/lmn")
@@ -47,13 +47,13 @@ def _best(fn, repeats: int) -> tuple[float, float]:
 
 
 def _model():
-    from nrmm.battery.model_io import load_model
+    from nrmm.battery.models.io import load_model
 
     path = MODEL_DIR / "panasonic_lmn.json"
     if path.exists():
         return load_model(path), str(path)
-    from nrmm.battery.cell import LmnCellModel
-    from nrmm.battery.structures import GAMMA5, PartitionTerm
+    from nrmm.battery.models.cell import LmnCellModel
+    from nrmm.battery.models.structures import GAMMA5, PartitionTerm
 
     structure = GAMMA5.with_changes(
         name="bench", partitions=(PartitionTerm("soc_counted", 0.6),), n_local_models=30
@@ -118,8 +118,8 @@ def main() -> int:
     }
     ekf_path = MODEL_DIR / "panasonic_ecm2rc.json"
     if ekf_path.exists():
-        from nrmm.battery.ekf import EkfSocEstimator
-        from nrmm.battery.model_io import load_model
+        from nrmm.battery.estimation.ekf import EkfSocEstimator
+        from nrmm.battery.models.io import load_model
 
         ekf = EkfSocEstimator(load_model(ekf_path))
         short = table.iloc[:20000]

@@ -10,7 +10,7 @@ Parts (cached as JSON in ``results/experiments/cycle_detection/``; rerun with ``
    blocks of 3..8 cycles of one type separated by 10..60 s transfers): detection coverage,
    wrong detections, delay per block, and the forecast error over the master's horizon
    (N_p = 100 non-equidistant steps up to 250 s, the master's own step grid and step means,
-   :func:`nrmm.control.master_mpc.forecast_means`) of the cycle detection against persistence
+   :func:`nrmm.control.mpc.master.forecast_means`) of the cycle detection against persistence
    (last 10 ms value) and the mean load of the last 60 s; at 0.25 s ahead also against the
    Bayesian short-term predictor (h = 25 at 10 ms, trained on ``operating_session(3600 s,
    seed=1)`` as in ``exp_slave.py``), the only horizon the two share.
@@ -37,10 +37,10 @@ import pandas as pd
 from _cache import cached_json
 
 from nrmm.control import BayesianLoadPredictor
-from nrmm.control.cycle_detection import CycleDetectionParameters, CycleDetector
-from nrmm.control.forecast import PersistenceForecaster
-from nrmm.control.master_model import prediction_steps
-from nrmm.control.master_mpc import MasterMpcParameters, forecast_means
+from nrmm.control.forecast.base import PersistenceForecaster
+from nrmm.control.forecast.cycle_detection import CycleDetectionParameters, CycleDetector
+from nrmm.control.mpc.master import MasterMpcParameters, forecast_means
+from nrmm.control.mpc.master_model import prediction_steps
 from nrmm.cycles import cycle_phases, operating_session, render_phases
 
 OUT = Path("results/experiments/cycle_detection")

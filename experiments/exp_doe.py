@@ -42,10 +42,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores
 import numpy as np
 from _cache import cached_json
 
-from nrmm.battery.cell import LmnCellModel
-from nrmm.battery.features import SOC_COLUMN
-from nrmm.battery.model_io import save_model
-from nrmm.battery.structures import GAMMA1, GAMMA2, PartitionTerm
+from nrmm.battery.models.cell import LmnCellModel
+from nrmm.battery.models.features import SOC_COLUMN
+from nrmm.battery.models.io import save_model
+from nrmm.battery.models.structures import GAMMA1, GAMMA2, PartitionTerm
 
 OUT = Path("results/experiments/doe")
 TEMP = 22.5
@@ -91,7 +91,7 @@ def reference_model(apriori) -> LmnCellModel:
 
 
 def design(reference: LmnCellModel):
-    from nrmm.battery.doe_constraints import design_excitation
+    from nrmm.battery.doe.constraints import design_excitation
     from nrmm.lab import limitation_ratio, load_cycle
 
     cycle = load_cycle(reference.capacity_Ah_, reference.dt_s_)
@@ -129,14 +129,14 @@ def _errors(model: LmnCellModel, table) -> dict[str, float]:
 
 
 def _d_criteria(model: LmnCellModel, table) -> dict[str, float]:
-    from nrmm.battery.doe_constraints import signal_log_det
+    from nrmm.battery.doe.constraints import signal_log_det
 
     soc0 = float(table["soc"].iloc[0])
     return signal_log_det(model, table["current_A"].to_numpy(float), soc0, TEMP)
 
 
 def stage_all(force: bool) -> dict[str, Any]:
-    from nrmm.battery.model_io import save_model
+    from nrmm.battery.models.io import save_model
 
     tables = measure_fixed()
     ref = reference_model(tables["apriori"])
@@ -207,8 +207,8 @@ def variance_stage() -> dict[str, Any]:
     at equal length (the first N samples of the longer one: the optimal excitation's length)."""
     import pandas as pd
 
-    from nrmm.battery.doe import fisher_information, sensitivities
-    from nrmm.battery.model_io import load_model
+    from nrmm.battery.doe.fisher import fisher_information, sensitivities
+    from nrmm.battery.models.io import load_model
 
     ref = load_model(OUT / "reference.json")
     tables = measure_fixed()
@@ -279,8 +279,8 @@ def retrain_design() -> Any:
     """The full-range design (cached ``excitation_full.parquet`` + ``design_full.json``)."""
     import pandas as pd
 
-    from nrmm.battery.doe_constraints import design_excitation
-    from nrmm.battery.model_io import load_model
+    from nrmm.battery.doe.constraints import design_excitation
+    from nrmm.battery.models.io import load_model
     from nrmm.lab import limitation_ratio, load_cycle
 
     path = OUT / "excitation_full.parquet"
@@ -353,7 +353,7 @@ def retrain_fit(label: str, name: str, train: list, force: bool = False) -> floa
     ``.fit.json``; resumable (an existing model is kept unless ``force``). Returns the CPU s."""
     import exp_lmn
 
-    from nrmm.battery.structures import GAMMA3, GAMMA4, GAMMA5
+    from nrmm.battery.models.structures import GAMMA3, GAMMA4, GAMMA5
 
     path = OUT / f"retrain_full_{label}_{name}.json"
     record = path.with_suffix(".fit.json")
@@ -376,7 +376,7 @@ def retrain_stage(force: bool, with_random: bool) -> dict[str, Any]:
     (same run_signal arguments), beside exp_lmn's own random-excitation models."""
     import exp_lmn
 
-    from nrmm.battery.model_io import load_model
+    from nrmm.battery.models.io import load_model
 
     runs = retrain_lab(("optimal", *(("random",) if with_random else ()), "validation"))
     sets = {"optimal": runs["optimal"], **({"random-equal": runs["random"]} if with_random else {})}
@@ -464,7 +464,7 @@ def retrain_markdown(res: dict[str, Any], key: str = "errors") -> str:
 def _stability_line() -> str:
     """How many local models of Γ1 and Γ2 have an output recursion pole on or outside the unit
     circle (LOLIMOT has no stability constraint; such a model diverges where it dominates)."""
-    from nrmm.battery.model_io import load_model
+    from nrmm.battery.models.io import load_model
 
     parts = []
     for k in (1, 2):
@@ -561,7 +561,7 @@ def _retrain_plots() -> None:
     validation signal at 25 °C, trained on random vs optimal excitation (cache hits only)."""
     import exp_lmn
 
-    from nrmm.battery.model_io import load_model
+    from nrmm.battery.models.io import load_model
     from nrmm.reporting.doe_plots import plot_excitation_temperatures, plot_validation_zoom
 
     runs = retrain_lab(("optimal", "validation"))
@@ -632,7 +632,7 @@ def main() -> None:
     if args.stage == "plots":  # redraw from the saved models and the cached lab runs
         import pandas as pd
 
-        from nrmm.battery.model_io import load_model
+        from nrmm.battery.models.io import load_model
 
         design = pd.read_parquet(OUT / "excitation.parquet")
 

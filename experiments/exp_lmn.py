@@ -28,12 +28,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded B
 import numpy as np
 from _cache import cached_json
 
-from nrmm.battery.cell import LmnCellModel, prepare_records
-from nrmm.battery.ecm import Ecm2RcModel
-from nrmm.battery.interpret import lookup_tables
-from nrmm.battery.lmn import InputTerm
-from nrmm.battery.model_io import save_model
-from nrmm.battery.structures import (
+from nrmm.battery.models.cell import LmnCellModel, prepare_records
+from nrmm.battery.models.ecm import Ecm2RcModel
+from nrmm.battery.models.interpret import lookup_tables
+from nrmm.battery.models.io import save_model
+from nrmm.battery.models.lmn import InputTerm
+from nrmm.battery.models.structures import (
     GAMMA3,
     GAMMA4,
     GAMMA5,
@@ -100,7 +100,7 @@ def _pan_candidates() -> dict[str, Any]:
 
 # -- Panasonic -------------------------------------------------------------------------------
 def stage_panasonic(force: bool) -> dict[str, Any]:
-    from nrmm.battery.features import estimate_relaxation_time_constant
+    from nrmm.battery.models.features import estimate_relaxation_time_constant
 
     def capacity() -> dict[str, Any]:
         c20 = read_measurement(
@@ -180,7 +180,7 @@ def stage_panasonic(force: bool) -> dict[str, Any]:
     fin = _cached("panasonic_final", force, final)
 
     def lookup() -> dict[str, Any]:
-        from nrmm.battery.model_io import load_model
+        from nrmm.battery.models.io import load_model
         from nrmm.reporting.battery_plots import plot_lookup_tables
 
         lmn = load_model(OUT / "panasonic_lmn.json")
@@ -208,7 +208,7 @@ def stage_panasonic(force: bool) -> dict[str, Any]:
 
 # -- virtual LFP cell ------------------------------------------------------------------------
 def stage_lab(force: bool) -> dict[str, Any]:
-    from nrmm.battery.features import estimate_relaxation_time_constant
+    from nrmm.battery.models.features import estimate_relaxation_time_constant
     from nrmm.lab import run_signal
 
     def tau() -> dict[str, Any]:
@@ -237,7 +237,7 @@ def stage_lab(force: bool) -> dict[str, Any]:
 
     def errors_on(name: str, temperature: float):
         def compute() -> dict[str, Any]:
-            from nrmm.battery.model_io import load_model
+            from nrmm.battery.models.io import load_model
 
             check = run_signal(name, temperature, seed=0)
             return {m: _errors(load_model(OUT / f"lab_{m}.json"), [check]) for m in structures}
@@ -245,7 +245,7 @@ def stage_lab(force: bool) -> dict[str, Any]:
         return _cached(f"lab_errors_{name}_{temperature:g}", force, compute)
 
     def table33() -> dict[str, Any]:
-        from nrmm.battery.model_io import load_model
+        from nrmm.battery.models.io import load_model
 
         per_signal = {"temperature validation": errors_on("temperature-validation", 25.0)}
         for t in (25.0, 20.0, 30.0):

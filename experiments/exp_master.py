@@ -9,7 +9,7 @@ back (default 3) on the shipped plant:
   (``KnownCycleForecaster``, periodic: the perfect-prediction upper bound);
 - ``hybrid-mpc persistence Q_m``: master + slave MPC, Z_CD = the last measured load held;
 - ``hybrid-mpc cycle-detection Q_m``: master + slave MPC, Z_CD from the online cycle detection
-  (``nrmm.control.cycle_detection.CycleDetector``, default parameters): it needs about two
+  (``nrmm.control.forecast.cycle_detection.CycleDetector``, default parameters): it needs about two
   cycles before it detects one, so with few repetitions it runs on its fallback (the mean load);
 
 for ``Q_m`` in ``--q`` (default 10 and 0.1, Table 5.1). No short-term load prediction anywhere.
@@ -75,7 +75,7 @@ def _strategy(name: str, cycle):
     if kind == "known":
         forecaster = KnownCycleForecaster(cycle, periodic=True)
     elif kind == "cycle-detection":
-        from nrmm.control.cycle_detection import CycleDetector
+        from nrmm.control.forecast.cycle_detection import CycleDetector
 
         forecaster = CycleDetector()
     else:

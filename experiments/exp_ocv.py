@@ -4,7 +4,7 @@
                                      # (python experiments/exp_lmn.py --stage lab)
 
 The virtual cell's true OCV comes from its electrochemistry (:func:`nrmm.lab.true_ocv`, per
-hysteresis branch); the LMN's V0 tables from :func:`nrmm.battery.interpret.lookup_tables`.
+hysteresis branch); the LMN's V0 tables from :func:`nrmm.battery.models.interpret.lookup_tables`.
 Writes results/experiments/ocv.{json,md}.
 """
 
@@ -22,8 +22,8 @@ TEMPERATURES = (15.0, 25.0, 35.0)
 
 
 def main() -> int:
-    from nrmm.battery.interpret import lookup_tables
-    from nrmm.battery.model_io import load_model
+    from nrmm.battery.models.interpret import lookup_tables
+    from nrmm.battery.models.io import load_model
     from nrmm.lab import cached_capacity_check, true_ocv
 
     if not MODEL.exists():

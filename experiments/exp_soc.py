@@ -51,9 +51,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded B
 import numpy as np
 from _cache import cached_json
 
-from nrmm.battery.cell import prepare_records
-from nrmm.battery.model_io import load_model, save_model
-from nrmm.battery.soc_runs import estimate_records, make_estimator, soc_errors
+from nrmm.battery.estimation.runs import estimate_records, make_estimator, soc_errors
+from nrmm.battery.models.cell import prepare_records
+from nrmm.battery.models.io import load_model, save_model
 from nrmm.signals import read_measurement
 
 OUT = Path("results/experiments/soc")
@@ -164,9 +164,9 @@ def stage_q() -> dict[str, Any]:
 def stage_lab() -> dict[str, Any]:
     """Virtual LFP cell at 25 °C: Γ5 (M = 10) and ecm2rc fitted on 2000 s of the random
     excitation, SoC validation signal shortened to its first LAB_CHECK_S seconds."""
-    from nrmm.battery.cell import LmnCellModel
-    from nrmm.battery.ecm import Ecm2RcModel
-    from nrmm.battery.structures import GAMMA5, PartitionTerm
+    from nrmm.battery.models.cell import LmnCellModel
+    from nrmm.battery.models.ecm import Ecm2RcModel
+    from nrmm.battery.models.structures import GAMMA5, PartitionTerm
     from nrmm.lab import run_signal
 
     tau_path = MODELS / "lab_tau.json"
@@ -216,7 +216,7 @@ def stage_lab() -> dict[str, Any]:
 
 def stage_thermal() -> dict[str, Any]:
     """Eq. 2.24 on the Panasonic cell at 25 °C: fit on Cycle_1..2, validate on HWFTa and NN."""
-    from nrmm.battery.thermal import ThermalModel, fit_thermal, lmn_internal_resistance
+    from nrmm.battery.models.thermal import ThermalModel, fit_thermal, lmn_internal_resistance
 
     lmn, _ = _models()
 
@@ -312,7 +312,7 @@ def _module_data(stage_model_fallback: bool) -> tuple[Any, Any, Any, Any, Path]:
 
 def stage_module() -> dict[str, Any]:
     """Table 3.4 analog on the virtual 192S2P module (two representative-cell classes)."""
-    from nrmm.battery.module_models import MODULE_MODELS, ModuleModel
+    from nrmm.battery.models.module import MODULE_MODELS, ModuleModel
     from nrmm.signals import error_metrics
 
     cell_model, config, train, check, lmn_path = _module_data(stage_model_fallback=True)
@@ -348,7 +348,7 @@ def stage_module_soc() -> dict[str, Any]:
     """Fig. 3.20/3.21 analog on the virtual 192S2P module: the fuzzy observer works on one
     cell's signals, so it runs through the Σ relation: ``I_cell = I / p`` (eq. 2.26),
     ``V_cell = (V − R I − V_off) / n`` (eq. 2.25-2.30, R and V_off identified on the steps)."""
-    from nrmm.battery.module_models import MODULE_MODELS, ModuleModel
+    from nrmm.battery.models.module import MODULE_MODELS, ModuleModel
 
     cell_model, config, train, check, lmn_path = _module_data(stage_model_fallback=False)
     true_init = float(check["soc"].iloc[0])

@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from nrmm.battery.cell import LmnCellModel, prepare_records
-from nrmm.battery.ecm import Ecm2RcModel
-from nrmm.battery.interpret import lookup_tables, steady_state
-from nrmm.battery.lmn import InputTerm
-from nrmm.battery.model_io import load_model, model_to_dict, save_model
-from nrmm.battery.structures import GAMMA4, GAMMA5, PartitionTerm, get_structure
+from nrmm.battery.models.cell import LmnCellModel, prepare_records
+from nrmm.battery.models.ecm import Ecm2RcModel
+from nrmm.battery.models.interpret import lookup_tables, steady_state
+from nrmm.battery.models.io import load_model, model_to_dict, save_model
+from nrmm.battery.models.lmn import InputTerm
+from nrmm.battery.models.structures import GAMMA4, GAMMA5, PartitionTerm, get_structure
 
 from .conftest import ocv, synthetic_cell
 

@@ -8,24 +8,24 @@ import json
 import numpy as np
 import pytest
 
-from nrmm.battery.cell import LmnCellModel
-from nrmm.battery.doe import (
-    criteria,
-    fisher_information,
-    log_det_and_gradient,
-    sensitivities,
-)
-from nrmm.battery.doe_constraints import (
+from nrmm.battery.doe.constraints import (
     design_excitation,
     histogram_bounds,
     limit_bounds,
     load_histogram,
     signal_log_det,
 )
-from nrmm.battery.doe_optimizer import DOptimalDesign, project_charge_neutral
-from nrmm.battery.lmn import InputTerm, LocalModelNetwork
-from nrmm.battery.model_io import save_model
-from nrmm.battery.structures import GAMMA1, GAMMA5
+from nrmm.battery.doe.fisher import (
+    criteria,
+    fisher_information,
+    log_det_and_gradient,
+    sensitivities,
+)
+from nrmm.battery.doe.optimizer import DOptimalDesign, project_charge_neutral
+from nrmm.battery.models.cell import LmnCellModel
+from nrmm.battery.models.io import save_model
+from nrmm.battery.models.lmn import InputTerm, LocalModelNetwork
+from nrmm.battery.models.structures import GAMMA1, GAMMA5
 from nrmm.lab import limitation_ratio, load_cycle
 
 SCALERS = {

@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from nrmm.battery.cell import LmnCellModel
-from nrmm.battery.model_io import save_model
-from nrmm.battery.soc_runs import estimate_records, make_estimator, soc_errors
+from nrmm.battery.estimation.runs import estimate_records, make_estimator, soc_errors
+from nrmm.battery.models.cell import LmnCellModel
+from nrmm.battery.models.io import save_model
 from nrmm.cli.battery_estimate import add_estimate_parser
 
 from .conftest import synthetic_cell

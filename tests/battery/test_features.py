@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from nrmm.battery.features import (
+from nrmm.battery.models.features import (
     coulomb_count,
     estimate_relaxation_time_constant,
     hysteresis_state,

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from nrmm.battery.lmn import InputTerm, LocalModelNetwork
-from nrmm.battery.lolimot import Lolimot
+from nrmm.battery.models.lmn import InputTerm, LocalModelNetwork
+from nrmm.battery.models.lolimot import Lolimot
 
 DT = 0.1
 

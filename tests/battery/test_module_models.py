@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nrmm.battery.cell import LmnCellModel
-from nrmm.battery.module_models import ModuleModel
+from nrmm.battery.models.cell import LmnCellModel
+from nrmm.battery.models.module import ModuleModel
 
 from .conftest import synthetic_cell
 from .test_observers import STRUCTURE

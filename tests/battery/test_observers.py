@@ -6,10 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from nrmm.battery.cell import LmnCellModel
-from nrmm.battery.coulomb import CoulombCounter, coulomb_soc
-from nrmm.battery.features import coulomb_count
-from nrmm.battery.fuzzy_observer import (
+from nrmm.battery.estimation.coulomb import CoulombCounter, coulomb_soc
+from nrmm.battery.estimation.fuzzy import (
     FLAG_CURRENT_MISSING,
     FLAG_SOC_OUTSIDE,
     FLAG_TIME_IRREGULAR,
@@ -17,8 +15,10 @@ from nrmm.battery.fuzzy_observer import (
     FuzzySocObserver,
     design_observer,
 )
-from nrmm.battery.lmn import InputTerm
-from nrmm.battery.structures import GAMMA1, GAMMA4, PartitionTerm
+from nrmm.battery.models.cell import LmnCellModel
+from nrmm.battery.models.features import coulomb_count
+from nrmm.battery.models.lmn import InputTerm
+from nrmm.battery.models.structures import GAMMA1, GAMMA4, PartitionTerm
 
 from .conftest import CAPACITY_AH, DT, synthetic_cell
 
@@ -200,14 +200,14 @@ def test_bad_inputs_raise_with_what_was_expected(model, check_table):
 # -- the EKF baseline --------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def ecm(cell_table):
-    from nrmm.battery.ecm import Ecm2RcModel
+    from nrmm.battery.models.ecm import Ecm2RcModel
 
     return Ecm2RcModel(soc_nodes=6).fit(cell_table.iloc[:30000])  # 3000 s: enough for 2 RC
 
 
 @pytest.mark.parametrize("soc_init", [0.0, 2.0])
 def test_ekf_converges_from_a_wrong_start_and_bounds_its_output(ecm, check_table, soc_init):
-    from nrmm.battery.ekf import EkfSocEstimator
+    from nrmm.battery.estimation.ekf import EkfSocEstimator
 
     short = check_table.iloc[:10000].reset_index(drop=True)
     est = EkfSocEstimator(ecm).estimate(short, soc_init=soc_init)
@@ -220,7 +220,7 @@ def test_ekf_converges_from_a_wrong_start_and_bounds_its_output(ecm, check_table
 
 
 def test_ekf_survives_missing_and_repeated_samples(ecm, check_table):
-    from nrmm.battery.ekf import EkfSocEstimator, ekf_update
+    from nrmm.battery.estimation.ekf import EkfSocEstimator, ekf_update
 
     table = check_table.iloc[:6000].copy()
     table.loc[100:104, "voltage_V"] = np.nan

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nrmm.battery.thermal import ThermalModel, fit_thermal, lmn_internal_resistance
+from nrmm.battery.models.thermal import ThermalModel, fit_thermal, lmn_internal_resistance
 
 CELL_B = ThermalModel(833.34, 3.686)  # the dissertation's Cell B
 
@@ -59,7 +59,7 @@ def test_bad_inputs_are_rejected():
 
 
 def test_lmn_internal_resistance_matches_the_synthetic_cell(cell_table):
-    from nrmm.battery.cell import LmnCellModel
+    from nrmm.battery.models.cell import LmnCellModel
 
     from .test_observers import STRUCTURE
 

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nrmm.battery.recursion import solve_ltv_recursion, solve_ltv_recursion_loop
-from nrmm.battery.validity import validity
+from nrmm.battery.models.recursion import solve_ltv_recursion, solve_ltv_recursion_loop
+from nrmm.battery.models.validity import validity
 
 
 @settings(max_examples=60, deadline=None)

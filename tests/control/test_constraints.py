@@ -3,7 +3,7 @@
 import pytest
 
 from nrmm.control import Phlegmatisation, SlaveConstraintParameters, structured_limits
-from nrmm.control.constraints import (
+from nrmm.control.mpc.constraints import (
     driver_min_speed_rad_s,
     phlegmatisation_rate_Nm_s,
     phlegmatisation_step,

@@ -5,7 +5,8 @@ import pandas as pd
 import pytest
 from scipy.signal import lfilter
 
-from nrmm.control.cycle_detection import (
+from nrmm.control.forecast.base import LoadForecaster
+from nrmm.control.forecast.cycle_detection import (
     CycleDetectionParameters,
     CycleDetector,
     detect_cycle,
@@ -13,7 +14,6 @@ from nrmm.control.cycle_detection import (
     normalised_cross_correlation,
     periodic_forecast,
 )
-from nrmm.control.forecast import LoadForecaster
 from nrmm.cycles import REFERENCE_CYCLES, reference_cycle
 
 DT = 0.01

@@ -8,14 +8,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from nrmm.control.dp import (
+from nrmm.control.strategies.dp import (
     DpGrid,
     DpProblem,
     DpReplayStrategy,
     dp_problem_from_run,
     solve_dp,
 )
-from nrmm.control.ecms import EcmsStrategy
+from nrmm.control.strategies.ecms import EcmsStrategy
 from nrmm.cycles import generate_cycle, reference_cycle
 from nrmm.powertrain import ConventionalPlant, PackState, ParallelHybridPlant
 from nrmm.simulation import ConventionalStrategy, simulate

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from nrmm.control import SlaveLimits
-from nrmm.control.ecms import (
+from nrmm.control.strategies.ecms import (
     EcmsParameters,
     EcmsStrategy,
     battery_chemical_power_W,

@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from nrmm.control.forecast import KnownCycleForecaster, LoadForecaster, PersistenceForecaster
+from nrmm.control.forecast.base import KnownCycleForecaster, LoadForecaster, PersistenceForecaster
 
 
 def _cycle() -> pd.DataFrame:

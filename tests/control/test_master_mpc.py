@@ -10,8 +10,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.linalg import solve_discrete_are
 
-from nrmm.control.forecast import KnownCycleForecaster, PersistenceForecaster
-from nrmm.control.master_model import (
+from nrmm.control.forecast.base import KnownCycleForecaster, PersistenceForecaster
+from nrmm.control.mpc.master import (
+    MasterContext,
+    MasterMeasurement,
+    MasterMpc,
+    MasterMpcParameters,
+    build_master_qp,
+    master_step,
+)
+from nrmm.control.mpc.master_model import (
     MasterLinearization,
     battery_table,
     free_response,
@@ -20,16 +28,8 @@ from nrmm.control.master_model import (
     master_terminal_weight,
     prediction_steps,
 )
-from nrmm.control.master_mpc import (
-    MasterContext,
-    MasterMeasurement,
-    MasterMpc,
-    MasterMpcParameters,
-    build_master_qp,
-    master_step,
-)
-from nrmm.control.qp import QpSolver, make_qp_solver
-from nrmm.control.strategy_mpc import HybridMpcStrategy, split_demands
+from nrmm.control.mpc.qp import QpSolver, make_qp_solver
+from nrmm.control.strategies.cascaded_mpc import HybridMpcStrategy, split_demands
 from nrmm.powertrain import ParallelHybridPlant, PowertrainConfig
 from nrmm.powertrain.pack import PackState
 from nrmm.simulation import Strategy, simulate
@@ -246,7 +246,7 @@ def test_nan_measurement_gives_fallback_not_exception(ctx):
 
 
 def test_split_demands_eq_4_13():
-    from nrmm.control.constraints import SlaveLimits
+    from nrmm.control.mpc.constraints import SlaveLimits
 
     lim = SlaveLimits(104.7, 209.4, 0.0, 1500.0, -300.0, 300.0, "map")
     w, t_ice, t_isg = split_demands(150.0, 400.0, 90e3, lim)

@@ -13,7 +13,7 @@ from nrmm.control import (
     make_qp_solver,
     structured_limits,
 )
-from nrmm.control.qp import QpResult
+from nrmm.control.mpc.qp import QpResult
 from nrmm.powertrain import ParallelHybridPlant
 
 WIDE = SlaveLimits(0.0, 1e6, -1e7, 1e7, -1e7, 1e7, "map")

@@ -111,7 +111,7 @@ def load_records(
     """Read one file and cut it into uniform records at ``dt_s``; return them, dt and notes."""
     import numpy as np
 
-    from nrmm.battery.cell import prepare_records
+    from nrmm.battery.models.cell import prepare_records
     from nrmm.signals import read_measurement
 
     path = Path(path)
@@ -137,8 +137,8 @@ def load_records(
 
 def run_identify(args: argparse.Namespace) -> int:
     """Fit and save a model; return the exit status."""
-    from nrmm.battery.ecm import Ecm2RcModel
-    from nrmm.battery.model_io import save_model
+    from nrmm.battery.models.ecm import Ecm2RcModel
+    from nrmm.battery.models.io import save_model
 
     try:
         records, notes, dt_s = [], [], args.dt
@@ -153,7 +153,7 @@ def run_identify(args: argparse.Namespace) -> int:
             train_rmse = model.fit_info_["rmse_V"]
             summary = {"tau1_s": model.tau1_s_, "tau2_s": model.tau2_s_}
         else:
-            from nrmm.battery.cell import LmnCellModel
+            from nrmm.battery.models.cell import LmnCellModel
 
             if args.current_delay is not None:
                 return fail(
@@ -204,7 +204,7 @@ def run_validate(args: argparse.Namespace) -> int:
     """Simulate a saved model on files and report the errors; return the exit status."""
     import numpy as np
 
-    from nrmm.battery.model_io import load_model
+    from nrmm.battery.models.io import load_model
     from nrmm.signals import error_metrics
 
     try:

@@ -88,9 +88,9 @@ def _load_current(spec: str, dt_s: float, capacity_Ah: float, scale: float) -> n
 
 def run_doe(args: argparse.Namespace) -> int:
     """Design, write and summarise the excitation."""
-    from nrmm.battery.cell import LmnCellModel
-    from nrmm.battery.doe_constraints import design_excitation
-    from nrmm.battery.model_io import load_model
+    from nrmm.battery.doe.constraints import design_excitation
+    from nrmm.battery.models.cell import LmnCellModel
+    from nrmm.battery.models.io import load_model
     from nrmm.lab import limitation_ratio
     from nrmm.signals.io import atomic_write_parquet
 

@@ -20,7 +20,7 @@ __all__ = ["add_estimate_parser", "run_estimate"]
 
 def add_estimate_parser(battery_subparsers: Any) -> argparse.ArgumentParser:
     """Add ``estimate`` to the subparsers of ``nrmm battery``."""
-    from nrmm.battery.soc_runs import METHODS
+    from nrmm.battery.estimation.runs import METHODS
 
     est = battery_subparsers.add_parser(
         "estimate",
@@ -54,8 +54,8 @@ def add_estimate_parser(battery_subparsers: Any) -> argparse.ArgumentParser:
 
 def run_estimate(args: argparse.Namespace) -> int:
     """Run the estimator and report; return the exit status."""
-    from nrmm.battery.model_io import load_model
-    from nrmm.battery.soc_runs import estimate_records, make_estimator, soc_errors
+    from nrmm.battery.estimation.runs import estimate_records, make_estimator, soc_errors
+    from nrmm.battery.models.io import load_model
     from nrmm.cli.battery_cmd import load_records
 
     try:

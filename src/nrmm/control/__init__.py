@@ -8,32 +8,23 @@ Import-light: this package imports only numpy/scipy at import time; a QP backend
 quadprog, OSQP, ProxSuite) is imported when a solver is created.
 """
 
-from nrmm.control.constraints import (
-    Phlegmatisation,
-    SlaveConstraintParameters,
-    SlaveLimits,
-    phlegmatisation_step,
-    structured_limits,
-)
-from nrmm.control.cycle_detection import (
+from nrmm.control.forecast.base import KnownCycleForecaster, LoadForecaster, PersistenceForecaster
+from nrmm.control.forecast.bayesian import BayesianLoadPredictor, incremental_trajectory
+from nrmm.control.forecast.cycle_detection import (
     CycleDetectionParameters,
     CycleDetector,
     CycleDetectorStatus,
     detect_cycle,
     incremental_disturbance,
 )
-from nrmm.control.dp import (
-    DpGrid,
-    DpProblem,
-    DpReplayStrategy,
-    DpSolution,
-    dp_problem_from_run,
-    solve_dp,
+from nrmm.control.mpc.constraints import (
+    Phlegmatisation,
+    SlaveConstraintParameters,
+    SlaveLimits,
+    phlegmatisation_step,
+    structured_limits,
 )
-from nrmm.control.ecms import EcmsParameters, EcmsStrategy, SlaveDrivenStrategy, ecms_split
-from nrmm.control.forecast import KnownCycleForecaster, LoadForecaster, PersistenceForecaster
-from nrmm.control.load_prediction import BayesianLoadPredictor, incremental_trajectory
-from nrmm.control.master_mpc import (
+from nrmm.control.mpc.master import (
     MasterMeasurement,
     MasterMpc,
     MasterMpcParameters,
@@ -41,15 +32,8 @@ from nrmm.control.master_mpc import (
     MasterStatus,
     master_step,
 )
-from nrmm.control.qp import QP_BACKENDS, QpResult, QpSolver, available_backends, make_qp_solver
-from nrmm.control.slave_model import (
-    SlaveModel,
-    augment,
-    dare_terminal_weight,
-    prediction_matrices,
-    slave_model,
-)
-from nrmm.control.slave_mpc import (
+from nrmm.control.mpc.qp import QP_BACKENDS, QpResult, QpSolver, available_backends, make_qp_solver
+from nrmm.control.mpc.slave import (
     SlaveMpc,
     SlaveMpcParameters,
     SlaveMpcProblem,
@@ -58,13 +42,34 @@ from nrmm.control.slave_mpc import (
     build_slave_problem,
     slave_step,
 )
-from nrmm.control.strategy_mpc import HybridMpcStrategy
-from nrmm.control.supervisor_rule import (
+from nrmm.control.mpc.slave_model import (
+    SlaveModel,
+    augment,
+    dare_terminal_weight,
+    prediction_matrices,
+    slave_model,
+)
+from nrmm.control.strategies.cascaded_mpc import HybridMpcStrategy
+from nrmm.control.strategies.dp import (
+    DpGrid,
+    DpProblem,
+    DpReplayStrategy,
+    DpSolution,
+    dp_problem_from_run,
+    solve_dp,
+)
+from nrmm.control.strategies.ecms import (
+    EcmsParameters,
+    EcmsStrategy,
+    SlaveDrivenStrategy,
+    ecms_split,
+)
+from nrmm.control.strategies.rule import (
     HybridRuleStrategy,
-    OperatingLine,
     RuleSupervisorParameters,
     rule_demands,
 )
+from nrmm.powertrain.operating_line import OperatingLine
 
 __all__ = [
     "QP_BACKENDS",

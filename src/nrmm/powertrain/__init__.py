@@ -7,6 +7,7 @@ Parameters come from ``nrmm/config/powertrain.toml`` (Table 5.1) via
 from nrmm.powertrain.current_fit import CurrentSurfaceFit
 from nrmm.powertrain.engine import EMISSION_SPECIES, Engine
 from nrmm.powertrain.isg import Isg
+from nrmm.powertrain.operating_line import OperatingLine
 from nrmm.powertrain.pack import (
     LFP_CELL_TABLES,
     BatteryPack,
@@ -43,6 +44,7 @@ __all__ = [
     "GovernorParameters",
     "Isg",
     "IsgParameters",
+    "OperatingLine",
     "PackState",
     "ParallelHybridPlant",
     "PlantState",

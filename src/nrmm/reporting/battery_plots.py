@@ -53,7 +53,7 @@ def plot_lookup_tables(
 ) -> Any:
     """R_int over SoC per temperature (discharge branch) and V0 over SoC (Fig. 2.8 style).
 
-    ``tables`` is :func:`nrmm.battery.interpret.lookup_tables` output; ``reference_ocv``
+    ``tables`` is :func:`nrmm.battery.models.interpret.lookup_tables` output; ``reference_ocv``
     optionally ``{"soc": [...], "ocv_V": {temperature: [...]}}`` drawn dashed.
     """
     from matplotlib.figure import Figure

@@ -1,9 +1,9 @@
 """Closed-loop runs: plant + energy manager at 10 ms, results tables and summaries."""
 
-from nrmm.simulation.conventional import ConventionalStrategy, governor_step
+from nrmm.control.base import CycleInput, Observation, Strategy
+from nrmm.control.strategies.conventional import ConventionalStrategy, governor_step
 from nrmm.simulation.results import SimulationResult, summarize, summarize_repetitions
 from nrmm.simulation.runner import repeat_cycle, simulate
-from nrmm.simulation.strategy import CycleInput, Observation, Strategy
 
 __all__ = [
     "ConventionalStrategy",

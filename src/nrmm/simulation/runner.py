@@ -18,10 +18,10 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from nrmm.control.base import CycleInput, Observation, Strategy
 from nrmm.cycles.schema import validate_duty_cycle
 from nrmm.powertrain.plants import ConventionalPlant, ParallelHybridPlant
 from nrmm.simulation.results import SimulationResult, summarize_repetitions
-from nrmm.simulation.strategy import CycleInput, Observation, Strategy
 
 __all__ = ["repeat_cycle", "simulate"]
 

@@ -1,0 +1,3 @@
+"""Optimal model-based design of experiments (section 2.3): Fisher information, optimiser,
+constraints.
+"""

@@ -1,0 +1,3 @@
+"""Cell and module models: local model networks (LOLIMOT), the 2-RC baseline, thermal and module
+models.
+"""

@@ -1,0 +1,287 @@
+"""The LMN cell voltage model: measurement tables -> features -> LOLIMOT -> a fitted model.
+
+:class:`LmnCellModel` is the estimator behind ``nrmm battery identify``: it computes the
+inputs of section 2.2.3 (:mod:`nrmm.battery.models.features`) from each table, constructs the local
+model network with LOLIMOT for a structure (:mod:`nrmm.battery.models.structures`) and then
+simulates (free run) or predicts cell voltages for new tables.
+
+Every table must be one contiguous record sampled uniformly at the model's ``dt_s``:
+:func:`prepare_records` makes such records from a raw file explicitly (split at gaps longer
+than ``max_gap_s``, resample each record to ``dt_s``, carry SoC and hysteresis across the
+gaps). Each record states its start SoC (the first value of its ``soc`` column, else
+``attrs["soc_start"]``) and may state ``attrs["hysteresis_start"]`` (default -1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from nrmm.battery.models.features import (
+    DEFAULT_COULOMBIC_EFFICIENCY,
+    add_features,
+    estimate_relaxation_time_constant,
+    hysteresis_state,
+)
+from nrmm.battery.models.lmn import LocalModelNetwork, check_sampling
+from nrmm.battery.models.lolimot import Lolimot
+from nrmm.battery.models.structures import LmnStructure, get_structure
+
+__all__ = ["LmnCellModel", "prepare_records", "record_capacity_Ah", "record_soc_start"]
+
+
+class LmnCellModel:
+    """LMN battery cell voltage model (sections 2.2, 3.4).
+
+    Parameters
+    ----------
+    structure
+        A structure name (``"gamma5"``, ...) or an :class:`LmnStructure`.
+    dt_s
+        Sampling interval; default: the step of the first training table.
+    capacity_Ah
+        Capacity for coulomb counting; default: ``attrs["capacity_Ah"]`` of the tables.
+    relaxation_time_constant_s
+        ``τ`` of the relaxation input; default: estimated from the rests after pulses in the
+        training tables (:func:`~nrmm.battery.models.features.estimate_relaxation_time_constant`).
+    coulombic_efficiency
+        ``η_cha`` of eq. 4.19.
+    n_local_models
+        Overrides the structure's ``M``.
+    regularization, selection
+        Passed to :class:`~nrmm.battery.models.lolimot.Lolimot`.
+    """
+
+    kind = "lmn"
+
+    def __init__(
+        self,
+        structure: str | LmnStructure = "gamma5",
+        dt_s: float | None = None,
+        capacity_Ah: float | None = None,
+        relaxation_time_constant_s: float | None = None,
+        coulombic_efficiency: float = DEFAULT_COULOMBIC_EFFICIENCY,
+        n_local_models: int | None = None,
+        regularization: float = 1e-6,
+        selection: str = "one-step",
+    ) -> None:
+        self.structure = structure
+        self.dt_s = dt_s
+        self.capacity_Ah = capacity_Ah
+        self.relaxation_time_constant_s = relaxation_time_constant_s
+        self.coulombic_efficiency = coulombic_efficiency
+        self.n_local_models = n_local_models
+        self.regularization = regularization
+        self.selection = selection
+
+    def fit(self, tables: pd.DataFrame | Sequence[pd.DataFrame]) -> LmnCellModel:
+        """Identify the model from contiguous, uniformly sampled measurement tables."""
+        tables = _as_list(tables)
+        structure = get_structure(self.structure)
+        if self.n_local_models is not None:
+            structure = structure.with_changes(n_local_models=int(self.n_local_models))
+        dt_s = float(self.dt_s) if self.dt_s is not None else _median_step(tables[0])
+        for n, table in enumerate(tables):
+            try:
+                check_sampling(table, dt_s)
+            except ValueError as err:
+                raise ValueError(f"training table {n}: {err}") from None
+        capacity = self.capacity_Ah if self.capacity_Ah is not None else record_capacity_Ah(tables)
+        tau = self.relaxation_time_constant_s
+        if structure.uses_relaxation and tau is None:
+            tau = _estimate_tau(tables)
+        self.structure_ = structure
+        self.dt_s_ = dt_s
+        self.capacity_Ah_ = float(capacity)
+        self.relaxation_time_constant_s_ = None if tau is None else float(tau)
+        frames = [self.features(t) for t in tables]
+        lolimot = Lolimot(
+            inputs=structure.inputs,
+            partition_columns=[p.column for p in structure.partitions],
+            k_sigma=[p.k_sigma for p in structure.partitions],
+            dt_s=dt_s,
+            output_order=structure.output_order,
+            n_local_models=structure.n_local_models,
+            initial_cuts={p.column: p.cuts for p in structure.partitions if p.cuts},
+            initial_partitions={p.column: p.n_initial for p in structure.partitions},
+            split_columns=[p.column for p in structure.partitions if p.splittable],
+            regularization=self.regularization,
+            selection=self.selection,
+        ).fit(frames)
+        self.network_ = lolimot.network_
+        self.history_ = lolimot.history_
+        self.splits_ = lolimot.splits_
+        self.training_ = {
+            "n_tables": len(tables),
+            "n_samples": lolimot.n_samples_,
+            "sources": sorted({str(t.attrs.get("source", "<table>")) for t in tables}),
+        }
+        return self
+
+    # -- use -------------------------------------------------------------------------------
+    def features(self, table: pd.DataFrame) -> pd.DataFrame:
+        """The table with the model's feature columns added (``soc_counted, relax_A, hyst``)."""
+        if not hasattr(self, "structure_"):
+            raise ValueError("LmnCellModel: not fitted yet (call fit or load a model file)")
+        check_sampling(table, self.dt_s_)
+        return add_features(
+            table,
+            dt_s=self.dt_s_,
+            capacity_Ah=self.capacity_Ah_,
+            soc_start=record_soc_start(table),
+            relaxation_time_constant_s=self.relaxation_time_constant_s_,
+            zero_current_A=self.structure_.zero_current_A,
+            hysteresis_start=float(table.attrs.get("hysteresis_start", -1.0)),
+            coulombic_efficiency=self.coulombic_efficiency,
+        )
+
+    def simulate(self, table: pd.DataFrame, y_init: np.ndarray | None = None) -> np.ndarray:
+        """Free-run cell voltage in V (initial condition: the first measured voltages)."""
+        return self.network_.simulate(self.features(table), y_init)
+
+    def predict(self, table: pd.DataFrame, steps_ahead: int = 1) -> np.ndarray:
+        """Series-parallel ``steps_ahead`` prediction of the cell voltage in V."""
+        return self.network_.predict(self.features(table), steps_ahead=steps_ahead)
+
+    @property
+    def warmup_samples(self) -> int:
+        """Samples at the start of a record that are initial condition, not simulation."""
+        self._check_fitted()
+        return self.network_.max_lag
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "network_"):
+            raise ValueError("LmnCellModel: not fitted yet (call fit or load a model file)")
+
+    @classmethod
+    def from_parts(
+        cls,
+        network: LocalModelNetwork,
+        structure: LmnStructure,
+        capacity_Ah: float,
+        relaxation_time_constant_s: float | None,
+        coulombic_efficiency: float,
+        extra: dict[str, Any] | None = None,
+    ) -> LmnCellModel:
+        """A fitted model from its parts (used by :mod:`nrmm.battery.models.io`)."""
+        model = cls(
+            structure=structure,
+            dt_s=network.dt_s,
+            capacity_Ah=capacity_Ah,
+            relaxation_time_constant_s=relaxation_time_constant_s,
+            coulombic_efficiency=coulombic_efficiency,
+        )
+        model.structure_ = structure
+        model.dt_s_ = network.dt_s
+        model.capacity_Ah_ = float(capacity_Ah)
+        model.relaxation_time_constant_s_ = relaxation_time_constant_s
+        model.network_ = network
+        extra = extra or {}
+        model.history_ = list(extra.get("history", []))
+        model.splits_ = list(extra.get("splits", []))
+        model.training_ = dict(extra.get("training", {}))
+        return model
+
+
+def prepare_records(
+    table: pd.DataFrame,
+    dt_s: float,
+    max_gap_s: float = 120.0,
+    min_samples: int = 50,
+    zero_current_A: float = 0.1,
+    hysteresis_start: float = -1.0,
+) -> list[pd.DataFrame]:
+    """Contiguous records of a raw table, each uniformly sampled at ``dt_s``: the explicit step.
+
+    The table is split where its time step exceeds ``max_gap_s`` (hidden pauses, long
+    unlogged rests: no dynamic state is carried across); each record is resampled to ``dt_s``
+    (:func:`nrmm.signals.resample_uniform`) unless it already steps by it. Records shorter than
+    ``min_samples`` are dropped. Each record gets ``attrs["hysteresis_start"]`` (the hysteresis
+    state just before it: it persists through a rest) and ``attrs["record"]``.
+    """
+    from nrmm.signals import resample_uniform, split_at_gaps
+
+    if not dt_s > 0.0:
+        raise ValueError(f"dt_s: expected a positive interval, got {dt_s}")
+    hyst = hysteresis_state(table["current_A"].to_numpy(float), zero_current_A, hysteresis_start)
+    records: list[pd.DataFrame] = []
+    offset = 0
+    for part in split_at_gaps(table, max_gap_s):
+        before = hyst[offset - 1] if offset > 0 else hysteresis_start
+        offset += len(part)
+        try:
+            check_sampling(part, dt_s)
+            record = part
+        except ValueError:
+            if part["time_s"].iloc[-1] - part["time_s"].iloc[0] < min_samples * dt_s:
+                continue
+            record = resample_uniform(part, dt_s)
+        if len(record) < min_samples:
+            continue
+        record.attrs["hysteresis_start"] = float(before)
+        record.attrs["record"] = len(records)
+        records.append(record)
+    if not records:
+        raise ValueError(
+            f"{table.attrs.get('source', '<table>')}: no contiguous record of at least "
+            f"{min_samples} samples at dt_s = {dt_s:g} s"
+        )
+    return records
+
+
+def record_soc_start(table: pd.DataFrame) -> float:
+    """The start SoC of a record: its first ``soc`` value, else ``attrs["soc_start"]``."""
+    if "soc" in table.columns:
+        return float(table["soc"].iloc[0])
+    if "soc_start" in table.attrs:
+        return float(table.attrs["soc_start"])
+    raise ValueError(
+        f"{table.attrs.get('source', '<table>')}: the start SoC is unknown: expected a 'soc' "
+        "column or attrs['soc_start']"
+    )
+
+
+def record_capacity_Ah(tables: Sequence[pd.DataFrame]) -> float:
+    """The capacity the tables state in ``attrs["capacity_Ah"]`` (they must agree)."""
+    values = {float(t.attrs["capacity_Ah"]) for t in tables if "capacity_Ah" in t.attrs}
+    if not values:
+        raise ValueError(
+            "capacity_Ah: not given and no table states attrs['capacity_Ah']; pass it explicitly"
+        )
+    if max(values) - min(values) > 1e-9 * max(values):
+        raise ValueError(f"capacity_Ah: the tables state different capacities {sorted(values)}")
+    return values.pop()
+
+
+def _estimate_tau(tables: list[pd.DataFrame]) -> float:
+    taus = []
+    for table in tables:
+        try:
+            taus.append(estimate_relaxation_time_constant(table)["time_constant_s"])
+        except ValueError:
+            continue
+    if not taus:
+        raise ValueError(
+            "relaxation_time_constant_s: not given, and the training tables hold no rest after a "
+            "pulse to estimate it from; pass it explicitly"
+        )
+    return float(np.median(taus))
+
+
+def _median_step(table: pd.DataFrame) -> float:
+    return float(np.median(np.diff(table["time_s"].to_numpy(float))))
+
+
+def _as_list(tables: pd.DataFrame | Sequence[pd.DataFrame]) -> list[pd.DataFrame]:
+    if isinstance(tables, pd.DataFrame):
+        return [tables]
+    out = list(tables)
+    if not out:
+        raise ValueError("expected at least one measurement table, got none")
+    for n, t in enumerate(out):
+        if not isinstance(t, pd.DataFrame):
+            raise TypeError(f"table {n}: expected a pandas DataFrame, got {type(t).__name__}")
+    return out

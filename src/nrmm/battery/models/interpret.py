@@ -1,0 +1,153 @@
+r"""Interpretation of an LMN cell model: R_int and V0 lookup tables (section 2.4, Fig. 2.8).
+
+At an operating point ``z`` (SoC, temperature, hysteresis state or current sign) the network is
+the *frozen* linear model with the interpolated parameters ``ϑ(z) = Σ_i Φ_i(z) ϑ_i``. Its
+steady state with constant inputs (the relaxation input is zero in steady state, eq. 2.7) is
+
+.. math::
+    \bar y = \frac{\sum_l \bar b_l\, \bar u_l + b_0}{1 - \sum_j a_j},
+    \qquad \bar b_l = \sum_{m=0}^{m_l} b_{l,m}
+
+in normalised units. Transformed back to physical units, the steady-state gain from the current
+is the internal resistance (positive: the voltage rises with charging current) and the steady
+state at zero current is the open-circuit voltage:
+
+.. math::
+    R_{int} = \frac{\bar b_{I}}{1 - \sum_j a_j}\,\frac{V_{hi} - V_{lo}}{I_{hi} - I_{lo}},
+    \qquad V_0 = \bar y\big|_{I = 0}
+
+The SoC lags of the regressor are not equal under a constant current (``soc(k-j) = soc(k) -
+j ΔSoC``, ΔSoC from eq. 2.33); their difference is proportional to the current and is part of
+the steady-state gain (with two nearly collinear SoC lags, LS may put current information there).
+
+``V0`` per hysteresis branch and their mean (the OCV "between the charge and the discharge
+curve", as the dissertation compares it) are exported.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN
+from nrmm.battery.models.lmn import OUTPUT_COLUMN
+from nrmm.battery.models.validity import validity
+
+__all__ = ["lookup_tables", "steady_state"]
+
+CURRENT, TEMPERATURE = "current_A", "temperature_degC"
+
+
+def steady_state(
+    model: Any,
+    soc: ArrayLike,
+    temperature_degC: ArrayLike,
+    branch: float,
+    current_A: float = 0.0,
+    partition_current_A: float | None = None,
+) -> dict[str, np.ndarray]:
+    """Steady-state voltage and internal resistance of the frozen local linear model.
+
+    Parameters
+    ----------
+    model
+        A fitted :class:`~nrmm.battery.models.cell.LmnCellModel`.
+    soc, temperature_degC
+        Operating points (broadcast together).
+    branch
+        +1 (charge) or -1 (discharge): the hysteresis state, or the sign of the current where
+        the current itself is a partition variable (Γ3).
+    current_A
+        Current of the steady state (0 for the OCV).
+    partition_current_A
+        Magnitude of the current used for the *partition* variable ``current_A`` (Γ3);
+        default: 1C (``capacity_Ah`` A).
+
+    Returns
+    -------
+    dict
+        ``voltage_V`` and ``r_int_ohm``, arrays of the broadcast shape.
+    """
+    if branch not in (-1.0, 1.0):
+        raise ValueError(f"branch: expected +1 (charge) or -1 (discharge), got {branch}")
+    net = model.network_
+    soc_b, temp_b = np.broadcast_arrays(np.asarray(soc, float), np.asarray(temperature_degC, float))
+    shape = soc_b.shape
+    magnitude = model.capacity_Ah_ if partition_current_A is None else abs(partition_current_A)
+    values = {
+        SOC_COLUMN: soc_b.ravel(),
+        TEMPERATURE: temp_b.ravel(),
+        HYST_COLUMN: np.full(soc_b.size, float(branch)),
+        CURRENT: np.full(soc_b.size, branch * magnitude),
+        RELAX_COLUMN: np.zeros(soc_b.size),
+    }
+    unknown = [c for c in net.partition_columns if c not in values]
+    if unknown:
+        raise ValueError(f"steady_state: cannot place partition column(s) {unknown}")
+    z = np.column_stack([net.normalise(c, values[c]) for c in net.partition_columns])
+    theta = validity(z, net.lower, net.upper, net.k_sigma) @ net.theta  # ϑ(z), (K, p)
+    slices = net.parameter_slices()
+    denominator = 1.0 - theta[:, slices["output"]].sum(axis=1)
+    numerator = theta[:, slices["bias"]].sum(axis=1)
+    steady_inputs = {**values, CURRENT: np.full(soc_b.size, float(current_A))}
+    gain_current = np.zeros(soc_b.size)
+    eta = model.coulombic_efficiency if branch > 0 else 1.0
+    soc_rate = eta * net.dt_s / (3600.0 * model.capacity_Ah_)  # ΔSoC per sample per A, eq. 2.33
+    for term in net.inputs:
+        b = theta[:, slices[term.column]]
+        if term.column not in steady_inputs:
+            raise ValueError(f"steady_state: no steady value for input {term.column!r}")
+        numerator += b.sum(axis=1) * net.normalise(term.column, steady_inputs[term.column])
+        low, high = net.scalers[term.column]
+        if term.column == CURRENT:
+            gain_current += b.sum(axis=1) / (high - low)
+        elif term.column == SOC_COLUMN:
+            # under constant current the SoC lags differ: soc(k-j) = soc(k) - j ΔSoC
+            lags = term.delay + np.arange(term.order + 1)
+            gain_current -= (b @ lags) * soc_rate / (high - low)
+    v_low, v_high = net.scalers[OUTPUT_COLUMN]
+    y_norm = numerator / denominator
+    return {
+        "voltage_V": (y_norm * (v_high - v_low) + v_low).reshape(shape),
+        "r_int_ohm": (gain_current / denominator * (v_high - v_low)).reshape(shape),
+    }
+
+
+def lookup_tables(
+    model: Any,
+    soc_grid: ArrayLike | None = None,
+    temperature_grid_degC: ArrayLike | None = None,
+    partition_current_A: float | None = None,
+) -> dict[str, Any]:
+    """R_int(SoC, T, current sign) and V0(SoC, T) lookup tables in physical units.
+
+    Defaults: SoC 0.05..0.95 in steps of 0.05, the temperature range of the training data in
+    5 steps. Arrays are indexed ``[soc, temperature]``.
+
+    Returns
+    -------
+    dict
+        ``soc``, ``temperature_degC``, ``r_int_charge_ohm``, ``r_int_discharge_ohm``,
+        ``v0_charge_V``, ``v0_discharge_V``, ``v0_V`` (their mean), as nested lists.
+    """
+    net = model.network_
+    soc = np.arange(0.05, 0.951, 0.05) if soc_grid is None else np.asarray(soc_grid, float)
+    if temperature_grid_degC is None:
+        low, high = net.scalers.get(TEMPERATURE, (25.0, 26.0))
+        temps = np.linspace(low, high, 5) if TEMPERATURE in net.scalers else np.array([25.0])
+    else:
+        temps = np.asarray(temperature_grid_degC, float)
+    s, t = np.meshgrid(soc, temps, indexing="ij")
+    charge = steady_state(model, s, t, 1.0, partition_current_A=partition_current_A)
+    discharge = steady_state(model, s, t, -1.0, partition_current_A=partition_current_A)
+    return {
+        "soc": soc.tolist(),
+        "temperature_degC": temps.tolist(),
+        "r_int_charge_ohm": charge["r_int_ohm"].tolist(),
+        "r_int_discharge_ohm": discharge["r_int_ohm"].tolist(),
+        "v0_charge_V": charge["voltage_V"].tolist(),
+        "v0_discharge_V": discharge["voltage_V"].tolist(),
+        "v0_V": (0.5 * (charge["voltage_V"] + discharge["voltage_V"])).tolist(),
+    }

@@ -1,0 +1,237 @@
+"""LMN structures of battery cell models: Γ1..Γ5 of Tables 3.1 and 3.2, presets, custom ones.
+
+A structure fixes the input space Q (columns with order and dead time), the partition space Z
+(columns with sharpness ``k_σ``, prepartition and whether LOLIMOT may split there), the output
+order ``n`` and the number of local models ``M``. The columns are those of a measurement table
+plus the features of :mod:`nrmm.battery.models.features`: ``soc_counted``, ``current_A``,
+``relax_A``, ``hyst``, ``temperature_degC``.
+
+=========  ============================  ===================================  =================
+model      Z (k_σ)                       Q (order)                            prepartition
+=========  ============================  ===================================  =================
+Γ1, Γ2     SoC 0.75, hyst 0.05           current 5                            hyst 2
+Γ3         SoC 0.6, current 0.05,        SoC 1, current 5                     current ± × T 3
+           temperature 0.6
+Γ4         SoC 0.6, hyst 0.05, T 0.6     SoC 1, current 5                     hyst 2 × T 3
+Γ5         SoC 0.6, hyst 0.05, T 0.6     SoC 1, current 5, relax 3            hyst 2 × T 3
+=========  ============================  ===================================  =================
+
+Everywhere ``n_voltage = 5`` and ``M = 30``; splits only along SoC (section 2.2.3: the
+hysteresis and temperature dimensions are prepartitioned and forbidden). Γ1 and Γ2 share one
+structure (they differ by their training data, section 3.4.1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN
+from nrmm.battery.models.lmn import InputTerm
+
+__all__ = [
+    "GAMMA1",
+    "GAMMA2",
+    "GAMMA3",
+    "GAMMA4",
+    "GAMMA5",
+    "PANASONIC_18650PF",
+    "STRUCTURES",
+    "LmnStructure",
+    "PartitionTerm",
+    "get_structure",
+]
+
+CURRENT, TEMPERATURE = "current_A", "temperature_degC"
+
+
+@dataclass(frozen=True)
+class PartitionTerm:
+    """One dimension of the partition space Z.
+
+    Parameters
+    ----------
+    column
+        Table column.
+    k_sigma
+        Sharpness factor of eq. 2.6.
+    cuts
+        Prepartition cuts in physical units (e.g. ``(0.0,)``: charge / discharge).
+    n_initial
+        Prepartition into this many equal parts of the training range (when ``cuts`` is empty).
+    splittable
+        Whether LOLIMOT may split this dimension.
+    """
+
+    column: str
+    k_sigma: float
+    cuts: tuple[float, ...] = ()
+    n_initial: int = 1
+    splittable: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.k_sigma > 0.0:
+            raise ValueError(f"PartitionTerm.k_sigma: expected > 0, got {self.k_sigma!r}")
+        if int(self.n_initial) != self.n_initial or self.n_initial < 1:
+            raise ValueError(
+                f"PartitionTerm.n_initial: expected an integer >= 1, got {self.n_initial!r}"
+            )
+        object.__setattr__(self, "cuts", tuple(float(c) for c in self.cuts))
+
+
+@dataclass(frozen=True)
+class LmnStructure:
+    """Input space, partition space and configuration of an LMN cell model.
+
+    ``zero_current_A`` is the threshold below which the hysteresis state holds its value;
+    ``current_delay`` documents a dead time applied to the current-derived inputs.
+    """
+
+    name: str
+    inputs: tuple[InputTerm, ...]
+    partitions: tuple[PartitionTerm, ...]
+    output_order: int = 5
+    n_local_models: int = 30
+    zero_current_A: float = 0.1
+    description: str = ""
+    notes: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        if not self.inputs:
+            raise ValueError(f"{self.name}: expected at least one input in Q")
+        if not self.partitions:
+            raise ValueError(f"{self.name}: expected at least one dimension in Z")
+        columns = [p.column for p in self.partitions]
+        if len(set(columns)) != len(columns):
+            raise ValueError(f"{self.name}: partition columns repeat: {columns}")
+        if "voltage_V" in columns:
+            raise ValueError(f"{self.name}: the output voltage_V cannot be a partition variable")
+        if self.output_order < 1 or self.n_local_models < 1:
+            raise ValueError(f"{self.name}: expected output_order >= 1 and n_local_models >= 1")
+
+    @property
+    def uses_relaxation(self) -> bool:
+        """Whether Q or Z holds the relaxation input."""
+        return RELAX_COLUMN in {t.column for t in self.inputs} | {p.column for p in self.partitions}
+
+    @property
+    def n_initial_partitions(self) -> int:
+        """Size of the prepartition grid."""
+        out = 1
+        for p in self.partitions:
+            out *= len(p.cuts) + 1 if p.cuts else p.n_initial
+        return out
+
+    def with_changes(self, **changes: Any) -> LmnStructure:
+        """A copy with some fields replaced (e.g. ``n_local_models=10``)."""
+        values = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        values.update(changes)
+        return LmnStructure(**values)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        out = asdict(self)
+        out["inputs"] = [asdict(t) for t in self.inputs]
+        out["partitions"] = [asdict(p) for p in self.partitions]
+        out["notes"] = list(self.notes)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LmnStructure:
+        """Inverse of :meth:`to_dict` (raises ValueError/TypeError on a malformed dict)."""
+        try:
+            return cls(
+                name=str(data["name"]),
+                inputs=tuple(InputTerm(**t) for t in data["inputs"]),
+                partitions=tuple(
+                    PartitionTerm(**{**p, "cuts": tuple(p.get("cuts", ()))})
+                    for p in data["partitions"]
+                ),
+                output_order=int(data["output_order"]),
+                n_local_models=int(data["n_local_models"]),
+                zero_current_A=float(data["zero_current_A"]),
+                description=str(data.get("description", "")),
+                notes=tuple(data.get("notes", ())),
+            )
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"structure: malformed description ({err!r})") from None
+
+
+_SOC_075 = PartitionTerm(SOC_COLUMN, 0.75)
+_SOC_06 = PartitionTerm(SOC_COLUMN, 0.6)
+_HYST = PartitionTerm(HYST_COLUMN, 0.05, cuts=(0.0,), splittable=False)
+_TEMP3 = PartitionTerm(TEMPERATURE, 0.6, n_initial=3, splittable=False)
+_CURRENT_SIGN = PartitionTerm(CURRENT, 0.05, cuts=(0.0,), splittable=False)
+
+GAMMA1 = LmnStructure(
+    "gamma1",
+    inputs=(InputTerm(CURRENT, 5),),
+    partitions=(_SOC_075, _HYST),
+    description="Table 3.1: Z = [SoC, hyst], Q = [current]; conventional (step) training data",
+)
+GAMMA2 = GAMMA1.with_changes(
+    name="gamma2",
+    description="Table 3.1: Z = [SoC, hyst], Q = [current]; optimal-DoE training data",
+)
+GAMMA3 = LmnStructure(
+    "gamma3",
+    inputs=(InputTerm(SOC_COLUMN, 1), InputTerm(CURRENT, 5)),
+    partitions=(_SOC_06, _CURRENT_SIGN, _TEMP3),
+    description="Table 3.2: Z = [SoC, current, T], Q = [SoC, current]",
+)
+GAMMA4 = LmnStructure(
+    "gamma4",
+    inputs=(InputTerm(SOC_COLUMN, 1), InputTerm(CURRENT, 5)),
+    partitions=(_SOC_06, _HYST, _TEMP3),
+    description="Table 3.2: Z = [SoC, hyst, T], Q = [SoC, current]",
+)
+GAMMA5 = LmnStructure(
+    "gamma5",
+    inputs=(InputTerm(SOC_COLUMN, 1), InputTerm(CURRENT, 5), InputTerm(RELAX_COLUMN, 3)),
+    partitions=(_SOC_06, _HYST, _TEMP3),
+    description="Table 3.2: Z = [SoC, hyst, T], Q = [SoC, current, relax]",
+)
+
+# The Panasonic 18650PF (NCA) drive-cycle data at 0, 10 and 25 degC, 0.1 s: chosen among four
+# candidates by the held-out error on the training cycles (train Cycle_1..3, check Cycle_4 at
+# each temperature; docs/battery-models.md, "Choosing the Panasonic structure"):
+# * the voltage answers one sample after the logged current: dead time 1 on the current and
+#   the relaxation input;
+# * the data's temperatures (cell 0..30 degC) lie outside Γ5's 12.5..35 degC: the temperature
+#   is prepartitioned at the physical mid-points between the chamber temperatures (5, 17.5 degC)
+#   rather than in equal thirds of the range, and not split further;
+# * no hysteresis partition: below 10 degC the cycles have no regenerative charge, so a charge
+#   half would be empty at 0 degC, and where both halves have data (Γ5 with the same
+#   temperature cuts) it gained nothing on the held-out cycles (NCA shows little hysteresis);
+# * LOLIMOT splits along SoC only, M = 30.
+PANASONIC_18650PF = LmnStructure(
+    "panasonic18650pf",
+    inputs=(
+        InputTerm(SOC_COLUMN, 1),
+        InputTerm(CURRENT, 5, delay=1),
+        InputTerm(RELAX_COLUMN, 3, delay=1),
+    ),
+    partitions=(
+        PartitionTerm(SOC_COLUMN, 0.6),
+        PartitionTerm(TEMPERATURE, 0.6, cuts=(5.0, 17.5), splittable=False),
+    ),
+    zero_current_A=0.1,
+    description=(
+        "Panasonic 18650PF preset: Z = [SoC, T cut at 5/17.5 degC], Q = [SoC, current (d=1), "
+        "relax (d=1)]"
+    ),
+)
+
+STRUCTURES = {s.name: s for s in (GAMMA1, GAMMA2, GAMMA3, GAMMA4, GAMMA5, PANASONIC_18650PF)}
+
+
+def get_structure(name: str | LmnStructure) -> LmnStructure:
+    """A named structure (``gamma1`` .. ``gamma5``, ``panasonic18650pf``) or the one given."""
+    if isinstance(name, LmnStructure):
+        return name
+    if not isinstance(name, str):
+        raise TypeError(f"structure: expected a name or an LmnStructure, got {type(name).__name__}")
+    key = name.lower().replace("γ", "gamma").replace("-", "").replace("_", "")
+    if key not in STRUCTURES:
+        raise ValueError(f"structure: expected one of {sorted(STRUCTURES)}, got {name!r}")
+    return STRUCTURES[key]

@@ -1,0 +1,228 @@
+"""SoC model of the master MPC (eq. 4.11-4.23), its inner relaxation loop, the time-varying
+prediction matrices (eq. 4.52-4.56) and the terminal weight (eq. 4.51).
+
+Symbols (section 4.3.2 and 4.3.5): input ``u = T_ice,dmd``, disturbance ``z = T_load =
+P_load/ω_dmd``, state and output ``SoC`` (eq. 4.20), ISG torque ``T_isg = z − u`` (eq. 4.13).
+Over the prediction step ``l`` of length ``t_l`` (non-equidistant, eq. 4.18 adapted):
+
+.. math::
+    \\mathrm{SoC}(l+1) = \\mathrm{SoC}(l) + k_{batt}(l)\\, I(l), \\qquad
+    k_{batt}(l) = \\eta(l)\\, t_l / Q_{c,batt} \\quad (4.18, 4.19)
+
+    I(l) \\approx I^0(l) + k_I(l) (T_{isg}(l) - T^0_{isg}(l)) \\quad (4.12, 4.15)
+
+with ``k_I`` the slope of the fitted current surface (eq. 4.14-4.16, :class:`CurrentSurfaceFit`)
+at the linearisation trajectory ``(ω^0, T^0_isg, V^0)``. This is eq. 4.21-4.23 with
+``B(l) = −k_I k_batt``, ``E(l) = k_I k_batt``, plus the affine term ``k_batt (I^0 − k_I T^0_isg)``
+that makes the model exact on the linearisation trajectory (the dissertation's ``I = k_I T`` drops
+it; its proportional form would blow up near ``T_isg = 0``, where the no-load current is not 0).
+
+Written in increments ``u(l) = u(k−1) + Σ_{j≤l} Δu(j)`` (likewise z), the SoC at ``k+i`` has the
+coefficients ``−Σ_{l=j}^{i−1} b(l)`` on ``Δu(j)`` and ``+Σ_{l=j}^{i−1} b(l)`` on ``Δz(j)``,
+``b = k_I k_batt``: the *sums* of eq. 4.55-4.56 that replace the powers of A_m because the model is
+time-varying.
+
+**Inner loop** (relaxation over the voltage): from ``V^0 = V(k)``, iterate
+``I = I_fit(ω, T_isg, V) + δI``, SoC by eq. 4.11/4.19, ``V = V_0(SoC) + R(SoC) I`` (eq. 4.17, the
+pack's V_0 and R tabulated over SoC at the measured temperature) until ``max|ΔV| < δ`` or the
+iteration budget. ``δI`` is the filtered offset between the measured and the fitted current (the
+role of the measured ΔSoC in the augmented state x_m = [ΔSoC, SoC], eq. 4.48), so a model
+error does not bias the SoC prediction.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from nrmm.control.mpc.slave_model import dare_terminal_weight
+from nrmm.powertrain.pack import PackState
+
+__all__ = [
+    "BatteryTable",
+    "MasterLinearization",
+    "battery_table",
+    "free_response",
+    "linearize",
+    "master_prediction_matrices",
+    "master_terminal_weight",
+    "prediction_steps",
+    "simulate_soc",
+]
+
+SOC_PERCENT = 100.0  # the cost and the slack measure SoC in % (assumption, see master_mpc)
+
+
+def prediction_steps(dt_master_s: float, n_p: int, horizon_s: float) -> np.ndarray:
+    """Step lengths ``t_l`` (s) of the ``n_p`` prediction instants (eq. 4.18 adapted).
+
+    The first step is ``t_s,m``; the lengths grow geometrically so that they sum to
+    ``horizon_s`` (equidistant when ``horizon_s <= n_p t_s,m``).
+    """
+    if not (isinstance(n_p, int) and n_p >= 2):
+        raise ValueError(f"n_p: expected an integer >= 2, got {n_p!r}")
+    if not (dt_master_s > 0 and math.isfinite(horizon_s) and horizon_s > 0):
+        raise ValueError(
+            f"dt_master_s, horizon_s: expected positive numbers, got {dt_master_s!r}, {horizon_s!r}"
+        )
+    if horizon_s <= n_p * dt_master_s * (1.0 + 1e-12):
+        return np.full(n_p, dt_master_s)
+    target = horizon_s / dt_master_s
+    lo, hi = 1.0, 2.0
+    while (hi**n_p - 1.0) / (hi - 1.0) < target:
+        hi *= 2.0
+    for _ in range(100):  # bisection on the ratio r: Σ r^l = target
+        mid = 0.5 * (lo + hi)
+        if (mid**n_p - 1.0) / (mid - 1.0) < target:
+            lo = mid
+        else:
+            hi = mid
+    steps = dt_master_s * (0.5 * (lo + hi)) ** np.arange(n_p)
+    return steps * (horizon_s / steps.sum())
+
+
+class BatteryTable(NamedTuple):
+    """V_0(SoC) and R(SoC) of eq. 4.17 at one temperature, tabulated from the pack model."""
+
+    soc: np.ndarray
+    ocv_V: np.ndarray
+    resistance_ohm: np.ndarray
+
+    def voltage_V(self, soc: np.ndarray, current_A: np.ndarray) -> np.ndarray:
+        """``V = V_0(SoC) + R(SoC) I`` (eq. 4.17, current positive when charging)."""
+        v0 = np.interp(soc, self.soc, self.ocv_V)
+        return v0 + np.interp(soc, self.soc, self.resistance_ohm) * current_A  # eq. 4.17
+
+
+def battery_table(pack: Any, temperature_degC: float, n_points: int = 21) -> BatteryTable:
+    """Tabulate the pack's V_0 and R = dV/dI over SoC 0..1 at ``temperature_degC``."""
+    soc = np.linspace(0.0, 1.0, n_points)
+    ocv = np.empty(n_points)
+    r = np.empty(n_points)
+    for i, s in enumerate(soc):
+        state = PackState(float(s), float(temperature_degC))
+        ocv[i] = pack.open_circuit_voltage_V(state)
+        r[i] = pack.voltage_V(state, 1.0) - ocv[i]
+    return BatteryTable(soc, ocv, np.maximum(r, 1e-9))
+
+
+class MasterLinearization(NamedTuple):
+    """The converged inner loop over the horizon (arrays of length n_p)."""
+
+    speed_rad_s: np.ndarray
+    torque_isg_Nm: np.ndarray  # T^0_isg
+    current_A: np.ndarray  # I^0 (incl. the offset δI)
+    voltage_V: np.ndarray  # V^0
+    soc: np.ndarray  # SoC(k+1..k+n_p) on the linearisation trajectory
+    k_I: np.ndarray  # A/(N·m), eq. 4.15-4.16
+    k_batt: np.ndarray  # 1/(A), eq. 4.18
+    iterations: int
+    converged: bool
+    max_delta_V: float
+
+
+def _coulomb(current_A: np.ndarray, steps_s: np.ndarray, capacity_As: float, eta: tuple) -> tuple:
+    eta_l = np.where(current_A > 0, eta[0], eta[1])  # eq. 4.19
+    k_batt = eta_l * steps_s / capacity_As  # eq. 4.18
+    return k_batt, eta_l
+
+
+def linearize(
+    fit: Any,
+    table: BatteryTable,
+    capacity_Ah: float,
+    efficiencies: tuple[float, float],
+    soc0: float,
+    voltage0_V: float,
+    speed_rad_s: np.ndarray,
+    torque_isg_Nm: np.ndarray,
+    steps_s: np.ndarray,
+    current_offset_A: float = 0.0,
+    tolerance_V: float = 0.1,
+    max_iterations: int = 10,
+) -> MasterLinearization:
+    """Inner iteration loop: the voltage trajectory by relaxation (section 4.3.5).
+
+    ``efficiencies = (η_cha, η_dis)`` of eq. 4.19. The SoC used for V(l) is the SoC at the
+    start of step l.
+    """
+    q_As = capacity_Ah * 3600.0
+    v = np.full(steps_s.shape, float(voltage0_V))  # V_init: the actual voltage
+    iterations, dv, converged = 0, math.inf, False
+    soc_start = np.full(steps_s.shape, float(soc0))
+    current = np.zeros_like(v)
+    k_batt = np.zeros_like(v)
+    for iterations in range(1, max_iterations + 1):  # noqa: B007 (reported)
+        current = fit.current_A(speed_rad_s, torque_isg_Nm, v) + current_offset_A  # eq. 4.14
+        k_batt, _ = _coulomb(current, steps_s, q_As, efficiencies)
+        soc_end = soc0 + np.cumsum(k_batt * current)  # eq. 4.11, 4.21
+        soc_start = np.concatenate([[soc0], soc_end[:-1]])
+        v_new = table.voltage_V(np.clip(soc_start, 0.0, 1.0), current)  # eq. 4.17
+        dv = float(np.max(np.abs(v_new - v)))
+        v = v_new
+        if dv < tolerance_V:
+            converged = True
+            break
+    current = fit.current_A(speed_rad_s, torque_isg_Nm, v) + current_offset_A
+    k_batt, _ = _coulomb(current, steps_s, q_As, efficiencies)
+    k_I = fit.k_I(speed_rad_s, torque_isg_Nm, v)  # eq. 4.15-4.16
+    soc = soc0 + np.cumsum(k_batt * current)
+    return MasterLinearization(
+        np.asarray(speed_rad_s, float), np.asarray(torque_isg_Nm, float), current, v, soc,
+        k_I, k_batt, iterations, converged, dv,
+    )  # fmt: skip
+
+
+def master_prediction_matrices(b: np.ndarray, n_c: int) -> tuple[np.ndarray, np.ndarray]:
+    """``Φ_m,u`` (n_p × n_c) and ``Φ_m,z`` (n_p × n_p) of eq. 4.55-4.56 for SoC(k+1..k+n_p).
+
+    Entry (i, j) is ``∓Σ_{l=j}^{i−1} b(l)`` with ``b = k_I k_batt`` (``B_m = −b``, ``E_m = b``,
+    eq. 4.23); moves after n_c are zero (input held).
+    """
+    n_p = b.shape[0]
+    if not (isinstance(n_c, int) and 1 <= n_c <= n_p):
+        raise ValueError(f"n_c: expected an integer 1 <= n_c <= {n_p}, got {n_c!r}")
+    lower = np.tril(np.ones((n_p, n_p)))
+    Phi_z = lower @ (b[:, None] * lower)  # eq. 4.56: Σ_{l=j}^{i-1} E_m(k|l)
+    return -Phi_z[:, :n_c].copy(), Phi_z  # eq. 4.55: B_m = −E_m
+
+
+def free_response(
+    soc0: float, lin: MasterLinearization, load_torque_prev_Nm: float, torque_ice_prev_Nm: float
+) -> np.ndarray:
+    """SoC(k+1..k+n_p) with ΔU = ΔZ = 0: the affine part of eq. 4.52.
+
+    ``f_i = SoC(k) + Σ_{l<i} k_batt (I^0 − k_I T^0_isg) + b (z(k−1) − u(k−1))``.
+    """
+    b = lin.k_I * lin.k_batt
+    affine = lin.k_batt * (lin.current_A - lin.k_I * lin.torque_isg_Nm)
+    return soc0 + np.cumsum(affine + b * (load_torque_prev_Nm - torque_ice_prev_Nm))
+
+
+def simulate_soc(
+    soc0: float,
+    lin: MasterLinearization,
+    torque_ice_Nm: np.ndarray,
+    load_torque_Nm: np.ndarray,
+) -> np.ndarray:
+    """Direct time-varying simulation of the linearised model (eq. 4.21), absolute inputs."""
+    t_isg = load_torque_Nm - torque_ice_Nm  # eq. 4.13
+    current = lin.current_A + lin.k_I * (t_isg - lin.torque_isg_Nm)  # eq. 4.12, linearised
+    return soc0 + np.cumsum(lin.k_batt * current)  # eq. 4.21
+
+
+def master_terminal_weight(
+    b_end: float, q_m: float, r_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``P_m`` and ``K_m`` of eq. 4.51 for ``x_m = [ΔSoC, SoC]`` (in %) at the last b.
+
+    ``A_m = [[1, 0], [1, 1]]``, ``B_m = −b [1, 1]ᵀ`` (the augmentation eq. 4.48 of
+    ``A_d = 1``, ``B_d = −b``), ``C_m = [0, 1]``. Returns ``(P_m, K_m, A_m, B_m)``.
+    """
+    A_m = np.array([[1.0, 0.0], [1.0, 1.0]])  # eq. 4.48
+    B_m = -SOC_PERCENT * b_end * np.ones((2, 1))  # eq. 4.48, 4.23
+    C_m = np.array([[0.0, 1.0]])  # eq. 4.49
+    P_m, K_m = dare_terminal_weight(A_m, B_m, C_m, q_m, np.array([[r_m]]))  # eq. 4.51
+    return P_m, K_m, A_m, B_m

@@ -1,0 +1,382 @@
+"""The slave MPC of section 4.3.4: cost eq. 4.38, terminal weight eq. 4.39, prediction eq. 4.40,
+constraints eq. 4.44, problem eq. 4.45; a pure step function and a thin stateful wrapper.
+
+Every 10 ms the slave turns the demands ``(ω_dmd, T_ice,dmd, T_isg,dmd)`` (master MPC, or the
+``hybrid-rule`` stand-in) into the set-points ``u = [T_ice,set, T_isg,set]``:
+
+.. math::
+    J_s = Q_s \\sum_{i=1}^{n_p-1} (\\omega_{dmd} - \\omega(k+i))^2
+        + \\sum_{i=0}^{n_c-1} \\Delta u^T R_s \\Delta u
+        + \\sum_{i=0}^{n_c-1} \\Delta\\tilde u^T \\tilde R_s \\Delta\\tilde u
+        + \\tilde x_s(k+n_p)^T P_s \\tilde x_s(k+n_p)
+        + \\rho_2 \\varepsilon^2 + \\rho_1 \\varepsilon
+
+with ``Δũ = [T_ice,dmd, T_isg,dmd] − u(k+i)`` (the deviation term that makes the torque split
+unique), ``x̃_s = x_s − [0 0 0 ω_dmd]`` (the terminal weight acts on the tracking error, as the
+stability section's ``−K_s(x_s − x_s*)``), and the slack ε of the soft speed limits.
+In the QP form ``½ xᵀHx + qᵀx`` with ``x = [ΔU; ε]``, ``H`` is constant (set up once) and
+
+``q = G_x x_s + G_z ΔZ + g_r ω_dmd + G_d (u_dmd − u(k−1))``
+
+is a few matrix-vector products per step. A failed solve falls back to the previous plan
+shifted by one sample, clipped to the rate and input windows; the status says so.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from nrmm.control.mpc.constraints import (
+    Phlegmatisation,
+    SlaveConstraintParameters,
+    SlaveLimits,
+    constraint_matrix,
+    constraint_vectors,
+    phlegmatisation_rate_Nm_s,
+    phlegmatisation_step,
+)
+from nrmm.control.mpc.qp import QpResult, QpSolver, make_qp_solver
+from nrmm.control.mpc.slave_model import (
+    SlaveModel,
+    dare_terminal_weight,
+    prediction_matrices,
+    slave_model,
+)
+from nrmm.powertrain.parameters import PowertrainConfig
+
+__all__ = [
+    "SlaveMpc",
+    "SlaveMpcParameters",
+    "SlaveMpcProblem",
+    "SlaveState",
+    "SlaveStatus",
+    "build_slave_problem",
+    "slave_step",
+]
+
+
+@dataclass(frozen=True)
+class SlaveMpcParameters:
+    """Tuning of the slave (Table 5.1 defaults) and its constraint parameters."""
+
+    n_p: int = 25
+    n_c: int = 25
+    q_s: float = 100.0
+    r_s: tuple[float, float] = (10.0, 2.0)
+    r_tilde_s: tuple[float, float] = (0.5, 1.0)
+    slack_linear: float = 1e5  # ρ_1, per rad/s: exact penalty of the soft speed limits
+    slack_quadratic: float = 1e4  # ρ_2
+    lag: str = "eq4.10"
+    constraints: SlaveConstraintParameters = field(default_factory=SlaveConstraintParameters)
+
+    def __post_init__(self) -> None:
+        if not (
+            isinstance(self.n_p, int)
+            and isinstance(self.n_c, int)
+            and 1 <= self.n_c <= self.n_p
+            and self.n_p >= 2
+        ):
+            raise ValueError(
+                f"slave: expected integers 1 <= n_c <= n_p, n_p >= 2, got n_p={self.n_p!r}, "
+                f"n_c={self.n_c!r}"
+            )
+        if not self.q_s > 0 or min(self.r_s) <= 0 or min(self.r_tilde_s) < 0:
+            raise ValueError(
+                f"slave: expected Q_s > 0, R_s > 0, R̃_s >= 0, got {self.q_s!r}, {self.r_s!r}, "
+                f"{self.r_tilde_s!r}"
+            )
+        if not (self.slack_linear > 0 and self.slack_quadratic > 0):
+            raise ValueError(
+                f"slave: expected positive slack weights, got {self.slack_linear!r}, "
+                f"{self.slack_quadratic!r}"
+            )
+
+    @classmethod
+    def from_config(cls, config: PowertrainConfig, **overrides: Any) -> SlaveMpcParameters:
+        """Table 5.1 tuning from the powertrain configuration's ``[controller]`` section."""
+        c = config.controller
+        kwargs: dict[str, Any] = {
+            "n_p": c.horizon_slave,
+            "n_c": c.horizon_slave,
+            "q_s": c.q_slave,
+            "r_s": tuple(c.r_slave),
+            "r_tilde_s": tuple(c.r_tilde_slave),
+        }
+        kwargs.update(overrides)
+        return cls(**kwargs)
+
+
+@dataclass(frozen=True)
+class SlaveMpcProblem:
+    """Everything constant about the slave QP, built once by :func:`build_slave_problem`."""
+
+    model: SlaveModel
+    params: SlaveMpcParameters
+    F: np.ndarray
+    Phi_u: np.ndarray
+    Phi_z: np.ndarray
+    P_s: np.ndarray
+    K_s: np.ndarray
+    H: np.ndarray
+    G_x: np.ndarray
+    G_z: np.ndarray
+    g_r: np.ndarray
+    G_d: np.ndarray
+    M: np.ndarray
+    speed_rows: np.ndarray
+    slack_linear: float
+    G: np.ndarray  # [G_x G_z g_r G_d]: q_u = G [x_s; ΔZ; ω_dmd; u_dmd − u(k−1)]
+    S: np.ndarray  # [F Φ_z] on the speed rows: free speed = S [x_s; ΔZ]
+
+
+def build_slave_problem(model: SlaveModel, params: SlaveMpcParameters) -> SlaveMpcProblem:
+    """Prediction matrices, DARE terminal weight and the constant QP data."""
+    n_p, n_c = params.n_p, params.n_c
+    F, Phi_u, Phi_z = prediction_matrices(model.A_s, model.B_s, model.C_s, model.E_s, n_p, n_c)
+    R = np.diag(params.r_s)
+    P_s, K_s = dare_terminal_weight(model.A_s, model.B_s, model.C_s, params.q_s, R)  # eq. 4.39
+    n_x = model.A_s.shape[0]
+    W = np.zeros((F.shape[0], F.shape[0]))
+    W[: n_p - 1, : n_p - 1] = params.q_s * np.eye(n_p - 1)  # Q_s on ω(k+1..k+n_p−1)
+    W[n_p - 1 :, n_p - 1 :] = P_s  # V_f,s = x̃ᵀ P_s x̃
+    e_r = np.zeros(F.shape[0])
+    e_r[: n_p - 1] = 1.0
+    e_r[n_p - 1 + n_x - 1] = 1.0  # the y entry of x_s(k+n_p)
+    R_bar = np.kron(np.eye(n_c), R)
+    Rt_bar = np.kron(np.eye(n_c), np.diag(params.r_tilde_s))
+    L = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(2))
+    T = np.kron(np.ones((n_c, 1)), np.eye(2))
+    H_u = 2.0 * (Phi_u.T @ W @ Phi_u + R_bar + L.T @ Rt_bar @ L)  # eq. 4.38
+    n = H_u.shape[0]
+    H = np.zeros((n + 1, n + 1))
+    H[:n, :n] = 0.5 * (H_u + H_u.T)
+    H[n, n] = 2.0 * params.slack_quadratic
+    speed_rows = np.concatenate([np.arange(n_p - 1), [n_p - 1 + n_x - 1]])
+    G_x = 2.0 * Phi_u.T @ W @ F
+    G_z = 2.0 * Phi_u.T @ W @ Phi_z
+    g_r = -2.0 * Phi_u.T @ W @ e_r
+    G_d = -2.0 * L.T @ Rt_bar @ T
+    return SlaveMpcProblem(
+        model=model,
+        params=params,
+        F=F,
+        Phi_u=Phi_u,
+        Phi_z=Phi_z,
+        P_s=P_s,
+        K_s=K_s,
+        H=H,
+        G_x=G_x,
+        G_z=G_z,
+        g_r=g_r,
+        G_d=G_d,
+        M=constraint_matrix(Phi_u[speed_rows], n_c),
+        speed_rows=speed_rows,
+        slack_linear=params.slack_linear,
+        G=np.hstack([G_x, G_z, g_r[:, None], G_d]),
+        S=np.hstack([F[speed_rows], Phi_z[speed_rows]]),
+    )
+
+
+class SlaveState(NamedTuple):
+    """Controller memory between samples."""
+
+    x_prev: np.ndarray  # x_d(k−1) = [ω, T_ice, T_isg]
+    u_prev: np.ndarray  # u(k−1)
+    z_prev: float  # T_load(k−1)
+    plan: np.ndarray  # ΔU of the last successful solve (zeros before the first)
+    phlegmatisation: Phlegmatisation
+
+
+class SlaveStatus(NamedTuple):
+    """What one slave step did."""
+
+    status: str  # "solved" or "fallback: <reason>"
+    fallback: bool
+    iterations: int
+    rate_max_Nm_s: float  # the phlegmatisation limit used this sample
+    slack_rad_s: float  # speed-limit violation the plan accepted (0 when feasible)
+
+
+def initial_slave_state(
+    problem: SlaveMpcProblem, x_d: np.ndarray, load_torque_Nm: float
+) -> SlaveState:
+    """Memory for a start at rest in ``x_d`` (Δx = 0, u(k−1) = the measured torques)."""
+    x = np.asarray(x_d, float)
+    return SlaveState(
+        x.copy(),
+        x[1:].copy(),
+        float(load_torque_Nm),
+        np.zeros(2 * problem.params.n_c),
+        Phlegmatisation(),
+    )
+
+
+def _rates(
+    problem: SlaveMpcProblem, phleg: Phlegmatisation
+) -> tuple[np.ndarray, np.ndarray, float]:
+    c = problem.params.constraints
+    dt = problem.model.dt_s
+    rate = phlegmatisation_rate_Nm_s(phleg, c)
+    return (
+        np.array([c.ice_rate_min_Nm_s * dt, -c.isg_rate_max_Nm_s * dt]),
+        np.array([rate * dt, c.isg_rate_max_Nm_s * dt]),
+        rate,
+    )
+
+
+def _first_window(
+    limits: SlaveLimits, u_prev: np.ndarray, d_lo: np.ndarray, d_hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inputs allowed at this sample: rate window ∩ reachable input window."""
+    lo = np.array([limits.ice_min_Nm, limits.isg_min_Nm])
+    hi = np.array([limits.ice_max_Nm, limits.isg_max_Nm])
+    box_lo, box_hi = np.minimum(lo, u_prev + d_hi), np.maximum(hi, u_prev + d_lo)
+    return np.maximum(box_lo, u_prev + d_lo), np.minimum(box_hi, u_prev + d_hi)
+
+
+def slave_step(
+    problem: SlaveMpcProblem,
+    solver: QpSolver,
+    state: SlaveState,
+    x_d: np.ndarray,
+    load_torque_Nm: float,
+    predicted_load_increments_Nm: np.ndarray | None,
+    demand: tuple[float, float, float],
+    limits: SlaveLimits,
+) -> tuple[SlaveState, np.ndarray, SlaveStatus]:
+    """One sample of the slave MPC (eq. 4.45): ``(state, u = [T_ice,set, T_isg,set], status)``.
+
+    Parameters
+    ----------
+    problem, solver : from :func:`build_slave_problem`; ``solver`` set up on ``problem.H``/``M``.
+    state : SlaveState
+    x_d : ndarray (3,)
+        Measured ``[ω, T_ice, T_isg]`` at k.
+    load_torque_Nm : float
+        T_load(k) = P_load(k)/ω(k).
+    predicted_load_increments_Nm : ndarray (n_p − 1,) or None
+        Δz(k+1..k+n_p−1) from the load prediction (eq. 4.77 in torque); None: persistence.
+    demand : (ω_dmd, T_ice,dmd, T_isg,dmd)
+    limits : SlaveLimits
+    """
+    p = problem.params
+    x = np.asarray(x_d, float)
+    u_prev = state.u_prev
+    w_dmd, t_ice_dmd, t_isg_dmd = demand
+    n_p = p.n_p
+    # v = [x_s; ΔZ; ω_dmd; u_dmd − u(k−1)] with x_s = [Δx_d(k); y(k)] (eq. 4.35)
+    v = np.empty(4 + n_p + 3)
+    v[:3] = x - state.x_prev
+    v[3] = x[0]
+    v[4] = load_torque_Nm - state.z_prev  # Δz(k), measured
+    if predicted_load_increments_Nm is None:
+        v[5 : 4 + n_p] = 0.0  # persistence: the load stays
+    else:
+        v[5 : 4 + n_p] = predicted_load_increments_Nm  # ΔZ_LP (eq. 4.40, 4.77)
+    v[4 + n_p] = w_dmd
+    v[5 + n_p] = t_ice_dmd - u_prev[0]
+    v[6 + n_p] = t_isg_dmd - u_prev[1]
+    q = np.empty(problem.H.shape[0])
+    q[:-1] = problem.G @ v  # eq. 4.38 through eq. 4.40
+    q[-1] = problem.slack_linear
+    free_speed = problem.S @ v[: 4 + n_p]  # ω with ΔU = 0
+    d_lo, d_hi, rate = _rates(problem, state.phlegmatisation)
+    lb, ub, low, high = constraint_vectors(limits, d_lo, d_hi, u_prev, free_speed, p.n_c)
+    try:
+        solver.update(q=q, lb=lb, ub=ub, l=low, u=high)
+        result = solver.solve()
+    except ValueError as exc:  # non-finite measurement or demand: never stop the loop
+        result = QpResult(np.full(q.shape, np.nan), f"failed (bad QP data: {exc})")
+    if result.ok:
+        du, plan, slack = result.x[:2], result.x[:-1], float(result.x[-1])
+        status, fallback = "solved", False
+    else:  # safe move: the previous plan shifted by one sample, clipped below
+        du, plan, slack = state.plan[2:4].copy(), np.append(state.plan[2:], [0.0, 0.0]), 0.0
+        status, fallback = f"fallback: {result.status}", True
+    w_lo, w_hi = _first_window(limits, u_prev, d_lo, d_hi)
+    u = np.minimum(np.maximum(u_prev + du, w_lo), w_hi)
+    phleg = phlegmatisation_step(
+        state.phlegmatisation, float(u[0] - u_prev[0]), problem.model.dt_s, p.constraints
+    )
+    new = SlaveState(x.copy(), u, float(load_torque_Nm), plan, phleg)
+    return new, u, SlaveStatus(status, fallback, result.iterations, rate, max(slack, 0.0))
+
+
+class SlaveMpc:
+    """Stateful wrapper: builds the problem, owns the QP workspace and the step statistics.
+
+    Parameters
+    ----------
+    params : SlaveMpcParameters, optional
+    config : PowertrainConfig, optional
+        Θ, τ_ice, τ_isg and t_s (default: the shipped Table 5.1 configuration).
+    backend : str
+        QP backend (:data:`nrmm.control.QP_BACKENDS`).
+    solver : QpSolver, optional
+        A ready solver object (tests inject failing ones); overrides ``backend``.
+    """
+
+    def __init__(
+        self,
+        params: SlaveMpcParameters | None = None,
+        config: PowertrainConfig | None = None,
+        backend: str = "daqp",
+        solver: QpSolver | None = None,
+    ) -> None:
+        self.config = config if config is not None else PowertrainConfig()
+        self.params = params if params is not None else SlaveMpcParameters.from_config(self.config)
+        c = self.config
+        model = slave_model(
+            c.dt_s, c.shaft.inertia_kg_m2, c.engine.tau_s, c.isg.tau_s, lag=self.params.lag
+        )
+        self.problem = build_slave_problem(model, self.params)
+        self.solver = solver if solver is not None else make_qp_solver(backend)
+        self.backend = getattr(self.solver, "backend", type(self.solver).__name__)
+
+    def reset(self, x_d: np.ndarray, load_torque_Nm: float) -> None:
+        """Set the QP up (once per run) and start from rest at ``x_d``."""
+        n = self.problem.H.shape[0]
+        m = self.problem.M.shape[0]
+        inf = np.full(m, np.inf)
+        self.solver.setup(
+            self.problem.H,
+            np.zeros(n),
+            np.full(n, -np.inf),
+            np.full(n, np.inf),
+            self.problem.M,
+            -inf,
+            inf,
+        )
+        self.state_ = initial_slave_state(self.problem, x_d, load_torque_Nm)
+        self.step_times_s_: list[float] = []
+        self.fallback_count_ = 0
+        self.last_status_: SlaveStatus | None = None
+
+    def step(
+        self,
+        x_d: np.ndarray,
+        load_torque_Nm: float,
+        predicted_load_increments_Nm: np.ndarray | None,
+        demand: tuple[float, float, float],
+        limits: SlaveLimits,
+    ) -> np.ndarray:
+        """Set-points for this sample; timing and fallbacks are recorded."""
+        start = time.perf_counter()
+        self.state_, u, status = slave_step(
+            self.problem,
+            self.solver,
+            self.state_,
+            x_d,
+            load_torque_Nm,
+            predicted_load_increments_Nm,
+            demand,
+            limits,
+        )
+        self.step_times_s_.append(time.perf_counter() - start)
+        self.fallback_count_ += status.fallback
+        self.last_status_ = status
+        return u

@@ -1,0 +1,180 @@
+"""``hybrid-mpc``: the cascaded energy manager, master MPC every 0.25 s feeding the slave MPC
+every 10 ms (section 4.3.1, Fig. 4.2).
+
+Per 10 ms sample the strategy
+
+1. feeds the measured load to the :class:`nrmm.control.forecast.base.LoadForecaster`;
+2. every ``t_s,m / t_s,s`` samples (25) runs the master (:class:`MasterMpc`) on the measured
+   state and the means of speed, ISG torque, voltage and current over the last master interval,
+   and holds its first demands ``ω_dmd``, ``T_ice,dmd`` until the next master step;
+3. splits the torque by eq. 4.13 at the *current* load, ``T_isg,dmd = P_load/ω_dmd − T_ice,dmd``,
+   clipped to the ISG window of the structured constraints (what the ISG cannot take goes back to
+   the engine, as ``hybrid-rule``), and ``ω_dmd`` to the speed window (eq. 4.24);
+4. runs the slave MPC (optionally with the Bayesian load prediction, whose predicted peak raises
+   ``ω_dmd`` to the operating-line speed of that peak, as ``hybrid-rule``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from nrmm.control.forecast.base import LoadForecaster, PersistenceForecaster
+from nrmm.control.forecast.bayesian import BayesianLoadPredictor, incremental_trajectory
+from nrmm.control.mpc.constraints import SlaveLimits, clip_split, structured_limits
+from nrmm.control.mpc.master import MasterMeasurement, MasterMpc, MasterMpcParameters
+from nrmm.control.mpc.slave import SlaveMpc, SlaveMpcParameters
+from nrmm.control.timing import percentiles_ms, slave_controller_stats
+
+__all__ = ["HybridMpcStrategy", "split_demands"]
+
+
+def split_demands(
+    speed_dmd_rad_s: float, torque_ice_dmd_Nm: float, load_power_W: float, limits: SlaveLimits
+) -> tuple[float, float, float]:
+    """``(ω_dmd, T_ice,dmd, T_isg,dmd)``: eq. 4.13 at the current load, clipped to the windows."""
+    w = min(max(speed_dmd_rad_s, limits.speed_min_rad_s), limits.speed_max_rad_s)  # eq. 4.24
+    t_ice, t_isg = clip_split(torque_ice_dmd_Nm, load_power_W / w, limits)  # eq. 4.13
+    return w, t_ice, t_isg
+
+
+@dataclass
+class HybridMpcStrategy:
+    """Master MPC + slave MPC as a :class:`nrmm.simulation.Strategy`.
+
+    Parameters
+    ----------
+    forecaster : LoadForecaster
+        Source of Z_CD (default persistence; ``KnownCycleForecaster`` for perfect prediction).
+    master : MasterMpcParameters, optional
+        Default: Table 5.1 from the plant's configuration.
+    slave : SlaveMpcParameters, optional
+    backend : str
+        QP backend of both MPCs.
+    load_predictor : BayesianLoadPredictor, optional
+        Short-term prediction for the slave; ``None``: persistence.
+    master_solver, slave_solver : optional
+        Ready QP solver objects (fault injection in tests).
+    """
+
+    forecaster: LoadForecaster = field(default_factory=PersistenceForecaster)
+    master: MasterMpcParameters | None = None
+    slave: SlaveMpcParameters | None = None
+    backend: str = "daqp"
+    load_predictor: BayesianLoadPredictor | None = None
+    master_solver: Any = None
+    slave_solver: Any = None
+    name: str = "hybrid-mpc"
+
+    def reset(self, plant: Any, first: Any) -> float:
+        """Build both controllers for ``plant``; return the initial speed."""
+        if not getattr(plant, "has_battery", False):
+            raise ValueError(
+                f"plant: hybrid-mpc needs a ParallelHybridPlant, got {type(plant).__name__}"
+            )
+        c = plant.config
+        self.plant_ = plant
+        params = self.master if self.master is not None else MasterMpcParameters.from_config(c)
+        self.master_ = MasterMpc(params, plant, self.backend, self.master_solver)
+        self.ratio_ = max(1, round(params.dt_s / plant.dt_s))
+        slave = self.slave if self.slave is not None else SlaveMpcParameters.from_config(c)
+        self.mpc_ = SlaveMpc(slave, c, backend=self.backend, solver=self.slave_solver)
+        self.forecaster.reset()
+        if self.load_predictor is not None:
+            self.lp_state_ = self.load_predictor.initial_state(first.load_power_W)
+        line = self.master_.context.line
+        w0 = float(np.clip(line.speed(max(first.load_power_W, 0.0)),
+                           c.shaft.speed_min_rad_s, c.shaft.speed_max_rad_s))  # fmt: skip
+        self.mpc_.reset(np.array([w0, 0.0, 0.0]), first.load_power_W / w0)
+        self.k_ = 0
+        self.sums_ = np.zeros(4)  # speed, T_isg, V, I over the master interval
+        self.count_ = 0
+        self.master_demand_ = (w0, max(first.load_power_W, 0.0) / w0)
+        self.step_times_s_: list[float] = []
+        self.stalled_steps_ = 0
+        self.demands_: list[tuple[float, float, float]] = []
+        return w0
+
+    def _limits(self, obs: Any, w_guess: float) -> SlaveLimits:
+        plant, c = self.plant_, self.plant_.config
+        return structured_limits(
+            plant.engine, plant.isg, plant.pack, c.battery, c.shaft,
+            self.mpc_.params.constraints, obs.speed_rad_s, w_guess, obs.load_power_W,
+            obs.accelerator, obs.soc, obs.voltage_V, obs.battery_degC, obs.isg_degC,
+        )  # fmt: skip
+
+    def _master(self, obs: Any, limits: SlaveLimits) -> None:
+        n = self.count_
+        if n:
+            mean = self.sums_ / n
+        else:
+            mean = np.array([obs.speed_rad_s, obs.torque_isg_Nm, obs.voltage_V, obs.current_A])
+        meas = MasterMeasurement(
+            obs.soc, obs.voltage_V, obs.battery_degC, obs.speed_rad_s, obs.torque_ice_Nm,
+            obs.load_power_W, limits.speed_min_rad_s, *(float(v) for v in mean),
+        )  # fmt: skip
+        plan = self.master_.step(meas, self.forecaster)
+        self.master_demand_ = (float(plan.speed_rad_s[0]), float(plan.torque_ice_Nm[0]))
+        self.sums_[:] = 0.0
+        self.count_ = 0
+
+    def step(self, obs: Any) -> tuple[float, float]:
+        """Set-points for this 10 ms sample (zero once the machine has stalled)."""
+        start = time.perf_counter()
+        w = obs.speed_rad_s
+        if not (math.isfinite(w) and w > self.plant_.config.engine.stall_speed_rad_s):
+            self.stalled_steps_ += 1
+            return 0.0, 0.0
+        self.forecaster.update(obs.time_s, obs.load_power_W)
+        limits = self._limits(obs, self.master_demand_[0])
+        if self.k_ % self.ratio_ == 0:
+            self._master(obs, limits)
+        self.k_ += 1
+        self.sums_ += (w, obs.torque_isg_Nm, obs.voltage_V, obs.current_A)
+        self.count_ += 1
+        w_dmd, t_ice_dmd = self.master_demand_
+        dz = None
+        if self.load_predictor is not None:
+            self.lp_state_, z_lp = self.load_predictor.predict_step(
+                self.lp_state_, obs.accelerator, abs(obs.driving_speed_m_s), obs.load_power_W
+            )
+            w_dmd = max(w_dmd, self.master_.context.line.speed(float(z_lp.max())))
+            dz = incremental_trajectory(z_lp, obs.load_power_W)[:-1] / w  # ΔZ_LP in N·m
+        demand = split_demands(w_dmd, t_ice_dmd, obs.load_power_W, limits)
+        self.demands_.append(demand)
+        x_d = np.array([w, obs.torque_ice_Nm, obs.torque_isg_Nm])
+        u = self.mpc_.step(x_d, obs.load_power_W / w, dz, demand, limits)
+        self.step_times_s_.append(time.perf_counter() - start)
+        return float(u[0]), float(u[1])
+
+    def controller_stats(self) -> dict[str, Any]:
+        """Step-time statistics (ms) of controller, slave and master; fallbacks; iterations."""
+        m = self.master_
+        m50, m99, mmax = percentiles_ms(m.step_times_s_)
+        u50, u99, umax = percentiles_ms(m.step_cpu_s_)
+        solved = [s for s in m.statuses_ if not s.fallback]
+
+        def share(field_name: str) -> float:
+            values = [getattr(s, field_name) for s in solved]
+            return float(np.mean(values)) if values else math.nan
+
+        return {
+            **slave_controller_stats(self.step_times_s_, self.mpc_),
+            "master_step_ms_p50": m50,
+            "master_step_ms_p99": m99,
+            "master_step_ms_max": mmax,
+            "master_cpu_ms_p50": u50,
+            "master_cpu_ms_p99": u99,
+            "master_cpu_ms_max": umax,
+            "master_fallback_count": int(m.fallback_count_),
+            "master_steps": len(m.statuses_),
+            "master_outer_iterations_mean": share("outer_iterations"),
+            "master_outer_converged_share": share("outer_converged"),
+            "master_inner_converged_share": share("inner_converged"),
+            "forecaster": type(self.forecaster).__name__,
+            "load_prediction": self.load_predictor is not None,
+        }

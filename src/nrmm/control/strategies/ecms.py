@@ -1,0 +1,411 @@
+"""ECMS: the equivalent consumption minimisation strategy, a real-time baseline.
+
+The classic form of Paganelli et al. (2002) and Serrao et al. (2009): at every 10 ms sample the
+torque split minimises the *equivalent* fuel flow, the engine's fuel flow plus the battery's
+chemical power weighted by the equivalence factor ``s`` and converted to fuel by the lower
+heating value,
+
+.. math::
+    (T_{ice}^*, T_{isg}^*) = \\arg\\min_{T_{ice} + T_{isg} = T_{dmd}}
+        \\dot m_f(\\omega, T_{ice})
+        + s(\\mathrm{SoC}) \\, \\frac{P_{batt}(\\omega, T_{isg})}{Q_{lhv}}
+
+    P_{batt} = -V_0 I, \\qquad P_{el}(\\omega, T_{isg}) = -(V_0 + R I) I
+
+(``P_batt`` positive when discharging, battery current ``I`` positive when charging as
+DESIGN.md; ``P_el`` the ISG's DC power from :meth:`nrmm.powertrain.Isg.electrical_power_W`,
+``V_0`` and ``R`` from the pack model at the measured SoC and temperature). ``s`` is adapted by a
+PI law on the SoC deviation so the strategy stays charge sustaining (the "adaptive ECMS" of
+Onori/Serrao, here in its simplest feedback form):
+
+.. math::
+    s(k) = s_0 + k_p (\\mathrm{SoC}_{target} - \\mathrm{SoC}(k))
+         + k_i \\sum_{j \\le k} (\\mathrm{SoC}_{target} - \\mathrm{SoC}(j)) \\, t_s
+
+The admissible candidates are the ICE torques of the structured window eq. 4.25/4.26 (which
+already couples the engine to the ISG limits eq. 4.27-4.30 through the demand, eq. 4.13),
+``n_candidates`` of them evaluated at once on one-speed slices of the maps (one row blend and
+one ``np.interp`` per map, equal to the plant's bilinear maps). ``T_dmd = P_load/ω`` is the
+load torque at the measured speed.
+
+Choices (each measured on reference cycle 1, see docs/baselines.md):
+
+* the minimiser is taken over the *whole* window, not only over what the rate limits reach in
+  one sample: the fuel map's marginal consumption is not monotonic (≈ 370 g/kWh in the first
+  100 N·m, < 200 g/kWh above), so a rate-limited local search stays at low torque and drives
+  with the battery;
+* the slave is asked for the optimal ICE torque, the ISG for the rest of the demand after what
+  the ICE can reach this sample (its rate limits, phlegmatisation included); demanding the
+  optimal ISG torque instead leaves the shaft short of torque while the ICE ramps, and the
+  speed collapsed (stall on reference cycle 1);
+* s0 = 2.6 and k_p = 20 per unit SoC; the DP's marginal value of charge on the reference
+  cycles corresponds to s ≈ 2.5 (λ Q_lhv / (Q V_0)).
+
+Speed control is not invented here: as :class:`nrmm.control.HybridRuleStrategy`, the strategy
+feeds its demands ``(ω_dmd, T_ice,dmd, T_isg,dmd)`` to the slave MPC (eq. 4.45), which keeps the
+speed, the rate limits and the phlegmatisation. ``ω_dmd`` is the same operating line as
+``hybrid-rule``, at the low-passed load power (the ECMS decides the split, not the speed).
+:class:`SlaveDrivenStrategy` holds that wiring so the dynamic-programming replay
+(:mod:`nrmm.control.strategies.dp`) shares it.
+
+In the dissertation's review (section 4.1.2) this family appears as the model-based optimal
+control of an on-road parallel HEV by Sciarretta, Back and Guzzella [129], an equivalence-factor
+strategy of this kind, and in the comparison of supervisory strategies by Pisu and Rizzoni
+[115]; the dissertation notes that neither considers the future load, which is the gap its MPC
+fills. Section 5.2.3 cites [129] again for the correction of SoC deviations when fuel is
+compared, which the baselines experiment does with the DP's marginal value of charge. Here
+ECMS is the real-time baseline between the rule and the offline optimum.
+
+References
+----------
+.. [129] A. Sciarretta, M. Back, L. Guzzella, "Optimal control of parallel hybrid electric
+   vehicles", IEEE Trans. Control Systems Technology 12(3), 2004.
+.. [115] P. Pisu, G. Rizzoni, "A comparative study of supervisory control strategies for hybrid
+   electric vehicles", IEEE Trans. Control Systems Technology 15(3), 2007.
+.. G. Paganelli, S. Delprat, T. M. Guerra, J. Rimaux, J. J. Santin, "Equivalent consumption
+   minimization strategy for parallel hybrid powertrains", IEEE VTC 2002.
+.. L. Serrao, S. Onori, G. Rizzoni, "ECMS as a realization of Pontryagin's minimum principle
+   for HEV control", American Control Conference 2009.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from nrmm.control.mpc.constraints import (
+    SlaveLimits,
+    clip_split,
+    phlegmatisation_rate_Nm_s,
+    structured_limits,
+)
+from nrmm.control.mpc.slave import SlaveMpc, SlaveMpcParameters
+from nrmm.control.timing import slave_controller_stats
+from nrmm.powertrain.operating_line import OperatingLine
+from nrmm.powertrain.pack import PackState
+
+__all__ = [
+    "EcmsParameters",
+    "EcmsStrategy",
+    "SlaveDrivenStrategy",
+    "battery_chemical_power_W",
+    "ecms_candidates",
+    "ecms_split",
+    "electrical_power_at_speed",
+    "fuel_rate_at_speed",
+    "pack_v0_r",
+]
+
+
+@dataclass(frozen=True)
+class EcmsParameters:
+    """Tuning of the ECMS (assumptions; see the module docstring and docs/baselines.md).
+
+    Parameters
+    ----------
+    s0 : float
+        Equivalence factor at the SoC target (dimensionless, > 0).
+    kp : float
+        Proportional gain of the SoC feedback, per unit SoC (>= 0).
+    ki_1_s : float
+        Integral gain, per unit SoC and second (>= 0).
+    soc_target : float, optional
+        SoC the feedback holds; default the SoC at the start of the run (charge sustaining).
+    n_candidates : int
+        ICE torques evaluated per sample (>= 2), spread evenly over the structured window.
+    load_filter_tau_s : float
+        Low-pass of the load power for the speed demand (as ``hybrid-rule``).
+    """
+
+    s0: float = 2.6
+    kp: float = 20.0
+    ki_1_s: float = 0.0
+    soc_target: float | None = None
+    n_candidates: int = 41
+    load_filter_tau_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.s0) and self.s0 > 0):
+            raise ValueError(f"ecms.s0: expected a finite number > 0, got {self.s0!r}")
+        for name in ("kp", "ki_1_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"ecms.{name}: expected a finite number >= 0, got {value!r}")
+        if self.soc_target is not None and not 0.0 < self.soc_target < 1.0:
+            raise ValueError(f"ecms.soc_target: expected 0 < value < 1, got {self.soc_target!r}")
+        if not (isinstance(self.n_candidates, int) and self.n_candidates >= 2):
+            raise ValueError(
+                f"ecms.n_candidates: expected an integer >= 2, got {self.n_candidates!r}"
+            )
+        if not (math.isfinite(self.load_filter_tau_s) and self.load_filter_tau_s > 0):
+            raise ValueError(
+                f"ecms.load_filter_tau_s: expected a number > 0, got {self.load_filter_tau_s!r}"
+            )
+
+
+def pack_v0_r(pack: Any, soc: float, temperature_degC: float) -> tuple[float, float]:
+    """Open-circuit voltage and resistance of ``V = V_0 + R I`` from any :class:`BatteryPack`."""
+    state = PackState(soc, temperature_degC)
+    v0 = pack.open_circuit_voltage_V(state)
+    return v0, max(pack.voltage_V(state, 1.0) - v0, 1e-9)
+
+
+def battery_chemical_power_W(
+    electrical_power_W: np.ndarray, v0_V: np.ndarray | float, r_ohm: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Chemical power ``−V_0 I`` (positive discharging) and current for DC powers ``P_el``.
+
+    ``I`` is the root nearer zero of ``P_el = −(V_0 + R I) I``; beyond the pack's maximum power
+    ``V_0²/(4R)`` the current is NaN (not deliverable). Vectorised over all arguments.
+    """
+    p = np.asarray(electrical_power_W, float)
+    disc = v0_V * v0_V - 4.0 * r_ohm * p
+    root = (np.sqrt(np.maximum(disc, 0.0)) - v0_V) / (2.0 * r_ohm)
+    current = np.where(disc >= 0, root, np.nan)
+    return -v0_V * current, current
+
+
+def _row(grid: Any, x: float) -> np.ndarray:
+    """The bilinear map at a fixed first coordinate: a curve over the second axis (exact)."""
+    xs = grid.x
+    xc = min(max(x, xs[0]), xs[-1])
+    i = min(max(int(np.searchsorted(xs, xc, side="right")) - 1, 0), xs.size - 2)
+    w = (xc - xs[i]) / (xs[i + 1] - xs[i])
+    return (1.0 - w) * grid.z[i] + w * grid.z[i + 1]
+
+
+def fuel_rate_at_speed(engine: Any, speed_rad_s: float, torque_Nm: np.ndarray) -> np.ndarray:
+    """:meth:`Engine.fuel_rate_g_s` at one speed over many torques, on the map's row (fast).
+
+    Equal to the engine's bilinear map and Willans line when motoring; one row blend and one
+    ``np.interp`` instead of a 2-D lookup per call.
+    """
+    t = np.asarray(torque_Nm, float)
+    positive = np.interp(np.maximum(t, 0.0), engine.fuel_map.y, _row(engine.fuel_map, speed_rad_s))
+    t_min = float(engine.min_torque_Nm(speed_rad_s))
+    weight = np.clip((t - t_min) / max(-t_min, 1e-9), 0.0, 1.0)
+    return np.where(t > 0, positive, positive * weight)
+
+
+def electrical_power_at_speed(isg: Any, speed_rad_s: float, torque_Nm: np.ndarray) -> np.ndarray:
+    """:meth:`Isg.electrical_power_W` at one speed over many torques (fast, exact)."""
+    t = np.asarray(torque_Nm, float)
+    eta = np.interp(t, isg.efficiency_map.y, _row(isg.efficiency_map, speed_rad_s))
+    mech = t * speed_rad_s
+    return np.where(mech >= 0, mech / eta, mech * eta)
+
+
+def ecms_candidates(
+    engine: Any,
+    isg: Any,
+    v0_V: float,
+    r_ohm: float,
+    speed_rad_s: float,
+    torque_demand_Nm: float,
+    ice_window_Nm: tuple[float, float],
+    isg_window_Nm: tuple[float, float],
+    s: float,
+    n_candidates: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The candidate splits and their equivalent fuel flows: ``(T_ice, T_isg, cost g/s)``.
+
+    ``T_ice`` spans ``ice_window_Nm`` evenly; ``T_isg = T_dmd − T_ice`` (eq. 4.13) clipped to
+    ``isg_window_Nm``. A candidate the pack cannot deliver costs ``inf``.
+    """
+    lo, hi = ice_window_Nm
+    t_ice = lo + (hi - lo) * (np.arange(n_candidates) / (n_candidates - 1))
+    t_isg = np.clip(torque_demand_Nm - t_ice, isg_window_Nm[0], isg_window_Nm[1])
+    fuel = fuel_rate_at_speed(engine, speed_rad_s, t_ice)
+    p_el = electrical_power_at_speed(isg, speed_rad_s, t_isg)
+    p_batt, _ = battery_chemical_power_W(p_el, v0_V, r_ohm)
+    cost = fuel + s * p_batt / engine.params.fuel_lhv_J_g  # equivalent fuel flow
+    return t_ice, t_isg, np.where(np.isfinite(cost), cost, np.inf)
+
+
+def ecms_split(
+    engine: Any,
+    isg: Any,
+    v0_V: float,
+    r_ohm: float,
+    speed_rad_s: float,
+    torque_demand_Nm: float,
+    ice_window_Nm: tuple[float, float],
+    isg_window_Nm: tuple[float, float],
+    s: float,
+    n_candidates: int,
+) -> tuple[float, float, float]:
+    """The ECMS split at one sample: ``(T_ice, T_isg, equivalent fuel flow g/s)``."""
+    t_ice, t_isg, cost = ecms_candidates(
+        engine, isg, v0_V, r_ohm, speed_rad_s, torque_demand_Nm, ice_window_Nm, isg_window_Nm,
+        s, n_candidates,
+    )  # fmt: skip
+    i = int(np.argmin(cost))
+    return float(t_ice[i]), float(t_isg[i]), float(cost[i])
+
+
+@dataclass(kw_only=True)
+class SlaveDrivenStrategy(ABC):
+    """The wiring a supervisor needs to drive the slave MPC as a :class:`Strategy`.
+
+    Subclasses implement ``_start(plant, first) -> ω_0`` and
+    ``_demands(obs, limits) -> (ω_dmd, T_ice,dmd, T_isg,dmd)``; this class builds the slave,
+    evaluates the structured constraints each sample, times the controller and reports
+    ``controller_stats()`` like ``hybrid-rule``.
+    """
+
+    slave: SlaveMpcParameters | None = None
+    backend: str = "daqp"
+
+    def reset(self, plant: Any, first: Any) -> float:
+        """Build the slave for ``plant``; return the initial speed."""
+        if not getattr(plant, "has_battery", False):
+            raise ValueError(
+                f"plant: {getattr(self, 'name', 'this strategy')} needs a ParallelHybridPlant, "
+                f"got {type(plant).__name__}"
+            )
+        self.plant_ = plant
+        self.dt_s_ = plant.dt_s
+        params = (
+            self.slave if self.slave is not None else SlaveMpcParameters.from_config(plant.config)
+        )
+        self.mpc_ = SlaveMpc(params, plant.config, backend=self.backend)
+        self.step_times_s_: list[float] = []
+        self.stalled_steps_ = 0
+        self.demands_: list[tuple[float, float, float]] = []
+        w0 = self._start(plant, first)
+        self.mpc_.reset(np.array([w0, 0.0, 0.0]), first.load_power_W / w0)
+        return w0
+
+    @abstractmethod
+    def _start(self, plant: Any, first: Any) -> float:
+        """Subclass hook (ECMS, DP replay): prepare a run, return the initial speed."""
+
+    @abstractmethod
+    def _demands(self, obs: Any, limits: SlaveLimits) -> tuple[float, float, float]:
+        """Subclass hook (ECMS, DP replay): the slave's demands ``(ω, T_ice, T_isg)``."""
+
+    def _limits(self, obs: Any, speed_guess_rad_s: float) -> SlaveLimits:
+        plant, c = self.plant_, self.plant_.config
+        return structured_limits(
+            plant.engine, plant.isg, plant.pack, c.battery, c.shaft, self.mpc_.params.constraints,
+            obs.speed_rad_s, speed_guess_rad_s, obs.load_power_W, obs.accelerator, obs.soc,
+            obs.voltage_V, obs.battery_degC, obs.isg_degC,
+        )  # fmt: skip
+
+    def _reachable_ice_window(self, limits: SlaveLimits) -> tuple[float, float]:
+        """ICE set-points the slave can reach this sample: its rate limits (phlegmatisation
+        included) from the last set-point, within the structured window; if the window is out
+        of reach, the reachable point nearest to it."""
+        state, c = self.mpc_.state_, self.mpc_.params.constraints
+        u = float(state.u_prev[0])
+        lo = u + c.ice_rate_min_Nm_s * self.dt_s_
+        hi = u + phlegmatisation_rate_Nm_s(state.phlegmatisation, c) * self.dt_s_
+        if hi < limits.ice_min_Nm:
+            return hi, hi
+        if lo > limits.ice_max_Nm:
+            return lo, lo
+        return max(lo, limits.ice_min_Nm), min(hi, limits.ice_max_Nm)
+
+    def _split_demands(
+        self, torque_ice_target_Nm: float, torque_demand_Nm: float, limits: SlaveLimits
+    ) -> tuple[float, float]:
+        """``(T_ice,dmd, T_isg,dmd)`` for an ICE target: the ICE is asked for the target (in
+        its window), the ISG for the rest of the demand after what the ICE can reach this
+        sample (eq. 4.13), so a rate-limited ICE does not leave the shaft short of torque."""
+        lo, hi = self._reachable_ice_window(limits)
+        t_ice = min(max(torque_ice_target_Nm, limits.ice_min_Nm), limits.ice_max_Nm)
+        _, t_isg = clip_split(min(max(t_ice, lo), hi), torque_demand_Nm, limits)
+        return t_ice, t_isg
+
+    def step(self, obs: Any) -> tuple[float, float]:
+        """Set-points for this 10 ms sample (zero once the machine has stalled)."""
+        start = time.perf_counter()
+        w = obs.speed_rad_s
+        if not (math.isfinite(w) and w > self.plant_.config.engine.stall_speed_rad_s):
+            self.stalled_steps_ += 1
+            return 0.0, 0.0
+        w_guess = self.demands_[-1][0] if self.demands_ else w
+        limits = self._limits(obs, w_guess)
+        demand = self._demands(obs, limits)
+        self.demands_.append(demand)
+        x_d = np.array([w, obs.torque_ice_Nm, obs.torque_isg_Nm])
+        u = self.mpc_.step(x_d, obs.load_power_W / w, None, demand, limits)
+        self.step_times_s_.append(time.perf_counter() - start)
+        return float(u[0]), float(u[1])
+
+    def controller_stats(self) -> dict[str, Any]:
+        """Step-time statistics (ms) of the controller and of the slave alone, fallbacks."""
+        return slave_controller_stats(self.step_times_s_, self.mpc_)
+
+
+@dataclass(kw_only=True)
+class EcmsStrategy(SlaveDrivenStrategy):
+    """ECMS supervisor + slave MPC as a :class:`nrmm.simulation.Strategy` (``ecms``).
+
+    Parameters
+    ----------
+    ecms : EcmsParameters
+    slave : SlaveMpcParameters, optional
+        Default: Table 5.1 from the plant's configuration.
+    backend : str
+        QP backend of the slave.
+    """
+
+    ecms: EcmsParameters = field(default_factory=EcmsParameters)
+    name: str = "ecms"
+
+    def _start(self, plant: Any, first: Any) -> float:
+        c = plant.config
+        self.line_ = OperatingLine.from_engine(
+            plant.engine, c.shaft.speed_min_rad_s, c.shaft.speed_max_rad_s
+        )
+        self.filter_a_ = math.exp(-self.dt_s_ / self.ecms.load_filter_tau_s)
+        self.filtered_load_W_ = float(first.load_power_W)
+        p = self.ecms
+        self.soc_target_ = (
+            p.soc_target if p.soc_target is not None else plant.pack.initial_state().soc
+        )
+        self.integral_ = 0.0
+        self.s_: list[float] = []
+        w0 = self.line_.speed(max(first.load_power_W, 0.0))
+        return min(max(w0, c.shaft.speed_min_rad_s), c.shaft.speed_max_rad_s)
+
+    def equivalence_factor(self, soc: float) -> float:
+        """s(SoC) of the PI law (advances the integral by one sample)."""
+        e = self.soc_target_ - soc
+        self.integral_ += e * self.dt_s_
+        return self.ecms.s0 + self.ecms.kp * e + self.ecms.ki_1_s * self.integral_
+
+    def _demands(self, obs: Any, limits: SlaveLimits) -> tuple[float, float, float]:
+        plant, c = self.plant_, self.plant_.config
+        a = self.filter_a_
+        self.filtered_load_W_ = a * self.filtered_load_W_ + (1.0 - a) * obs.load_power_W
+        w_dmd = min(
+            max(self.line_.speed(max(self.filtered_load_W_, 0.0)), limits.speed_min_rad_s),
+            c.shaft.speed_max_rad_s,
+        )
+        s = self.equivalence_factor(obs.soc)
+        self.s_.append(s)
+        v0, r = pack_v0_r(plant.pack, obs.soc, obs.battery_degC)
+        t_dmd = obs.load_power_W / obs.speed_rad_s
+        t_opt, _, _ = ecms_split(
+            plant.engine, plant.isg, v0, r, obs.speed_rad_s, t_dmd,
+            (limits.ice_min_Nm, limits.ice_max_Nm), (limits.isg_min_Nm, limits.isg_max_Nm), s,
+            self.ecms.n_candidates,
+        )  # fmt: skip
+        t_ice, t_isg = self._split_demands(t_opt, t_dmd, limits)
+        return w_dmd, t_ice, t_isg
+
+    def controller_stats(self) -> dict[str, Any]:
+        """As :class:`SlaveDrivenStrategy`, plus the range of the equivalence factor."""
+        stats = super().controller_stats()
+        s = np.asarray(self.s_) if self.s_ else np.array([math.nan])
+        stats.update(
+            ecms_s_min=float(s.min()), ecms_s_mean=float(s.mean()), ecms_s_max=float(s.max())
+        )
+        return stats
