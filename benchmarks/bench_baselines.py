@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from nrmm.control import DpGrid, EcmsStrategy, dp_problem_from_run, ecms_split, solve_dp
-from nrmm.control.strategies.ecms import pack_v0_r
+from nrmm.control import DpGrid, EcmsStrategy, solve_dp
+from nrmm.control.strategies.dp import dp_problem_from_run
+from nrmm.control.strategies.ecms import ecms_split, pack_v0_r
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ParallelHybridPlant
 from nrmm.simulation import SimulationResult, simulate

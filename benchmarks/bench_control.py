@@ -22,7 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from nrmm.control import BayesianLoadPredictor, HybridRuleStrategy, SlaveMpc, available_backends
+from nrmm.control import BayesianLoadPredictor, HybridRuleStrategy
+from nrmm.control.mpc.qp import available_backends
+from nrmm.control.mpc.slave import SlaveMpc
 from nrmm.cycles import operating_session, reference_cycle
 from nrmm.powertrain import ParallelHybridPlant
 from nrmm.simulation import simulate

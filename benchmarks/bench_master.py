@@ -21,12 +21,8 @@ import os
 import platform
 from pathlib import Path
 
-from nrmm.control import (
-    HybridMpcStrategy,
-    KnownCycleForecaster,
-    MasterMpcParameters,
-    PersistenceForecaster,
-)
+from nrmm.control import HybridMpcStrategy, MasterMpcParameters
+from nrmm.control.forecast.base import KnownCycleForecaster, PersistenceForecaster
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ParallelHybridPlant
 from nrmm.simulation import simulate

@@ -42,9 +42,9 @@ from nrmm.control import (
     EcmsParameters,
     EcmsStrategy,
     HybridRuleStrategy,
-    dp_problem_from_run,
     solve_dp,
 )
+from nrmm.control.strategies.dp import dp_problem_from_run
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant
 from nrmm.simulation import ConventionalStrategy, simulate

@@ -39,13 +39,8 @@ from typing import Any
 
 from _cache import cached_json
 
-from nrmm.control import (
-    HybridMpcStrategy,
-    HybridRuleStrategy,
-    KnownCycleForecaster,
-    MasterMpcParameters,
-    PersistenceForecaster,
-)
+from nrmm.control import HybridMpcStrategy, HybridRuleStrategy, MasterMpcParameters
+from nrmm.control.forecast.base import KnownCycleForecaster, PersistenceForecaster
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant
 from nrmm.powertrain.pack import PackState

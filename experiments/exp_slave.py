@@ -34,13 +34,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from nrmm.control import (
-    BayesianLoadPredictor,
-    HybridRuleStrategy,
-    RuleSupervisorParameters,
-    SlaveMpc,
-    structured_limits,
-)
+from nrmm.control import BayesianLoadPredictor, HybridRuleStrategy
+from nrmm.control.mpc.constraints import LimitComponents, LimitMeasurement, structured_limits
+from nrmm.control.mpc.slave import SlaveMpc
+from nrmm.control.strategies.rule import RuleSupervisorParameters
 from nrmm.cycles import (
     REFERENCE_CYCLES,
     RenderSettings,
@@ -246,21 +243,11 @@ def convergence() -> dict:
         traj, violations = [], 0
         for _ in range(1500):
             w = state.speed_rad_s
+            measured = LimitMeasurement(
+                w, w_dmd, load, 0.3, state.soc, state.voltage_V, state.battery_degC, state.isg_degC
+            )
             lim = structured_limits(
-                plant.engine,
-                plant.isg,
-                plant.pack,
-                c.battery,
-                c.shaft,
-                mpc.params.constraints,
-                w,
-                w_dmd,
-                load,
-                0.3,
-                state.soc,
-                state.voltage_V,
-                state.battery_degC,
-                state.isg_degC,
+                LimitComponents.from_plant(plant, mpc.params.constraints), measured
             )
             t_ice_dmd = load / w_dmd
             u_prev = mpc.state_.u_prev.copy()

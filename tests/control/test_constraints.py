@@ -2,11 +2,15 @@
 
 import pytest
 
-from nrmm.control import Phlegmatisation, SlaveConstraintParameters, structured_limits
 from nrmm.control.mpc.constraints import (
+    LimitComponents,
+    LimitMeasurement,
+    Phlegmatisation,
+    SlaveConstraintParameters,
     driver_min_speed_rad_s,
     phlegmatisation_rate_Nm_s,
     phlegmatisation_step,
+    structured_limits,
 )
 from nrmm.powertrain import ParallelHybridPlant
 
@@ -29,9 +33,10 @@ def _limits(plant, **kw):
         isg_degC=40.0,
     )
     args.update(kw)
-    return structured_limits(
-        plant.engine, plant.isg, plant.pack, c.battery, c.shaft, SlaveConstraintParameters(), **args
+    components = LimitComponents(
+        plant.engine, plant.isg, plant.pack, c.battery, c.shaft, SlaveConstraintParameters()
     )
+    return structured_limits(components, LimitMeasurement(**args))
 
 
 def test_phlegmatisation_relaxes_after_exactly_15_active_samples():

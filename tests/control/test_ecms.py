@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from nrmm.control import SlaveLimits
+from nrmm.control.mpc.constraints import SlaveLimits
 from nrmm.control.strategies.ecms import (
     EcmsParameters,
     EcmsStrategy,

@@ -7,15 +7,12 @@ import sys
 import numpy as np
 import pytest
 
-from nrmm.control import (
-    HybridRuleStrategy,
-    OperatingLine,
-    RuleSupervisorParameters,
-    SlaveLimits,
-    rule_demands,
-)
+from nrmm.control import HybridRuleStrategy
+from nrmm.control.mpc.constraints import SlaveLimits
+from nrmm.control.strategies.rule import RuleSupervisorParameters, rule_demands
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant
+from nrmm.powertrain.operating_line import OperatingLine
 from nrmm.simulation import simulate
 
 from .test_slave_mpc import FailingSolver
@@ -52,7 +49,7 @@ def test_hybrid_rule_runs_the_reference_cycle_within_limits(run):
 
 def test_injected_failures_are_counted_in_the_summary(plant):
     cycle = reference_cycle(1).iloc[:1500]
-    strategy = HybridRuleStrategy(solver=FailingSolver(fail_on=range(100, 110)))
+    strategy = HybridRuleStrategy(slave_solver=FailingSolver(fail_on=range(100, 110)))
     s = simulate(cycle, strategy, plant).summary
     assert s["fallback_count"] == 10 and not s["stalled"]
     assert s["qp_backend"] == "daqp+faults"

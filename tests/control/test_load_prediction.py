@@ -4,7 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from nrmm.control import BayesianLoadPredictor, incremental_trajectory
+from nrmm.control import BayesianLoadPredictor
+from nrmm.control.forecast.bayesian import incremental_trajectory
 from nrmm.cycles import generate_cycle
 
 # k:        0  1  2  3   4   5   6  7  8   9

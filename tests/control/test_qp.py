@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from nrmm.control import QP_BACKENDS, available_backends, make_qp_solver
+from nrmm.control.mpc.qp import QP_BACKENDS, available_backends, make_qp_solver
 
 BACKENDS = [b for b in QP_BACKENDS if b in available_backends()]
 TOL = {"daqp": 1e-8, "quadprog": 1e-8, "osqp": 1e-4, "proxsuite": 1e-5}

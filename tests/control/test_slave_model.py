@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from nrmm.control import augment, dare_terminal_weight, prediction_matrices, slave_model
+from nrmm.control.mpc.slave_model import (
+    augment,
+    dare_terminal_weight,
+    prediction_matrices,
+    slave_model,
+)
 
 
 @pytest.fixture(scope="module")

@@ -5,15 +5,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nrmm.control import (
+from nrmm.control import SlaveMpcParameters
+from nrmm.control.mpc.constraints import (
+    LimitComponents,
+    LimitMeasurement,
     SlaveConstraintParameters,
     SlaveLimits,
-    SlaveMpc,
-    SlaveMpcParameters,
-    make_qp_solver,
     structured_limits,
 )
-from nrmm.control.mpc.qp import QpResult
+from nrmm.control.mpc.qp import QpResult, make_qp_solver
+from nrmm.control.mpc.slave import SlaveMpc
 from nrmm.powertrain import ParallelHybridPlant
 
 WIDE = SlaveLimits(0.0, 1e6, -1e7, 1e7, -1e7, 1e7, "map")
@@ -147,30 +148,18 @@ def test_applied_inputs_never_violate_the_constraints(plant, seed, peak_W, w_dmd
     load[80:140] += peak_W
     load[180:] -= 0.8 * peak_W
     mpc = SlaveMpc()
-    c = plant.config
     state = plant.initial_state(140.0)
     mpc.reset(np.array([140.0, 0.0, 0.0]), load[0] / 140.0)
     cp = mpc.params.constraints
+    components = LimitComponents.from_plant(plant, cp)
     for k in range(n):
         w = state.speed_rad_s
         if state.stalled:
             break
-        lim = structured_limits(
-            plant.engine,
-            plant.isg,
-            plant.pack,
-            c.battery,
-            c.shaft,
-            cp,
-            w,
-            w_dmd,
-            load[k],
-            0.5,
-            state.soc,
-            state.voltage_V,
-            state.battery_degC,
-            state.isg_degC,
+        measured = LimitMeasurement(
+            w, w_dmd, load[k], 0.5, state.soc, state.voltage_V, state.battery_degC, state.isg_degC
         )
+        lim = structured_limits(components, measured)
         t_ice_dmd = float(np.clip(load[k] / w_dmd, lim.ice_min_Nm, lim.ice_max_Nm))
         u_prev = mpc.state_.u_prev.copy()
         x = np.array([w, state.torque_ice_Nm, state.torque_isg_Nm])

@@ -6,7 +6,6 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +13,7 @@ from nrmm.cli.common import emit, fail
 
 __all__ = ["STRATEGIES", "add_parser", "run_simulate"]
 
-STRATEGIES = ("conventional", "hybrid-rule", "hybrid-mpc", "ecms", "dp")
+STRATEGIES = ("conventional", "hybrid-rule", "hybrid-mpc", "ecms", "dp")  # = STRATEGY_NAMES
 _PROGRESS_STEPS = 20_000  # runs longer than 200 s simulated show a progress bar
 
 
@@ -89,83 +88,73 @@ def _load_cycle(name: str) -> Any:
     return read_duty_cycle(name)
 
 
-def _plant_and_strategy(args: argparse.Namespace, config: Any, cycle: Any) -> tuple[Any, Any]:
-    from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant
-    from nrmm.simulation import ConventionalStrategy
-
+def _strategy_params(
+    args: argparse.Namespace, config: Any, cycle: Any, plant: Any
+) -> dict[str, Any]:
+    """The :func:`nrmm.control.make_strategy` parameters of the command line's options."""
     if args.strategy == "conventional":
-        return ConventionalPlant(config), ConventionalStrategy()
-    from nrmm.control import EcmsParameters, EcmsStrategy
+        return {}
+    if args.strategy == "ecms":
+        return {"s0": args.ecms_s0, "kp": args.ecms_kp, "backend": args.qp_backend}
+    if args.strategy == "dp":
+        from nrmm.control import make_strategy
 
-    if args.strategy in ("ecms", "dp"):  # dp: ECMS is the default reference run (_dp_strategy)
-        ecms = EcmsParameters(s0=args.ecms_s0, kp=args.ecms_kp)
-        return ParallelHybridPlant(config), EcmsStrategy(ecms=ecms, backend=args.qp_backend)
-    from nrmm.control import BayesianLoadPredictor, HybridRuleStrategy
-    from nrmm.cycles import operating_session
-
-    predictor = None
+        if args.dp_reference == "ecms":
+            reference = make_strategy(
+                "ecms", s0=args.ecms_s0, kp=args.ecms_kp, backend=args.qp_backend
+            )
+        else:
+            reference = make_strategy(args.dp_reference, backend=args.qp_backend)
+        return {
+            "plant": plant,
+            "cycle": cycle,
+            "n_repeats": args.repeat,
+            "reference": reference,
+            "step_s": args.dp_step,
+            "backend": args.qp_backend,
+        }
+    params: dict[str, Any] = {"backend": args.qp_backend}
     if args.load_prediction:
+        from nrmm.control import BayesianLoadPredictor
+        from nrmm.cycles import operating_session
+
         session = operating_session(args.lp_train_s, seed=args.lp_seed)
-        predictor = BayesianLoadPredictor(dt_s=config.dt_s).fit(session)
-    if args.strategy == "hybrid-mpc":
-        return ParallelHybridPlant(config), _mpc_strategy(args, config, cycle, predictor)
-    strategy = HybridRuleStrategy(backend=args.qp_backend, load_predictor=predictor)
-    return ParallelHybridPlant(config), strategy
+        params["load_predictor"] = BayesianLoadPredictor(dt_s=config.dt_s).fit(session)
+    if args.strategy == "hybrid-mpc":  # the master (0.25 s) with Z_CD from --forecast
+        params.update(forecaster=args.forecast, cycle=cycle, config=config)
+        if args.q_m is not None:
+            params["q_m"] = args.q_m
+    return params
 
 
-def _mpc_strategy(args: argparse.Namespace, config: Any, cycle: Any, predictor: Any) -> Any:
-    """The cascaded MPC: master (0.25 s, Z_CD from ``--forecast``) over the slave (10 ms)."""
-    from nrmm.control import (
-        CycleDetector,
-        HybridMpcStrategy,
-        KnownCycleForecaster,
-        MasterMpcParameters,
-        PersistenceForecaster,
+def _plant_and_strategy(args: argparse.Namespace, config: Any, cycle: Any) -> tuple[Any, Any]:
+    from nrmm.control import make_strategy
+    from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant
+
+    plant = (
+        ConventionalPlant(config)
+        if args.strategy == "conventional"
+        else ParallelHybridPlant(config)
     )
-
-    forecasters: dict[str, Callable[[], Any]] = {
-        "cycle-detection": CycleDetector,
-        "persistence": PersistenceForecaster,
-        "known": lambda: KnownCycleForecaster(cycle, periodic=True),
-    }
-    overrides = {} if args.q_m is None else {"q_m": args.q_m}
-    return HybridMpcStrategy(
-        forecaster=forecasters[args.forecast](),
-        master=MasterMpcParameters.from_config(config, **overrides),
-        backend=args.qp_backend,
-        load_predictor=predictor,
-    )
+    if args.strategy == "dp":
+        print(
+            f"dp: reference run ({args.dp_reference}), solving the DP ...",
+            file=sys.stderr,
+            flush=True,
+        )
+    return plant, make_strategy(args.strategy, **_strategy_params(args, config, cycle, plant))
 
 
-def _dp_strategy(
-    args: argparse.Namespace, cycle: Any, plant: Any, reference_strategy: Any
-) -> tuple[Any, dict[str, Any]]:
-    """``--strategy dp``: run the reference strategy, solve the DP at its speed trajectory
-    (:func:`nrmm.control.solve_dp`), return the replay strategy and what the DP reports."""
-    from nrmm.control import (
-        DpGrid,
-        DpReplayStrategy,
-        HybridRuleStrategy,
-        dp_problem_from_run,
-        solve_dp,
-    )
-    from nrmm.simulation import simulate
-
-    if args.dp_reference == "hybrid-rule":
-        reference_strategy = HybridRuleStrategy(backend=args.qp_backend)
-    print(f"dp: reference run ({args.dp_reference}) ...", file=sys.stderr, flush=True)
-    reference = simulate(cycle, reference_strategy, plant, n_repeats=args.repeat)
-    print("dp: solving ...", file=sys.stderr, flush=True)
-    problem = dp_problem_from_run(reference.table, plant)
-    solution = solve_dp(problem, plant, plant.pack.initial_state().soc, grid=DpGrid(args.dp_step))
-    info = {
+def _dp_info(args: argparse.Namespace, strategy: Any) -> dict[str, Any]:
+    """What ``--strategy dp`` reports of the DP besides the replay's summary."""
+    solution = strategy.solution
+    return {
         "dp_reference": args.dp_reference,
         "dp_model_fuel_g_total": solution.fuel_g,
         "dp_soc_value_g": solution.soc_value_g,
         "dp_solve_time_s": solution.solve_time_s,
         "dp_step_s": args.dp_step,
     }
-    return DpReplayStrategy(solution=solution, backend=args.qp_backend), info
 
 
 def run_simulate(args: argparse.Namespace) -> int:
@@ -179,9 +168,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         if args.repeat < 1:
             raise ValueError(f"--repeat: expected an integer >= 1, got {args.repeat}")
         plant, strategy = _plant_and_strategy(args, config, cycle)
-        dp_info: dict[str, Any] = {}
-        if args.strategy == "dp":
-            strategy, dp_info = _dp_strategy(args, cycle, plant, strategy)
+        dp_info = _dp_info(args, strategy) if args.strategy == "dp" else {}
         progress = len(cycle) * args.repeat > _PROGRESS_STEPS
         result = simulate(
             cycle,

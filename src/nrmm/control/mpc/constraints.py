@@ -42,14 +42,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from nrmm.powertrain.pack import PackState
 from nrmm.powertrain.parameters import BatteryParameters, ShaftParameters, rpm_to_rad_s
 
+if TYPE_CHECKING:
+    from nrmm.control.base import HybridPlant, Observation, Pack
+    from nrmm.powertrain.engine import Engine
+    from nrmm.powertrain.isg import Isg
+
 __all__ = [
+    "LimitComponents",
+    "LimitMeasurement",
     "Phlegmatisation",
     "SlaveConstraintParameters",
     "SlaveLimits",
@@ -168,7 +175,7 @@ def _ramp(distance: float, band: float) -> float:
 
 
 def _isg_power_torques(
-    isg: Any, pack: Any, battery: BatteryParameters, w: float, soc: float, battery_degC: float
+    isg: Isg, pack: Pack, battery: BatteryParameters, w: float, soc: float, battery_degC: float
 ) -> tuple[float, float]:
     """ISG torque window from the battery current and voltage limits (eq. 4.29-4.30)."""
     state = PackState(soc, battery_degC)
@@ -187,49 +194,100 @@ def _isg_power_torques(
     return t_min, t_max
 
 
-def structured_limits(
-    engine: Any,
-    isg: Any,
-    pack: Any,
-    battery: BatteryParameters,
-    shaft: ShaftParameters,
-    params: SlaveConstraintParameters,
-    speed_rad_s: float,
-    speed_demand_rad_s: float,
-    load_power_W: float,
-    accelerator: float,
-    soc: float,
-    voltage_V: float,
-    battery_degC: float,
-    isg_degC: float,
-) -> SlaveLimits:
+@dataclass(frozen=True, slots=True)
+class LimitComponents:
+    """What the structured constraints read from the plant, fixed during a run.
+
+    Parameters
+    ----------
+    engine : Engine
+        Torque limits ``T_ice,min/max(ω)`` in N·m.
+    isg : Isg
+        Peak torque ``T_isg(ω, V)`` in N·m and efficiency map.
+    pack : Pack
+        ``V = V_0 + R I`` for the current and voltage limits (eq. 4.29-4.30).
+    battery : BatteryParameters
+        Current (A), voltage (V), SoC and temperature (°C) limits.
+    shaft : ShaftParameters
+        Speed window in rad/s.
+    params : SlaveConstraintParameters
+        Derating bands, driver minimum speed, phlegmatisation.
+    """
+
+    engine: Engine
+    isg: Isg
+    pack: Pack
+    battery: BatteryParameters
+    shaft: ShaftParameters
+    params: SlaveConstraintParameters
+
+    @classmethod
+    def from_plant(cls, plant: HybridPlant, params: SlaveConstraintParameters) -> LimitComponents:
+        """The components of a :class:`nrmm.powertrain.ParallelHybridPlant`."""
+        c = plant.config
+        return cls(plant.engine, plant.isg, plant.pack, c.battery, c.shaft, params)
+
+
+@dataclass(frozen=True, slots=True)
+class LimitMeasurement:
+    """What the structured constraints read at one sample (SI; temperatures in °C).
+
+    ``speed_demand_rad_s`` is the speed at which the load torque of eq. 4.25/4.26 is taken
+    (rad/s); the other fields are the measured ones of :class:`nrmm.control.base.Observation`.
+    """
+
+    speed_rad_s: float
+    speed_demand_rad_s: float
+    load_power_W: float
+    accelerator: float
+    soc: float
+    voltage_V: float
+    battery_degC: float
+    isg_degC: float
+
+    @classmethod
+    def from_observation(cls, obs: Observation, speed_demand_rad_s: float) -> LimitMeasurement:
+        """The measured fields of ``obs`` with a speed demand in rad/s."""
+        return cls(
+            obs.speed_rad_s, speed_demand_rad_s, obs.load_power_W, obs.accelerator, obs.soc,
+            obs.voltage_V, obs.battery_degC, obs.isg_degC,
+        )  # fmt: skip
+
+
+def structured_limits(components: LimitComponents, m: LimitMeasurement) -> SlaveLimits:
     """The constraint window of eq. 4.24-4.33 from the measured state (pure function)."""
-    w = max(speed_rad_s, 1.0)
+    isg, battery, params = components.isg, components.battery, components.params
+    shaft = components.shaft
+    w = max(m.speed_rad_s, 1.0)
     speed_min = max(
-        shaft.speed_min_rad_s, driver_min_speed_rad_s(accelerator, shaft.speed_min_rad_s, params)
+        shaft.speed_min_rad_s,
+        driver_min_speed_rad_s(m.accelerator, shaft.speed_min_rad_s, params),
     )  # eq. 4.24
     candidates_max: dict[str, float] = {}
     candidates_min: dict[str, float] = {}
-    t_map = isg.max_torque_scalar(w, voltage_V)  # T_isg(ω, V)
+    t_map = isg.max_torque_scalar(w, m.voltage_V)  # T_isg(ω, V)
     candidates_max["map"], candidates_min["map"] = t_map, -t_map
     thermal = min(
-        _ramp(params.isg_max_degC - isg_degC, params.isg_max_degC - params.isg_derate_start_degC),
-        _ramp(battery.temperature_max_degC - battery_degC, params.battery_derate_band_K),
-        _ramp(battery_degC - battery.temperature_min_degC, params.battery_derate_band_K),
+        _ramp(
+            params.isg_max_degC - m.isg_degC,
+            params.isg_max_degC - params.isg_derate_start_degC,
+        ),
+        _ramp(battery.temperature_max_degC - m.battery_degC, params.battery_derate_band_K),
+        _ramp(m.battery_degC - battery.temperature_min_degC, params.battery_derate_band_K),
     )
     candidates_max["temperature"], candidates_min["temperature"] = thermal * t_map, -thermal * t_map
-    candidates_max["soc"] = _ramp(soc - battery.soc_min, params.soc_derate_band) * t_map
-    candidates_min["soc"] = -_ramp(battery.soc_max - soc, params.soc_derate_band) * t_map
+    candidates_max["soc"] = _ramp(m.soc - battery.soc_min, params.soc_derate_band) * t_map
+    candidates_min["soc"] = -_ramp(battery.soc_max - m.soc, params.soc_derate_band) * t_map
     candidates_min["current/voltage"], candidates_max["current/voltage"] = _isg_power_torques(
-        isg, pack, battery, w, soc, battery_degC
+        isg, components.pack, battery, w, m.soc, m.battery_degC
     )
     bind_max = min(candidates_max, key=candidates_max.__getitem__)
     bind_min = max(candidates_min, key=candidates_min.__getitem__)
     isg_max = candidates_max[bind_max]  # eq. 4.28
     isg_min = candidates_min[bind_min]  # eq. 4.27
     binding = bind_max if isg_max <= -isg_min else bind_min
-    t_ice_min, t_ice_max = engine.torque_limits_scalar(w)
-    demand_torque = load_power_W / max(speed_demand_rad_s, 1.0)
+    t_ice_min, t_ice_max = components.engine.torque_limits_scalar(w)
+    demand_torque = m.load_power_W / max(m.speed_demand_rad_s, 1.0)
     ice_min = min(max(t_ice_min, demand_torque - isg_max), t_ice_max)  # eq. 4.25, clipped
     ice_max = max(min(t_ice_max, demand_torque - isg_min), t_ice_min)  # eq. 4.26, clipped
     return SlaveLimits(

@@ -17,17 +17,17 @@ Per 10 ms sample the strategy
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from nrmm.control.base import CycleInput, HybridPlant, Observation
 from nrmm.control.forecast.base import LoadForecaster, PersistenceForecaster
-from nrmm.control.forecast.bayesian import BayesianLoadPredictor, incremental_trajectory
-from nrmm.control.mpc.constraints import SlaveLimits, clip_split, structured_limits
+from nrmm.control.mpc.constraints import SlaveLimits, clip_split
 from nrmm.control.mpc.master import MasterMeasurement, MasterMpc, MasterMpcParameters
-from nrmm.control.mpc.slave import SlaveMpc, SlaveMpcParameters
+from nrmm.control.mpc.qp import QpSolver
+from nrmm.control.strategies.slave_driven import SlaveDrivenStrategy
 from nrmm.control.timing import percentiles_ms, slave_controller_stats
 
 __all__ = ["HybridMpcStrategy", "split_demands"]
@@ -42,9 +42,9 @@ def split_demands(
     return w, t_ice, t_isg
 
 
-@dataclass
-class HybridMpcStrategy:
-    """Master MPC + slave MPC as a :class:`nrmm.simulation.Strategy`.
+@dataclass(kw_only=True)
+class HybridMpcStrategy(SlaveDrivenStrategy):
+    """Master MPC + slave MPC as a :class:`nrmm.control.base.Strategy`.
 
     Parameters
     ----------
@@ -57,57 +57,31 @@ class HybridMpcStrategy:
         QP backend of both MPCs.
     load_predictor : BayesianLoadPredictor, optional
         Short-term prediction for the slave; ``None``: persistence.
-    master_solver, slave_solver : optional
+    master_solver, slave_solver : QpSolver, optional
         Ready QP solver objects (fault injection in tests).
     """
 
     forecaster: LoadForecaster = field(default_factory=PersistenceForecaster)
     master: MasterMpcParameters | None = None
-    slave: SlaveMpcParameters | None = None
-    backend: str = "daqp"
-    load_predictor: BayesianLoadPredictor | None = None
-    master_solver: Any = None
-    slave_solver: Any = None
+    master_solver: QpSolver | None = None
     name: str = "hybrid-mpc"
 
-    def reset(self, plant: Any, first: Any) -> float:
-        """Build both controllers for ``plant``; return the initial speed."""
-        if not getattr(plant, "has_battery", False):
-            raise ValueError(
-                f"plant: hybrid-mpc needs a ParallelHybridPlant, got {type(plant).__name__}"
-            )
+    def _start(self, plant: HybridPlant, first: CycleInput) -> float:
         c = plant.config
-        self.plant_ = plant
         params = self.master if self.master is not None else MasterMpcParameters.from_config(c)
         self.master_ = MasterMpc(params, plant, self.backend, self.master_solver)
         self.ratio_ = max(1, round(params.dt_s / plant.dt_s))
-        slave = self.slave if self.slave is not None else SlaveMpcParameters.from_config(c)
-        self.mpc_ = SlaveMpc(slave, c, backend=self.backend, solver=self.slave_solver)
         self.forecaster.reset()
-        if self.load_predictor is not None:
-            self.lp_state_ = self.load_predictor.initial_state(first.load_power_W)
         line = self.master_.context.line
         w0 = float(np.clip(line.speed(max(first.load_power_W, 0.0)),
                            c.shaft.speed_min_rad_s, c.shaft.speed_max_rad_s))  # fmt: skip
-        self.mpc_.reset(np.array([w0, 0.0, 0.0]), first.load_power_W / w0)
         self.k_ = 0
         self.sums_ = np.zeros(4)  # speed, T_isg, V, I over the master interval
         self.count_ = 0
         self.master_demand_ = (w0, max(first.load_power_W, 0.0) / w0)
-        self.step_times_s_: list[float] = []
-        self.stalled_steps_ = 0
-        self.demands_: list[tuple[float, float, float]] = []
         return w0
 
-    def _limits(self, obs: Any, w_guess: float) -> SlaveLimits:
-        plant, c = self.plant_, self.plant_.config
-        return structured_limits(
-            plant.engine, plant.isg, plant.pack, c.battery, c.shaft,
-            self.mpc_.params.constraints, obs.speed_rad_s, w_guess, obs.load_power_W,
-            obs.accelerator, obs.soc, obs.voltage_V, obs.battery_degC, obs.isg_degC,
-        )  # fmt: skip
-
-    def _master(self, obs: Any, limits: SlaveLimits) -> None:
+    def _master(self, obs: Observation, limits: SlaveLimits) -> None:
         n = self.count_
         if n:
             mean = self.sums_ / n
@@ -122,34 +96,24 @@ class HybridMpcStrategy:
         self.sums_[:] = 0.0
         self.count_ = 0
 
-    def step(self, obs: Any) -> tuple[float, float]:
-        """Set-points for this 10 ms sample (zero once the machine has stalled)."""
-        start = time.perf_counter()
-        w = obs.speed_rad_s
-        if not (math.isfinite(w) and w > self.plant_.config.engine.stall_speed_rad_s):
-            self.stalled_steps_ += 1
-            return 0.0, 0.0
+    def _observe(self, obs: Observation) -> None:
         self.forecaster.update(obs.time_s, obs.load_power_W)
-        limits = self._limits(obs, self.master_demand_[0])
+
+    def _speed_guess_rad_s(self, obs: Observation) -> float:
+        return self.master_demand_[0]
+
+    def _demands(
+        self, obs: Observation, limits: SlaveLimits, predicted_load_W: np.ndarray | None
+    ) -> tuple[float, float, float]:
         if self.k_ % self.ratio_ == 0:
             self._master(obs, limits)
         self.k_ += 1
-        self.sums_ += (w, obs.torque_isg_Nm, obs.voltage_V, obs.current_A)
+        self.sums_ += (obs.speed_rad_s, obs.torque_isg_Nm, obs.voltage_V, obs.current_A)
         self.count_ += 1
         w_dmd, t_ice_dmd = self.master_demand_
-        dz = None
-        if self.load_predictor is not None:
-            self.lp_state_, z_lp = self.load_predictor.predict_step(
-                self.lp_state_, obs.accelerator, abs(obs.driving_speed_m_s), obs.load_power_W
-            )
-            w_dmd = max(w_dmd, self.master_.context.line.speed(float(z_lp.max())))
-            dz = incremental_trajectory(z_lp, obs.load_power_W)[:-1] / w  # ΔZ_LP in N·m
-        demand = split_demands(w_dmd, t_ice_dmd, obs.load_power_W, limits)
-        self.demands_.append(demand)
-        x_d = np.array([w, obs.torque_ice_Nm, obs.torque_isg_Nm])
-        u = self.mpc_.step(x_d, obs.load_power_W / w, dz, demand, limits)
-        self.step_times_s_.append(time.perf_counter() - start)
-        return float(u[0]), float(u[1])
+        if predicted_load_W is not None:
+            w_dmd = max(w_dmd, self.master_.context.line.speed(float(predicted_load_W.max())))
+        return split_demands(w_dmd, t_ice_dmd, obs.load_power_W, limits)
 
     def controller_stats(self) -> dict[str, Any]:
         """Step-time statistics (ms) of controller, slave and master; fallbacks; iterations."""

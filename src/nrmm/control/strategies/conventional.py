@@ -18,9 +18,8 @@ with the tracking time ``T_i / g_aw``, so the governor leaves the full-load curv
 from __future__ import annotations
 
 import math
-from typing import Any
 
-from nrmm.control.base import CycleInput, Observation
+from nrmm.control.base import CycleInput, Observation, Plant, Strategy
 from nrmm.powertrain.parameters import GovernorParameters
 
 __all__ = ["ConventionalStrategy", "governor_step"]
@@ -44,7 +43,7 @@ def governor_step(
     return integral_Nm, u_sat
 
 
-class ConventionalStrategy:
+class ConventionalStrategy(Strategy):
     """Engine-only operation on the ECU speed governor (the baseline of Table 5.3).
 
     Parameters
@@ -58,7 +57,7 @@ class ConventionalStrategy:
     def __init__(self, params: GovernorParameters | None = None) -> None:
         self.params = params
 
-    def reset(self, plant: Any, first: CycleInput) -> float:
+    def reset(self, plant: Plant, first: CycleInput) -> float:
         """Start at the first speed demand, the integrator holding the first load torque."""
         if math.isnan(first.accelerator):
             raise ValueError(

@@ -83,14 +83,17 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
 from scipy.ndimage import minimum_filter1d
 
+from nrmm.control.base import CycleInput, HybridPlant, Observation
 from nrmm.control.mpc.constraints import SlaveLimits
-from nrmm.control.strategies.ecms import SlaveDrivenStrategy, pack_v0_r
+from nrmm.control.strategies.ecms import pack_v0_r
+from nrmm.control.strategies.slave_driven import SlaveDrivenStrategy
+from nrmm.powertrain.parameters import BatteryParameters
 
 __all__ = [
     "DpGrid",
@@ -212,7 +215,7 @@ class DpProblem:
 
 
 def dp_problem_from_run(
-    table: pd.DataFrame, plant: Any, battery_degC: float | None = None
+    table: pd.DataFrame, plant: HybridPlant, battery_degC: float | None = None
 ) -> DpProblem:
     """The DP problem of a reference run's results table (``SimulationResult.table``).
 
@@ -321,7 +324,7 @@ def _steps(n_samples: int, grid: DpGrid, dt_s: float) -> tuple[int, int, int]:
     return m, b, -(-n_samples // m)
 
 
-def torque_levels(plant: Any, problem: DpProblem, n_levels: int) -> np.ndarray:
+def torque_levels(plant: HybridPlant, problem: DpProblem, n_levels: int) -> np.ndarray:
     """The ICE torque grid: ``n_levels`` even steps over the engine's range along the cycle."""
     w = problem.speed_rad_s
     lo = float(plant.engine.min_torque_Nm(w).min())
@@ -330,7 +333,7 @@ def torque_levels(plant: Any, problem: DpProblem, n_levels: int) -> np.ndarray:
 
 
 def _stage(
-    plant: Any, problem: DpProblem, grid: DpGrid, levels: np.ndarray, k: int, m: int, b: int
+    plant: HybridPlant, problem: DpProblem, grid: DpGrid, levels: np.ndarray, k: int, m: int, b: int
 ) -> _Stage:
     """Cost, admissibility and the ISG's DC power per sub-step of every ICE level in step k."""
     n = len(problem.speed_rad_s)
@@ -359,7 +362,7 @@ def _stage(
 
 
 def _soc_change(
-    stage: _Stage, v0: np.ndarray, r: np.ndarray, battery: Any, capacity_A_s: float
+    stage: _Stage, v0: np.ndarray, r: np.ndarray, battery: BatteryParameters, capacity_A_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """ΔSoC and feasibility for SoCs with ``(V_0, R)`` (n_s,) and all levels: (n_s, n_u)."""
     v0_, r_ = v0[:, None, None], r[:, None, None]
@@ -409,7 +412,7 @@ def _rate_band(grid: DpGrid, levels: np.ndarray) -> tuple[int, int]:
 
 def solve_dp(
     problem: DpProblem,
-    plant: Any,
+    plant: HybridPlant,
     soc_start: float,
     soc_end: float | None = None,
     grid: DpGrid | None = None,
@@ -504,7 +507,7 @@ def _forward(
     band: tuple[int, int],
     socs: np.ndarray,
     vr: np.ndarray,
-    battery: Any,
+    battery: BatteryParameters,
     capacity: float,
     soc_start: float,
     p0: int,
@@ -555,7 +558,7 @@ class DpReplayStrategy(SlaveDrivenStrategy):
     soc_gain_W: float = 1e6
     name: str = "dp-replay"
 
-    def _start(self, plant: Any, first: Any) -> float:
+    def _start(self, plant: HybridPlant, first: CycleInput) -> float:
         sol = self.solution
         if not isinstance(sol, DpSolution):  # a run-time check: dataclasses do not type-check
             raise TypeError(f"solution: expected a DpSolution, got {type(sol).__name__}")
@@ -574,7 +577,9 @@ class DpReplayStrategy(SlaveDrivenStrategy):
         self.k_ = 0
         return float(w[0])
 
-    def _demands(self, obs: Any, limits: SlaveLimits) -> tuple[float, float, float]:
+    def _demands(
+        self, obs: Observation, limits: SlaveLimits, predicted_load_W: np.ndarray | None
+    ) -> tuple[float, float, float]:
         k = self.k_
         p = self.solution.problem
         if k >= len(p.speed_rad_s):

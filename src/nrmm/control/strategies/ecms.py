@@ -45,8 +45,9 @@ Speed control is not invented here: as :class:`nrmm.control.HybridRuleStrategy`,
 feeds its demands ``(ω_dmd, T_ice,dmd, T_isg,dmd)`` to the slave MPC (eq. 4.45), which keeps the
 speed, the rate limits and the phlegmatisation. ``ω_dmd`` is the same operating line as
 ``hybrid-rule``, at the low-passed load power (the ECMS decides the split, not the speed).
-:class:`SlaveDrivenStrategy` holds that wiring so the dynamic-programming replay
-(:mod:`nrmm.control.strategies.dp`) shares it.
+:class:`nrmm.control.strategies.slave_driven.SlaveDrivenStrategy` holds that wiring, shared with
+``hybrid-rule``, ``hybrid-mpc`` and the dynamic-programming replay
+(:mod:`nrmm.control.strategies.dp`).
 
 In the dissertation's review (section 4.1.2) this family appears as the model-based optimal
 control of an on-road parallel HEV by Sciarretta, Back and Guzzella [129], an equivalence-factor
@@ -71,28 +72,22 @@ References
 from __future__ import annotations
 
 import math
-import time
-from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from nrmm.control.mpc.constraints import (
-    SlaveLimits,
-    clip_split,
-    phlegmatisation_rate_Nm_s,
-    structured_limits,
-)
-from nrmm.control.mpc.slave import SlaveMpc, SlaveMpcParameters
-from nrmm.control.timing import slave_controller_stats
+from nrmm.control.base import CycleInput, HybridPlant, Observation, Pack
+from nrmm.control.mpc.constraints import SlaveLimits
+from nrmm.control.strategies.slave_driven import SlaveDrivenStrategy
+from nrmm.powertrain.engine import Engine
+from nrmm.powertrain.isg import Isg
 from nrmm.powertrain.operating_line import OperatingLine
 from nrmm.powertrain.pack import PackState
 
 __all__ = [
     "EcmsParameters",
     "EcmsStrategy",
-    "SlaveDrivenStrategy",
     "battery_chemical_power_W",
     "ecms_candidates",
     "ecms_split",
@@ -148,7 +143,7 @@ class EcmsParameters:
             )
 
 
-def pack_v0_r(pack: Any, soc: float, temperature_degC: float) -> tuple[float, float]:
+def pack_v0_r(pack: Pack, soc: float, temperature_degC: float) -> tuple[float, float]:
     """Open-circuit voltage and resistance of ``V = V_0 + R I`` from any :class:`BatteryPack`."""
     state = PackState(soc, temperature_degC)
     v0 = pack.open_circuit_voltage_V(state)
@@ -179,7 +174,7 @@ def _row(grid: Any, x: float) -> np.ndarray:
     return (1.0 - w) * grid.z[i] + w * grid.z[i + 1]
 
 
-def fuel_rate_at_speed(engine: Any, speed_rad_s: float, torque_Nm: np.ndarray) -> np.ndarray:
+def fuel_rate_at_speed(engine: Engine, speed_rad_s: float, torque_Nm: np.ndarray) -> np.ndarray:
     """:meth:`Engine.fuel_rate_g_s` at one speed over many torques, on the map's row (fast).
 
     Equal to the engine's bilinear map and Willans line when motoring; one row blend and one
@@ -192,7 +187,7 @@ def fuel_rate_at_speed(engine: Any, speed_rad_s: float, torque_Nm: np.ndarray) -
     return np.where(t > 0, positive, positive * weight)
 
 
-def electrical_power_at_speed(isg: Any, speed_rad_s: float, torque_Nm: np.ndarray) -> np.ndarray:
+def electrical_power_at_speed(isg: Isg, speed_rad_s: float, torque_Nm: np.ndarray) -> np.ndarray:
     """:meth:`Isg.electrical_power_W` at one speed over many torques (fast, exact)."""
     t = np.asarray(torque_Nm, float)
     eta = np.interp(t, isg.efficiency_map.y, _row(isg.efficiency_map, speed_rad_s))
@@ -201,8 +196,8 @@ def electrical_power_at_speed(isg: Any, speed_rad_s: float, torque_Nm: np.ndarra
 
 
 def ecms_candidates(
-    engine: Any,
-    isg: Any,
+    engine: Engine,
+    isg: Isg,
     v0_V: float,
     r_ohm: float,
     speed_rad_s: float,
@@ -228,8 +223,8 @@ def ecms_candidates(
 
 
 def ecms_split(
-    engine: Any,
-    isg: Any,
+    engine: Engine,
+    isg: Isg,
     v0_V: float,
     r_ohm: float,
     speed_rad_s: float,
@@ -249,103 +244,8 @@ def ecms_split(
 
 
 @dataclass(kw_only=True)
-class SlaveDrivenStrategy(ABC):
-    """The wiring a supervisor needs to drive the slave MPC as a :class:`Strategy`.
-
-    Subclasses implement ``_start(plant, first) -> ω_0`` and
-    ``_demands(obs, limits) -> (ω_dmd, T_ice,dmd, T_isg,dmd)``; this class builds the slave,
-    evaluates the structured constraints each sample, times the controller and reports
-    ``controller_stats()`` like ``hybrid-rule``.
-    """
-
-    slave: SlaveMpcParameters | None = None
-    backend: str = "daqp"
-
-    def reset(self, plant: Any, first: Any) -> float:
-        """Build the slave for ``plant``; return the initial speed."""
-        if not getattr(plant, "has_battery", False):
-            raise ValueError(
-                f"plant: {getattr(self, 'name', 'this strategy')} needs a ParallelHybridPlant, "
-                f"got {type(plant).__name__}"
-            )
-        self.plant_ = plant
-        self.dt_s_ = plant.dt_s
-        params = (
-            self.slave if self.slave is not None else SlaveMpcParameters.from_config(plant.config)
-        )
-        self.mpc_ = SlaveMpc(params, plant.config, backend=self.backend)
-        self.step_times_s_: list[float] = []
-        self.stalled_steps_ = 0
-        self.demands_: list[tuple[float, float, float]] = []
-        w0 = self._start(plant, first)
-        self.mpc_.reset(np.array([w0, 0.0, 0.0]), first.load_power_W / w0)
-        return w0
-
-    @abstractmethod
-    def _start(self, plant: Any, first: Any) -> float:
-        """Subclass hook (ECMS, DP replay): prepare a run, return the initial speed."""
-
-    @abstractmethod
-    def _demands(self, obs: Any, limits: SlaveLimits) -> tuple[float, float, float]:
-        """Subclass hook (ECMS, DP replay): the slave's demands ``(ω, T_ice, T_isg)``."""
-
-    def _limits(self, obs: Any, speed_guess_rad_s: float) -> SlaveLimits:
-        plant, c = self.plant_, self.plant_.config
-        return structured_limits(
-            plant.engine, plant.isg, plant.pack, c.battery, c.shaft, self.mpc_.params.constraints,
-            obs.speed_rad_s, speed_guess_rad_s, obs.load_power_W, obs.accelerator, obs.soc,
-            obs.voltage_V, obs.battery_degC, obs.isg_degC,
-        )  # fmt: skip
-
-    def _reachable_ice_window(self, limits: SlaveLimits) -> tuple[float, float]:
-        """ICE set-points the slave can reach this sample: its rate limits (phlegmatisation
-        included) from the last set-point, within the structured window; if the window is out
-        of reach, the reachable point nearest to it."""
-        state, c = self.mpc_.state_, self.mpc_.params.constraints
-        u = float(state.u_prev[0])
-        lo = u + c.ice_rate_min_Nm_s * self.dt_s_
-        hi = u + phlegmatisation_rate_Nm_s(state.phlegmatisation, c) * self.dt_s_
-        if hi < limits.ice_min_Nm:
-            return hi, hi
-        if lo > limits.ice_max_Nm:
-            return lo, lo
-        return max(lo, limits.ice_min_Nm), min(hi, limits.ice_max_Nm)
-
-    def _split_demands(
-        self, torque_ice_target_Nm: float, torque_demand_Nm: float, limits: SlaveLimits
-    ) -> tuple[float, float]:
-        """``(T_ice,dmd, T_isg,dmd)`` for an ICE target: the ICE is asked for the target (in
-        its window), the ISG for the rest of the demand after what the ICE can reach this
-        sample (eq. 4.13), so a rate-limited ICE does not leave the shaft short of torque."""
-        lo, hi = self._reachable_ice_window(limits)
-        t_ice = min(max(torque_ice_target_Nm, limits.ice_min_Nm), limits.ice_max_Nm)
-        _, t_isg = clip_split(min(max(t_ice, lo), hi), torque_demand_Nm, limits)
-        return t_ice, t_isg
-
-    def step(self, obs: Any) -> tuple[float, float]:
-        """Set-points for this 10 ms sample (zero once the machine has stalled)."""
-        start = time.perf_counter()
-        w = obs.speed_rad_s
-        if not (math.isfinite(w) and w > self.plant_.config.engine.stall_speed_rad_s):
-            self.stalled_steps_ += 1
-            return 0.0, 0.0
-        w_guess = self.demands_[-1][0] if self.demands_ else w
-        limits = self._limits(obs, w_guess)
-        demand = self._demands(obs, limits)
-        self.demands_.append(demand)
-        x_d = np.array([w, obs.torque_ice_Nm, obs.torque_isg_Nm])
-        u = self.mpc_.step(x_d, obs.load_power_W / w, None, demand, limits)
-        self.step_times_s_.append(time.perf_counter() - start)
-        return float(u[0]), float(u[1])
-
-    def controller_stats(self) -> dict[str, Any]:
-        """Step-time statistics (ms) of the controller and of the slave alone, fallbacks."""
-        return slave_controller_stats(self.step_times_s_, self.mpc_)
-
-
-@dataclass(kw_only=True)
 class EcmsStrategy(SlaveDrivenStrategy):
-    """ECMS supervisor + slave MPC as a :class:`nrmm.simulation.Strategy` (``ecms``).
+    """ECMS supervisor + slave MPC as a :class:`nrmm.control.base.Strategy` (``ecms``).
 
     Parameters
     ----------
@@ -359,7 +259,7 @@ class EcmsStrategy(SlaveDrivenStrategy):
     ecms: EcmsParameters = field(default_factory=EcmsParameters)
     name: str = "ecms"
 
-    def _start(self, plant: Any, first: Any) -> float:
+    def _start(self, plant: HybridPlant, first: CycleInput) -> float:
         c = plant.config
         self.line_ = OperatingLine.from_engine(
             plant.engine, c.shaft.speed_min_rad_s, c.shaft.speed_max_rad_s
@@ -381,7 +281,9 @@ class EcmsStrategy(SlaveDrivenStrategy):
         self.integral_ += e * self.dt_s_
         return self.ecms.s0 + self.ecms.kp * e + self.ecms.ki_1_s * self.integral_
 
-    def _demands(self, obs: Any, limits: SlaveLimits) -> tuple[float, float, float]:
+    def _demands(
+        self, obs: Observation, limits: SlaveLimits, predicted_load_W: np.ndarray | None
+    ) -> tuple[float, float, float]:
         plant, c = self.plant_, self.plant_.config
         a = self.filter_a_
         self.filtered_load_W_ = a * self.filtered_load_W_ + (1.0 - a) * obs.load_power_W

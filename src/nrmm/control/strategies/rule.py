@@ -1,6 +1,6 @@
 """``hybrid-rule``: a documented stand-in for the master MPC that feeds the slave MPC.
 
-Until the master MPC (eq. 4.48-4.59) exists, the slave's demands ``(ω_dmd, T_ice,dmd,
+In place of the master MPC (eq. 4.48-4.59, ``hybrid-mpc``), the slave's demands ``(ω_dmd, T_ice,dmd,
 T_isg,dmd)`` come from a rule, evaluated every 10 ms:
 
 1. **ICE power**: ``P_ice,dmd = filt(P_load) + k_SoC (SoC_dmd − SoC)``, clipped to
@@ -16,23 +16,21 @@ T_isg,dmd)`` come from a rule, evaluated every 10 ms:
    (eq. 4.13), clipped to the ISG window of the structured constraints; what the ISG cannot
    take goes back to the engine (clipped to its window).
 
-:class:`HybridRuleStrategy` wires rule, load prediction, structured constraints and the slave
-MPC into the :class:`nrmm.simulation.Strategy` protocol and times every controller step.
+:class:`HybridRuleStrategy` is the rule on the shared wiring of
+:class:`nrmm.control.strategies.slave_driven.SlaveDrivenStrategy` (load prediction, structured
+constraints, slave MPC, stall check, step timing).
 """
 
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
-from nrmm.control.forecast.bayesian import BayesianLoadPredictor, incremental_trajectory
-from nrmm.control.mpc.constraints import SlaveLimits, clip_split, structured_limits
-from nrmm.control.mpc.slave import SlaveMpc, SlaveMpcParameters
-from nrmm.control.timing import slave_controller_stats
+from nrmm.control.base import CycleInput, HybridPlant, Observation
+from nrmm.control.mpc.constraints import SlaveLimits, clip_split
+from nrmm.control.strategies.slave_driven import SlaveDrivenStrategy
 from nrmm.powertrain.operating_line import OperatingLine
 
 __all__ = ["HybridRuleStrategy", "RuleSupervisorParameters", "rule_demands"]
@@ -84,8 +82,8 @@ def rule_demands(
     return w, t_ice, t_isg
 
 
-@dataclass
-class HybridRuleStrategy:
+@dataclass(kw_only=True)
+class HybridRuleStrategy(SlaveDrivenStrategy):
     """Rule supervisor + slave MPC (+ optional Bayesian load prediction) as a Strategy.
 
     Parameters
@@ -96,27 +94,17 @@ class HybridRuleStrategy:
     backend : str
         QP backend of the slave.
     load_predictor : BayesianLoadPredictor, optional
-        A fitted predictor; ``None`` runs without load prediction (persistence).
-    solver : optional
+        A fitted predictor; ``None`` runs without load prediction (persistence). Its predicted
+        peak raises the speed demand (module docstring, step 2).
+    slave_solver : QpSolver, optional
         A ready QP solver object for the slave (fault injection in tests).
     """
 
     supervisor: RuleSupervisorParameters = field(default_factory=RuleSupervisorParameters)
-    slave: SlaveMpcParameters | None = None
-    backend: str = "daqp"
-    load_predictor: BayesianLoadPredictor | None = None
-    solver: Any = None
     name: str = "hybrid-rule"
 
-    def reset(self, plant: Any, first: Any) -> float:
-        """Build line, slave and predictor state for ``plant``; return the initial speed."""
-        if not getattr(plant, "has_battery", False):
-            raise ValueError(
-                f"plant: hybrid-rule needs a ParallelHybridPlant, got {type(plant).__name__}"
-            )
+    def _start(self, plant: HybridPlant, first: CycleInput) -> float:
         c = plant.config
-        self.plant_ = plant
-        self.dt_s_ = plant.dt_s
         self.line_ = OperatingLine.from_engine(
             plant.engine,
             c.shaft.speed_min_rad_s,
@@ -124,57 +112,21 @@ class HybridRuleStrategy:
             self.supervisor.ool_fuel_tolerance,
             self.supervisor.ool_power_step_W,
         )
-        params = self.slave if self.slave is not None else SlaveMpcParameters.from_config(c)
-        self.mpc_ = SlaveMpc(params, c, backend=self.backend, solver=self.solver)
         self.filter_a_ = math.exp(-self.dt_s_ / self.supervisor.load_filter_tau_s)
         self.filtered_load_W_ = float(first.load_power_W)
-        if self.load_predictor is not None:
-            self.lp_state_ = self.load_predictor.initial_state(first.load_power_W)
-        self.step_times_s_: list[float] = []
-        self.stalled_steps_ = 0
-        self.demands_: list[tuple[float, float, float]] = []
-        w0 = min(
+        return min(
             max(self.line_.speed(max(first.load_power_W, 0.0)), c.shaft.speed_min_rad_s),
             c.shaft.speed_max_rad_s,
         )
-        self.mpc_.reset(np.array([w0, 0.0, 0.0]), first.load_power_W / w0)
-        return w0
 
-    def step(self, obs: Any) -> tuple[float, float]:
-        """Set-points for this 10 ms sample (zero once the machine has stalled)."""
-        start = time.perf_counter()
-        w = obs.speed_rad_s
-        if not (math.isfinite(w) and w > self.plant_.config.engine.stall_speed_rad_s):
-            self.stalled_steps_ += 1
-            return 0.0, 0.0
-        plant, c = self.plant_, self.plant_.config
+    def _demands(
+        self, obs: Observation, limits: SlaveLimits, predicted_load_W: np.ndarray | None
+    ) -> tuple[float, float, float]:
+        c = self.plant_.config
         a = self.filter_a_
         self.filtered_load_W_ = a * self.filtered_load_W_ + (1.0 - a) * obs.load_power_W
-        peak, dz = None, None
-        if self.load_predictor is not None:
-            self.lp_state_, z_lp = self.load_predictor.predict_step(
-                self.lp_state_, obs.accelerator, abs(obs.driving_speed_m_s), obs.load_power_W
-            )
-            peak = float(z_lp.max())
-            dz = incremental_trajectory(z_lp, obs.load_power_W)[:-1] / w  # ΔZ_LP in N·m
-        w_guess = self.demands_[-1][0] if self.demands_ else w
-        limits = structured_limits(
-            plant.engine,
-            plant.isg,
-            plant.pack,
-            c.battery,
-            c.shaft,
-            self.mpc_.params.constraints,
-            w,
-            w_guess,
-            obs.load_power_W,
-            obs.accelerator,
-            obs.soc,
-            obs.voltage_V,
-            obs.battery_degC,
-            obs.isg_degC,
-        )
-        demand = rule_demands(
+        peak = None if predicted_load_W is None else float(predicted_load_W.max())
+        return rule_demands(
             self.line_,
             self.supervisor,
             c.engine.max_power_W,
@@ -185,15 +137,3 @@ class HybridRuleStrategy:
             limits,
             c.shaft.speed_max_rad_s,
         )
-        self.demands_.append(demand)
-        x_d = np.array([w, obs.torque_ice_Nm, obs.torque_isg_Nm])
-        u = self.mpc_.step(x_d, obs.load_power_W / w, dz, demand, limits)
-        self.step_times_s_.append(time.perf_counter() - start)
-        return float(u[0]), float(u[1])
-
-    def controller_stats(self) -> dict[str, Any]:
-        """Step-time statistics (ms) of the whole controller and of the slave alone, fallbacks."""
-        return {
-            **slave_controller_stats(self.step_times_s_, self.mpc_),
-            "load_prediction": self.load_predictor is not None,
-        }
