@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nrmm.control import DpGrid, EcmsStrategy, solve_dp
+from nrmm.control import DpGrid, make_strategy, solve_dp
 from nrmm.control.strategies.dp import dp_problem_from_run
 from nrmm.control.strategies.ecms import ecms_split, pack_v0_r
 from nrmm.cycles import reference_cycle
@@ -43,7 +43,7 @@ def _ecms_run(plant, repeats: int) -> tuple[dict, SimulationResult]:
     best: dict | None = None
     result = None
     for _ in range(repeats):
-        result = simulate(reference_cycle(3), EcmsStrategy(), plant)
+        result = simulate(reference_cycle(3), make_strategy("ecms"), plant)
         s = result.summary
         row = {
             "simulated_s": s["duration_s"],

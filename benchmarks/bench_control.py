@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nrmm.control import BayesianLoadPredictor, HybridRuleStrategy
+from nrmm.control import BayesianLoadPredictor, make_strategy
 from nrmm.control.mpc.qp import available_backends
 from nrmm.control.mpc.slave import SlaveMpc
 from nrmm.cycles import operating_session, reference_cycle
@@ -54,7 +54,7 @@ def _replay_cpu_ms(plant, inputs, backend: str) -> np.ndarray:
 
 
 def _slave_times(plant, cycle, backend: str) -> dict:
-    strategy = HybridRuleStrategy(backend=backend)
+    strategy = make_strategy("hybrid-rule", backend=backend)
     strategy_reset = strategy.reset
 
     def reset(p, first):
@@ -103,7 +103,7 @@ def _lp_us(repeats: int) -> dict:
 def _realtime(plant, cycle, repeats: int, predictor) -> dict:
     best, summary = float("inf"), {}
     for _ in range(repeats):
-        strategy = HybridRuleStrategy(load_predictor=predictor)
+        strategy = make_strategy("hybrid-rule", load_predictor=predictor)
         start = time.perf_counter()
         summary = simulate(cycle, strategy, plant).summary
         best = min(best, time.perf_counter() - start)

@@ -21,8 +21,7 @@ import os
 import platform
 from pathlib import Path
 
-from nrmm.control import HybridMpcStrategy, MasterMpcParameters
-from nrmm.control.forecast.base import KnownCycleForecaster, PersistenceForecaster
+from nrmm.control import make_strategy
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ParallelHybridPlant
 from nrmm.simulation import simulate
@@ -47,12 +46,7 @@ FIELDS = (
 def _case(cycle, forecaster: str, q_m: float, repeats: int) -> dict:
     best: dict | None = None
     for _ in range(repeats):
-        f = (
-            KnownCycleForecaster(cycle, periodic=True)
-            if forecaster == "known"
-            else PersistenceForecaster()
-        )
-        strategy = HybridMpcStrategy(forecaster=f, master=MasterMpcParameters(q_m=q_m))
+        strategy = make_strategy("hybrid-mpc", forecaster=forecaster, cycle=cycle, q_m=q_m)
         s = simulate(cycle, strategy, ParallelHybridPlant()).summary
         row = {k: s[k] for k in FIELDS}
         if best is None or row["master_cpu_ms_p50"] < best["master_cpu_ms_p50"]:

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from nrmm.control import make_strategy
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant
-from nrmm.simulation import ConventionalStrategy, simulate
+from nrmm.simulation import simulate
 
 TARGET = 200.0
 
@@ -58,7 +59,7 @@ def main() -> int:
         cycle = reference_cycle(number)
         sim_s = len(cycle) * 0.01
         wall = _best(
-            lambda c=cycle: simulate(c, ConventionalStrategy(), conventional), args.repeats
+            lambda c=cycle: simulate(c, make_strategy("conventional"), conventional), args.repeats
         )
         rows.append(
             {"case": f"conventional, reference-{number}", "simulated_s": sim_s, "wall_s": wall}

@@ -38,16 +38,13 @@ from _cache import cached_json
 
 from nrmm.control import (
     DpGrid,
-    DpReplayStrategy,
-    EcmsParameters,
-    EcmsStrategy,
-    HybridRuleStrategy,
+    make_strategy,
     solve_dp,
 )
 from nrmm.control.strategies.dp import dp_problem_from_run
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant
-from nrmm.simulation import ConventionalStrategy, simulate
+from nrmm.simulation import simulate
 
 OUT = Path("results/experiments/baselines")
 RPM = 60.0 / (2.0 * math.pi)
@@ -76,9 +73,10 @@ def _record(result, n_repeats: int) -> dict:
 
 
 def _dp(plant, reference, cycle, n_repeats: int, grid: DpGrid) -> tuple[dict, dict, object]:
-    problem = dp_problem_from_run(reference.table, plant)
-    sol = solve_dp(problem, plant, plant.pack.initial_state().soc, grid=grid)
-    replay = simulate(cycle, DpReplayStrategy(solution=sol), plant, n_repeats)
+    strategy = make_strategy("dp", plant=plant, reference_run=reference, grid=grid)
+    sol = strategy.solution
+    problem = sol.problem
+    replay = simulate(cycle, strategy, plant, n_repeats)
     model = {
         "fuel_g_per_cycle": sol.fuel_g / n_repeats,
         "soc_value_g": sol.soc_value_g,
@@ -114,11 +112,11 @@ def run_cycle(number: int, n_repeats: int, grid: DpGrid, keep: dict | None = Non
     cycle = reference_cycle(number)
     runs: dict = {}
     runs["conventional"] = _record(
-        simulate(cycle, ConventionalStrategy(), conventional, n_repeats), n_repeats
+        simulate(cycle, make_strategy("conventional"), conventional, n_repeats), n_repeats
     )
-    rule = simulate(cycle, HybridRuleStrategy(), plant, n_repeats)
+    rule = simulate(cycle, make_strategy("hybrid-rule"), plant, n_repeats)
     runs["hybrid-rule"] = _record(rule, n_repeats)
-    ecms = simulate(cycle, EcmsStrategy(), plant, n_repeats)
+    ecms = simulate(cycle, make_strategy("ecms"), plant, n_repeats)
     runs["ecms"] = _record(ecms, n_repeats)
     dp: dict = {}
     dp["ecms"], runs["dp@ecms"], ecms_pair = _dp(plant, ecms, cycle, n_repeats, grid)
@@ -149,7 +147,7 @@ def s0_sweep(n_repeats: int, grid: DpGrid) -> dict:
     cycle = reference_cycle(1)
     rows, lam = [], None
     for s0 in (2.3, 2.5, 2.7):
-        result = simulate(cycle, EcmsStrategy(ecms=EcmsParameters(s0=s0)), plant, n_repeats)
+        result = simulate(cycle, make_strategy("ecms", s0=s0), plant, n_repeats)
         if lam is None:
             sol = solve_dp(dp_problem_from_run(result.table, plant), plant, 0.5, grid=grid)
             lam = sol.soc_value_g

@@ -19,10 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+from nrmm.control import make_strategy
 from nrmm.cycles import REFERENCE_CYCLES, reference_cycle
 from nrmm.powertrain import ConventionalPlant, CurrentSurfaceFit, Isg
 from nrmm.reporting.plant_plots import plot_bsfc_operating_points
-from nrmm.simulation import ConventionalStrategy, simulate
+from nrmm.simulation import simulate
 
 OUT = Path("results/experiments")
 K_TR = (0.0, 0.5, 1.0, 2.0)
@@ -41,7 +42,7 @@ def run(n_repeats: int) -> tuple[dict, dict]:
     plant = ConventionalPlant()
     cycles, tables = {}, {}
     for number, spec in REFERENCE_CYCLES.items():
-        result = simulate(reference_cycle(number), ConventionalStrategy(), plant, n_repeats)
+        result = simulate(reference_cycle(number), make_strategy("conventional"), plant, n_repeats)
         s = result.summary
         work_kWh = s["engine_work_J"] / 3.6e6
         cycles[number] = {

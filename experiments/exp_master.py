@@ -35,16 +35,14 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import Any
 
 from _cache import cached_json
 
-from nrmm.control import HybridMpcStrategy, HybridRuleStrategy, MasterMpcParameters
-from nrmm.control.forecast.base import KnownCycleForecaster, PersistenceForecaster
+from nrmm.control import make_strategy
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant
 from nrmm.powertrain.pack import PackState
-from nrmm.simulation import ConventionalStrategy, simulate
+from nrmm.simulation import simulate
 
 OUT = Path("results/experiments/master")
 ETA_EL = 0.88  # assumption: ISG + inverter (~0.91) x battery charge (~0.97)
@@ -61,21 +59,10 @@ CONTROLLER_KEYS = (
 
 
 def _strategy(name: str, cycle):
-    if name == "conventional":
-        return ConventionalStrategy()
-    if name == "hybrid-rule":
-        return HybridRuleStrategy()
-    _, kind, q = name.split()
-    forecaster: Any
-    if kind == "known":
-        forecaster = KnownCycleForecaster(cycle, periodic=True)
-    elif kind == "cycle-detection":
-        from nrmm.control.forecast.cycle_detection import CycleDetector
-
-        forecaster = CycleDetector()
-    else:
-        forecaster = PersistenceForecaster()
-    return HybridMpcStrategy(forecaster=forecaster, master=MasterMpcParameters(q_m=float(q)))
+    if name in ("conventional", "hybrid-rule"):
+        return make_strategy(name)
+    _, kind, q = name.split()  # "hybrid-mpc <forecaster> <Q_m>"
+    return make_strategy("hybrid-mpc", forecaster=kind, cycle=cycle, q_m=float(q))
 
 
 def run(number: int, name: str, n_repeats: int) -> dict:

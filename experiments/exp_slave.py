@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from nrmm.control import BayesianLoadPredictor, HybridRuleStrategy
+from nrmm.control import BayesianLoadPredictor, make_strategy
 from nrmm.control.mpc.constraints import LimitComponents, LimitMeasurement, structured_limits
 from nrmm.control.mpc.slave import SlaveMpc
 from nrmm.control.strategies.rule import RuleSupervisorParameters
@@ -46,7 +46,7 @@ from nrmm.cycles import (
     reference_cycle,
 )
 from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant, PlantState, PowertrainConfig
-from nrmm.simulation import ConventionalStrategy, simulate
+from nrmm.simulation import simulate
 
 OUT = Path("results/experiments")
 RPM = 60.0 / (2.0 * math.pi)
@@ -105,7 +105,7 @@ def _event_cycle(seed: int, settings: RenderSettings) -> pd.DataFrame:
 
 
 def _event(plant, cycle, lp, supervisor) -> tuple[dict, dict]:
-    strategy = HybridRuleStrategy(supervisor=supervisor, load_predictor=lp)
+    strategy = make_strategy("hybrid-rule", supervisor=supervisor, load_predictor=lp)
     result = simulate(cycle, strategy, plant)
     t = result.table
     k0 = int(WARMUP_S / 0.01)
@@ -178,8 +178,8 @@ def reference_comparison(n_repeats: int) -> dict:
     out = {}
     for number in REFERENCE_CYCLES:
         cycle = reference_cycle(number)
-        c = simulate(cycle, ConventionalStrategy(), conventional, n_repeats).summary
-        h = simulate(cycle, HybridRuleStrategy(), hybrid, n_repeats).summary
+        c = simulate(cycle, make_strategy("conventional"), conventional, n_repeats).summary
+        h = simulate(cycle, make_strategy("hybrid-rule"), hybrid, n_repeats).summary
         credit = h["total_delta_soc"] * e_batt_J / (LHV_J_G * CHAIN_EFFICIENCY) / n_repeats
         out[number] = {
             "conventional": {
