@@ -20,6 +20,8 @@ from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ConventionalPlant, PackState, ParallelHybridPlant
 from nrmm.simulation import ConventionalStrategy, CycleInput, simulate
 
+from .timing_checks import assert_step_times_consistent
+
 
 @pytest.fixture(scope="module")
 def plant():
@@ -119,7 +121,8 @@ def test_ecms_runs_a_reference_cycle_charge_sustaining(run):
     assert s["strategy"] == "ecms" and not s["stalled"] and s["fallback_count"] == 0
     assert abs(s["delta_soc"]) < 0.01 and s["time_current_outside_s"] == 0.0
     assert s["time_speed_below_min_s"] < 0.5
-    assert s["controller_steps"] == len(result.table) and s["controller_step_ms_p50"] > 0
+    assert s["controller_steps"] == len(result.table)
+    assert_step_times_consistent(s)
     assert 2.0 < s["ecms_s_min"] <= s["ecms_s_mean"] <= s["ecms_s_max"] < 3.5
     rates = np.diff(result.table["torque_ice_set_Nm"].to_numpy()) / 0.01
     assert rates.max() <= 1500.0 + 1e-6  # phlegmatisation through the slave

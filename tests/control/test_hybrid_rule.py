@@ -16,6 +16,7 @@ from nrmm.powertrain.operating_line import OperatingLine
 from nrmm.simulation import simulate
 
 from .test_slave_mpc import FailingSolver
+from .timing_checks import assert_step_times_consistent
 
 
 @pytest.fixture(scope="module")
@@ -34,13 +35,7 @@ def test_hybrid_rule_runs_the_reference_cycle_within_limits(run):
     s = result.summary
     assert s["strategy"] == "hybrid-rule" and not s["stalled"]
     assert s["fallback_count"] == 0 and s["controller_steps"] == len(result.table)
-    for key in (
-        "controller_step_ms_p50",
-        "controller_step_ms_p99",
-        "controller_step_ms_max",
-        "slave_step_ms_p50",
-    ):
-        assert s[key] > 0
+    assert_step_times_consistent(s)
     assert s["time_speed_below_min_s"] < 0.5 and s["time_current_outside_s"] == 0.0
     assert 0.02 < s["eec_share"] < 0.6 and abs(s["delta_soc"]) < 0.02
     rates = np.diff(result.table["torque_ice_set_Nm"].to_numpy()) / 0.01
@@ -108,6 +103,7 @@ def test_cli_simulate_hybrid_rule_reports_step_times(tmp_path):
     )
     payload = json.loads(out.stdout.strip().splitlines()[-1])
     assert payload["ok"] and payload["strategy"] == "hybrid-rule"
-    assert payload["fallback_count"] == 0 and payload["controller_step_ms_p50"] > 0
+    assert payload["fallback_count"] == 0
+    assert_step_times_consistent(payload)
     assert "controller step p50" in out.stdout
     assert (tmp_path / "r" / "summary.json").exists()

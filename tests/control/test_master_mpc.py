@@ -34,6 +34,8 @@ from nrmm.powertrain import ParallelHybridPlant, PowertrainConfig
 from nrmm.powertrain.pack import PackState
 from nrmm.simulation import Strategy, simulate
 
+from .timing_checks import assert_master_times_consistent
+
 
 @pytest.fixture(scope="module")
 def plant():
@@ -273,7 +275,7 @@ def test_closed_loop_regulates_soc_to_demand_on_constant_load():
     s = result.summary
     assert not s["stalled"] and s["master_fallback_count"] == 0 and s["fallback_count"] == 0
     assert s["master_steps"] == 80
-    assert s["master_step_ms_p50"] > 0 and s["master_cpu_ms_p99"] > 0
+    assert_master_times_consistent(s)
 
 
 def test_known_cycle_forecast_prepares_for_a_coming_load_step(plant):
