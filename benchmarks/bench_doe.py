@@ -60,7 +60,8 @@ def _models() -> dict[str, LmnCellModel]:
 
 
 def _bounds(model: LmnCellModel, n: int) -> tuple[np.ndarray, np.ndarray]:
-    from nrmm.lab import limitation_ratio, load_cycle
+    from nrmm.lab import load_cycle
+    from nrmm.lab.excitation import limitation_ratio
 
     cycle = load_cycle(model.capacity_Ah_, model.dt_s_).current_A
     lower, upper = histogram_bounds(cycle, n, model.dt_s_, 6)

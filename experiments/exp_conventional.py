@@ -21,7 +21,8 @@ import numpy as np
 
 from nrmm.control import make_strategy
 from nrmm.cycles import REFERENCE_CYCLES, reference_cycle
-from nrmm.powertrain import ConventionalPlant, CurrentSurfaceFit, Isg
+from nrmm.powertrain import ConventionalPlant, Isg
+from nrmm.powertrain.current_fit import CurrentSurfaceFit
 from nrmm.reporting.plant_plots import plot_bsfc_operating_points
 from nrmm.simulation import simulate
 

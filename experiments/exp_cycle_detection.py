@@ -41,7 +41,8 @@ from nrmm.control.forecast.base import PersistenceForecaster
 from nrmm.control.forecast.cycle_detection import CycleDetectionParameters, CycleDetector
 from nrmm.control.mpc.master import MasterMpcParameters, forecast_means
 from nrmm.control.mpc.master_model import prediction_steps
-from nrmm.cycles import cycle_phases, operating_session, render_phases
+from nrmm.cycles import operating_session, render_phases
+from nrmm.cycles.wheel_loader import cycle_phases
 
 OUT = Path("results/experiments/cycle_detection")
 DT = 0.01

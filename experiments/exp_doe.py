@@ -92,7 +92,8 @@ def reference_model(apriori) -> LmnCellModel:
 
 def design(reference: LmnCellModel):
     from nrmm.battery.doe.constraints import design_excitation
-    from nrmm.lab import limitation_ratio, load_cycle
+    from nrmm.lab import load_cycle
+    from nrmm.lab.excitation import limitation_ratio
 
     cycle = load_cycle(reference.capacity_Ah_, reference.dt_s_)
     return design_excitation(
@@ -281,7 +282,8 @@ def retrain_design() -> Any:
 
     from nrmm.battery.doe.constraints import design_excitation
     from nrmm.battery.models.io import load_model
-    from nrmm.lab import limitation_ratio, load_cycle
+    from nrmm.lab import load_cycle
+    from nrmm.lab.excitation import limitation_ratio
 
     path = OUT / "excitation_full.parquet"
     if not path.exists():

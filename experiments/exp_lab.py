@@ -13,9 +13,10 @@ import json
 import time
 from pathlib import Path
 
-from nrmm.lab import ProcedureConfig, VirtualCell, cached_capacity_check, run_signal
+from nrmm.lab import ProcedureConfig, VirtualCell, run_signal
 from nrmm.lab.cell import LfpCellConfig
 from nrmm.lab.procedure import full_charge_steps
+from nrmm.lab.runs import cached_capacity_check
 
 OUT = Path("results/experiments")
 SIGNALS = (

@@ -24,7 +24,8 @@ TEMPERATURES = (15.0, 25.0, 35.0)
 def main() -> int:
     from nrmm.battery.models.interpret import lookup_tables
     from nrmm.battery.models.io import load_model
-    from nrmm.lab import cached_capacity_check, true_ocv
+    from nrmm.lab import true_ocv
+    from nrmm.lab.runs import cached_capacity_check
 
     if not MODEL.exists():
         print(f"missing {MODEL}: run python experiments/exp_lmn.py --stage lab first")

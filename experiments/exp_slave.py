@@ -38,13 +38,8 @@ from nrmm.control import BayesianLoadPredictor, make_strategy
 from nrmm.control.mpc.constraints import LimitComponents, LimitMeasurement, structured_limits
 from nrmm.control.mpc.slave import SlaveMpc
 from nrmm.control.strategies.rule import RuleSupervisorParameters
-from nrmm.cycles import (
-    REFERENCE_CYCLES,
-    RenderSettings,
-    generate_cycle,
-    operating_session,
-    reference_cycle,
-)
+from nrmm.cycles import REFERENCE_CYCLES, generate_cycle, operating_session, reference_cycle
+from nrmm.cycles.phases import RenderSettings
 from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant, PlantState, PowertrainConfig
 from nrmm.simulation import simulate
 

@@ -283,8 +283,8 @@ def _module_data(stage_model_fallback: bool) -> tuple[Any, Any, Any, Any, Path]:
     Both module stages use the same data (same config, seeds, signals); the Γ5 is exp_lmn.py's
     lab model (M = 30, ten temperatures), or with ``stage_model_fallback`` this script's own.
     """
-    from nrmm.lab import build_signal, cached_capacity_check
     from nrmm.lab.module import ModuleConfig, VirtualModule, measure_module
+    from nrmm.lab.runs import build_signal, cached_capacity_check
 
     lmn_path = MODELS / "lab_gamma5.json"
     if not lmn_path.exists() and stage_model_fallback:

@@ -18,7 +18,7 @@ SHARED_CELLS = (
 @pytest.fixture(scope="session")
 def lab_cache(tmp_path_factory):
     """One lab cache for the whole test session, so the capacity check runs once."""
-    from nrmm.lab import RunCache
+    from nrmm.lab.runs import RunCache
 
     return RunCache(tmp_path_factory.mktemp("lab-cache"))
 
@@ -26,7 +26,7 @@ def lab_cache(tmp_path_factory):
 @pytest.fixture(scope="session")
 def check(lab_cache):
     """The capacity check of the default virtual cell (about 20 s, once per session)."""
-    from nrmm.lab import cached_capacity_check
+    from nrmm.lab.runs import cached_capacity_check
 
     return cached_capacity_check(cache=lab_cache)
 

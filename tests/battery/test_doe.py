@@ -26,7 +26,8 @@ from nrmm.battery.models.cell import LmnCellModel
 from nrmm.battery.models.io import save_model
 from nrmm.battery.models.lmn import InputTerm, LocalModelNetwork
 from nrmm.battery.models.structures import GAMMA1, GAMMA5
-from nrmm.lab import limitation_ratio, load_cycle
+from nrmm.lab import load_cycle
+from nrmm.lab.excitation import limitation_ratio
 
 SCALERS = {
     "voltage_V": (2.5, 3.6),

@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from nrmm.cli.main import main
-from nrmm.signals import read_parquet_table
+from nrmm.signals.io import read_parquet_table
 
 
 def test_lab_run_applies_a_profile_file(tmp_path, lab_cache, check, capsys):

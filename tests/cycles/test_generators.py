@@ -8,14 +8,13 @@ from nrmm.cycles import (
     CYCLE_TYPES,
     REFERENCE_CYCLES,
     Phase,
-    RenderSettings,
-    cycle_phases,
     generate_cycle,
-    nominal_phases,
     operating_session,
     reference_cycle,
     render_phases,
 )
+from nrmm.cycles.phases import RenderSettings
+from nrmm.cycles.wheel_loader import cycle_phases, nominal_phases
 
 
 @pytest.mark.parametrize("number", [1, 2, 3, 4])

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from nrmm.lab import LfpCellConfig, VirtualCell, draw_cell_variations
-from nrmm.lab.cell import parameter_values, total_heat_capacity_J_K
+from nrmm.lab import LfpCellConfig, VirtualCell
+from nrmm.lab.cell import draw_cell_variations, parameter_values, total_heat_capacity_J_K
 
 
 @pytest.mark.parametrize(

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from nrmm.lab import (
-    limitation_ratio,
     load_cycle,
     random_excitation,
     soc_validation,
     step_profile,
     temperature_validation,
 )
+from nrmm.lab.excitation import limitation_ratio
 
 
 def _runs(current):

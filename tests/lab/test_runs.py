@@ -3,7 +3,8 @@ import pandas as pd
 import pytest
 
 import nrmm.lab.runs as runs
-from nrmm.lab import RunCache, build_signal, run_signal
+from nrmm.lab import run_signal
+from nrmm.lab.runs import RunCache, build_signal
 
 
 def test_runs_are_cached_and_reused(lab_cache, check, monkeypatch):

@@ -2,8 +2,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from nrmm.lab import IDEAL_SENSORS, SensorModel
-from nrmm.lab.sensors import apply_sensors
+from nrmm.lab import SensorModel
+from nrmm.lab.sensors import IDEAL_SENSORS, apply_sensors
 
 
 def _frame(n=20000):

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from nrmm.powertrain import Engine, EngineParameters
+from nrmm.powertrain import Engine
+from nrmm.powertrain.parameters import EngineParameters
 
 
 @pytest.fixture(scope="module")

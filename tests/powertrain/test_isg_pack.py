@@ -3,15 +3,10 @@
 import numpy as np
 import pytest
 
-from nrmm.powertrain import (
-    LFP_CELL_TABLES,
-    CellTables,
-    CurrentSurfaceFit,
-    EquivalentCircuitPack,
-    Isg,
-    PackState,
-)
+from nrmm.powertrain import EquivalentCircuitPack, Isg, PackState
+from nrmm.powertrain.current_fit import CurrentSurfaceFit
 from nrmm.powertrain.maps import read_package_csv
+from nrmm.powertrain.pack import LFP_CELL_TABLES, CellTables
 from nrmm.powertrain.parameters import BatteryParameters
 
 

@@ -5,12 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from nrmm.powertrain import (
-    ParallelHybridPlant,
-    Shaft,
-    first_order_lag_step,
-    shaft_speed_step,
-)
+from nrmm.powertrain import ParallelHybridPlant
+from nrmm.powertrain.shaft import Shaft, first_order_lag_step, shaft_speed_step
 
 
 def test_torque_lag_matches_first_order_step_response():

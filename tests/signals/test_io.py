@@ -1,7 +1,8 @@
 import pandas as pd
 import pytest
 
-from nrmm.signals import read_csv_table, read_measurement, read_parquet_table, write_parquet
+from nrmm.signals import read_measurement, write_parquet
+from nrmm.signals.io import read_csv_table, read_parquet_table
 
 
 def test_parquet_round_trip(tmp_path, simple_table):

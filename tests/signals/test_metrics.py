@@ -4,7 +4,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from nrmm.signals import error_metrics, max_abs_error, mean_abs_error, mse, nrmse
+from nrmm.signals import error_metrics, nrmse
+from nrmm.signals.metrics import max_abs_error, mean_abs_error, mse
 
 
 def test_metrics_against_a_hand_computed_case():

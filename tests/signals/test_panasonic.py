@@ -2,13 +2,8 @@ import numpy as np
 import pytest
 from scipy.io import savemat
 
-from nrmm.signals import (
-    c20_capacity_Ah,
-    estimate_response_lag,
-    read_measurement,
-    read_panasonic_mat,
-    split_at_gaps,
-)
+from nrmm.signals import c20_capacity_Ah, read_measurement, read_panasonic_mat, split_at_gaps
+from nrmm.signals.timing import estimate_response_lag
 from tests.conftest import PANASONIC_EXCERPTS, shared_file
 
 

@@ -2,7 +2,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from nrmm.signals import resample_uniform, sampling_summary, select_segment, split_at_gaps
+from nrmm.signals import resample_uniform, select_segment, split_at_gaps
+from nrmm.signals.timing import sampling_summary
 
 
 def _jittered_table(seed=0):

@@ -6,9 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from nrmm.control.strategies.conventional import governor_step
 from nrmm.cycles import REFERENCE_CYCLES, reference_cycle
-from nrmm.powertrain import ConventionalPlant, GovernorParameters
-from nrmm.simulation import ConventionalStrategy, governor_step, simulate
+from nrmm.powertrain import ConventionalPlant
+from nrmm.powertrain.parameters import GovernorParameters
+from nrmm.simulation import ConventionalStrategy, simulate
 
 
 @pytest.fixture(scope="module")

@@ -91,7 +91,7 @@ def run_doe(args: argparse.Namespace) -> int:
     from nrmm.battery.doe.constraints import design_excitation
     from nrmm.battery.models.cell import LmnCellModel
     from nrmm.battery.models.io import load_model
-    from nrmm.lab import limitation_ratio
+    from nrmm.lab.excitation import limitation_ratio
     from nrmm.signals.io import atomic_write_parquet
 
     try:

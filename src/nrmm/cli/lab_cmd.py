@@ -117,7 +117,8 @@ def read_profile(path: str, initial_soc: float) -> Any:
 
 def run_lab(args: argparse.Namespace) -> int:
     """Run ``nrmm lab run``."""
-    from nrmm.lab import IDEAL_SENSORS, LfpCellConfig, SensorModel, VoltageLimitError, run_signal
+    from nrmm.lab import LfpCellConfig, SensorModel, VoltageLimitError, run_signal
+    from nrmm.lab.sensors import IDEAL_SENSORS
     from nrmm.signals import summarize
     from nrmm.signals.io import atomic_write_parquet
 

@@ -3,8 +3,24 @@
 eq. 4.75-4.78, cycle detection eq. 4.79-4.80) and the baselines (rule supervisor, ECMS, the
 offline optimum by dynamic programming, the conventional governor).
 
-Build a strategy by name with :func:`make_strategy` and run it with
-:func:`nrmm.simulation.simulate`; the set-points are N·m, speeds rad/s, powers W, SoC 0-1:
+Set-points are N·m, speeds rad/s, powers W, SoC 0-1, times s:
+
+* ``make_strategy``: a strategy by name and keyword parameters (ValueError lists valid ones)
+* ``STRATEGY_NAMES``: ``conventional``, ``hybrid-rule``, ``hybrid-mpc``, ``ecms``, ``dp``
+* ``Strategy``: the base class: ``reset(plant, first) -> ω_0`` (rad/s), ``step(obs) ->
+  (T_ice,set, T_isg,set)`` (N·m), ``controller_stats()`` (step times in ms)
+* ``ConventionalStrategy``: the ECU speed governor, PI on the accelerator's speed (rad/s)
+* ``HybridRuleStrategy``: rule supervisor (ICE power W, operating-line speed rad/s) + slave MPC
+* ``HybridMpcStrategy``: master MPC (0.25 s, horizon 250 s) + slave MPC (10 ms)
+* ``EcmsStrategy``: equivalent fuel (g/s) minimisation + slave MPC
+* ``DpReplayStrategy``: the DP's ICE torque (N·m) replayed through the slave MPC
+* ``solve_dp``: dynamic programming of the ICE torque (N·m) on a known cycle; fuel in g
+* ``DpGrid``: DP step (s), SoC nodes, torque levels, terminal penalty (g per unit SoC)
+* ``EcmsParameters``: equivalence factor ``s0`` (1), SoC feedback gains (1, 1/s)
+* ``MasterMpcParameters``: Table 5.1 master tuning: step (s), horizon, weights Q_m, R_m
+* ``SlaveMpcParameters``: Table 5.1 slave tuning: horizons, weights, constraint parameters
+* ``BayesianLoadPredictor``: short-term load prediction Z_LP (W) from accelerator (0-1) and speed
+* ``CycleDetector``: online cycle detection: period t_cyc (s) and the load forecast Z_CD (W)
 
 >>> from nrmm.control import STRATEGY_NAMES, make_strategy
 >>> STRATEGY_NAMES
@@ -13,9 +29,9 @@ Build a strategy by name with :func:`make_strategy` and run it with
 >>> strategy.name, strategy.supervisor.soc_target
 ('hybrid-rule', 0.55)
 
-The building blocks (slave and master MPC, structured constraints, QP adapter, forecasters)
-stay importable from their modules: :mod:`nrmm.control.mpc`, :mod:`nrmm.control.forecast`,
-:mod:`nrmm.control.strategies`.
+Run a strategy with :func:`nrmm.simulation.simulate`. The building blocks (slave and master
+MPC, structured constraints, QP adapter, forecasters) stay importable from their modules:
+:mod:`nrmm.control.mpc`, :mod:`nrmm.control.forecast`, :mod:`nrmm.control.strategies`.
 
 Import-light: this package imports only numpy/scipy/pandas at import time; a QP backend (DAQP,
 quadprog, OSQP, ProxSuite) is imported when a solver is created.

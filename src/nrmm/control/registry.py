@@ -3,14 +3,12 @@
 One place knows how each strategy of the command line (``nrmm simulate --strategy``) is put
 together, so the CLI, the experiments and the benchmarks run the same controllers:
 
-==================  ===========================================================================
-``conventional``    the ECU speed governor alone (:class:`ConventionalStrategy`)
-``hybrid-rule``     rule supervisor + slave MPC (:class:`HybridRuleStrategy`)
-``hybrid-mpc``      master MPC + slave MPC (:class:`HybridMpcStrategy`), Z_CD from a forecaster
-``ecms``            ECMS + slave MPC (:class:`EcmsStrategy`)
-``dp``              the offline optimum: a reference run, the DP on its speed trajectory
-                    (:func:`solve_dp`), then the replay (:class:`DpReplayStrategy`)
-==================  ===========================================================================
+* ``conventional``: the ECU speed governor alone (:class:`ConventionalStrategy`)
+* ``hybrid-rule``: rule supervisor + slave MPC (:class:`HybridRuleStrategy`)
+* ``hybrid-mpc``: master MPC + slave MPC (:class:`HybridMpcStrategy`), Z_CD from a forecaster
+* ``ecms``: ECMS + slave MPC (:class:`EcmsStrategy`)
+* ``dp``: the offline optimum: a reference run, the DP on its speed trajectory
+  (:func:`solve_dp`), then the replay (:class:`DpReplayStrategy`)
 
 Parameters are keywords; an unknown name or parameter raises ValueError naming the valid ones.
 The tuning dataclasses can be given whole (``ecms=EcmsParameters(...)``) or field by field

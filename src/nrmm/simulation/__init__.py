@@ -1,8 +1,31 @@
-"""Closed-loop runs: plant + energy manager at 10 ms, results tables and summaries."""
+"""Closed-loop runs: plant + energy manager at 10 ms, results tables and summaries.
+
+* ``simulate``: a duty cycle, a :class:`Strategy` and a plant -> :class:`SimulationResult`
+* ``SimulationResult``: ``table`` (one row per 10 ms: rad/s, N·m, SoC, A, V, °C, g/s),
+  ``summary`` (per cycle: fuel g and l, emissions g, ΔSoC, rpm, kW) and ``per_repetition``
+* ``Strategy``: the energy-manager base class (set-points in N·m)
+* ``Observation``: what a strategy measures each step (SI, current positive charging)
+* ``CycleInput``: one duty-cycle row (s, W, accelerator 0-1, m/s)
+* ``ConventionalStrategy``: the engine's ECU speed governor (the conventional baseline)
+* ``repeat_cycle``: a cycle n times back to back, time continuing (s)
+
+Build hybrid strategies by name with :func:`nrmm.control.make_strategy`:
+
+>>> from nrmm.control import make_strategy
+>>> from nrmm.cycles import reference_cycle
+>>> from nrmm.powertrain import ConventionalPlant
+>>> from nrmm.simulation import simulate
+>>> cycle = reference_cycle(1).iloc[:500]  # the first 5 s
+>>> result = simulate(cycle, make_strategy("conventional"), ConventionalPlant())
+>>> len(result.table), result.summary["strategy"], result.summary["stalled"]
+(500, 'conventional', False)
+>>> bool(result.summary["fuel_g"] > 0)  # g per cycle
+True
+"""
 
 from nrmm.control.base import CycleInput, Observation, Strategy
-from nrmm.control.strategies.conventional import ConventionalStrategy, governor_step
-from nrmm.simulation.results import SimulationResult, summarize, summarize_repetitions
+from nrmm.control.strategies.conventional import ConventionalStrategy
+from nrmm.simulation.results import SimulationResult
 from nrmm.simulation.runner import repeat_cycle, simulate
 
 __all__ = [
@@ -11,9 +34,6 @@ __all__ = [
     "Observation",
     "SimulationResult",
     "Strategy",
-    "governor_step",
     "repeat_cycle",
     "simulate",
-    "summarize",
-    "summarize_repetitions",
 ]
