@@ -22,6 +22,12 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# Everything but the tests marked slow (PyBaMM runs, full reference-cycle closed loops, the CLI
+# end to end): the lane to run while developing; `make test` runs all.
+.PHONY: test-fast
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
 bench: $(STAMP)
 	$(BIN)/python tools/run_scripts.py benchmarks 'bench_*.py'
 
