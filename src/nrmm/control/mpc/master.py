@@ -45,7 +45,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -63,6 +63,11 @@ from nrmm.control.mpc.qp import QpSolver, make_qp_solver
 from nrmm.powertrain.current_fit import CurrentSurfaceFit
 from nrmm.powertrain.operating_line import OperatingLine
 from nrmm.powertrain.parameters import PowertrainConfig
+
+if TYPE_CHECKING:
+    from nrmm.control.base import HybridPlant, Pack
+    from nrmm.powertrain.engine import Engine
+    from nrmm.powertrain.isg import Isg
 
 __all__ = [
     "MasterMeasurement",
@@ -190,16 +195,16 @@ class MasterContext:
 
     params: MasterMpcParameters
     config: PowertrainConfig
-    engine: Any
-    isg: Any
-    pack: Any
+    engine: Engine
+    isg: Isg
+    pack: Pack
     fit: Any
     line: OperatingLine
     steps_s: np.ndarray
     offsets_s: np.ndarray
 
     @classmethod
-    def build(cls, params: MasterMpcParameters, plant: Any) -> MasterContext:
+    def build(cls, params: MasterMpcParameters, plant: HybridPlant) -> MasterContext:
         """From a :class:`nrmm.powertrain.ParallelHybridPlant`."""
         c = plant.config
         s = c.shaft
@@ -465,7 +470,7 @@ class MasterMpc:
     def __init__(
         self,
         params: MasterMpcParameters,
-        plant: Any,
+        plant: HybridPlant,
         backend: str = "daqp",
         solver: QpSolver | None = None,
     ) -> None:

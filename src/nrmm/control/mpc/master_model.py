@@ -33,12 +33,15 @@ error does not bias the SoC prediction.
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from nrmm.control.mpc.slave_model import dare_terminal_weight
 from nrmm.powertrain.pack import PackState
+
+if TYPE_CHECKING:
+    from nrmm.control.base import Pack
 
 __all__ = [
     "BatteryTable",
@@ -96,7 +99,7 @@ class BatteryTable(NamedTuple):
         return v0 + np.interp(soc, self.soc, self.resistance_ohm) * current_A  # eq. 4.17
 
 
-def battery_table(pack: Any, temperature_degC: float, n_points: int = 21) -> BatteryTable:
+def battery_table(pack: Pack, temperature_degC: float, n_points: int = 21) -> BatteryTable:
     """Tabulate the pack's V_0 and R = dV/dI over SoC 0..1 at ``temperature_degC``."""
     soc = np.linspace(0.0, 1.0, n_points)
     ocv = np.empty(n_points)
