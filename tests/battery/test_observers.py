@@ -6,15 +6,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from nrmm.battery.estimation.coulomb import CoulombCounter, coulomb_soc
-from nrmm.battery.estimation.fuzzy import (
+from nrmm.battery.estimation.base import (
     FLAG_CURRENT_MISSING,
     FLAG_SOC_OUTSIDE,
     FLAG_TIME_IRREGULAR,
     FLAG_VOLTAGE_IMPLAUSIBLE,
-    FuzzySocObserver,
-    design_observer,
 )
+from nrmm.battery.estimation.coulomb import CoulombCounter, coulomb_soc
+from nrmm.battery.estimation.fuzzy import FuzzySocObserver, design_observer
 from nrmm.battery.models.cell import LmnCellModel
 from nrmm.battery.models.features import coulomb_count
 from nrmm.battery.models.lmn import InputTerm
@@ -65,7 +64,7 @@ def test_coulomb_counting_matches_eq_2_33_and_its_sensor_error():
     assert offset[-1] - soc[-1] == pytest.approx(0.02 * 100.0 / 3600.0 / CAPACITY_AH, rel=1e-9)
     gain = CoulombCounter(CAPACITY_AH, current_gain=1.01, coulombic_efficiency=1.0)
     table = pd.DataFrame({"time_s": t, "current_A": i})
-    assert 0.9 - gain.estimate(table, 0.9)[-1] == pytest.approx(1.01 * (0.9 - soc[-1]))
+    assert 0.9 - gain.estimate(table, 0.9).soc_internal[-1] == pytest.approx(1.01 * (0.9 - soc[-1]))
 
 
 def test_coulomb_counting_bridges_dropped_and_repeated_samples():

@@ -13,11 +13,19 @@ longer step, repeated samples (zero step) add nothing. Current positive charges 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
 
 import numpy as np
 import pandas as pd
 
+from nrmm.battery.estimation.base import (
+    FLAG_CURRENT_MISSING,
+    FLAG_SOC_OUTSIDE,
+    FLAG_TIME_IRREGULAR,
+    SocEstimate,
+    SocTrajectory,
+    check_table,
+)
 from nrmm.battery.models.features import DEFAULT_COULOMBIC_EFFICIENCY
 
 __all__ = ["CoulombCounter", "coulomb_soc"]
@@ -58,35 +66,101 @@ def coulomb_soc(
     return float(soc_init) + np.cumsum(increments)
 
 
-@dataclass(frozen=True)
 class CoulombCounter:
-    """The baseline estimator: ``estimate(table, soc_init)`` -> SoC per sample."""
+    """The baseline estimator (eq. 2.33) behind the
+    :class:`~nrmm.battery.estimation.base.SocEstimator` protocol; it ignores voltage and
+    temperature.
 
-    capacity_Ah: float
-    current_offset_A: float = 0.0
-    current_gain: float = 1.0
-    coulombic_efficiency: float = DEFAULT_COULOMBIC_EFFICIENCY
+    ``soc_sd`` is the spread that an unknown current offset of standard deviation
+    ``current_offset_sd_A`` has accumulated since the reset, on top of ``initial_soc_sd``:
+    ``√(σ_0² + (σ_off · t / (3600 Q_c))²)`` (a drift that no correction ever bounds).
+    """
 
-    def __post_init__(self) -> None:
-        if not self.capacity_Ah > 0.0:
-            raise ValueError(f"capacity_Ah: expected a positive capacity, got {self.capacity_Ah}")
-        if not np.isfinite(self.current_offset_A) or not self.current_gain > 0.0:
+    def __init__(
+        self,
+        capacity_Ah: float,
+        current_offset_A: float = 0.0,
+        current_gain: float = 1.0,
+        coulombic_efficiency: float = DEFAULT_COULOMBIC_EFFICIENCY,
+        initial_soc_sd: float = 0.0,
+        current_offset_sd_A: float = 0.0,
+    ) -> None:
+        if not capacity_Ah > 0.0:
+            raise ValueError(f"capacity_Ah: expected a positive capacity, got {capacity_Ah}")
+        if not math.isfinite(current_offset_A) or not current_gain > 0.0:
             raise ValueError(
                 "current_offset_A, current_gain: expected a finite offset and a positive gain, "
-                f"got {self.current_offset_A}, {self.current_gain}"
+                f"got {current_offset_A}, {current_gain}"
             )
+        if not 0.0 < coulombic_efficiency <= 1.0:
+            raise ValueError(
+                f"coulombic_efficiency: expected 0 < η <= 1, got {coulombic_efficiency}"
+            )
+        if not (initial_soc_sd >= 0.0 and current_offset_sd_A >= 0.0):
+            raise ValueError(
+                "initial_soc_sd, current_offset_sd_A: expected values >= 0, got "
+                f"{initial_soc_sd}, {current_offset_sd_A}"
+            )
+        self.capacity_Ah = float(capacity_Ah)
+        self.current_offset_A = float(current_offset_A)
+        self.current_gain = float(current_gain)
+        self.coulombic_efficiency = float(coulombic_efficiency)
+        self.initial_soc_sd = float(initial_soc_sd)
+        self.current_offset_sd_A = float(current_offset_sd_A)
+        self.reset(0.5)
 
-    def estimate(self, table: pd.DataFrame, soc_init: float) -> np.ndarray:
-        """SoC for every row of ``table`` (columns ``time_s, current_A``)."""
-        missing = [c for c in ("time_s", "current_A") if c not in table.columns]
-        if missing:
-            raise ValueError(f"expected column(s) {missing}; the table has {list(table.columns)}")
-        return coulomb_soc(
-            table["time_s"].to_numpy(float),
-            table["current_A"].to_numpy(float),
-            self.capacity_Ah,
-            soc_init,
-            self.current_offset_A,
-            self.current_gain,
+    def reset(self, soc0: float) -> None:
+        """Start counting from ``soc0``."""
+        if not math.isfinite(soc0):
+            raise ValueError(f"soc0: expected a finite SoC, got {soc0}")
+        self.soc_ = float(soc0)
+        self.elapsed_s_ = 0.0
+
+    def step(
+        self, current_A: float, voltage_V: float, temperature_degC: float, dt_s: float
+    ) -> SocEstimate:
+        """Count the charge of one sample (``dt_s`` × the sample's current)."""
+        flags = 0
+        if not math.isfinite(current_A):
+            flags |= FLAG_CURRENT_MISSING
+            current_A = 0.0
+        if not (math.isfinite(dt_s) and dt_s >= 0.0):
+            flags |= FLAG_TIME_IRREGULAR
+            dt_s = 0.0
+        measured = self.current_gain * current_A + self.current_offset_A
+        eta = self.coulombic_efficiency if measured > 0.0 else 1.0  # eq. 4.19
+        self.soc_ += dt_s / (3600.0 * self.capacity_Ah) * eta * measured  # eq. 2.33
+        self.elapsed_s_ += dt_s
+        drift = self.current_offset_sd_A * self.elapsed_s_ / (3600.0 * self.capacity_Ah)
+        s = self.soc_
+        if not 0.0 <= s <= 1.0:
+            flags |= FLAG_SOC_OUTSIDE
+        return SocEstimate(
+            soc=min(max(s, 0.0), 1.0),
+            soc_sd=math.hypot(self.initial_soc_sd, drift),
+            soc_internal=s,
+            voltage_hat_V=math.nan,
+            flags=flags,
+        )
+
+    def estimate(self, table: pd.DataFrame, soc_init: float) -> SocTrajectory:
+        """SoC for every row of ``table`` (columns ``time_s, current_A``), vectorised."""
+        check_table(table, ("time_s", "current_A"))
+        t = table["time_s"].to_numpy(float)
+        i = table["current_A"].to_numpy(float)
+        soc = coulomb_soc(
+            t, i, self.capacity_Ah, soc_init, self.current_offset_A, self.current_gain,
             self.coulombic_efficiency,
+        )  # fmt: skip
+        flags = np.where(np.isfinite(i), 0, FLAG_CURRENT_MISSING)
+        flags |= np.where((soc < 0.0) | (soc > 1.0), FLAG_SOC_OUTSIDE, 0)
+        drift = self.current_offset_sd_A * (t - t[0]) / (3600.0 * self.capacity_Ah)
+        self.soc_, self.elapsed_s_ = float(soc[-1]), float(t[-1] - t[0])
+        return SocTrajectory(
+            time_s=t,
+            soc=np.clip(soc, 0.0, 1.0),
+            soc_internal=soc,
+            voltage_hat_V=np.full(soc.size, np.nan),
+            flags=flags.astype(np.int64),
+            soc_sd=np.hypot(self.initial_soc_sd, drift),
         )

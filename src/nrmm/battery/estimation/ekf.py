@@ -2,8 +2,8 @@ r"""Extended Kalman filter on the 2-RC equivalent-circuit baseline ``ecm2rc`` (o
 
 The standard estimator the fuzzy observer is compared with (section 2.6: "the filter gain as
 well as the data dependent local linearization of the EKF cannot be precalculated").
-filterpy is not installed; the filter is written here in its notation: ``x, P, F, Q, H, R, K,
-y`` (innovation), ``S`` (innovation variance).
+Written in filterpy's notation: ``x, P, F, Q, H, R, K, y`` (innovation), ``S`` (innovation
+variance).
 
 State ``x = [s, x_1, x_2]`` (SoC, and the RC states of :mod:`nrmm.battery.models.ecm`: the current
 low-passed with ``τ_j``, in A), input the (delayed) current ``i``:
@@ -17,24 +17,26 @@ low-passed with ``τ_j``, in A), input the (delayed) current ``i``:
 ``H = [∂v/∂s, R_1, R_2]``; the SoC slope is that of the bilinear tables. Outside the SoC grid
 ``V_0`` is extrapolated linearly from the edge segment (so a 200 % start keeps a gradient) and
 the resistances are held; inside the grid the measurement function equals
-:meth:`Ecm2RcModel.simulate`. The same flags and bounded output as the fuzzy observer
-(:class:`~nrmm.battery.estimation.fuzzy.SocEstimate`).
+:meth:`Ecm2RcModel.simulate`. The same protocol, flags and bounded output as the fuzzy observer
+(:mod:`nrmm.battery.estimation.base`); ``soc_sd`` is ``√P[0, 0]``.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 import pandas as pd
 
-from nrmm.battery.estimation.coulomb import coulomb_soc
-from nrmm.battery.estimation.fuzzy import (
+from nrmm.battery.estimation.base import (
     FLAG_CURRENT_MISSING,
     FLAG_SOC_OUTSIDE,
     FLAG_TIME_IRREGULAR,
     FLAG_VOLTAGE_IMPLAUSIBLE,
     SocEstimate,
+    SocTrajectory,
+    estimate_by_steps,
 )
 from nrmm.battery.models.ecm import TABLES
 
@@ -63,6 +65,12 @@ def ekf_update(
 class EkfSocEstimator:
     """EKF SoC estimator on a fitted :class:`~nrmm.battery.models.ecm.Ecm2RcModel`.
 
+    Implements the :class:`~nrmm.battery.estimation.base.SocEstimator` protocol. filterpy's
+    ``ExtendedKalmanFilter`` computes the same predict/update (the tests use it as the
+    reference); it is not used here because its generic matrix code and per-call bookkeeping
+    (deep copies of ``z``, ``x``, ``P`` every update) cost several times this 3-state filter's
+    step, which a BMS runs every sample.
+
     Parameters
     ----------
     model
@@ -73,6 +81,8 @@ class EkfSocEstimator:
         Standard deviation of the voltage measurement (``R = σ²``).
     initial_soc_sd
         Standard deviation of the initial SoC (``P(0)``).
+    voltage_margin_V
+        A voltage further than this outside the model's OCV range is treated as missing.
     """
 
     def __init__(
@@ -98,76 +108,101 @@ class EkfSocEstimator:
         self.initial_soc_sd = float(initial_soc_sd)
         self.voltage_margin_V = float(voltage_margin_V)
         self.tables_ = np.stack([getattr(model, f"{n}_") for n in TABLES])  # (4, n_soc, n_T)
-
-    def estimate(self, table: pd.DataFrame, soc_init: float) -> SocEstimate:
-        """SoC for every row of a measurement table, from ``soc_init``."""
-        m = self.model
-        missing = [
-            c for c in ("time_s", "current_A", "voltage_V", "temperature_degC") if c not in table
-        ]
-        if missing:
-            raise ValueError(f"expected column(s) {missing}; the table has {list(table.columns)}")
-        if not np.isfinite(soc_init):
-            raise ValueError(f"soc_init: expected a finite SoC, got {soc_init}")
-        t = table["time_s"].to_numpy(float)
-        i = table["current_A"].to_numpy(float)
-        v = table["voltage_V"].to_numpy(float)
-        temp = pd.Series(table["temperature_degC"].to_numpy(float)).ffill().bfill().to_numpy()
-        flags = np.zeros(t.size, dtype=np.int64)
-        step = np.diff(t, prepend=-np.inf)
-        repeated = step <= 0.0
-        flags[repeated | ((step > 1.5 * m.dt_s_) & np.isfinite(step))] |= FLAG_TIME_IRREGULAR
-        bad_i = ~np.isfinite(i)
-        flags[bad_i] |= FLAG_CURRENT_MISSING
-        i = np.where(bad_i, 0.0, i)
-        v_low, v_high = float(self.tables_[0].min()), float(self.tables_[0].max())
-        bad_v = ~np.isfinite(v) | (v < v_low - self.voltage_margin_V)
-        bad_v |= v > v_high + self.voltage_margin_V
-        flags[bad_v] |= FLAG_VOLTAGE_IMPLAUSIBLE
-        d = m.current_delay_
-        i_d = np.concatenate([np.full(d, i[0]), i[: i.size - d]]) if d else i
-        counted = coulomb_soc(
-            t, i, m.capacity_Ah_, 0.0, coulombic_efficiency=m.coulombic_efficiency
+        self.voltage_range_V_ = (
+            float(self.tables_[0].min()) - self.voltage_margin_V,
+            float(self.tables_[0].max()) + self.voltage_margin_V,
         )
-        delta = np.diff(counted, prepend=0.0)  # Δ(k); a repeated sample (zero step) adds none
-        alphas = np.exp(-m.dt_s_ / np.array([m.tau1_s_, m.tau2_s_]))
-        F = np.diag([1.0, alphas[0], alphas[1]])
-        x = np.array([float(soc_init), i_d[0], i_d[0]])  # RC states at rest on the first current
-        P = np.diag([self.initial_soc_sd**2, 1e-2, 1e-2])
-        t_blend = self._temperature_blend(temp)
-        soc = np.empty(t.size)
-        v_hat = np.empty(t.size)
-        for k in range(t.size):
-            if repeated[k] and k > 0:
-                soc[k], v_hat[k] = soc[k - 1], v_hat[k - 1]
-                continue
-            u = np.array([delta[k], (1 - alphas[0]) * i_d[k], (1 - alphas[1]) * i_d[k]])
-            if k > 0:
-                x, P = ekf_predict(x, P, F, u, self.Q)
-            params, slope = self._tables_at(t_blend[k], x[0])
-            h = params[0] + params[1] * i_d[k] + params[2] * x[1] + params[3] * x[2]
-            H = np.array([slope[0] + slope[1] * i_d[k] + slope[2] * x[1] + slope[3] * x[2],
+        alphas = np.exp(-model.dt_s_ / np.array([model.tau1_s_, model.tau2_s_]))
+        self.alphas_ = alphas
+        self.F_ = np.diag([1.0, alphas[0], alphas[1]])
+        self.reset(0.5)
+
+    # -- the SocEstimator protocol ---------------------------------------------------------
+    def reset(self, soc0: float) -> None:
+        """Start from ``soc0`` with ``P(0) = diag(initial_soc_sd², 1e-2, 1e-2)``."""
+        if not math.isfinite(soc0):
+            raise ValueError(f"soc0: expected a finite SoC, got {soc0}")
+        self.x = np.array([float(soc0), 0.0, 0.0])
+        self.P = np.diag([self.initial_soc_sd**2, 1e-2, 1e-2])
+        self._currents: deque[float] = deque(maxlen=self.model.current_delay_ + 1)
+        self._temperature = float(np.median(self.model.temperature_grid_))
+        self._last: SocEstimate | None = None
+
+    def step(
+        self, current_A: float, voltage_V: float, temperature_degC: float, dt_s: float
+    ) -> SocEstimate:
+        """One sample: predict over ``dt_s`` (none on the first sample), then correct."""
+        m, flags = self.model, 0
+        first = self._last is None
+        if not first and not dt_s > 0.0:  # a repeated sample: hold the estimate
+            return self._held(FLAG_TIME_IRREGULAR)
+        if not first and dt_s > 1.5 * m.dt_s_:
+            flags |= FLAG_TIME_IRREGULAR
+        if not math.isfinite(current_A):
+            flags |= FLAG_CURRENT_MISSING
+            current_A = 0.0
+        if math.isfinite(temperature_degC):
+            self._temperature = float(temperature_degC)
+        if first:  # the RC states at rest on the first current
+            self._currents.extend([current_A] * self._currents.maxlen)  # type: ignore[operator]
+            self.x[1:] = current_A
+        else:
+            self._currents.append(current_A)
+        i_d = self._currents[0]  # the current ``current_delay`` samples ago
+        if not first:
+            eta = m.coulombic_efficiency if current_A > 0.0 else 1.0
+            delta = dt_s / (3600.0 * m.capacity_Ah_) * eta * current_A  # eq. 2.33
+            a = self.alphas_
+            u = np.array([delta, (1 - a[0]) * i_d, (1 - a[1]) * i_d])
+            self.x, self.P = ekf_predict(self.x, self.P, self.F_, u, self.Q)
+        blended = self._tables_at_temperature(self._temperature)
+        params, slope = self._tables_at(blended, self.x[0])
+        x = self.x
+        v_hat = params[0] + params[1] * i_d + params[2] * x[1] + params[3] * x[2]
+        low, high = self.voltage_range_V_
+        if math.isfinite(voltage_V) and low <= voltage_V <= high:
+            H = np.array([slope[0] + slope[1] * i_d + slope[2] * x[1] + slope[3] * x[2],
                           params[2], params[3]])  # fmt: skip
-            v_hat[k] = h
-            if not bad_v[k]:
-                x_new, P_new = ekf_update(x, P, v[k] - h, H, self.R)
-                if math.isfinite(float(x_new.sum())) and np.isfinite(P_new).all():
-                    x, P = x_new, 0.5 * (P_new + P_new.T)
-            soc[k] = x[0]
-        flags[(soc < 0.0) | (soc > 1.0)] |= FLAG_SOC_OUTSIDE
+            x_new, P_new = ekf_update(x, self.P, voltage_V - v_hat, H, self.R)
+            if math.isfinite(float(x_new.sum())) and np.isfinite(P_new).all():
+                self.x, self.P = x_new, 0.5 * (P_new + P_new.T)
+        else:
+            flags |= FLAG_VOLTAGE_IMPLAUSIBLE
+        return self._emit(float(v_hat), flags)
+
+    def estimate(self, table: pd.DataFrame, soc_init: float) -> SocTrajectory:
+        """SoC for every row of a measurement table, from ``soc_init`` (one step per row)."""
+        return estimate_by_steps(self, table, soc_init)
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _emit(self, voltage_hat_V: float, flags: int) -> SocEstimate:
+        s = float(self.x[0])
+        if not 0.0 <= s <= 1.0:
+            flags |= FLAG_SOC_OUTSIDE
+        self._last = SocEstimate(
+            soc=min(max(s, 0.0), 1.0),
+            soc_sd=math.sqrt(max(float(self.P[0, 0]), 0.0)),
+            soc_internal=s,
+            voltage_hat_V=voltage_hat_V,
+            flags=flags,
+        )
+        return self._last
+
+    def _held(self, flag: int) -> SocEstimate:
+        last = self._last
+        assert last is not None
         return SocEstimate(
-            time_s=t, soc=np.clip(soc, 0.0, 1.0), soc_internal=soc, voltage_hat_V=v_hat, flags=flags
+            last.soc, last.soc_sd, last.soc_internal, last.voltage_hat_V, last.flags | flag
         )
 
-    def _temperature_blend(self, temp: np.ndarray) -> np.ndarray | _LazyBlend:
-        """Tables interpolated in temperature for every sample, (N, 4, n_soc) (lazy per row)."""
-        grid = self.model.temperature_grid_
-        tabs = self.tables_
+    def _tables_at_temperature(self, temperature_degC: float) -> np.ndarray:
+        """``[V0, R0, R1, R2]`` tables over SoC at one temperature (held outside the grid)."""
+        grid, tabs = self.model.temperature_grid_, self.tables_
         if grid.size == 1:
-            return np.broadcast_to(tabs[:, :, 0], (temp.size, *tabs.shape[:2]))
-        j = np.clip(np.searchsorted(grid, temp) - 1, 0, grid.size - 2)
-        f = np.clip((temp - grid[j]) / (grid[j + 1] - grid[j]), 0.0, 1.0)
-        return _LazyBlend(tabs, j, f)
+            return tabs[:, :, 0]
+        j = min(max(int(np.searchsorted(grid, temperature_degC)) - 1, 0), grid.size - 2)
+        f = min(max((temperature_degC - grid[j]) / (grid[j + 1] - grid[j]), 0.0), 1.0)
+        return (1.0 - f) * tabs[:, :, j] + f * tabs[:, :, j + 1]
 
     def _tables_at(self, blended: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
         """``[V0, R0, R1, R2]`` at SoC ``s`` and their SoC slopes (V0 extrapolated linearly)."""
@@ -182,14 +217,3 @@ class EkfSocEstimator:
         if clipped != f:
             slope[1:] = 0.0  # resistances held outside the grid
         return params, slope
-
-
-class _LazyBlend:
-    """``blend[k]`` = tables interpolated at the temperature of sample ``k``, (4, n_soc)."""
-
-    def __init__(self, tables: np.ndarray, j: np.ndarray, f: np.ndarray) -> None:
-        self.tables, self.j, self.f = tables, j, f
-
-    def __getitem__(self, k: int) -> np.ndarray:
-        j, f = self.j[k], self.f[k]
-        return (1.0 - f) * self.tables[:, :, j] + f * self.tables[:, :, j + 1]

@@ -49,27 +49,24 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from nrmm.battery.estimation.base import (
+    FLAG_CURRENT_MISSING,
+    FLAG_SOC_OUTSIDE,
+    FLAG_TIME_IRREGULAR,
+    FLAG_VOLTAGE_IMPLAUSIBLE,
+    SocTrajectory,
+)
 from nrmm.battery.estimation.coulomb import coulomb_soc
 from nrmm.battery.models.features import SOC_COLUMN, add_features
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.validity import centers_and_sigmas
 
 __all__ = [
-    "FLAG_CURRENT_MISSING",
-    "FLAG_SOC_OUTSIDE",
-    "FLAG_TIME_IRREGULAR",
-    "FLAG_VOLTAGE_IMPLAUSIBLE",
     "FuzzySocObserver",
     "ObserverDesign",
-    "SocEstimate",
     "design_observer",
     "observer_step",
 ]
-
-FLAG_SOC_OUTSIDE = 1  # the internal SoC estimate lies outside [0, 1]
-FLAG_VOLTAGE_IMPLAUSIBLE = 2  # voltage missing or far outside the model's range: no correction
-FLAG_CURRENT_MISSING = 4  # current missing: no charge counted for the sample
-FLAG_TIME_IRREGULAR = 8  # repeated sample skipped, or a dropped sample bridged
 
 CHUNK = 4096  # samples per block of the precomputed, data-dependent terms
 
@@ -113,28 +110,6 @@ class ObserverDesign:
     @property
     def n_x(self) -> int:
         return self.A.shape[1]
-
-
-@dataclass(frozen=True)
-class SocEstimate:
-    """Result of an estimation run; one row per input row."""
-
-    time_s: np.ndarray
-    soc: np.ndarray  # bounded to [0, 1]: what a consumer gets
-    soc_internal: np.ndarray  # the observer's state (may lie outside [0, 1])
-    voltage_hat_V: np.ndarray  # a-priori output ŷ(k)
-    flags: np.ndarray  # bit field of the FLAG_* constants
-
-    def to_frame(self) -> pd.DataFrame:
-        return pd.DataFrame(
-            {
-                "time_s": self.time_s,
-                "soc": self.soc,
-                "soc_internal": self.soc_internal,
-                "voltage_hat_V": self.voltage_hat_V,
-                "flags": self.flags,
-            }
-        )
 
 
 def design_observer(
@@ -293,7 +268,7 @@ class FuzzySocObserver:
         self.design = design_observer(model, process_noise, measurement_noise, validity_at)
         self.voltage_margin = float(voltage_margin)
 
-    def estimate(self, table: pd.DataFrame, soc_init: float, correct: bool = True) -> SocEstimate:
+    def estimate(self, table: pd.DataFrame, soc_init: float, correct: bool = True) -> SocTrajectory:
         """Estimate the SoC for every row of a measurement table, from ``soc_init``.
 
         ``correct=False`` runs the augmented model without correction (the free run).
@@ -343,7 +318,7 @@ class FuzzySocObserver:
         internal = _expand(soc, keep)
         out_flags = flags.copy()
         out_flags[(internal < 0.0) | (internal > 1.0)] |= FLAG_SOC_OUTSIDE
-        return SocEstimate(
+        return SocTrajectory(
             time_s=table["time_s"].to_numpy(float),
             soc=np.clip(internal, 0.0, 1.0),
             soc_internal=internal,

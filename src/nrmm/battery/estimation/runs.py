@@ -39,7 +39,7 @@ def make_estimator(model: Any, method: str, **options: Any) -> Any:
         from nrmm.battery.estimation.ekf import EkfSocEstimator
 
         return EkfSocEstimator(model, **options)
-    return _CoulombAdapter(CoulombCounter(model.capacity_Ah_, **options))
+    return CoulombCounter(model.capacity_Ah_, **options)
 
 
 def estimate_records(
@@ -100,23 +100,3 @@ def soc_errors(frame: pd.DataFrame, band: float = 0.02, column: str = "soc") -> 
         "column": column,
         "n_flagged": int(np.count_nonzero(frame["flags"].to_numpy() & ~1)),
     }
-
-
-class _CoulombAdapter:
-    """Coulomb counting with the estimator interface (``estimate(table, soc_init)``)."""
-
-    def __init__(self, counter: CoulombCounter) -> None:
-        self.counter = counter
-
-    def estimate(self, table: pd.DataFrame, soc_init: float):
-        from nrmm.battery.estimation.fuzzy import FLAG_SOC_OUTSIDE, SocEstimate
-
-        soc = self.counter.estimate(table, soc_init)
-        flags = np.where((soc < 0.0) | (soc > 1.0), FLAG_SOC_OUTSIDE, 0).astype(np.int64)
-        return SocEstimate(
-            time_s=table["time_s"].to_numpy(float),
-            soc=np.clip(soc, 0.0, 1.0),
-            soc_internal=soc,
-            voltage_hat_V=np.full(soc.size, np.nan),
-            flags=flags,
-        )
