@@ -21,11 +21,21 @@ from nrmm.cli import (
     lab_cmd,
     report_cmd,
     simulate_cmd,
+    sweep_cmd,
 )
 
 __all__ = ["build_parser", "main"]
 
-COMMAND_MODULES = (demo_cmd, data_cmd, lab_cmd, battery_cmd, cycles_cmd, simulate_cmd, report_cmd)
+COMMAND_MODULES = (
+    demo_cmd,
+    data_cmd,
+    lab_cmd,
+    battery_cmd,
+    cycles_cmd,
+    simulate_cmd,
+    sweep_cmd,
+    report_cmd,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

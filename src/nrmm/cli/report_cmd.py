@@ -19,7 +19,12 @@ def add_parser(subparsers: Any) -> None:
         "fuel and emissions per cycle and their change, SoC change, time series and engine "
         "operating points. Writes index.html, comparison.csv, summary.json and PNGs to --out.",
     )
-    report.add_argument("folders", nargs="+", metavar="FOLDER", help="nrmm simulate --out folders")
+    report.add_argument(
+        "folders",
+        nargs="+",
+        metavar="FOLDER",
+        help="nrmm simulate --out folders, or one nrmm sweep folder",
+    )
     report.add_argument("--out", required=True, help="report folder")
     report.add_argument(
         "--label", action="append", default=None, help="a name per folder, in order (repeat)"
@@ -32,7 +37,15 @@ def add_parser(subparsers: Any) -> None:
 def run_report(args: argparse.Namespace) -> int:
     """Run ``nrmm report``."""
     from nrmm.reporting.report import build_report
+    from nrmm.reporting.study_report import build_study_report, is_study_folder
 
+    if len(args.folders) == 1 and is_study_folder(args.folders[0]):
+        try:
+            payload = build_study_report(args.folders[0], args.out)
+        except (ValueError, OSError) as exc:
+            return fail(str(exc), args.json)
+        emit(payload, args.json, f"study report written to {payload['report']}")
+        return 0
     try:
         payload = build_report(args.folders, args.out, labels=args.label, config=args.config)
     except (ValueError, TypeError) as exc:

@@ -22,6 +22,8 @@ __all__ = [
     "IsgParameters",
     "PowertrainConfig",
     "ShaftParameters",
+    "config_from_mapping",
+    "default_config_mapping",
     "load_powertrain_config",
     "rpm_to_rad_s",
 ]
@@ -358,6 +360,20 @@ def load_powertrain_config(path: str | Path | None = None) -> PowertrainConfig:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{source}: not valid TOML ({exc})") from exc
+    return config_from_mapping(raw, source)
+
+
+def default_config_mapping() -> dict[str, Any]:
+    """The shipped configuration as the TOML's nested mapping (sections -> keys -> values)."""
+    text = (resources.files("nrmm") / "config" / "powertrain.toml").read_text(encoding="utf-8")
+    return tomllib.loads(text)
+
+
+def config_from_mapping(raw: dict[str, Any], source: str = "configuration") -> PowertrainConfig:
+    """Validate a TOML-shaped mapping (the units of the TOML file) into a PowertrainConfig.
+
+    ``source`` names the mapping in error messages (a file name, or a study's run).
+    """
     sections = {
         "shaft": ShaftParameters,
         "engine": EngineParameters,

@@ -1,0 +1,178 @@
+"""Running a study on Dask: one task per run, rows written as they finish, resumable.
+
+By default a :class:`distributed.LocalCluster` with one single-threaded worker process per core
+(on the loopback interface, without the dashboard); ``scheduler="tcp://host:8786"`` runs the same
+study on an existing cluster (started with ``dask scheduler`` and ``dask worker ADDRESS`` on the
+machines; every worker needs ``nrmm`` installed and the study's cycle files at the same path);
+``scheduler="serial"`` runs in this process, one run after the other.
+
+The output folder holds ``rows/RUN_ID.json`` (one per finished run, written atomically), the
+table ``results.parquet`` (rewritten atomically from the rows after every finished run) and
+``study.json`` (the study's runs). A rerun skips every run whose row exists; an interrupt
+(Ctrl-C, a killed worker) loses only the runs in progress.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from nrmm.studies.runner import run_one
+from nrmm.studies.spec import RunSpec, StudySpec
+
+__all__ = ["StudyOutcome", "read_rows", "run_study"]
+
+TABLE = "results.parquet"
+
+
+@dataclass(frozen=True)
+class StudyOutcome:
+    """What :func:`run_study` did."""
+
+    done: int
+    skipped: int
+    failed: int
+    table_path: Path
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "done": self.done,
+            "skipped": self.skipped,
+            "failed": self.failed,
+            "table": str(self.table_path),
+        }
+
+
+def run_study(
+    spec: StudySpec,
+    out: str | Path,
+    scheduler: str | None = None,
+    n_workers: int | None = None,
+    progress: bool = True,
+    task: Callable[[RunSpec], dict[str, Any]] = run_one,
+) -> StudyOutcome:
+    """Run every run of ``spec`` that ``out`` has no row for; see the module docstring.
+
+    ``task`` is the function run per run (:func:`nrmm.studies.runner.run_one`; tests pass
+    others).
+    """
+    folder = Path(out)
+    rows_dir = folder / "rows"
+    rows_dir.mkdir(parents=True, exist_ok=True)
+    rows = read_rows(folder)
+    runs = spec.runs()
+    todo = [r for r in runs if r.run_id not in rows]
+    _write_json(folder / "study.json", _study_record(spec, runs))
+    counts = {"done": 0, "failed": 0}
+
+    def finished(row: dict[str, Any]) -> None:
+        _write_json(rows_dir / f"{row['run_id']}.json", row)
+        rows[row["run_id"]] = row
+        _write_table(folder, rows)
+        counts["failed" if row.get("error") else "done"] += 1
+
+    bar = _progress(len(todo), progress)
+    try:
+        for row in _execute(todo, scheduler, n_workers, task):
+            finished(row)
+            bar.update(1)
+    finally:
+        bar.close()
+        _write_table(folder, rows)
+    return StudyOutcome(counts["done"], len(runs) - len(todo), counts["failed"], folder / TABLE)
+
+
+def read_rows(folder: str | Path) -> dict[str, dict[str, Any]]:
+    """The finished rows of a study folder, by run id (unreadable row files are skipped)."""
+    out: dict[str, dict[str, Any]] = {}
+    for path in sorted((Path(folder) / "rows").glob("*.json")):
+        try:
+            row = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue  # an interrupted write leaves only a .tmp file; anything else: rerun it
+        out[str(row.get("run_id", path.stem))] = row
+    return out
+
+
+# -- execution -------------------------------------------------------------------------------
+def _execute(
+    todo: list[RunSpec],
+    scheduler: str | None,
+    n_workers: int | None,
+    task: Callable[[RunSpec], dict[str, Any]],
+) -> Iterable[dict[str, Any]]:
+    if not todo:
+        return
+    if scheduler == "serial":
+        for run in todo:
+            yield task(run)
+        return
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(
+            n_workers=n_workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+    try:
+        client = Client(cluster if cluster is not None else scheduler, timeout="10s")
+    except OSError as exc:
+        if cluster is not None:
+            cluster.close()
+        raise ValueError(f"--scheduler {scheduler}: cannot connect ({exc})") from exc
+    try:
+        futures = [client.submit(task, run, key=f"nrmm-run-{run.run_id}") for run in todo]
+        for future in as_completed(futures):
+            yield future.result()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc="runs", unit="run", disable=not enabled or total == 0)
+
+
+# -- files -----------------------------------------------------------------------------------
+def _write_json(path: Path, value: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(value, indent=1, sort_keys=True, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def _write_table(folder: Path, rows: dict[str, dict[str, Any]]) -> None:
+    table = pd.DataFrame(list(rows.values()))
+    if "traceback" in table.columns:
+        table = table.drop(columns="traceback")
+    tmp = folder / (TABLE + ".tmp")
+    table.to_parquet(tmp, index=False)
+    os.replace(tmp, folder / TABLE)
+
+
+def _study_record(spec: StudySpec, runs: list[RunSpec]) -> dict[str, Any]:
+    return {
+        "source": spec.source,
+        "strategies": list(spec.strategies),
+        "parameter_paths": list(spec.parameter_paths),
+        "soc_value_g": spec.soc_value_g,
+        "runs": [
+            {"run_id": r.run_id, "cycle": r.cycle.label, "strategy": r.strategy,
+             "parameters": r.parameters}
+            for r in runs
+        ],
+    }  # fmt: skip

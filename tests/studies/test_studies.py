@@ -1,0 +1,177 @@
+"""Studies: expansion and checks of a study file, resumable execution, Dask = serial, Pareto."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nrmm.cli.main import main
+from nrmm.studies import load_study, pareto_mask, parse_study, read_rows, run_one, run_study
+
+TINY = {
+    "study": {"strategies": ["conventional", "ecms"]},
+    "cycle": [{"type": "v", "duration_s": 4, "seeds": [3]}],
+    "grid": {"strategy.ecms.s0": [2.4, 2.8], "shaft.inertia_kg_m2": [9.0, 11.0]},
+}
+TIMING = {"wall_s", "cpu_s", "wall_clock_s", "realtime_factor"}
+
+
+def _is_timing(column: str) -> bool:
+    return column in TIMING or "_ms_" in column
+
+
+def test_runs_are_the_product_without_duplicates_for_strategies_that_ignore_a_parameter():
+    spec = parse_study(TINY, "tiny")
+    runs = spec.runs()
+    # conventional ignores strategy.ecms.s0: 2 inertias; ecms: 2 x 2
+    assert sorted(r.strategy for r in runs) == ["conventional"] * 2 + ["ecms"] * 4
+    assert len({r.run_id for r in runs}) == 6
+    ecms = [r for r in runs if r.strategy == "ecms"]
+    assert {(r.strategy_parameters["s0"], r.machine_overrides["shaft"]["inertia_kg_m2"])
+            for r in ecms} == set(itertools.product([2.4, 2.8], [9.0, 11.0]))  # fmt: skip
+
+
+def test_random_draws_are_seeded_and_within_their_range():
+    raw = {**TINY, "random": {"n": 5, "seed": 7, "battery.n_parallel": {"low": 1, "high": 3,
+           "integer": True}}}  # fmt: skip
+    a, b = parse_study(raw, "r").parameter_sets, parse_study(raw, "r").parameter_sets
+    assert a == b and len(a) == 4 * 5
+    assert {s["battery.n_parallel"] for s in a} <= {1, 2, 3}
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"grid": {"engine.no_such_key": [1.0]}}, "no_such_key"),
+        ({"grid": {"gearbox.ratio": [1.0]}}, "unknown parameter path"),
+        ({"grid": {"battery.soc_min_percent": [150.0]}}, "soc_min"),
+        ({"grid": {"shaft.inertia_kg_m2": ["heavy"]}}, "inertia"),
+        ({"grid": {"shaft.inertia_kg_m2": []}}, "non-empty list"),
+        ({"grid": {"strategy.ecms.no_such": [1.0]}}, "unknown parameter"),
+        ({"grid": {"strategy.dp.step_s": [1.0]}}, "not in study.strategies"),
+        ({"study": {"strategies": ["magic"]}}, "unknown strategy"),
+        ({"cycle": []}, "at least one"),
+        ({"cycle": [{"type": "v", "duration_s": float("inf")}]}, "duration_s"),
+    ],
+)
+def test_bad_studies_are_refused_before_any_run_naming_the_entry(change, message):
+    with pytest.raises(ValueError, match=message):
+        parse_study({**TINY, **change}, "bad.toml")
+
+
+def test_a_failing_run_is_recorded_and_the_others_complete(tmp_path):
+    raw = {**TINY, "grid": {"strategy.ecms.s0": [2.6, -1.0]}}
+    outcome = run_study(parse_study(raw, "f"), tmp_path, scheduler="serial", progress=False)
+    assert (outcome.done, outcome.failed, outcome.skipped) == (2, 1, 0)
+    table = pd.read_parquet(outcome.table_path)
+    bad = table[table["error"] != ""]
+    assert len(bad) == 1 and "s0" in bad["error"].iloc[0]
+    assert table.loc[table["error"] == "", "fuel_g"].gt(0).all()
+
+
+def test_an_interrupted_study_resumes_with_exactly_the_unfinished_runs(tmp_path):
+    spec = parse_study(TINY, "tiny")
+    calls: list[str] = []
+
+    def interrupted(run):
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        calls.append(run.run_id)
+        return {"run_id": run.run_id, "strategy": run.strategy, "cycle": run.cycle.label,
+                "error": "", "fuel_g": 1.0}  # fmt: skip
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(spec, tmp_path, scheduler="serial", progress=False, task=interrupted)
+    finished = set(read_rows(tmp_path))
+    assert finished == set(calls)
+    assert len(pd.read_parquet(tmp_path / "results.parquet")) == 3  # consistent table
+    rerun: list[str] = []
+
+    def counting(run):
+        rerun.append(run.run_id)
+        return {"run_id": run.run_id, "error": ""}
+
+    outcome = run_study(spec, tmp_path, scheduler="serial", progress=False, task=counting)
+    assert outcome.skipped == 3 and outcome.done == 3
+    assert set(rerun) == {r.run_id for r in spec.runs()} - finished
+
+
+@pytest.mark.slow
+def test_a_local_dask_cluster_gives_the_rows_of_the_serial_runs(tmp_path):
+    spec = parse_study(TINY, "tiny")
+    dask = run_study(spec, tmp_path / "dask", n_workers=2, progress=False)
+    assert (dask.done, dask.failed) == (6, 0)
+    parallel = pd.read_parquet(dask.table_path).set_index("run_id").sort_index()
+    serial = pd.DataFrame([run_one(r) for r in spec.runs()]).set_index("run_id").sort_index()
+    columns = sorted(c for c in serial.columns if not _is_timing(c))
+    parallel, serial = (
+        f[columns].astype(object).where(f[columns].notna(), None) for f in (parallel, serial)
+    )  # Parquet's None = the rows' NaN
+    pd.testing.assert_frame_equal(parallel, serial, check_dtype=False)
+
+
+def test_cli_sweep_resumes_and_reports(tmp_path, capsys):
+    study = tmp_path / "study.toml"
+    study.write_text(
+        '[study]\nstrategies = ["conventional"]\n[[cycle]]\ntype = "y"\nduration_s = 3\n'
+        '[grid]\n"shaft.inertia_kg_m2" = [9.0, 10.0]\n'
+    )
+    out = tmp_path / "out"
+    assert main(["sweep", str(study), "--out", str(out), "--scheduler", "serial", "--json"]) == 0
+    assert '"done": 2' in capsys.readouterr().out
+    assert main(["sweep", str(study), "--out", str(out), "--scheduler", "serial", "--json"]) == 0
+    assert '"skipped": 2' in capsys.readouterr().out
+    assert main(["report", str(out), "--out", str(tmp_path / "report")]) == 0
+    assert (tmp_path / "report" / "pareto.png").is_file()
+    assert (tmp_path / "report" / "sensitivity.png").is_file()
+
+
+def test_cli_sweep_refuses_bad_input_with_one_line_and_status_2(tmp_path, capsys):
+    study = tmp_path / "bad.toml"
+    study.write_text('[study]\nstrategies = ["ecms"]\n[[cycle]]\nreference = "reference-9"\n')
+    assert main(["sweep", str(study), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.toml" in err[0] and "reference" in err[0]
+    good = tmp_path / "good.toml"
+    good.write_text('[study]\nstrategies = ["conventional"]\n[[cycle]]\ntype = "y"\n'
+                    'duration_s = 3\n')  # fmt: skip
+    status = main(["sweep", str(good), "--out", str(tmp_path / "o2"),
+                   "--scheduler", "tcp://127.0.0.1:9"])  # fmt: skip
+    assert status == 2 and "cannot connect" in capsys.readouterr().err
+
+
+def test_example_study_is_valid():
+    from pathlib import Path
+
+    spec = load_study(Path(__file__).parents[2] / "examples" / "study-small.toml")
+    assert len(spec.runs()) >= 4
+
+
+def _dominated_brute_force(values: np.ndarray) -> np.ndarray:
+    n = len(values)
+    on = np.ones(n, dtype=bool)
+    for a in range(n):
+        for b in range(n):
+            if all(values[b] <= values[a]) and any(values[b] < values[a]):
+                on[a] = False
+    return on
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 6), st.integers(0, 6), st.integers(0, 6)), min_size=1,
+                max_size=25))  # fmt: skip
+def test_pareto_front_is_the_set_of_non_dominated_rows(points):
+    table = pd.DataFrame(points, columns=["fuel", "nox", "soot"]).astype(float)
+    mask = pareto_mask(table, ["fuel", "nox", "soot"])
+    np.testing.assert_array_equal(mask, _dominated_brute_force(table.to_numpy()))
+
+
+def test_pareto_ignores_non_finite_rows():
+    table = pd.DataFrame({"a": [1.0, math.nan, 0.5], "b": [1.0, 0.0, 2.0]})
+    assert pareto_mask(table, ["a", "b"]).tolist() == [True, False, True]
