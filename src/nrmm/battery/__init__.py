@@ -25,7 +25,9 @@ positive charging), ``voltage_V`` (V), ``temperature_degC`` (°C); SoC is 0-1.
 * ``FuzzySocObserver``: the LMN fuzzy SoC observer (eq. 2.34-2.46): SoC (0-1) per sample
 * ``EkfSocEstimator``: the extended Kalman filter on the 2-RC model: SoC (0-1)
 * ``CoulombCounter``: coulomb counting (eq. 2.33) with capacity in Ah
-* ``SocEstimate``: an estimator's output per sample: SoC (0-1), predicted voltage (V), flags
+* ``SocEstimator``: the estimator protocol: ``reset(soc0)``, ``step(current_A, voltage_V,
+  temperature_degC, dt_s)``, ``estimate(table, soc_init)``
+* ``SocEstimate``: one step's estimate: SoC (0-1), its standard deviation, voltage (V), flags
 * ``estimate_records``: run an estimator over the records of a table
 * ``soc_errors``: SoC errors (1): RMSE, max, convergence time into a band (s)
 * ``DOptimalDesign``: D-optimal excitation current (A) under bounds (eq. 2.23)
@@ -36,7 +38,8 @@ Coulomb counting: 1 A discharged for one hour takes a 2 Ah cell from SoC 0.9 to 
 >>> from nrmm.battery import CoulombCounter
 >>> t = np.arange(0.0, 3601.0)  # s
 >>> table = pd.DataFrame({"time_s": t, "current_A": np.full(t.size, -1.0)})
->>> round(float(CoulombCounter(capacity_Ah=2.0).estimate(table, soc_init=0.9)[-1]), 9)
+>>> est = CoulombCounter(capacity_Ah=2.0).estimate(table, soc_init=0.9)
+>>> round(float(est.soc[-1]), 9)
 0.4
 >>> from nrmm.battery import GAMMA5
 >>> [p.column for p in GAMMA5.partitions]
@@ -44,9 +47,10 @@ Coulomb counting: 1 A discharged for one hour takes a 2 Ah cell from SoC 0.9 to 
 """
 
 from nrmm.battery.doe.optimizer import DOptimalDesign
+from nrmm.battery.estimation.base import SocEstimate, SocEstimator
 from nrmm.battery.estimation.coulomb import CoulombCounter
 from nrmm.battery.estimation.ekf import EkfSocEstimator
-from nrmm.battery.estimation.fuzzy import FuzzySocObserver, SocEstimate
+from nrmm.battery.estimation.fuzzy import FuzzySocObserver
 from nrmm.battery.estimation.runs import estimate_records, soc_errors
 from nrmm.battery.models.cell import LmnCellModel, prepare_records
 from nrmm.battery.models.ecm import Ecm2RcModel
@@ -63,6 +67,7 @@ __all__ = [
     "FuzzySocObserver",
     "LmnCellModel",
     "SocEstimate",
+    "SocEstimator",
     "estimate_records",
     "get_structure",
     "load_model",
