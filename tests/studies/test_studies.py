@@ -175,3 +175,16 @@ def test_pareto_front_is_the_set_of_non_dominated_rows(points):
 def test_pareto_ignores_non_finite_rows():
     table = pd.DataFrame({"a": [1.0, math.nan, 0.5], "b": [1.0, 0.0, 2.0]})
     assert pareto_mask(table, ["a", "b"]).tolist() == [True, False, True]
+
+
+def test_the_offline_optimum_emission_weights_are_study_parameters():
+    from nrmm.control import make_strategy
+    from nrmm.control.strategies.dp import DpGrid
+    from nrmm.powertrain import ParallelHybridPlant, load_powertrain_config
+
+    grid = {"strategy.dp.nox_weight": [0.0, 5.0], "strategy.dp.soot_weight": [0.0]}
+    raw = {**TINY, "study": {"strategies": ["dp"]}, "grid": grid}
+    assert len(parse_study(raw, "pareto").runs()) == 2
+    plant = ParallelHybridPlant(load_powertrain_config())
+    with pytest.raises(ValueError, match="not both"):
+        make_strategy("dp", plant=plant, grid=DpGrid(), nox_weight=1.0)

@@ -74,9 +74,11 @@ def make_strategy(name: str, **params: Any) -> Strategy:
     * ``dp``: ``plant`` and ``cycle`` (required), ``n_repeats`` (1); ``reference``: the run
       whose speed the DP keeps, a strategy name (default ``"ecms"``) or object, or
       ``reference_run``, a finished :class:`nrmm.simulation.SimulationResult` of it;
-      ``grid`` (:class:`DpGrid`) or ``step_s`` (DP step in s, default 0.5); ``soc_gain_W``,
-      ``slave``, ``backend``, ``slave_solver`` of the replay. The reference run and the DP
-      are computed here (seconds to a minute); the replay runs in the closed loop.
+      ``grid`` (:class:`DpGrid`) or ``step_s`` (DP step in s, default 0.5) and the
+      emission weights ``nox_weight``, ``soot_weight`` (g of fuel per g, default 0);
+      ``soc_gain_W``, ``slave``, ``backend``, ``slave_solver`` of the replay. The reference
+      run and the DP are computed here (seconds to a minute); the replay runs in the closed
+      loop.
 
     Raises
     ------
@@ -220,6 +222,8 @@ def _dp(
     reference_run: SimulationResult | None = None,
     grid: DpGrid | None = None,
     step_s: float | None = None,
+    nox_weight: float = 0.0,
+    soot_weight: float = 0.0,
     soc_gain_W: float = 1e6,
     slave: SlaveMpcParameters | None = None,
     backend: str = "daqp",
@@ -231,10 +235,12 @@ def _dp(
             f"dp: give plant=, the ParallelHybridPlant the DP plans for, got {type(plant).__name__}"
         )
     hybrid = plant
-    if grid is not None and step_s is not None:
-        raise ValueError("dp: give either grid= or step_s=, not both")
+    if grid is not None and (step_s is not None or nox_weight or soot_weight):
+        raise ValueError("dp: give either grid= or step_s=/nox_weight=/soot_weight=, not both")
     if grid is None:
-        grid = DpGrid() if step_s is None else DpGrid(step_s)
+        grid = DpGrid(
+            dt_s=0.5 if step_s is None else step_s, nox_weight=nox_weight, soot_weight=soot_weight
+        )
     if reference_run is None:
         if cycle is None:
             raise ValueError("dp: give cycle= (the duty cycle) or reference_run=")
