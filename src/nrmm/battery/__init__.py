@@ -26,8 +26,8 @@ positive charging), ``voltage_V`` (V), ``temperature_degC`` (°C); SoC is 0-1.
 * ``EkfSocEstimator``: the extended Kalman filter on the 2-RC model: SoC (0-1)
 * ``CoulombCounter``: coulomb counting (eq. 2.33) with capacity in Ah
 * ``SocEstimator``: the estimator protocol: ``reset(soc0)``, ``step(current_A, voltage_V,
-  temperature_degC, dt_s)``, ``estimate(table, soc_init)``
-* ``SocEstimate``: one step's estimate: SoC (0-1), its standard deviation, voltage (V), flags
+  temperature_degC, dt_s)`` -> SoC (0-1), its standard deviation, flags; ``estimate(table,
+  soc_init)``
 * ``estimate_records``: run an estimator over the records of a table
 * ``soc_errors``: SoC errors (1): RMSE, max, convergence time into a band (s)
 * ``DOptimalDesign``: D-optimal excitation current (A) under bounds (eq. 2.23)
@@ -47,7 +47,7 @@ Coulomb counting: 1 A discharged for one hour takes a 2 Ah cell from SoC 0.9 to 
 """
 
 from nrmm.battery.doe.optimizer import DOptimalDesign
-from nrmm.battery.estimation.base import SocEstimate, SocEstimator
+from nrmm.battery.estimation.base import SocEstimator
 from nrmm.battery.estimation.coulomb import CoulombCounter
 from nrmm.battery.estimation.ekf import EkfSocEstimator
 from nrmm.battery.estimation.fuzzy import FuzzySocObserver
@@ -66,7 +66,6 @@ __all__ = [
     "EkfSocEstimator",
     "FuzzySocObserver",
     "LmnCellModel",
-    "SocEstimate",
     "SocEstimator",
     "estimate_records",
     "get_structure",
