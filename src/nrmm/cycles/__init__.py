@@ -13,6 +13,7 @@ Tables follow the duty-cycle schema ``time_s`` (s), ``load_power_W`` (W, at the 
 * ``read_duty_cycle``: a CSV/Parquet duty-cycle file -> validated table
 * ``write_duty_cycle``: a table -> CSV/Parquet file
 * ``validate_duty_cycle``: check columns, units and the 0.01 s grid
+* ``resample_duty_cycle``: a log at any rate -> the 0.01 s grid (load energy conserved, W)
 * ``DUTY_CYCLE_COLUMNS``: the required columns ``time_s`` (s), ``load_power_W`` (W)
 
 >>> from nrmm.cycles import reference_cycle
@@ -23,6 +24,7 @@ Tables follow the duty-cycle schema ``time_s`` (s), ``load_power_W`` (W, at the 
 
 from nrmm.cycles.phases import Phase, render_phases
 from nrmm.cycles.reference import REFERENCE_CYCLES, reference_cycle
+from nrmm.cycles.resample import resample_duty_cycle
 from nrmm.cycles.schema import (
     DUTY_CYCLE_COLUMNS,
     read_duty_cycle,
@@ -42,6 +44,7 @@ __all__ = [
     "read_duty_cycle",
     "reference_cycle",
     "render_phases",
+    "resample_duty_cycle",
     "validate_duty_cycle",
     "write_duty_cycle",
 ]
