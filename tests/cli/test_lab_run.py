@@ -42,6 +42,6 @@ def test_lab_run_refuses_a_non_uniform_profile(tmp_path, capsys):
         profile, index=False
     )
     status = main(["lab", "run", "--signal", str(profile), "--out", str(tmp_path / "x.parquet")])
-    assert status == 1
+    assert status == 2
     assert "uniform steps" in capsys.readouterr().err
     assert not (tmp_path / "x.parquet").exists()

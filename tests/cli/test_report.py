@@ -53,12 +53,12 @@ def test_end_to_end_on_two_simulations(tmp_path, capsys):
 
 
 def test_errors_name_the_file(tmp_path, capsys):
-    assert main(["report", str(tmp_path / "none"), "--out", str(tmp_path / "r")]) == 1
+    assert main(["report", str(tmp_path / "none"), "--out", str(tmp_path / "r")]) == 2
     assert "none/summary.json: missing" in capsys.readouterr().err
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "summary.json").write_text('{"fuel_g": "lots"}')
-    assert main(["report", str(bad), "--out", str(tmp_path / "r")]) == 1
+    assert main(["report", str(bad), "--out", str(tmp_path / "r")]) == 2
     assert "bad/summary.json: fields ['fuel_g', 'fuel_l'" in capsys.readouterr().err
     a = _folder(tmp_path / "a")
     with pytest.raises(ValueError, match="labels: expected 1"):

@@ -17,6 +17,15 @@ from typing import Any
 from nrmm.cli.battery_doe import add_doe_parser
 from nrmm.cli.battery_estimate import add_estimate_parser
 from nrmm.cli.common import emit, fail
+from nrmm.cli.measurements import (
+    MeasurementOptions,
+    add_measurement_options,
+    explain_model_error,
+    read_table,
+    table_findings,
+)
+from nrmm.cli.model_files import read_model, write_model
+from nrmm.cli.outputs import guard_output_file
 
 __all__ = ["STRUCTURE_CHOICES", "add_parser", "load_records", "run_identify", "run_validate"]
 
@@ -78,6 +87,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         default=None,
         help="ecm2rc: current dead time in samples (default 0)",
     )
+    add_measurement_options(ident)
     ident.add_argument("--json", action="store_true", help="print one JSON summary line last")
     ident.set_defaults(func=run_identify)
 
@@ -97,6 +107,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         dest="capacity_Ah",
         help="capacity for the reference SoC of .mat files (default: the model's)",
     )
+    add_measurement_options(val)
     val.add_argument("--json", action="store_true", help="print one JSON summary line last")
     val.set_defaults(func=run_validate)
     add_doe_parser(sub)
@@ -106,24 +117,37 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def load_records(
-    path: str | Path, dt_s: float | None, max_gap_s: float, capacity_Ah: float | None
+    path: str | Path,
+    dt_s: float | None,
+    max_gap_s: float,
+    capacity_Ah: float | None,
+    options: MeasurementOptions | None = None,
 ) -> tuple[list[Any], float, dict[str, Any]]:
-    """Read one file and cut it into uniform records at ``dt_s``; return them, dt and notes."""
+    """Read one file and cut it into uniform records at ``dt_s``; return them, dt and notes.
+
+    The table passes the plausibility checks (current limit, counted SoC) or, with
+    ``options.accept_implausible``, the notes carry the findings as ``warnings``.
+    """
     import numpy as np
 
     from nrmm.battery.models.cell import prepare_records
-    from nrmm.signals import read_measurement
+    from nrmm.signals.plausibility import enforce
 
+    options = options or MeasurementOptions()
     path = Path(path)
-    kwargs = {"capacity_Ah": capacity_Ah} if path.suffix.lower() == ".mat" and capacity_Ah else {}
-    table = read_measurement(path, **kwargs)
-    if capacity_Ah is not None:
-        table.attrs["capacity_Ah"] = float(capacity_Ah)
+    table = read_table(path, options, capacity_Ah)
+    stated = table.attrs.get("capacity_Ah")
+    warnings = enforce(
+        table_findings(table, str(path), None if stated is None else float(stated)),
+        options.accept_implausible,
+    )
     steps = np.diff(table["time_s"].to_numpy(float))
     if dt_s is None:
         # Panasonic 18650PF drive cycles are logged at a nominal 0.1 s (the logger clock runs
         # 1 % fast or slow in some files); other tables: their median step
         dt_s = PANASONIC_DT_S if path.suffix.lower() == ".mat" else float(f"{np.median(steps):.4g}")
+    if not dt_s > 0:
+        raise ValueError(f"--dt: expected a positive interval in s, got {dt_s:g}")
     uniform = bool(np.all(np.abs(steps - dt_s) <= 1e-3 * dt_s))
     records = prepare_records(table, dt_s, max_gap_s=max_gap_s)
     notes = {
@@ -131,6 +155,7 @@ def load_records(
         "n_samples": len(table),
         "n_records": len(records),
         "resampled_to_dt_s": None if uniform else dt_s,
+        "warnings": warnings,
     }
     return records, dt_s, notes
 
@@ -138,14 +163,16 @@ def load_records(
 def run_identify(args: argparse.Namespace) -> int:
     """Fit and save a model; return the exit status."""
     from nrmm.battery.models.ecm import Ecm2RcModel
-    from nrmm.battery.models.io import save_model
 
+    options = MeasurementOptions.from_args(args)
+    out = guard_output_file(args.out, args.data, (".json",))
     try:
         records, notes, dt_s = [], [], args.dt
         for path in args.data:
-            recs, dt_s, note = load_records(path, dt_s, args.max_gap_s, args.capacity_Ah)
+            recs, dt_s, note = load_records(path, dt_s, args.max_gap_s, args.capacity_Ah, options)
             records += recs
             notes.append(note)
+        _require_capacity(args.capacity_Ah, records, args.data)
         if args.structure == "ecm2rc":
             model: Any = Ecm2RcModel(
                 dt_s=dt_s, capacity_Ah=args.capacity_Ah, current_delay=args.current_delay or 0
@@ -174,9 +201,9 @@ def run_identify(args: argparse.Namespace) -> int:
                 "relaxation_time_constant_s": model.relaxation_time_constant_s_,
                 "one_step_rmse_V": model.history_[-1]["one_step_rmse_V"],
             }
-        path = save_model(model, args.out)
+        path = write_model(model, out, [w for n in notes for w in n["warnings"]])
     except (ValueError, TypeError) as exc:
-        return fail(str(exc), args.json)
+        return fail(str(explain_model_error(exc)), args.json)
     payload = {
         "ok": True,
         "model": str(path),
@@ -204,15 +231,17 @@ def run_validate(args: argparse.Namespace) -> int:
     """Simulate a saved model on files and report the errors; return the exit status."""
     import numpy as np
 
-    from nrmm.battery.models.io import load_model
     from nrmm.signals import error_metrics
 
+    options = MeasurementOptions.from_args(args)
+    if args.plot:
+        guard_output_file(args.plot, [args.model, *args.data], (".png",), "--plot")
     try:
-        model = load_model(args.model)
+        model = read_model(args.model)
         capacity = args.capacity_Ah if args.capacity_Ah is not None else model.capacity_Ah_
         per_file, traces = [], []
         for path in args.data:
-            records, _, note = load_records(path, model.dt_s_, args.max_gap_s, capacity)
+            records, _, note = load_records(path, model.dt_s_, args.max_gap_s, capacity, options)
             warm = model.warmup_samples
             y = np.concatenate([r["voltage_V"].to_numpy(float)[warm:] for r in records])
             y_hat = np.concatenate([model.simulate(r)[warm:] for r in records])
@@ -227,7 +256,7 @@ def run_validate(args: argparse.Namespace) -> int:
 
             plot_validation(traces, args.plot)
     except (ValueError, TypeError) as exc:
-        return fail(str(exc), args.json)
+        return fail(str(explain_model_error(exc)), args.json)
     lines = [f"{'file':40s} {'MSE V²':>10s} {'NRMSE %':>8s} {'max mV':>8s} {'mean mV':>8s}"]
     for row in per_file:
         lines.append(
@@ -243,3 +272,17 @@ def run_validate(args: argparse.Namespace) -> int:
     }
     emit(payload, args.json, "" if args.json else "\n".join(lines))
     return 0
+
+
+def _require_capacity(capacity_Ah: float | None, records: list[Any], files: list[str]) -> None:
+    if capacity_Ah is not None:
+        if not capacity_Ah > 0:
+            raise ValueError(
+                f"--capacity-Ah: expected a positive capacity in Ah, got {capacity_Ah:g}"
+            )
+        return
+    if not any("capacity_Ah" in r.attrs for r in records):
+        raise ValueError(
+            f"capacity_Ah: not given and {', '.join(files)} state(s) none; pass --capacity-Ah "
+            "(the cell's capacity in Ah)"
+        )

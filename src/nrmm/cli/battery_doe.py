@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 
 from nrmm.cli.common import emit, fail
+from nrmm.cli.model_files import read_model
+from nrmm.cli.outputs import guard_output_file
 
 __all__ = ["add_doe_parser", "run_doe"]
 
@@ -77,7 +79,13 @@ def _load_current(spec: str, dt_s: float, capacity_Ah: float, scale: float) -> n
         )
     if not path.exists():
         raise ValueError(f"--load-cycle: no such file {spec}")
-    frame = pd.read_parquet(path) if path.suffix.lower() == ".parquet" else pd.read_csv(path)
+    try:
+        frame = pd.read_parquet(path) if path.suffix.lower() == ".parquet" else pd.read_csv(path)
+    except (ValueError, pd.errors.ParserError) as err:  # includes EmptyDataError, bad bytes
+        detail = " ".join(str(err).split())
+        raise ValueError(
+            f"{spec}: cannot be read ({detail}); expected a table with current_A"
+        ) from None
     if "current_A" not in frame.columns:
         raise ValueError(f"{spec}: expected a column 'current_A', found {list(frame.columns)}")
     current = frame["current_A"].to_numpy(float) * scale
@@ -90,12 +98,29 @@ def run_doe(args: argparse.Namespace) -> int:
     """Design, write and summarise the excitation."""
     from nrmm.battery.doe.constraints import design_excitation
     from nrmm.battery.models.cell import LmnCellModel
-    from nrmm.battery.models.io import load_model
     from nrmm.lab import limitation_ratio
     from nrmm.signals.io import atomic_write_parquet
+    from nrmm.signals.plausibility import fraction_findings, temperature_findings
 
+    inputs = [args.reference] + ([] if args.load_cycle == LAB_CYCLE else [args.load_cycle])
+    out = guard_output_file(args.out, inputs, (".parquet",))
+    low, high = args.soc_range
+    problems = [
+        *fraction_findings(low, "--soc-range LOW"),
+        *fraction_findings(high, "--soc-range HIGH"),
+        *temperature_findings(args.temperature, "--temperature"),
+    ]
+    if not problems and not low < high:
+        problems.append(f"--soc-range: {low:g} {high:g}, expected LOW < HIGH")
+    for name in ("levels", "intervals", "max_iter"):
+        if getattr(args, name) < 1:
+            problems.append(f"--{name.replace('_', '-')}: {getattr(args, name)}, expected >= 1")
+    if not args.sequence > 0:
+        problems.append(f"--sequence: {args.sequence:g} s, expected a positive duration")
+    if problems:
+        return fail(problems[0], args.json)
     try:
-        model = load_model(args.reference)
+        model = read_model(args.reference, "--reference")
         if not isinstance(model, LmnCellModel):
             raise ValueError(f"--reference: expected an LMN model, got {model.kind}")
         load = _load_current(args.load_cycle, model.dt_s_, model.capacity_Ah_, args.current_scale)
@@ -113,8 +138,8 @@ def run_doe(args: argparse.Namespace) -> int:
             seed=args.seed,
             charge_neutral=args.charge_neutral,
         )
-        atomic_write_parquet(design.to_frame(), Path(args.out))
-    except (ValueError, TypeError, OSError) as err:
+        atomic_write_parquet(design.to_frame(), out)
+    except (ValueError, TypeError) as err:
         return fail(str(err), args.json)
     soc = design.soc()
     payload = {

@@ -10,10 +10,12 @@ With a reference SoC (lab tables, Panasonic files with the capacity) the errors 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
 
 from nrmm.cli.common import emit, fail
+from nrmm.cli.measurements import MeasurementOptions, add_measurement_options, explain_model_error
+from nrmm.cli.model_files import read_model
+from nrmm.cli.outputs import guard_output_file
 
 __all__ = ["add_estimate_parser", "run_estimate"]
 
@@ -28,7 +30,7 @@ def add_estimate_parser(battery_subparsers: Any) -> argparse.ArgumentParser:
         description=(
             "Estimate the state of charge of a measurement file with the fuzzy observer (LMN "
             "model), an EKF (ecm2rc model) or coulomb counting; report RMSE, max error and the "
-            "time to converge into the 2 %% band when the file has a reference SoC."
+            "time to converge into the 2 % band when the file has a reference SoC."
         ),
     )
     est.add_argument("--model", required=True, help="model file (.json)")
@@ -47,6 +49,7 @@ def add_estimate_parser(battery_subparsers: Any) -> argparse.ArgumentParser:
     est.add_argument("--out", default=None, help="write the trajectory (.csv or .parquet)")
     est.add_argument("--max-gap", type=float, default=120.0, dest="max_gap_s")
     est.add_argument("--capacity-Ah", type=float, default=None, dest="capacity_Ah")
+    add_measurement_options(est)
     est.add_argument("--json", action="store_true", help="print one JSON summary line last")
     est.set_defaults(func=run_estimate)
     return est
@@ -55,11 +58,18 @@ def add_estimate_parser(battery_subparsers: Any) -> argparse.ArgumentParser:
 def run_estimate(args: argparse.Namespace) -> int:
     """Run the estimator and report; return the exit status."""
     from nrmm.battery.estimation.runs import estimate_records, make_estimator, soc_errors
-    from nrmm.battery.models.io import load_model
     from nrmm.cli.battery_cmd import load_records
+    from nrmm.signals.io import atomic_write_csv, atomic_write_parquet
+    from nrmm.signals.plausibility import fraction_findings
 
+    measurement = MeasurementOptions.from_args(args)
+    out = None
+    if args.out:
+        out = guard_output_file(args.out, [args.model, args.data], (".csv", ".parquet"))
+    if fraction_findings(args.initial_soc, "--initial-soc"):
+        return fail(fraction_findings(args.initial_soc, "--initial-soc")[0], args.json)
     try:
-        model = load_model(args.model)
+        model = read_model(args.model)
         options: dict[str, Any] = {}
         if args.method == "fuzzy":
             if args.q is not None:
@@ -74,17 +84,19 @@ def run_estimate(args: argparse.Namespace) -> int:
             raise ValueError("--current-offset-A applies to --method coulomb only")
         estimator = make_estimator(model, args.method, **options)
         capacity = args.capacity_Ah if args.capacity_Ah is not None else model.capacity_Ah_
-        records, _, note = load_records(args.data, model.dt_s_, args.max_gap_s, capacity)
+        records, _, note = load_records(
+            args.data, model.dt_s_, args.max_gap_s, capacity, measurement
+        )
         frame = estimate_records(estimator, records, args.initial_soc)
         errors = soc_errors(frame) if "soc_reference" in frame.columns else None
-        if args.out:
-            out = Path(args.out)
-            if out.suffix == ".parquet":
-                frame.to_parquet(out)
+        if out is not None:
+            frame.attrs["input_warnings"] = note["warnings"]
+            if out.suffix.lower() == ".parquet":
+                atomic_write_parquet(frame, out)
             else:
-                frame.to_csv(out, index=False)
+                atomic_write_csv(frame, out)
     except (ValueError, TypeError) as exc:
-        return fail(str(exc), args.json)
+        return fail(str(explain_model_error(exc)), args.json)
     final = float(frame["soc"].iloc[-1])
     payload = {
         "ok": True,

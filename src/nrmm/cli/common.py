@@ -7,6 +7,8 @@ import math
 import sys
 from typing import Any
 
+from nrmm.cli.errors import EXIT_BAD_INPUT, clean_numbers
+
 __all__ = ["emit", "fail"]
 
 
@@ -30,9 +32,11 @@ def emit(payload: dict[str, Any], as_json: bool, text: str) -> None:
         print(json.dumps(_jsonable(payload), sort_keys=True))
 
 
-def fail(message: str, as_json: bool = False, status: int = 1) -> int:
-    """Report an error on standard error (and as JSON with ``as_json``); return ``status``."""
-    print(f"nrmm: error: {message}", file=sys.stderr)
+def fail(message: str, as_json: bool = False, status: int = EXIT_BAD_INPUT) -> int:
+    """Report an error as one line on standard error (and as JSON with ``as_json``); return
+    ``status`` (default 2, bad input)."""
+    message = " ".join(clean_numbers(message).split())
+    print(f"nrmm: {message}", file=sys.stderr)
     if as_json:
         print(json.dumps({"ok": False, "error": message}))
     return status

@@ -6,8 +6,13 @@ import argparse
 from typing import Any
 
 from nrmm.cli.common import emit, fail
+from nrmm.cli.outputs import guard_output_file
 
-__all__ = ["CYCLE_CHOICES", "add_parser", "run_generate"]
+__all__ = ["CYCLE_CHOICES", "MAX_DURATION_S", "add_parser", "run_generate"]
+
+# a day of machine operation at 10 ms is 8.6 M rows (about 0.5 GB in memory): the bound keeps
+# a slip like --duration 1e9 from filling the memory silently
+MAX_DURATION_S = 86_400.0
 
 CYCLE_CHOICES = (
     "y",
@@ -38,7 +43,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         ),
     )
     gen.add_argument("--type", required=True, choices=CYCLE_CHOICES, dest="cycle_type")
-    gen.add_argument("--duration", type=float, default=None, help="seconds (not for reference-N)")
+    gen.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help=f"seconds, at most {MAX_DURATION_S:.0f} (not for reference-N)",
+    )
     gen.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     gen.add_argument("--out", required=True, help="output file, .csv or .parquet")
     gen.add_argument("--json", action="store_true", help="print one JSON summary line last")
@@ -56,8 +66,15 @@ def run_generate(args: argparse.Namespace) -> int:
         reference_cycle,
         write_duty_cycle,
     )
+    from nrmm.signals.io import atomic_file
+    from nrmm.signals.plausibility import duration_findings
 
     kind = args.cycle_type
+    out = guard_output_file(args.out, [], (".csv", ".parquet"))
+    if args.duration is not None and not kind.startswith("reference-"):
+        problems = duration_findings(args.duration, "--duration", MAX_DURATION_S)
+        if problems:
+            return fail(problems[0], args.json)
     try:
         if kind.startswith("reference-"):
             spec = REFERENCE_CYCLES[int(kind.removeprefix("reference-"))]
@@ -75,7 +92,9 @@ def run_generate(args: argparse.Namespace) -> int:
                 table = operating_session(args.duration, seed=args.seed)
             else:
                 table = generate_cycle(kind, args.duration, seed=args.seed)
-        path = write_duty_cycle(table, args.out)
+        with atomic_file(out) as tmp:
+            write_duty_cycle(table, tmp)
+        path = out
     except ValueError as exc:
         return fail(str(exc), args.json)
     load = table["load_power_W"]

@@ -6,6 +6,13 @@ import argparse
 from typing import Any
 
 from nrmm.cli.common import emit
+from nrmm.cli.errors import describe
+from nrmm.cli.measurements import (
+    MeasurementOptions,
+    add_measurement_options,
+    read_table,
+    table_findings,
+)
 
 __all__ = ["add_parser", "check_file"]
 
@@ -26,25 +33,34 @@ def add_parser(subparsers: Any) -> None:
         dest="capacity_Ah",
         help="capacity for the reference SoC of Panasonic .mat files (default: rated 2.9 Ah)",
     )
+    add_measurement_options(check)
     check.add_argument("--json", action="store_true", help="print one JSON object last")
     check.set_defaults(func=run_check)
 
 
-def check_file(path: str, capacity_Ah: float | None = None) -> dict[str, Any]:
+def check_file(
+    path: str, capacity_Ah: float | None = None, options: MeasurementOptions | None = None
+) -> dict[str, Any]:
     """Summary of one file, or ``{"ok": False, "error": ...}`` if it is not usable.
 
-    A file with a ``load_power_W`` column is read as a duty cycle, any other as a measurement.
+    A file with a ``load_power_W`` column is read as a duty cycle, any other as a measurement
+    (with the tester-export ``options``). A measurement is usable when it also passes the
+    plausibility checks (current limit, counted SoC) for its stated capacity.
     """
-    from nrmm.signals import read_measurement, summarize
+    from nrmm.signals import summarize
 
-    if _is_duty_cycle(path):
+    options = options or MeasurementOptions()
+    if not options.converts and _is_duty_cycle(path):
         return _check_duty_cycle(path)
-    kwargs = {"capacity_Ah": capacity_Ah} if capacity_Ah and path.lower().endswith(".mat") else {}
     try:
-        table = read_measurement(path, **kwargs)
-    except (ValueError, TypeError) as err:
-        return {"ok": False, "error": str(err)}
-    return {"ok": True, "kind": "measurement", **summarize(table)}
+        table = read_table(path, options, capacity_Ah)
+    except (ValueError, TypeError, OSError) as err:
+        return {"ok": False, "error": describe(err)}
+    stated = table.attrs.get("capacity_Ah")
+    findings = table_findings(table, path, None if stated is None else float(stated))
+    if findings and not options.accept_implausible:
+        return {"ok": False, "error": "; ".join(findings)}
+    return {"ok": True, "kind": "measurement", "warnings": findings, **summarize(table)}
 
 
 def _is_duty_cycle(path: str) -> bool:
@@ -70,8 +86,8 @@ def _check_duty_cycle(path: str) -> dict[str, Any]:
 
     try:
         table = read_duty_cycle(path)
-    except (ValueError, TypeError) as err:
-        return {"ok": False, "error": str(err)}
+    except (ValueError, TypeError, OSError) as err:
+        return {"ok": False, "error": describe(err)}
     t = table["time_s"].to_numpy(float)
     power = table["load_power_W"].to_numpy(float)
     return {
@@ -99,7 +115,8 @@ def run_check(args: argparse.Namespace) -> int:
     """Run ``nrmm data check``."""
     from nrmm.signals.summary import format_summary
 
-    results = {path: check_file(path, args.capacity_Ah) for path in args.files}
+    options = MeasurementOptions.from_args(args)
+    results = {path: check_file(path, args.capacity_Ah, options) for path in args.files}
     lines = []
     for path, result in results.items():
         if not result["ok"]:

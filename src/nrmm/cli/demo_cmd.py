@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from nrmm.cli.common import emit
+from nrmm.cli.outputs import OutputFolder
 
 __all__ = ["add_parser"]
 
@@ -14,6 +15,11 @@ def add_parser(subparsers: Any) -> None:
     """Register ``nrmm demo``."""
     demo = subparsers.add_parser("demo", help="run the main job on shipped defaults")
     demo.add_argument("--out", default="results/demo", help="report folder (default results/demo)")
+    demo.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write into an existing folder nrmm did not mark as a demo (default: refuse)",
+    )
     demo.add_argument("--json", action="store_true", help="print one JSON object last")
     demo.set_defaults(func=run_demo)
 
@@ -22,6 +28,10 @@ def run_demo(args: argparse.Namespace) -> int:
     """Run ``nrmm demo``."""
     from nrmm.reporting.demo import run_demo_report
 
-    payload = run_demo_report(args.out)
+    # the demo has no options: running it again into its own folder redoes it
+    folder = OutputFolder(args.out, "demo", {}, overwrite=args.overwrite)
+    with folder:
+        payload = run_demo_report(args.out)
+        folder.finish()
     emit(payload, args.json, f"demo report written to {payload['report']}")
     return 0

@@ -9,8 +9,11 @@ from typing import Any
 import numpy as np
 
 from nrmm.cli.common import emit, fail
+from nrmm.cli.outputs import guard_output_file
 
-__all__ = ["add_parser", "read_profile"]
+__all__ = ["MAX_DURATION_S", "add_parser", "read_profile"]
+
+MAX_DURATION_S = 7 * 86_400.0  # a week on the bench: longer is a slip
 
 NAMED = (
     "capacity-check",
@@ -70,6 +73,12 @@ def add_parser(subparsers: Any) -> None:
         "--cache", default=None, help="cache folder (default $NRMM_CACHE or .cache/nrmm-lab)"
     )
     run.add_argument("--out", required=True, help="measurement table to write (.parquet)")
+    run.add_argument(
+        "--accept-implausible",
+        action="store_true",
+        help="run a temperature or duration the plausibility checks reject (recorded as a "
+        "warning in the table's metadata)",
+    )
     run.add_argument("--json", action="store_true", help="print one JSON object last")
     run.set_defaults(func=run_lab)
 
@@ -88,7 +97,16 @@ def read_profile(path: str, initial_soc: float) -> Any:
         )
     if not file.exists():
         raise ValueError(f"{path}: no such file")
-    frame = pd.read_csv(file) if file.suffix.lower() == ".csv" else pd.read_parquet(file)
+    try:
+        frame = pd.read_csv(file) if file.suffix.lower() == ".csv" else pd.read_parquet(file)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
+        detail = " ".join(str(err).split())
+        raise ValueError(
+            f"{path}: cannot be read ({detail}); expected a CSV/Parquet table"
+        ) from None
+    except ValueError as err:  # pyarrow: not a Parquet file
+        detail = " ".join(str(err).split())
+        raise ValueError(f"{path}: cannot be read ({detail}); expected a Parquet table") from None
     for column in ("time_s", "current_A"):
         if column not in frame.columns:
             raise ValueError(f"{path}: missing column '{column}' (found {list(frame.columns)})")
@@ -120,8 +138,22 @@ def run_lab(args: argparse.Namespace) -> int:
     from nrmm.lab import IDEAL_SENSORS, LfpCellConfig, SensorModel, VoltageLimitError, run_signal
     from nrmm.signals import summarize
     from nrmm.signals.io import atomic_write_parquet
+    from nrmm.signals.plausibility import (
+        duration_findings,
+        enforce,
+        fraction_findings,
+        temperature_findings,
+    )
 
+    inputs = [] if args.signal in NAMED else [args.signal]
+    out = guard_output_file(args.out, inputs, (".parquet",))
+    findings = temperature_findings(args.temperature, "--temperature")
+    if args.duration is not None:
+        findings += duration_findings(args.duration, "--duration", MAX_DURATION_S)
+    if fraction_findings(args.initial_soc, "--initial-soc"):
+        return fail(fraction_findings(args.initial_soc, "--initial-soc")[0], args.json)
     try:
+        warnings = enforce(findings, args.accept_implausible)
         signal = None if args.signal in NAMED else read_profile(args.signal, args.initial_soc)
         name = args.signal if signal is None else "file"
         sensors = IDEAL_SENSORS if args.ideal_sensors else SensorModel()
@@ -142,7 +174,9 @@ def run_lab(args: argparse.Namespace) -> int:
         return fail(f"the bench stopped the signal: {err}", args.json)
     except ValueError as err:
         return fail(str(err), args.json)
-    atomic_write_parquet(table, Path(args.out))
+    if warnings:
+        table.attrs["input_warnings"] = warnings
+    atomic_write_parquet(table, out)
     attrs: dict[str, Any] = {str(k): v for k, v in table.attrs.items() if k != "cache_key"}
     summary = {**summarize(table), **attrs}
     text = (

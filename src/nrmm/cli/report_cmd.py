@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from nrmm.cli.common import emit, fail
+from nrmm.cli.outputs import OutputFolder, file_digest
 
 __all__ = ["add_parser"]
 
@@ -25,6 +27,11 @@ def add_parser(subparsers: Any) -> None:
         "--label", action="append", default=None, help="a name per folder, in order (repeat)"
     )
     report.add_argument("--config", default=None, help="powertrain TOML of the runs (BSFC map)")
+    report.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a report of different folders or options in --out (default: refuse)",
+    )
     report.add_argument("--json", action="store_true", help="print one JSON object last")
     report.set_defaults(func=run_report)
 
@@ -33,16 +40,32 @@ def run_report(args: argparse.Namespace) -> int:
     """Run ``nrmm report``."""
     from nrmm.reporting.report import build_report
 
+    inputs = [*args.folders, *([args.config] if args.config else [])]
+    configuration = {
+        "folders": [str(Path(f).resolve()) for f in args.folders],
+        "summaries_sha256": [file_digest(Path(f) / "summary.json") for f in args.folders],
+        "labels": args.label,
+        "config_sha256": file_digest(args.config) if args.config else None,
+    }
+    folder = OutputFolder(args.out, "report", configuration, inputs, overwrite=args.overwrite)
     try:
-        payload = build_report(args.folders, args.out, labels=args.label, config=args.config)
+        with folder:
+            payload = build_report(args.folders, args.out, labels=args.label, config=args.config)
+            folder.finish()
     except (ValueError, TypeError) as exc:
         return fail(str(exc), args.json)
     lines = [f"report written to {payload['report']} (baseline {payload['baseline']})"]
     for run in payload["runs"]:
+        if run["stalled"]:
+            lines.append(
+                f"  {run['label']}: STALLED (engine died at t = {_num(run.get('stall_time_s'))} s):"
+                f" fuel {run['fuel_g']:.1f} g until then, not comparable"
+            )
+            continue
         lines.append(
-            f"  {run['label']}: fuel {run['fuel_g']:.1f} g ({100 * run['fuel_g_change']:+.1f} %), "
-            f"soot {run['soot_g']:.3f} g ({100 * run['soot_g_change']:+.1f} %), "
-            f"NOx {run['nox_g']:.2f} g ({100 * run['nox_g_change']:+.1f} %), "
+            f"  {run['label']}: fuel {run['fuel_g']:.1f} g ({_pct(run['fuel_g_change'])}), "
+            f"soot {run['soot_g']:.3f} g ({_pct(run['soot_g_change'])}), "
+            f"NOx {run['nox_g']:.2f} g ({_pct(run['nox_g_change'])}), "
             f"SoC change {_soc(run['delta_soc'])}"
         )
     emit(payload, args.json, "\n".join(lines))
@@ -51,3 +74,11 @@ def run_report(args: argparse.Namespace) -> int:
 
 def _soc(value: Any) -> str:
     return "-" if value is None else f"{value:+.4f}"
+
+
+def _pct(change: Any) -> str:
+    return "-" if change is None else f"{100 * change:+.1f} %"
+
+
+def _num(value: Any) -> str:
+    return "?" if value is None else f"{value:.2f}"

@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import sys
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 from nrmm.cli.common import emit, fail
+from nrmm.cli.run_outputs import (
+    add_output_options,
+    check_load,
+    open_run_folder,
+    read_cycle,
+    read_powertrain_config,
+    warn_stall,
+    write_run,
+)
 
 __all__ = ["STRATEGIES", "add_parser", "run_simulate"]
 
@@ -76,17 +82,18 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     parser.add_argument("--dp-step", type=float, default=0.5, help="dp: DP time step in s")
     parser.add_argument("--out", required=True, help="output folder")
+    add_output_options(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON summary line last")
     parser.set_defaults(func=run_simulate)
     return parser
 
 
 def _load_cycle(name: str) -> Any:
-    from nrmm.cycles import read_duty_cycle, reference_cycle
+    from nrmm.cycles import reference_cycle
 
     if name.startswith("reference-"):
         return reference_cycle(name)
-    return read_duty_cycle(name)
+    return read_cycle(name)
 
 
 def _plant_and_strategy(args: argparse.Namespace, config: Any, cycle: Any) -> tuple[Any, Any]:
@@ -170,42 +177,47 @@ def _dp_strategy(
 
 def run_simulate(args: argparse.Namespace) -> int:
     """Run the simulation, write the outputs; return the exit status."""
-    from nrmm.powertrain import load_powertrain_config
     from nrmm.simulation import simulate
 
+    if args.repeat < 1:
+        return fail(f"--repeat: {args.repeat}, expected an integer >= 1", args.json)
+    folder = open_run_folder(args)
+    if folder.complete:  # the same run is already in the folder: nothing to redo
+        summary = folder.previous_summary()
+        emit(
+            {"ok": True, **summary, "out": str(folder.path), "resumed": True},
+            args.json,
+            f"{folder.path}/ already holds this run (same configuration); nothing to do",
+        )
+        return 0
     try:
-        config = load_powertrain_config(args.config)
+        config = read_powertrain_config(args.config)
         cycle = _load_cycle(args.cycle)
-        if args.repeat < 1:
-            raise ValueError(f"--repeat: expected an integer >= 1, got {args.repeat}")
+        warnings = check_load(cycle, config, args.strategy, args.cycle, args.accept_implausible)
         plant, strategy = _plant_and_strategy(args, config, cycle)
         dp_info: dict[str, Any] = {}
         if args.strategy == "dp":
             strategy, dp_info = _dp_strategy(args, cycle, plant, strategy)
         progress = len(cycle) * args.repeat > _PROGRESS_STEPS
-        result = simulate(
-            cycle,
-            strategy,
-            plant,
-            n_repeats=args.repeat,
-            progress=progress,
-            soot_transient_gain=args.soot_k_tr,
-        )
+        with folder:
+            result = simulate(
+                cycle,
+                strategy,
+                plant,
+                n_repeats=args.repeat,
+                progress=progress,
+                soot_transient_gain=args.soot_k_tr,
+            )
+            summary = dict(result.summary)
+            summary["cycle"] = args.cycle
+            summary["n_repeats"] = args.repeat
+            summary.update(dp_info)
+            summary["input_warnings"] = warnings
+            write_run(folder, result, summary)
     except (ValueError, TypeError) as exc:
         return fail(str(exc), args.json)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    result.table.to_parquet(out / "results.parquet", index=False)
-    result.per_repetition.to_csv(out / "per_repetition.csv", index=False)
-    summary = dict(result.summary)
-    summary["cycle"] = args.cycle
-    summary["n_repeats"] = args.repeat
-    summary.update(dp_info)
-    clean = {
-        k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-        for k, v in summary.items()
-    }
-    (out / "summary.json").write_text(json.dumps(clean, indent=2, sort_keys=True) + "\n")
+    out = folder.path
+    warn_stall(summary)
     s = summary
     text = (
         f"{args.cycle}, {args.strategy}, {args.repeat}x: per cycle fuel {s['fuel_g']:.1f} g "

@@ -7,6 +7,10 @@ against it. Fuel is reported as measured, beside the battery's SoC change, not c
 a correction needs an assumption (the cost of the charge), which the reader should see and
 choose (``experiments/exp_slave.py`` and the like state theirs).
 
+A run whose engine stalled is a failed run: its fuel and emissions stop at the stall, so they
+are never shown as a change against the baseline (the change columns read "stalled" and are
+NaN in ``comparison.csv``); a stalled baseline makes every change undefined.
+
 The report folder gets ``index.html``, ``comparison.csv``, ``summary.json`` and the PNG figures
 (time series of speed, torques and SoC; engine operating points on the BSFC map).
 """
@@ -24,6 +28,8 @@ from typing import Any
 
 import pandas as pd
 
+from nrmm.signals.io import atomic_file, atomic_write_csv, atomic_write_text
+
 __all__ = ["COMPARED", "ResultFolder", "build_report", "compare", "read_result_folder"]
 
 # summary fields shown per run; the first six also as change against the baseline
@@ -36,6 +42,7 @@ _SHOWN = (
     "delta_soc",
     "mean_speed_rpm",
     "stalled",
+    "stall_time_s",
 )
 _RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 
@@ -56,16 +63,22 @@ def read_result_folder(folder: str | os.PathLike[str], label: str | None = None)
     if not summary_path.is_file():
         raise ValueError(f"{summary_path}: missing (expected the output folder of nrmm simulate)")
     try:
-        summary = json.loads(summary_path.read_text())
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{summary_path}: not valid JSON ({err})") from None
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(
+            f"{summary_path}: not valid JSON ({err}); expected nrmm simulate's"
+        ) from None
     if not isinstance(summary, dict):
         raise ValueError(f"{summary_path}: expected a JSON object, got {type(summary).__name__}")
     missing = [k for k in COMPARED if not isinstance(summary.get(k), int | float)]
     if missing:
         raise ValueError(f"{summary_path}: fields {missing} missing or not numbers")
     table_path = path / "results.parquet"
-    table = pd.read_parquet(table_path) if table_path.is_file() else None
+    try:
+        table = pd.read_parquet(table_path) if table_path.is_file() else None
+    except (OSError, ValueError) as err:
+        detail = " ".join(str(err).split())
+        raise ValueError(f"{table_path}: cannot be read as Parquet ({detail})") from None
     if table is not None and not {"time_s", "speed_rad_s", "soc"} <= set(table.columns):
         raise ValueError(f"{table_path}: expected columns time_s, speed_rad_s, soc")
     return ResultFolder(label or path.name, summary, table)
@@ -77,13 +90,17 @@ def compare(runs: Sequence[ResultFolder]) -> pd.DataFrame:
     if not runs:
         raise ValueError("compare: expected at least one results folder")
     base = runs[0].summary
+    base_stalled = bool(base.get("stalled"))
     rows = []
     for run in runs:
         row: dict[str, Any] = {"label": run.label}
         row.update({k: run.summary.get(k) for k in _SHOWN})
+        row["stalled"] = bool(run.summary.get("stalled"))
+        comparable = not (row["stalled"] or base_stalled)
         for k in COMPARED:
             ref = float(base[k])
-            row[f"{k}_change"] = float(run.summary[k]) / ref - 1.0 if ref != 0 else math.nan
+            change = float(run.summary[k]) / ref - 1.0 if ref != 0 and comparable else math.nan
+            row[f"{k}_change"] = change
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -106,7 +123,7 @@ def build_report(
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     table = compare(runs)
-    table.to_csv(folder / "comparison.csv", index=False)
+    atomic_write_csv(table, folder / "comparison.csv")
     figures = _figures(runs, folder, config)
     summary = {
         "report": str(folder / "index.html"),
@@ -114,9 +131,10 @@ def build_report(
         "runs": json.loads(table.to_json(orient="records")),
         "figures": figures,
         "without_trajectory": [r.label for r in runs if r.table is None],
+        "stalled": [r.label for r in runs if r.summary.get("stalled")],
     }
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    (folder / "index.html").write_text(_html(table, figures, runs[0].label))
+    atomic_write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", folder / "summary.json")
+    atomic_write_text(_html(table, figures, runs[0].label), folder / "index.html")
     return summary
 
 
@@ -156,26 +174,40 @@ def _plot_time_series(tables: dict[str, pd.DataFrame], path: Path, max_points: i
         ax.set_ylabel(ylabel)
     axes[0].legend(loc="lower right", fontsize=8)
     axes[-1].set_xlabel("time / s")
-    fig.savefig(path, dpi=110)
+    with atomic_file(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     return fig
 
 
 def _html(table: pd.DataFrame, figures: list[str], baseline: str) -> str:
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in table.columns)
     body = "\n".join(
-        "<tr>"
-        + "".join(f"<td>{html.escape(_fmt(str(c), v))}</td>" for c, v in row.items())
+        ('<tr class="stalled">' if row.get("stalled") else "<tr>")
+        + "".join(
+            f"<td>{html.escape(_fmt(str(c), v, bool(row.get('stalled'))))}</td>"
+            for c, v in row.items()
+        )
         + "</tr>"
         for row in table.to_dict(orient="records")
+    )
+    stalled = [str(r["label"]) for r in table.to_dict(orient="records") if r.get("stalled")]
+    warning = (
+        f'<p class="stalled"><b>Stalled: {html.escape(", ".join(stalled))}.</b> The engine '
+        "died during these runs; their fuel and emissions stop at the stall and are not "
+        "savings, so no change is given for them.</p>"
+        if stalled
+        else ""
     )
     images = "\n".join(f'<img src="{f}" alt="{f}">' for f in figures)
     return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>nrmm report</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto}}
-td,th{{padding:2px 8px;text-align:right}} img{{max-width:100%}}</style></head><body>
+td,th{{padding:2px 8px;text-align:right}} img{{max-width:100%}}
+.stalled{{color:#a00;background:#fee}}</style></head><body>
 <h1>nrmm report</h1>
 <p>Baseline: {html.escape(baseline)}. Per cycle, averaged over the repetitions; <i>_change</i>
 is the change against the baseline. Fuel as measured, beside the SoC change (not corrected).</p>
+{warning}
 <table><tr>{head}</tr>
 {body}</table>
 {images}
@@ -183,7 +215,9 @@ is the change against the baseline. Fuel as measured, beside the SoC change (not
 """
 
 
-def _fmt(column: str, value: Any) -> str:
+def _fmt(column: str, value: Any, stalled: bool = False) -> str:
+    if stalled and column.endswith("_change"):
+        return "stalled"
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
     if column.endswith("_change"):

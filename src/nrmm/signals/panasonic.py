@@ -88,24 +88,31 @@ def read_panasonic_mat(
     pauses = _hidden_pauses(meas, time_s, path, pause_threshold_s)
     for start, duration in pauses:
         time_s = np.where(time_s >= start, time_s + duration, time_s)
-    table = pd.DataFrame(
-        {
-            "time_s": time_s,
-            "current_A": _column(meas, "Current", path),
-            "voltage_V": _column(meas, "Voltage", path),
-            "temperature_degC": _column(meas, "Battery_Temp_degC", path),
-        }
-    )
+    columns = {
+        "time_s": time_s,
+        "current_A": _column(meas, "Current", path),
+        "voltage_V": _column(meas, "Voltage", path),
+        "temperature_degC": _column(meas, "Battery_Temp_degC", path),
+        "soc": _column(meas, "Ah", path),
+    }
+    lengths = {name: len(values) for name, values in columns.items()}
+    if len(set(lengths.values())) > 1:
+        raise ValueError(
+            f"{path}: the fields of struct 'meas' have different lengths {lengths}; expected one "
+            "value per sample in each"
+        )
+    ah = columns.pop("soc")
+    table = pd.DataFrame(columns)
     notes = []
     if hasattr(meas, "Chamber_Temp_degC"):
         chamber = _column(meas, "Chamber_Temp_degC", path)
-        if np.isfinite(chamber).all():
+        if len(chamber) == len(table) and np.isfinite(chamber).all():
             table["ambient_degC"] = chamber
         else:
             # The 0 and 10 degC files log no chamber temperature at all (NaN throughout):
             # the optional column is left out rather than invented.
             notes.append(f"ambient_degC left out: {np.count_nonzero(~np.isfinite(chamber))} NaN")
-    table["soc"] = soc_start + _column(meas, "Ah", path) / capacity_Ah
+    table["soc"] = soc_start + ah / capacity_Ah
     n_before = len(table)
     table = table.drop_duplicates(subset="time_s", keep="last").reset_index(drop=True)
     table.attrs.update(
@@ -159,8 +166,17 @@ def _load_meas(path: Path) -> object:
         raise ValueError(f"{path}: no such file")
     try:
         content = loadmat(path, squeeze_me=True, struct_as_record=False)
-    except (OSError, ValueError, NotImplementedError) as err:
-        raise ValueError(f"{path}: cannot be read as a MATLAB file ({err})") from None
+    except OSError:
+        raise
+    except Exception as err:
+        # scipy's MATLAB parser reports a damaged or foreign file with whatever its internals
+        # hit (MatReadError, IndexError, struct.error, zlib.error, EOFError, ...); every one of
+        # them means the same thing here
+        detail = " ".join(str(err).split()) or type(err).__name__
+        raise ValueError(
+            f"{path}: cannot be read as a MATLAB file ({detail}); expected a Panasonic 18650PF "
+            ".mat file"
+        ) from None
     if "meas" not in content:
         found = [k for k in content if not k.startswith("__")]
         raise ValueError(f"{path}: expected a struct 'meas' (Panasonic 18650PF), found {found}")
