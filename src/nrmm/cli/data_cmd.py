@@ -83,8 +83,11 @@ def _is_duty_cycle(path: str) -> bool:
 
 def _check_duty_cycle(path: str) -> dict[str, Any]:
     from nrmm.cycles import read_duty_cycle
+    from nrmm.signals.io import check_csv_complete
 
     try:
+        if path.lower().endswith(".csv"):
+            check_csv_complete(path)
         table = read_duty_cycle(path)
     except (ValueError, TypeError, OSError) as err:
         return {"ok": False, "error": describe(err)}

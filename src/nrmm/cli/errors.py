@@ -36,6 +36,9 @@ EXIT_INTERRUPTED = 130  # 128 + SIGINT, what shells report for Ctrl-C
 # np.float64(0.1), np.int64(3), np.True_ in messages built from numpy scalars with {!r}
 _NUMPY_REPR = re.compile(r"np\.(?:float|int|uint|complex|bool)_?\d*\(([^()]*)\)")
 _NUMPY_BOOL = re.compile(r"np\.(True|False)_")
+# KeyError('dt_s') and the like, embedded in messages of lower layers
+_KEY_ERROR = re.compile(r"KeyError\((['\"][^'\"]*['\"])\)")
+_OTHER_ERROR = re.compile(r"\b[A-Z]\w*Error\((['\"][^'\"]*['\"])\)")
 
 
 class CliError(ValueError):
@@ -48,8 +51,11 @@ class CliError(ValueError):
 
 
 def clean_numbers(text: str) -> str:
-    """``np.float64(0.1)`` -> ``0.1`` (and the like) in a message."""
-    return _NUMPY_BOOL.sub(r"\1", _NUMPY_REPR.sub(r"\1", text))
+    """``np.float64(0.1)`` -> ``0.1``, ``KeyError('x')`` -> ``missing field 'x'`` (and the
+    like) in a message: numbers as numbers, no exception reprs."""
+    text = _NUMPY_BOOL.sub(r"\1", _NUMPY_REPR.sub(r"\1", text))
+    text = _KEY_ERROR.sub(r"missing field \1", text)
+    return _OTHER_ERROR.sub(r"\1", text)
 
 
 def with_subject(message: str, subject: str) -> str:
@@ -80,7 +86,7 @@ _OS_EXPECTED = {
     errno.EROFS: "expected a writable file system",
     errno.ENOSPC: "expected free space on the device",
     errno.EEXIST: "expected a path that does not exist yet or a folder",
-    errno.ENOTDIR: "expected a folder where a file was found",
+    errno.ENOTDIR: "expected a folder at that place in the path, found a file",
     errno.EISDIR: "expected a file where a folder was found",
     errno.ENAMETOOLONG: "expected a shorter path",
 }

@@ -225,12 +225,17 @@ def read_table(path: str | Path, options: MeasurementOptions, capacity_Ah: float
 
 def table_findings(table: pd.DataFrame, source: str, capacity_Ah: float | None) -> list[str]:
     """Plausibility findings for a measurement table (current limit, counted SoC)."""
-    from nrmm.signals.plausibility import counted_soc_findings, current_findings
+    from nrmm.signals.plausibility import (
+        counted_soc_findings,
+        current_findings,
+        current_sign_findings,
+    )
 
-    if capacity_Ah is None or not capacity_Ah > 0:
-        return []
     current = table["current_A"].to_numpy(float)
-    findings = current_findings(current, capacity_Ah, source)
+    findings = current_sign_findings(current, table["voltage_V"].to_numpy(float), source)
+    if capacity_Ah is None or not capacity_Ah > 0:
+        return findings
+    findings += current_findings(current, capacity_Ah, source)
     start = table["soc"].iloc[0] if "soc" in table.columns else table.attrs.get("soc_start")
     if start is not None:
         t = table["time_s"].to_numpy(float)
@@ -247,10 +252,10 @@ def explain_model_error(exc: Exception, source: str = "") -> Exception:
             "the start SoC is unknown (no 'soc' column)",
             "pass --soc-start X, the reference SoC (0..1) at the first sample",
         )
-    if "capacity_Ah: not given" in text:
+    if "capacity_Ah: not given" in text and "--capacity-Ah" not in text:
         return CliError(
             "capacity_Ah",
-            f"not given and {source or 'no table'} does not state it",
+            f"not given and {source or 'no table'} states none",
             "pass --capacity-Ah (the cell's capacity in Ah)",
         )
     return exc

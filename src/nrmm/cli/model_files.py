@@ -28,6 +28,7 @@ def read_model(path: str | Path, option: str = "--model") -> Any:
         raise CliError(
             f"{path}", f"{size} bytes", f"expected a model file of at most {MAX_MODEL_BYTES} bytes"
         )
+    _reject_non_finite_json(path)
     try:
         return load_model(path)
     except ValueError as exc:
@@ -41,6 +42,26 @@ def read_model(path: str | Path, option: str = "--model") -> Any:
         raise CliError(
             str(path), f"damaged model content ({detail})", "expected a model file written by nrmm"
         ) from None
+
+
+class _NonFiniteError(Exception):
+    pass
+
+
+def _reject_non_finite_json(path: Path) -> None:
+    """JSON has no NaN or Infinity; Python's reader accepts them, a model must not hold them."""
+
+    def refuse(constant: str) -> Any:
+        raise _NonFiniteError(constant)
+
+    try:
+        json.loads(path.read_bytes(), parse_constant=refuse)
+    except _NonFiniteError as found:
+        raise CliError(
+            str(path), f"holds the non-JSON number {found}", "expected finite numbers"
+        ) from None
+    except (ValueError, RecursionError):
+        return  # not JSON at all: the loader names the problem
 
 
 def write_model(model: Any, path: Path, warnings: Sequence[str] = ()) -> Path:

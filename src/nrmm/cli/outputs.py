@@ -218,6 +218,13 @@ def _refuse_inputs(
 
 
 def _existing_parents(path: Path) -> list[Path]:
+    """The folders above ``path`` that exist; a file among them is refused (nothing can be
+    created below a file)."""
+    for parent in path.resolve().parents:
+        if parent.exists() and not parent.is_dir():
+            raise CliError(
+                str(path), f"{parent} is a file", "expected a folder at that place in the path"
+            )
     return [p for p in path.resolve().parents if p.is_dir()]
 
 

@@ -98,7 +98,11 @@ def read_cycle(path: str) -> Any:
             "no such file" if not file.exists() else "is not a file",
             "expected reference-1 .. reference-4 or a duty-cycle file (.csv, .parquet)",
         )
+    from nrmm.signals.io import check_csv_complete
+
     try:
+        if file.suffix.lower() == ".csv":
+            check_csv_complete(file)
         return read_duty_cycle(file)
     except UnicodeDecodeError as err:
         raise CliError(
@@ -131,7 +135,25 @@ def read_powertrain_config(path: str | None) -> Any:
             f"not UTF-8 text (byte 0x{err.object[err.start]:02x} at position {err.start})",
             "expected a powertrain TOML file",
         ) from None
+    _check_sections(file)
     return load_powertrain_config(file)
+
+
+def _check_sections(file: Path) -> None:
+    """Every top-level key of the powertrain TOML is a section (a table)."""
+    import tomllib
+
+    try:
+        raw = tomllib.loads(file.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError:
+        return  # the loader names the syntax error
+    for key, value in raw.items():
+        if not isinstance(value, dict):
+            raise CliError(
+                str(file),
+                f"key '{key}' is {type(value).__name__} {value!r}",
+                f"expected a section [{key}] with its keys",
+            )
 
 
 def check_load(cycle: Any, config: Any, strategy: str, source: str, accept: bool) -> list[str]:

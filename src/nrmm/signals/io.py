@@ -26,6 +26,7 @@ __all__ = [
     "atomic_write_csv",
     "atomic_write_parquet",
     "atomic_write_text",
+    "check_csv_complete",
     "read_csv_table",
     "read_measurement",
     "read_parquet_table",
@@ -72,6 +73,38 @@ def read_parquet_table(
     return _finish(raw, str(path), column_map, scale, current_sign)
 
 
+def check_csv_complete(path: str | os.PathLike[str], sep: str = ",") -> None:
+    """Refuse a CSV file whose last line has fewer fields than its header: a file cut off
+    while it was written or copied (pandas would fill the missing fields with NaN)."""
+    path = Path(path)
+    with path.open("rb") as handle:
+        header = handle.readline()
+        handle.seek(0, os.SEEK_END)
+        size = handle.tell()
+        handle.seek(max(0, size - 4096))
+        tail = handle.read().rstrip(b"\r\n").rsplit(b"\n", 1)[-1]
+    if size and not _ends_with_newline(path, size):
+        raise ValueError(
+            f"{path}: the last line has no line break, the file looks cut off; expected a "
+            "complete CSV file (if it is complete, end it with a line break)"
+        )
+    if not tail or tail == header.rstrip(b"\r\n"):
+        return
+    separator = sep.encode()
+    expected, found = header.count(separator), tail.count(separator)
+    if found < expected:
+        raise ValueError(
+            f"{path}: the last line has {found + 1} field(s), the header {expected + 1}; "
+            "expected a complete file (it looks cut off)"
+        )
+
+
+def _ends_with_newline(path: Path, size: int) -> bool:
+    with path.open("rb") as handle:
+        handle.seek(size - 1)
+        return handle.read(1) in (b"\n", b"\r")
+
+
 def _read_csv_raw(path: Path) -> pd.DataFrame:
     head = path.read_bytes()[:65536]
     if not head.strip():
@@ -87,6 +120,7 @@ def _read_csv_raw(path: Path) -> pd.DataFrame:
     lines = head.decode(encoding, errors="replace").splitlines()
     sep = max((",", ";", "\t"), key=lines[0].count)
     decimal = "," if sep != "," and len(lines) > 1 and re.search(r"\d,\d", lines[1]) else "."
+    check_csv_complete(path, sep)
     try:
         return pd.read_csv(path, sep=sep, decimal=decimal, encoding=encoding)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:

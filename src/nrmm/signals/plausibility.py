@@ -25,6 +25,7 @@ __all__ = [
     "counted_soc",
     "counted_soc_findings",
     "current_findings",
+    "current_sign_findings",
     "duration_findings",
     "enforce",
     "fraction_findings",
@@ -56,15 +57,23 @@ def enforce(findings: Sequence[str], accept: bool) -> list[str]:
 
 
 def counted_soc(
-    time_s: np.ndarray, current_A: np.ndarray, capacity_Ah: float, soc_start: float
+    time_s: np.ndarray,
+    current_A: np.ndarray,
+    capacity_Ah: float,
+    soc_start: float,
+    max_step_s: float = 60.0,
 ) -> np.ndarray:
     """SoC counted from ``soc_start`` by integrating the current (positive charges), Ah-based.
 
-    The current of a sample is held until the next one (left rectangle rule), as a tester logs.
+    The current of a sample is held until the next one (left rectangle rule), as a tester logs;
+    a step longer than ``max_step_s`` is a gap in the log (a pause, an unlogged rest) and counts
+    no charge: holding the sample before it over hours would invent charge.
     """
     t = np.asarray(time_s, dtype=float)
     i = np.asarray(current_A, dtype=float)
-    charge_As = np.concatenate([[0.0], np.cumsum(i[:-1] * np.diff(t))])
+    steps = np.diff(t)
+    held = np.where(steps <= max_step_s, steps, 0.0)
+    charge_As = np.concatenate([[0.0], np.cumsum(i[:-1] * held)])
     return soc_start + charge_As / (3600.0 * capacity_Ah)
 
 
@@ -115,6 +124,29 @@ def current_findings(
     ]
 
 
+def current_sign_findings(
+    current_A: np.ndarray, voltage_V: np.ndarray, source: str, min_correlation: float = 0.3
+) -> list[str]:
+    """With current positive on charge, a step up in current steps the voltage up (the ohmic
+    resistance is positive). A clearly negative relation of the steps means the tester counts
+    discharge positive."""
+    d_i = np.diff(np.asarray(current_A, dtype=float))
+    d_v = np.diff(np.asarray(voltage_V, dtype=float))
+    steps = np.abs(d_i) > 0.05 * np.max(np.abs(d_i), initial=0.0)
+    if np.count_nonzero(steps) < 10:
+        return []  # too few current steps to tell
+    d_i, d_v = d_i[steps], d_v[steps]
+    norm = float(np.sqrt(np.sum(d_i**2) * np.sum(d_v**2)))
+    correlation = float(np.sum(d_i * d_v)) / norm if norm > 0 else 0.0
+    if correlation >= -min_correlation:
+        return []
+    return [
+        f"{source}: the voltage falls when the current rises (correlation of their steps "
+        f"{correlation:.2f}); expected current positive on charge (--current-sign "
+        "discharge-positive for a tester that counts discharge positive)"
+    ]
+
+
 def load_unit_findings(load_W: np.ndarray, machine_power_W: float, source: str) -> list[str]:
     """A load whose peak is a tiny fraction of the machine's power was most likely given in kW."""
     peak = float(np.max(np.abs(load_W)))
@@ -154,13 +186,14 @@ def load_capacity_findings(
     dt = np.diff(t, append=t[-1] + (t[-1] - t[-2]))
     excess = np.concatenate([[0.0], np.cumsum((p - max_power_W) * dt)])
     deficit = excess - np.minimum.accumulate(excess)  # closed form of the Lindley recursion
-    k = int(np.argmax(deficit))
-    if deficit[k] <= bridge_J:
+    over = np.flatnonzero(deficit > bridge_J)
+    if over.size == 0:
         return []
-    at = t[min(k, t.size - 1)]
+    at = t[min(int(over[0]), t.size - 1)]
     return [
-        f"{source}: column 'load_power_W' needs {deficit[k] / 1e3:.4g} kJ more than the machine's "
-        f"{max_power_W / 1e3:.0f} kW can deliver by t = {at:.4g} s (peak load {p.max() / 1e3:.4g} "
+        f"{source}: column 'load_power_W' needs {deficit.max() / 1e3:.4g} kJ more than the "
+        f"machine's {max_power_W / 1e3:.0f} kW can deliver, beyond the shaft's reserve from t = "
+        f"{at:.4g} s (peak load {p.max() / 1e3:.4g} "
         f"kW); expected at most the {bridge_J / 1e3:.4g} kJ the shaft inertia can bridge (a load "
         "in the wrong unit, or beyond this machine)"
     ]
