@@ -65,3 +65,19 @@ def test_errors_name_the_file(tmp_path, capsys):
         build_report([a], tmp_path / "r", labels=["x", "y"])
     with pytest.raises(ValueError, match="distinct labels"):
         build_report([a, a], tmp_path / "r")
+
+
+def test_a_stalled_run_is_marked_and_never_a_saving(tmp_path, capsys):
+    base = _folder(tmp_path / "base", fuel_g=200.0)
+    stalled = _folder(tmp_path / "stalled", fuel_g=6.0, stalled=True, stall_time_s=0.9)
+    out = build_report([base, stalled], tmp_path / "rep")
+    row = {r["label"]: r for r in out["runs"]}["stalled"]
+    assert row["stalled"] is True and row["fuel_g_change"] is None
+    assert out["stalled"] == ["stalled"]
+    csv = pd.read_csv(tmp_path / "rep" / "comparison.csv")
+    assert csv["fuel_g_change"].isna().tolist() == [False, True]
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert "Stalled: stalled" in page and "-97.0 %" not in page
+    assert main(["report", str(base), str(stalled), "--out", str(tmp_path / "rep2")]) == 0
+    text = capsys.readouterr().out
+    assert "stalled: STALLED (engine died at t = 0.90 s)" in text and "-97" not in text
