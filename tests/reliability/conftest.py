@@ -5,7 +5,36 @@ from __future__ import annotations
 import json
 import os
 
-from tests.reliability.harness import TALLY
+import pytest
+
+from tests.reliability import corpus
+from tests.reliability.harness import TALLY, run
+
+
+@pytest.fixture(scope="session")
+def valid_inputs(tmp_path_factory):
+    """A valid measurement, the ecm2rc model fitted to it and a valid duty cycle (once)."""
+    root = tmp_path_factory.mktemp("valid")
+    good = root / "good.csv"
+    corpus.cell_table().to_csv(good, index=False)
+    model = root / "model.json"
+    argv = [
+        "battery",
+        "identify",
+        "--structure",
+        "ecm2rc",
+        "--data",
+        good,
+        "--capacity-Ah",
+        corpus.CAPACITY_AH,
+        "--out",
+        model,
+    ]
+    outcome = run(argv)
+    assert outcome.status == 0, outcome.stderr
+    cycle = root / "cycle.csv"
+    corpus.duty_cycle().to_csv(cycle, index=False)
+    return {"good": good, "model": model, "cycle": cycle}
 
 
 def pytest_terminal_summary(terminalreporter):  # pytest hook

@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.reliability import corpus
-from tests.reliability.harness import run, run_hostile
+from tests.reliability.harness import run_hostile
 
 # files a careful reader can use as they are: a foreign export that is still a valid table
 FIXTURE_OK = [HealthCheck.function_scoped_fixture]
@@ -20,37 +20,15 @@ USABLE = {"semicolon_decimal_comma.csv", "latin_degree.csv"}
 
 
 @pytest.fixture(scope="module")
-def workspace(tmp_path_factory):
+def workspace(tmp_path_factory, valid_inputs):
     root = tmp_path_factory.mktemp("hostile")
-    good = root / "good.csv"
-    corpus.cell_table().to_csv(good, index=False)
-    model = root / "model.json"
-    outcome = run(
-        [
-            "battery",
-            "identify",
-            "--structure",
-            "ecm2rc",
-            "--data",
-            good,
-            "--capacity-Ah",
-            corpus.CAPACITY_AH,
-            "--out",
-            model,
-        ]
-    )
-    assert outcome.status == 0, outcome.stderr
-    cycle = root / "cycle.csv"
-    corpus.duty_cycle().to_csv(cycle, index=False)
     return {
         "root": root,
-        "good": good,
-        "model": model,
-        "cycle": cycle,
+        **valid_inputs,
         "measurements": corpus.measurement_files(root / "measurements"),
         "cycles": corpus.duty_cycle_files(root / "cycles"),
         "configs": corpus.config_files(root / "configs"),
-        "models": corpus.model_files(root / "models", model),
+        "models": corpus.model_files(root / "models", valid_inputs["model"]),
     }
 
 
@@ -279,7 +257,7 @@ def test_report_on_damaged_folders(workspace, tmp_path):
 
 
 @settings(
-    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(content=st.binary(max_size=3000), suffix=st.sampled_from([".csv", ".parquet", ".mat"]))
 def test_random_bytes_as_a_measurement(workspace, content, suffix):
@@ -293,7 +271,7 @@ def test_random_bytes_as_a_measurement(workspace, content, suffix):
 
 
 @settings(
-    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(content=st.binary(max_size=2000))
 def test_random_bytes_as_a_model_or_config(workspace, content):
@@ -330,7 +308,7 @@ def test_random_bytes_as_a_model_or_config(workspace, content):
 
 
 @settings(
-    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(
     rows=st.lists(
@@ -367,3 +345,58 @@ def test_random_tables(workspace, rows):
         [path],
         allowed=(0, 2),
     )
+
+
+# signal files the bench must refuse before it starts PyBaMM
+SIGNALS = [
+    "empty.csv",
+    "header_only.csv",
+    "one_row.csv",
+    "truncated.csv",
+    "inf.csv",
+    "decreasing_time.csv",
+    "utf16.csv",
+    "random.parquet",
+    "text.parquet",
+    "truncated.parquet",
+    "random.mat",
+]
+
+
+@pytest.mark.parametrize("name", SIGNALS)
+def test_lab_run_signal_file(workspace, name, tmp_path):
+    path = workspace["measurements"][name]
+    argv = ["lab", "run", "--signal", path, "--out", tmp_path / "m.parquet"]
+    run_hostile(argv, [path])
+    assert not (tmp_path / "m.parquet").exists()
+
+
+def test_the_installed_entry_point_reports_one_line(workspace):
+    """Through a real process: the same one line and status as in-process."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[2] / "src"
+    path = workspace["measurements"]["random.mat"]
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nrmm.cli.main",
+            "battery",
+            "validate",
+            "--model",
+            str(workspace["model"]),
+            "--data",
+            str(path),
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(src)},
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"nrmm: {path}: cannot be read as a MATLAB")

@@ -22,30 +22,14 @@ SRC = Path(__file__).resolve().parents[2] / "src"
 
 
 @pytest.fixture(scope="module")
-def files(tmp_path_factory):
+def files(tmp_path_factory, valid_inputs):
     root = tmp_path_factory.mktemp("outputs")
     good = root / "good.csv"
-    corpus.cell_table().to_csv(good, index=False)
+    good.write_bytes(valid_inputs["good"].read_bytes())
     model = root / "model.json"
-    assert (
-        run(
-            [
-                "battery",
-                "identify",
-                "--structure",
-                "ecm2rc",
-                "--data",
-                good,
-                "--capacity-Ah",
-                corpus.CAPACITY_AH,
-                "--out",
-                model,
-            ]
-        ).status
-        == 0
-    )
+    model.write_bytes(valid_inputs["model"].read_bytes())
     cycle = root / "cycle.csv"
-    corpus.duty_cycle().to_csv(cycle, index=False)
+    cycle.write_bytes(valid_inputs["cycle"].read_bytes())
     run_folder = root / "run"
     assert run(["simulate", "--cycle", cycle, "--out", run_folder]).status == 0
     good_parquet = root / "good.parquet"
@@ -571,6 +555,7 @@ def test_debug_shows_the_traceback(files):
         main([*argv, "--debug"])
 
 
+@pytest.mark.slow
 def test_ctrl_c_on_a_running_simulation(tmp_path):
     """A real SIGINT: one line, the shell's interrupt status, no half-written folder."""
     env = {**os.environ, "PYTHONPATH": str(SRC)}

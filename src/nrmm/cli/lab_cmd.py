@@ -97,7 +97,11 @@ def read_profile(path: str, initial_soc: float) -> Any:
         )
     if not file.exists():
         raise ValueError(f"{path}: no such file")
+    from nrmm.signals.io import check_csv_complete
+
     try:
+        if file.suffix.lower() == ".csv":
+            check_csv_complete(file)
         frame = pd.read_csv(file) if file.suffix.lower() == ".csv" else pd.read_parquet(file)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
         detail = " ".join(str(err).split())
