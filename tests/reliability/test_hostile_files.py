@@ -156,9 +156,8 @@ def test_simulate_cycle(workspace, name, tmp_path):
 @pytest.mark.parametrize("name", CYCLES)
 def test_data_check_duty_cycle(workspace, name):
     path = workspace["cycles"][name]
-    # a duty cycle in the wrong unit still reads as a table; data check judges the format
-    allowed = (0, 1) if name in ("load_kW.csv", "load_mW.csv", "beyond_machine.csv") else (1,)
-    run_hostile(["data", "check", path], [path], allowed=allowed)
+    outcome = run_hostile(["data", "check", path], [path], allowed=(1,))
+    assert "NOT usable" in outcome.stdout
 
 
 CONFIGS = [

@@ -51,7 +51,7 @@ def check_file(
 
     options = options or MeasurementOptions()
     if not options.converts and _is_duty_cycle(path):
-        return _check_duty_cycle(path)
+        return _check_duty_cycle(path, options.accept_implausible)
     try:
         table = read_table(path, options, capacity_Ah)
     except (ValueError, TypeError, OSError) as err:
@@ -81,8 +81,11 @@ def _is_duty_cycle(path: str) -> bool:
     return "load_power_W" in columns
 
 
-def _check_duty_cycle(path: str) -> dict[str, Any]:
+def _check_duty_cycle(path: str, accept_implausible: bool = False) -> dict[str, Any]:
+    """A duty cycle is usable when it reads and its load is plausible for the shipped machine
+    (Table 5.1, engine + ISG): not kW in the W column, not beyond what the machine carries."""
     from nrmm.cycles import read_duty_cycle
+    from nrmm.powertrain import load_powertrain_config
     from nrmm.signals.io import check_csv_complete
 
     try:
@@ -91,11 +94,20 @@ def _check_duty_cycle(path: str) -> dict[str, Any]:
         table = read_duty_cycle(path)
     except (ValueError, TypeError, OSError) as err:
         return {"ok": False, "error": describe(err)}
+    from nrmm.cli.run_outputs import check_load
+    from nrmm.signals.plausibility import ImplausibleInputError
+
+    try:
+        config = load_powertrain_config(None)
+        warnings = check_load(table, config, "hybrid", path, accept_implausible)
+    except ImplausibleInputError as err:
+        return {"ok": False, "error": str(err)}
     t = table["time_s"].to_numpy(float)
     power = table["load_power_W"].to_numpy(float)
     return {
         "ok": True,
         "kind": "duty-cycle",
+        "warnings": warnings,
         "n_samples": len(table),
         "duration_s": float(t[-1] - t[0]),
         "dt_s": float(t[1] - t[0]),
