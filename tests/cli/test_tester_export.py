@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from nrmm.cli.main import main
@@ -207,3 +208,98 @@ def test_missing_start_soc_and_capacity_name_their_options(exports, tmp_path, ca
     ]
     assert main(argv) == 2
     assert "has a 'soc' column" in capsys.readouterr().err
+
+
+def _small_cell(soc_start, n=6000, rest_s=30.0, seed=1):
+    """A 0.1 Ah cell (linear OCV 3.3 + 0.7 SoC, R0 = 30 mOhm, one RC): pulses that sweep a
+    wide SoC range in 10 minutes, after a rest of ``rest_s``."""
+    rng = np.random.default_rng(seed)
+    dt, capacity = 0.1, 0.1
+    t = np.arange(n) * dt
+    current = np.repeat(rng.uniform(-1.1, 0.2, n // 50 + 1), 50)[:n]
+    current[t < rest_s] = 0.0
+    soc = soc_start + np.concatenate([[0.0], np.cumsum(current[:-1] * dt)]) / (3600 * capacity)
+    v_rc, a = np.zeros(n), np.exp(-dt / 20.0)
+    for k in range(1, n):
+        v_rc[k] = a * v_rc[k - 1] + (1 - a) * 0.02 * current[k - 1]
+    voltage = 3.3 + 0.7 * soc + 0.03 * current + v_rc
+    return pd.DataFrame(
+        {
+            "time_s": t,
+            "current_A": current,
+            "voltage_V": voltage,
+            "temperature_degC": 25.0,
+            "soc": soc,
+        }
+    )
+
+
+def test_start_soc_from_the_rest_voltage(tmp_path):
+    """A file that begins with a rest: its SoC read from the model's OCV matches the true one."""
+    train = _small_cell(0.95)
+    assert train.soc.min() < 0.4
+    train.to_csv(tmp_path / "train.csv", index=False)
+    model = tmp_path / "m.json"
+    assert (
+        run(
+            [
+                "battery",
+                "identify",
+                "--structure",
+                "ecm2rc",
+                "--data",
+                tmp_path / "train.csv",
+                "--capacity-Ah",
+                "0.1",
+                "--out",
+                model,
+            ]
+        ).status
+        == 0
+    )
+    later = _small_cell(0.6, n=1500, seed=2).drop(columns="soc")
+    path = tmp_path / "later.csv"
+    later.to_csv(path, index=False)
+    outcome = run(
+        [
+            "battery",
+            "estimate",
+            "--model",
+            model,
+            "--data",
+            path,
+            "--method",
+            "coulomb",
+            "--initial-soc",
+            "0.6",
+            "--soc-start",
+            "rest",
+            "--json",
+        ]
+    )
+    assert outcome.status == 0, outcome.stderr
+    note = json.loads(outcome.stdout.splitlines()[-1])["file"]
+    assert note["soc_start"] == pytest.approx(0.6, abs=0.02)
+    _small_cell(0.6, n=1500, rest_s=0.0).drop(columns="soc").to_csv(path, index=False)
+    refused = run_hostile(
+        ["battery", "validate", "--model", model, "--data", path, "--soc-start", "rest"], [path]
+    )
+    assert "does not begin with a rest" in refused.stderr
+    no_model = run_hostile(
+        [
+            "battery",
+            "identify",
+            "--structure",
+            "ecm2rc",
+            "--data",
+            path,
+            "--capacity-Ah",
+            "0.1",
+            "--soc-start",
+            "rest",
+            "--out",
+            tmp_path / "x.json",
+        ],
+        [path],
+    )
+    assert "needs a model" in no_model.stderr

@@ -122,6 +122,7 @@ def load_records(
     max_gap_s: float,
     capacity_Ah: float | None,
     options: MeasurementOptions | None = None,
+    model: Any = None,
 ) -> tuple[list[Any], float, dict[str, Any]]:
     """Read one file and cut it into uniform records at ``dt_s``; return them, dt and notes.
 
@@ -135,7 +136,7 @@ def load_records(
 
     options = options or MeasurementOptions()
     path = Path(path)
-    table = read_table(path, options, capacity_Ah)
+    table = read_table(path, options, capacity_Ah, model)
     stated = table.attrs.get("capacity_Ah")
     warnings = enforce(
         table_findings(table, str(path), None if stated is None else float(stated)),
@@ -157,6 +158,8 @@ def load_records(
         "resampled_to_dt_s": None if uniform else dt_s,
         "warnings": warnings,
     }
+    if table.attrs.get("soc_start_from"):
+        notes["soc_start"] = table.attrs["soc_start"]
     return records, dt_s, notes
 
 
@@ -241,7 +244,9 @@ def run_validate(args: argparse.Namespace) -> int:
         capacity = args.capacity_Ah if args.capacity_Ah is not None else model.capacity_Ah_
         per_file, traces = [], []
         for path in args.data:
-            records, _, note = load_records(path, model.dt_s_, args.max_gap_s, capacity, options)
+            records, _, note = load_records(
+                path, model.dt_s_, args.max_gap_s, capacity, options, model
+            )
             warm = model.warmup_samples
             y = np.concatenate([r["voltage_V"].to_numpy(float)[warm:] for r in records])
             y_hat = np.concatenate([model.simulate(r)[warm:] for r in records])

@@ -85,7 +85,7 @@ def run_estimate(args: argparse.Namespace) -> int:
         estimator = make_estimator(model, args.method, **options)
         capacity = args.capacity_Ah if args.capacity_Ah is not None else model.capacity_Ah_
         records, _, note = load_records(
-            args.data, model.dt_s_, args.max_gap_s, capacity, measurement
+            args.data, model.dt_s_, args.max_gap_s, capacity, measurement, model
         )
         frame = estimate_records(estimator, records, args.initial_soc)
         errors = soc_errors(frame) if "soc_reference" in frame.columns else None

@@ -55,13 +55,13 @@ class MeasurementOptions:
     column_map: dict[str, str] = field(default_factory=dict)  # theirs -> ours
     scale: dict[str, float] = field(default_factory=dict)
     current_sign: str = "charge-positive"
-    soc_start: float | None = None
+    soc_start: float | str | None = None  # a fraction, or "rest": from the rest voltage
     accept_implausible: bool = False
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> MeasurementOptions:
         soc_start = getattr(args, "soc_start", None)
-        if soc_start is not None and not 0.0 <= soc_start <= 1.0:
+        if isinstance(soc_start, float) and not 0.0 <= soc_start <= 1.0:
             raise CliError("--soc-start", f"{soc_start:g}", "expected a fraction in [0, 1]")
         return cls(
             parse_columns(getattr(args, "columns", None)),
@@ -102,15 +102,28 @@ def add_measurement_options(parser: argparse.ArgumentParser, soc_start: bool = T
     if soc_start:
         group.add_argument(
             "--soc-start",
-            type=float,
+            type=_soc_start,
             default=None,
-            help="reference SoC (0..1) at the first sample of a table without a 'soc' column",
+            help="reference SoC (0..1) at the first sample of a table without a 'soc' column, "
+            "or 'rest' (validate, estimate): from the rest voltage the file begins with, on "
+            "the model's OCV",
         )
     parser.add_argument(
         "--accept-implausible",
         action="store_true",
         help="use data the plausibility checks reject; the findings are recorded as warnings",
     )
+
+
+def _soc_start(text: str) -> float | str:
+    if text == "rest":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"'{text}' is neither a fraction 0..1 nor 'rest'"
+        ) from None
 
 
 def parse_columns(text: str | None) -> dict[str, str]:
@@ -185,8 +198,14 @@ def _factor(column: str, value: str) -> float:
     return factor
 
 
-def read_table(path: str | Path, options: MeasurementOptions, capacity_Ah: float | None) -> Any:
-    """Read one measurement file with the options; set ``attrs['soc_start']`` from them."""
+def read_table(
+    path: str | Path,
+    options: MeasurementOptions,
+    capacity_Ah: float | None,
+    model: Any = None,
+) -> Any:
+    """Read one measurement file with the options; set ``attrs['soc_start']`` from them
+    (``--soc-start rest``: from the rest voltage the file begins with, on ``model``)."""
     from nrmm.signals import read_measurement
 
     path = Path(path)
@@ -198,10 +217,17 @@ def read_table(path: str | Path, options: MeasurementOptions, capacity_Ah: float
             "expected them without a Panasonic .mat file",
         )
     kwargs: dict[str, Any] = {}
+    from_rest = options.soc_start == "rest"
+    if from_rest and model is None:
+        raise CliError(
+            "--soc-start rest",
+            "needs a model to read the SoC from the rest voltage",
+            "expected a number here (battery validate and estimate take 'rest')",
+        )
     if is_mat:
         if capacity_Ah:
             kwargs["capacity_Ah"] = capacity_Ah
-        if options.soc_start is not None:
+        if isinstance(options.soc_start, float):
             kwargs["soc_start"] = options.soc_start
     elif options.converts:
         kwargs = {
@@ -212,7 +238,15 @@ def read_table(path: str | Path, options: MeasurementOptions, capacity_Ah: float
     table = read_measurement(path, **kwargs)
     if capacity_Ah is not None:
         table.attrs["capacity_Ah"] = float(capacity_Ah)
-    if options.soc_start is not None and not is_mat:
+    if from_rest:
+        from nrmm.cli.rest_soc import soc_from_rest
+
+        start = soc_from_rest(table, model, str(path))
+        if "soc" in table.columns:  # a .mat file's soc counted from 1: shift it to the rest SoC
+            table["soc"] = table["soc"] - table["soc"].iloc[0] + start
+        table.attrs["soc_start"] = start
+        table.attrs["soc_start_from"] = "rest voltage"
+    elif options.soc_start is not None and not is_mat:
         if "soc" in table.columns:
             raise CliError(
                 "--soc-start",
