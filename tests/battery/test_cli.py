@@ -104,7 +104,7 @@ def test_bad_input_fails_with_a_message(files, tmp_path, capsys):
     _, train, _ = files
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
-    assert main(["battery", "validate", "--model", str(bad), "--data", str(train), "--json"]) == 1
+    assert main(["battery", "validate", "--model", str(bad), "--data", str(train), "--json"]) == 2
     assert "expected format" in _last_json(capsys)["error"]
     assert (
         main(
@@ -121,5 +121,5 @@ def test_bad_input_fails_with_a_message(files, tmp_path, capsys):
                 "1",
             ]
         )
-        == 1
+        == 2
     )

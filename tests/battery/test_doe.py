@@ -231,5 +231,5 @@ def test_cli_writes_a_profile_the_lab_can_read(tmp_path, capsys):
     signal = read_profile(str(out), payload["initial_soc"])
     assert signal.dt_s == pytest.approx(0.01)
     bad = [*argv[:5], "x.txt", *argv[6:]]
-    assert main(bad) == 1
+    assert main(bad) == 2
     assert "x.txt" in capsys.readouterr().err

@@ -52,7 +52,7 @@ def test_estimate_reports_json_with_errors(files, capsys, method, tmp_path):
 def test_estimate_fails_cleanly_on_a_method_the_model_cannot_serve(files, capsys):
     model, data = files
     status = _run(["estimate", "--model", str(model), "--data", str(data), "--method", "ekf"])
-    assert status == 1
+    assert status == 2
     assert "ecm2rc" in capsys.readouterr().err
 
 

@@ -36,11 +36,11 @@ def test_generate_by_type_duration_seed(tmp_path, capsys, kind):
 
 def test_generate_errors(tmp_path, capsys):
     assert (
-        run(["cycles", "generate", "--type", "y", "--out", str(tmp_path / "a.csv"), "--json"]) == 1
+        run(["cycles", "generate", "--type", "y", "--out", str(tmp_path / "a.csv"), "--json"]) == 2
     )
     assert json.loads(capsys.readouterr().out.strip())["ok"] is False
     argv = ["cycles", "generate", "--type", "reference-2", "--duration", "10"]
-    assert run([*argv, "--out", str(tmp_path / "b.csv")]) == 1
+    assert run([*argv, "--out", str(tmp_path / "b.csv")]) == 2
     assert "fixed duration" in capsys.readouterr().err
     argv = ["cycles", "generate", "--type", "v", "--duration", "10"]
-    assert run([*argv, "--out", str(tmp_path / "c.txt")]) == 1
+    assert run([*argv, "--out", str(tmp_path / "c.txt")]) == 2

@@ -42,9 +42,9 @@ def test_simulate_a_generated_file(tmp_path, capsys):
 
 
 def test_simulate_errors(tmp_path, capsys):
-    assert run(["simulate", "--cycle", "missing.csv", "--out", str(tmp_path), "--json"]) == 1
+    assert run(["simulate", "--cycle", "missing.csv", "--out", str(tmp_path), "--json"]) == 2
     assert "no such" in json.loads(capsys.readouterr().out.strip())["error"]
-    assert run(["simulate", "--cycle", "reference-1", "--repeat", "0", "--out", str(tmp_path)]) == 1
+    assert run(["simulate", "--cycle", "reference-1", "--repeat", "0", "--out", str(tmp_path)]) == 2
 
 
 def test_simulate_dp_beats_its_ecms_reference_at_equal_charge(tmp_path, capsys):

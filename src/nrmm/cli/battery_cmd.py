@@ -16,7 +16,7 @@ from typing import Any
 
 from nrmm.cli.battery_doe import add_doe_parser
 from nrmm.cli.battery_estimate import add_estimate_parser
-from nrmm.cli.common import emit, fail
+from nrmm.cli.common import command, emit, fail
 from nrmm.cli.measurements import (
     MeasurementOptions,
     add_measurement_options,
@@ -163,6 +163,7 @@ def load_records(
     return records, dt_s, notes
 
 
+@command
 def run_identify(args: argparse.Namespace) -> int:
     """Fit and save a model; return the exit status."""
     from nrmm.battery.models.ecm import Ecm2RcModel
@@ -230,6 +231,7 @@ def run_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+@command
 def run_validate(args: argparse.Namespace) -> int:
     """Simulate a saved model on files and report the errors; return the exit status."""
     import numpy as np

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from nrmm.cli.common import emit, fail
+from nrmm.cli.common import command, emit, fail
 from nrmm.cli.model_files import read_model
 from nrmm.cli.outputs import guard_output_file
 
@@ -94,6 +94,7 @@ def _load_current(spec: str, dt_s: float, capacity_Ah: float, scale: float) -> n
     return current
 
 
+@command
 def run_doe(args: argparse.Namespace) -> int:
     """Design, write and summarise the excitation."""
     from nrmm.battery.doe.constraints import design_excitation

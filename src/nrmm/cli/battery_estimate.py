@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from nrmm.cli.common import emit, fail
+from nrmm.cli.common import command, emit, fail
 from nrmm.cli.measurements import MeasurementOptions, add_measurement_options, explain_model_error
 from nrmm.cli.model_files import read_model
 from nrmm.cli.outputs import guard_output_file
@@ -55,6 +55,7 @@ def add_estimate_parser(battery_subparsers: Any) -> argparse.ArgumentParser:
     return est
 
 
+@command
 def run_estimate(args: argparse.Namespace) -> int:
     """Run the estimator and report; return the exit status."""
     from nrmm.battery.estimation.runs import estimate_records, make_estimator, soc_errors

@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
+from collections.abc import Callable
 from typing import Any
 
-from nrmm.cli.errors import EXIT_BAD_INPUT, clean_numbers
+from nrmm.cli.errors import EXIT_BAD_INPUT, clean_numbers, describe
 
-__all__ = ["emit", "fail"]
+__all__ = ["command", "emit", "fail"]
+
+# set by nrmm.cli.main from --debug: failures then propagate with their traceback
+DEBUG = False
+
+_BAD_INPUT = (ValueError, TypeError, OSError, UnicodeError)
 
 
 def _jsonable(value: Any) -> Any:
@@ -40,3 +47,20 @@ def fail(message: str, as_json: bool = False, status: int = EXIT_BAD_INPUT) -> i
     if as_json:
         print(json.dumps({"ok": False, "error": message}))
     return status
+
+
+def command(func: Callable[[Any], int]) -> Callable[[Any], int]:
+    """Make a command function return status 2 with one line for a failure of its input (bad
+    file, value or option, or what the operating system refuses) instead of raising, so it
+    keeps its contract (namespace in, exit status out) when called without :func:`main`."""
+
+    @functools.wraps(func)
+    def run(args: Any) -> int:
+        try:
+            return func(args)
+        except _BAD_INPUT as exc:
+            if DEBUG:
+                raise
+            return fail(describe(exc), bool(getattr(args, "json", False)))
+
+    return run

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from nrmm.cli.common import emit, fail
+from nrmm.cli.common import command, emit, fail
 from nrmm.cli.outputs import guard_output_file
 
 __all__ = ["CYCLE_CHOICES", "MAX_DURATION_S", "add_parser", "run_generate"]
@@ -57,6 +57,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     return parser
 
 
+@command
 def run_generate(args: argparse.Namespace) -> int:
     """Generate, write and summarise a duty cycle; return the exit status."""
     from nrmm.cycles import (

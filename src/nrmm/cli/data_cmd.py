@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from nrmm.cli.common import emit
+from nrmm.cli.common import command, emit
 from nrmm.cli.errors import describe
 from nrmm.cli.measurements import (
     MeasurementOptions,
@@ -126,6 +126,7 @@ def _format_duty_cycle(path: str, result: dict[str, Any]) -> str:
     )
 
 
+@command
 def run_check(args: argparse.Namespace) -> int:
     """Run ``nrmm data check``."""
     from nrmm.signals.summary import format_summary

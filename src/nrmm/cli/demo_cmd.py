@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from nrmm.cli.common import emit
+from nrmm.cli.common import command, emit
 from nrmm.cli.outputs import OutputFolder
 
 __all__ = ["add_parser"]
@@ -24,6 +24,7 @@ def add_parser(subparsers: Any) -> None:
     demo.set_defaults(func=run_demo)
 
 
+@command
 def run_demo(args: argparse.Namespace) -> int:
     """Run ``nrmm demo``."""
     from nrmm.reporting.demo import run_demo_report

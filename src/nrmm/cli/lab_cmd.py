@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from nrmm.cli.common import emit, fail
+from nrmm.cli.common import command, emit, fail
 from nrmm.cli.outputs import guard_output_file
 
 __all__ = ["MAX_DURATION_S", "add_parser", "read_profile"]
@@ -137,6 +137,7 @@ def read_profile(path: str, initial_soc: float) -> Any:
     )
 
 
+@command
 def run_lab(args: argparse.Namespace) -> int:
     """Run ``nrmm lab run``."""
     from nrmm.lab import IDEAL_SENSORS, LfpCellConfig, SensorModel, VoltageLimitError, run_signal

@@ -20,6 +20,7 @@ from typing import NoReturn
 
 from nrmm.cli import (
     battery_cmd,
+    common,
     cycles_cmd,
     data_cmd,
     demo_cmd,
@@ -84,6 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("NRMM_DEBUG", "") not in ("", "0")
     argv = [a for a in argv if a != "--debug"]
+    common.DEBUG = debug
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from nrmm.cli.common import emit, fail
+from nrmm.cli.common import command, emit, fail
 from nrmm.cli.outputs import OutputFolder, file_digest
 
 __all__ = ["add_parser"]
@@ -36,6 +36,7 @@ def add_parser(subparsers: Any) -> None:
     report.set_defaults(func=run_report)
 
 
+@command
 def run_report(args: argparse.Namespace) -> int:
     """Run ``nrmm report``."""
     from nrmm.reporting.report import build_report

@@ -7,7 +7,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-from nrmm.cli.common import emit, fail
+from nrmm.cli.common import command, emit, fail
 from nrmm.cli.run_outputs import (
     add_output_options,
     check_load,
@@ -175,6 +175,7 @@ def _dp_strategy(
     return DpReplayStrategy(solution=solution, backend=args.qp_backend), info
 
 
+@command
 def run_simulate(args: argparse.Namespace) -> int:
     """Run the simulation, write the outputs; return the exit status."""
     from nrmm.simulation import simulate
