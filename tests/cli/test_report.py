@@ -53,15 +53,31 @@ def test_end_to_end_on_two_simulations(tmp_path, capsys):
 
 
 def test_errors_name_the_file(tmp_path, capsys):
-    assert main(["report", str(tmp_path / "none"), "--out", str(tmp_path / "r")]) == 1
+    assert main(["report", str(tmp_path / "none"), "--out", str(tmp_path / "r")]) == 2
     assert "none/summary.json: missing" in capsys.readouterr().err
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "summary.json").write_text('{"fuel_g": "lots"}')
-    assert main(["report", str(bad), "--out", str(tmp_path / "r")]) == 1
+    assert main(["report", str(bad), "--out", str(tmp_path / "r")]) == 2
     assert "bad/summary.json: fields ['fuel_g', 'fuel_l'" in capsys.readouterr().err
     a = _folder(tmp_path / "a")
     with pytest.raises(ValueError, match="labels: expected 1"):
         build_report([a], tmp_path / "r", labels=["x", "y"])
     with pytest.raises(ValueError, match="distinct labels"):
         build_report([a, a], tmp_path / "r")
+
+
+def test_a_stalled_run_is_marked_and_never_a_saving(tmp_path, capsys):
+    base = _folder(tmp_path / "base", fuel_g=200.0)
+    stalled = _folder(tmp_path / "stalled", fuel_g=6.0, stalled=True, stall_time_s=0.9)
+    out = build_report([base, stalled], tmp_path / "rep")
+    row = {r["label"]: r for r in out["runs"]}["stalled"]
+    assert row["stalled"] is True and row["fuel_g_change"] is None
+    assert out["stalled"] == ["stalled"]
+    csv = pd.read_csv(tmp_path / "rep" / "comparison.csv")
+    assert csv["fuel_g_change"].isna().tolist() == [False, True]
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert "Stalled: stalled" in page and "-97.0 %" not in page
+    assert main(["report", str(base), str(stalled), "--out", str(tmp_path / "rep2")]) == 0
+    text = capsys.readouterr().out
+    assert "stalled: STALLED (engine died at t = 0.90 s)" in text and "-97" not in text

@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
+from collections.abc import Callable
 from typing import Any
 
-__all__ = ["emit", "fail"]
+from nrmm.cli.errors import EXIT_BAD_INPUT, clean_numbers, describe
+
+__all__ = ["command", "emit", "fail"]
+
+# set by nrmm.cli.main from --debug: failures then propagate with their traceback
+DEBUG = False
+
+_BAD_INPUT = (ValueError, TypeError, OSError, UnicodeError)
 
 
 def _jsonable(value: Any) -> Any:
@@ -30,9 +39,28 @@ def emit(payload: dict[str, Any], as_json: bool, text: str) -> None:
         print(json.dumps(_jsonable(payload), sort_keys=True))
 
 
-def fail(message: str, as_json: bool = False, status: int = 1) -> int:
-    """Report an error on standard error (and as JSON with ``as_json``); return ``status``."""
-    print(f"nrmm: error: {message}", file=sys.stderr)
+def fail(message: str, as_json: bool = False, status: int = EXIT_BAD_INPUT) -> int:
+    """Report an error as one line on standard error (and as JSON with ``as_json``); return
+    ``status`` (default 2, bad input)."""
+    message = " ".join(clean_numbers(message).split())
+    print(f"nrmm: {message}", file=sys.stderr)
     if as_json:
         print(json.dumps({"ok": False, "error": message}))
     return status
+
+
+def command(func: Callable[[Any], int]) -> Callable[[Any], int]:
+    """Make a command function return status 2 with one line for a failure of its input (bad
+    file, value or option, or what the operating system refuses) instead of raising, so it
+    keeps its contract (namespace in, exit status out) when called without :func:`main`."""
+
+    @functools.wraps(func)
+    def run(args: Any) -> int:
+        try:
+            return func(args)
+        except _BAD_INPUT as exc:
+            if DEBUG:
+                raise
+            return fail(describe(exc), bool(getattr(args, "json", False)))
+
+    return run

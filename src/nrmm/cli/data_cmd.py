@@ -5,7 +5,14 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from nrmm.cli.common import emit
+from nrmm.cli.common import command, emit
+from nrmm.cli.errors import describe
+from nrmm.cli.measurements import (
+    MeasurementOptions,
+    add_measurement_options,
+    read_table,
+    table_findings,
+)
 
 __all__ = ["add_parser", "check_file"]
 
@@ -26,25 +33,34 @@ def add_parser(subparsers: Any) -> None:
         dest="capacity_Ah",
         help="capacity for the reference SoC of Panasonic .mat files (default: rated 2.9 Ah)",
     )
+    add_measurement_options(check)
     check.add_argument("--json", action="store_true", help="print one JSON object last")
     check.set_defaults(func=run_check)
 
 
-def check_file(path: str, capacity_Ah: float | None = None) -> dict[str, Any]:
+def check_file(
+    path: str, capacity_Ah: float | None = None, options: MeasurementOptions | None = None
+) -> dict[str, Any]:
     """Summary of one file, or ``{"ok": False, "error": ...}`` if it is not usable.
 
-    A file with a ``load_power_W`` column is read as a duty cycle, any other as a measurement.
+    A file with a ``load_power_W`` column is read as a duty cycle, any other as a measurement
+    (with the tester-export ``options``). A measurement is usable when it also passes the
+    plausibility checks (current limit, counted SoC) for its stated capacity.
     """
-    from nrmm.signals import read_measurement, summarize
+    from nrmm.signals import summarize
 
-    if _is_duty_cycle(path):
-        return _check_duty_cycle(path)
-    kwargs = {"capacity_Ah": capacity_Ah} if capacity_Ah and path.lower().endswith(".mat") else {}
+    options = options or MeasurementOptions()
+    if not options.converts and _is_duty_cycle(path):
+        return _check_duty_cycle(path, options.accept_implausible)
     try:
-        table = read_measurement(path, **kwargs)
-    except (ValueError, TypeError) as err:
-        return {"ok": False, "error": str(err)}
-    return {"ok": True, "kind": "measurement", **summarize(table)}
+        table = read_table(path, options, capacity_Ah)
+    except (ValueError, TypeError, OSError) as err:
+        return {"ok": False, "error": describe(err)}
+    stated = table.attrs.get("capacity_Ah")
+    findings = table_findings(table, path, None if stated is None else float(stated))
+    if findings and not options.accept_implausible:
+        return {"ok": False, "error": "; ".join(findings)}
+    return {"ok": True, "kind": "measurement", "warnings": findings, **summarize(table)}
 
 
 def _is_duty_cycle(path: str) -> bool:
@@ -65,18 +81,33 @@ def _is_duty_cycle(path: str) -> bool:
     return "load_power_W" in columns
 
 
-def _check_duty_cycle(path: str) -> dict[str, Any]:
+def _check_duty_cycle(path: str, accept_implausible: bool = False) -> dict[str, Any]:
+    """A duty cycle is usable when it reads and its load is plausible for the shipped machine
+    (Table 5.1, engine + ISG): not kW in the W column, not beyond what the machine carries."""
     from nrmm.cycles import read_duty_cycle
+    from nrmm.powertrain import load_powertrain_config
+    from nrmm.signals.io import check_csv_complete
 
     try:
+        if path.lower().endswith(".csv"):
+            check_csv_complete(path)
         table = read_duty_cycle(path)
-    except (ValueError, TypeError) as err:
+    except (ValueError, TypeError, OSError) as err:
+        return {"ok": False, "error": describe(err)}
+    from nrmm.cli.run_outputs import check_load
+    from nrmm.signals.plausibility import ImplausibleInputError
+
+    try:
+        config = load_powertrain_config(None)
+        warnings = check_load(table, config, "hybrid", path, accept_implausible)
+    except ImplausibleInputError as err:
         return {"ok": False, "error": str(err)}
     t = table["time_s"].to_numpy(float)
     power = table["load_power_W"].to_numpy(float)
     return {
         "ok": True,
         "kind": "duty-cycle",
+        "warnings": warnings,
         "n_samples": len(table),
         "duration_s": float(t[-1] - t[0]),
         "dt_s": float(t[1] - t[0]),
@@ -95,11 +126,13 @@ def _format_duty_cycle(path: str, result: dict[str, Any]) -> str:
     )
 
 
+@command
 def run_check(args: argparse.Namespace) -> int:
     """Run ``nrmm data check``."""
     from nrmm.signals.summary import format_summary
 
-    results = {path: check_file(path, args.capacity_Ah) for path in args.files}
+    options = MeasurementOptions.from_args(args)
+    results = {path: check_file(path, args.capacity_Ah, options) for path in args.files}
     lines = []
     for path, result in results.items():
         if not result["ok"]:

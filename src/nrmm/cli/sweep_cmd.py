@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from nrmm.cli.common import emit, fail
+from nrmm.cli.common import command, emit, fail
+from nrmm.cli.outputs import OutputFolder, file_digest
 
 __all__ = ["add_parser", "run_sweep"]
 
@@ -32,24 +33,30 @@ def add_parser(subparsers: Any) -> None:
         "this process; default: a local cluster",
     )
     sweep.add_argument("--workers", type=int, default=None, help="local cluster: worker processes")
+    sweep.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="continue in --out although the study file changed (its finished runs whose "
+        "configuration is unchanged are still skipped)",
+    )
     sweep.add_argument("--json", action="store_true", help="print one JSON object last")
     sweep.set_defaults(func=run_sweep)
 
 
+@command
 def run_sweep(args: argparse.Namespace) -> int:
     """Run ``nrmm sweep``."""
     from nrmm.studies import load_study, run_study
 
     if args.workers is not None and args.workers < 1:
-        return fail(f"--workers: expected an integer >= 1, got {args.workers}", args.json, 2)
+        return fail(f"--workers: {args.workers}; expected an integer >= 1", args.json)
+    spec = load_study(args.study)
+    configuration = {"study_sha256": file_digest(args.study)}
+    folder = OutputFolder(args.out, "sweep", configuration, [args.study], args.overwrite)
     try:
-        spec = load_study(args.study)
-    except ValueError as exc:
-        return fail(str(exc), args.json, 2)
-    try:
-        outcome = run_study(spec, args.out, scheduler=args.scheduler, n_workers=args.workers)
-    except ValueError as exc:
-        return fail(str(exc), args.json, 2)
+        with folder:
+            outcome = run_study(spec, args.out, scheduler=args.scheduler, n_workers=args.workers)
+            folder.finish(**outcome.as_dict())
     except KeyboardInterrupt:
         return fail(f"interrupted; the finished runs are kept in {args.out}", args.json, 130)
     text = (

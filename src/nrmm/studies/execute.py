@@ -64,28 +64,25 @@ def run_study(
     others).
     """
     folder = Path(out)
-    rows_dir = folder / "rows"
-    rows_dir.mkdir(parents=True, exist_ok=True)
     rows = read_rows(folder)
     runs = spec.runs()
     todo = [r for r in runs if r.run_id not in rows]
-    _write_json(folder / "study.json", _study_record(spec, runs))
     counts = {"done": 0, "failed": 0}
-
-    def finished(row: dict[str, Any]) -> None:
-        _write_json(rows_dir / f"{row['run_id']}.json", row)
-        rows[row["run_id"]] = row
-        _write_table(folder, rows)
-        counts["failed" if row.get("error") else "done"] += 1
-
-    bar = _progress(len(todo), progress)
-    try:
-        for row in _execute(todo, scheduler, n_workers, task):
-            finished(row)
-            bar.update(1)
-    finally:
-        bar.close()
-        _write_table(folder, rows)
+    with _Executor(scheduler, n_workers if todo else 0) as executor:  # connects before writing
+        rows_dir = folder / "rows"
+        rows_dir.mkdir(parents=True, exist_ok=True)
+        _write_json(folder / "study.json", _study_record(spec, runs))
+        bar = _progress(len(todo), progress)
+        try:
+            for row in executor.map(task, todo):
+                _write_json(rows_dir / f"{row['run_id']}.json", row)
+                rows[row["run_id"]] = row
+                _write_table(folder, rows)
+                counts["failed" if row.get("error") else "done"] += 1
+                bar.update(1)
+        finally:
+            bar.close()
+            _write_table(folder, rows)
     return StudyOutcome(counts["done"], len(runs) - len(todo), counts["failed"], folder / TABLE)
 
 
@@ -102,44 +99,54 @@ def read_rows(folder: str | Path) -> dict[str, dict[str, Any]]:
 
 
 # -- execution -------------------------------------------------------------------------------
-def _execute(
-    todo: list[RunSpec],
-    scheduler: str | None,
-    n_workers: int | None,
-    task: Callable[[RunSpec], dict[str, Any]],
-) -> Iterable[dict[str, Any]]:
-    if not todo:
-        return
-    if scheduler == "serial":
-        for run in todo:
-            yield task(run)
-        return
-    from distributed import Client, LocalCluster, as_completed
+class _Executor:
+    """Where the runs go: this process (``"serial"``), a new local cluster (``None``; no
+    cluster at all for 0 workers) or an existing scheduler (an address)."""
 
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=n_workers or os.cpu_count() or 1,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
-    try:
-        client = Client(cluster if cluster is not None else scheduler, timeout="10s")
-    except OSError as exc:
-        if cluster is not None:
-            cluster.close()
-        raise ValueError(f"--scheduler {scheduler}: cannot connect ({exc})") from exc
-    try:
-        futures = [client.submit(task, run, key=f"nrmm-run-{run.run_id}") for run in todo]
+    def __init__(self, scheduler: str | None, n_workers: int | None) -> None:
+        self.scheduler, self.n_workers = scheduler, n_workers
+        self.client: Any = None
+        self.cluster: Any = None
+
+    def __enter__(self) -> _Executor:
+        if self.scheduler == "serial" or self.n_workers == 0:
+            return self
+        from distributed import Client, LocalCluster
+
+        if self.scheduler is None:
+            self.cluster = LocalCluster(
+                n_workers=self.n_workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
+        try:
+            self.client = Client(self.cluster or self.scheduler, timeout="10s")
+        except OSError as exc:
+            self.__exit__()
+            raise ValueError(f"--scheduler {self.scheduler}: cannot connect ({exc})") from exc
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+    def map(
+        self, task: Callable[[RunSpec], dict[str, Any]], runs: list[RunSpec]
+    ) -> Iterable[dict[str, Any]]:
+        """The rows of ``runs`` in the order they finish."""
+        if self.client is None:
+            yield from (task(run) for run in runs)
+            return
+        from distributed import as_completed
+
+        futures = [self.client.submit(task, r, key=f"nrmm-run-{r.run_id}") for r in runs]
         for future in as_completed(futures):
             yield future.result()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def _progress(total: int, enabled: bool) -> Any:
