@@ -60,3 +60,29 @@ def test_bad_logs_are_refused_naming_the_column(change, message):
         resample_duty_cycle(change(_log()), source="log.csv")
     with pytest.raises(ValueError, match="dt_s"):
         resample_duty_cycle(_log(), dt_s=0.0)
+
+
+def test_cli_resample_and_simulate_resample_agree(tmp_path, capsys):
+    import json
+
+    from nrmm.cli.main import main
+
+    log = _log(duration_s=8.0)
+    log["load_power_W"] = np.clip(log["load_power_W"], 0.0, 90e3)
+    src = tmp_path / "log_10hz.csv"
+    log.to_csv(src, index=False)
+    before = src.read_bytes()
+    out = tmp_path / "cycle.parquet"
+    assert main(["cycles", "resample", str(src), "--out", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["n_samples"] == 801
+    assert src.read_bytes() == before
+    # simulate refuses the raw log, takes it with --resample, and equals the resampled file
+    assert main(["simulate", "--cycle", str(src), "--out", str(tmp_path / "raw")]) == 2
+    capsys.readouterr()
+    fuel = []
+    for cycle, extra in ((src, ["--resample"]), (out, [])):
+        folder = tmp_path / f"run_{cycle.stem}"
+        args = ["simulate", "--cycle", str(cycle), "--out", str(folder), "--json", *extra]
+        assert main(args) == 0
+        fuel.append(json.loads(capsys.readouterr().out.splitlines()[-1])["fuel_g"])
+    assert fuel[0] == pytest.approx(fuel[1], rel=1e-12)

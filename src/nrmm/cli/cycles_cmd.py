@@ -8,7 +8,7 @@ from typing import Any
 from nrmm.cli.common import command, emit, fail
 from nrmm.cli.outputs import guard_output_file
 
-__all__ = ["CYCLE_CHOICES", "MAX_DURATION_S", "add_parser", "run_generate"]
+__all__ = ["CYCLE_CHOICES", "MAX_DURATION_S", "add_parser", "run_generate", "run_resample"]
 
 # a day of machine operation at 10 ms is 8.6 M rows (about 0.5 GB in memory): the bound keeps
 # a slip like --duration 1e9 from filling the memory silently
@@ -53,6 +53,22 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     gen.add_argument("--out", required=True, help="output file, .csv or .parquet")
     gen.add_argument("--json", action="store_true", help="print one JSON summary line last")
     gen.set_defaults(func=run_generate)
+    res = sub.add_parser(
+        "resample",
+        help="a duty-cycle log at any rate -> the 0.01 s grid of the closed loop",
+        description=(
+            "Resample a logged duty cycle (CSV/Parquet with time_s, load_power_W and optional "
+            "accelerator, driving_speed_m_s) onto a uniform grid: the load power as the mean "
+            "over each new interval (its energy is kept), accelerator and speed interpolated "
+            "linearly. The grid starts at 0 s; a logged gap longer than --max-gap is refused."
+        ),
+    )
+    res.add_argument("input", metavar="IN", help="the logged duty cycle, .csv or .parquet")
+    res.add_argument("--dt", type=float, default=0.01, help="new sampling interval in s")
+    res.add_argument("--max-gap", type=float, default=10.0, help="longest logged gap in s")
+    res.add_argument("--out", required=True, help="output file, .csv or .parquet")
+    res.add_argument("--json", action="store_true", help="print one JSON summary line last")
+    res.set_defaults(func=run_resample)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
     return parser
 
@@ -118,6 +134,40 @@ def run_generate(args: argparse.Namespace) -> int:
         f"mean load {payload['mean_load_power_W'] / 1e3:.1f} kW "
         f"(min {payload['min_load_power_W'] / 1e3:.1f}, "
         f"max {payload['max_load_power_W'] / 1e3:.1f})"
+    )
+    emit(payload, args.json, text)
+    return 0
+
+
+@command
+def run_resample(args: argparse.Namespace) -> int:
+    """Resample a logged duty cycle onto a uniform grid and write it."""
+    from pathlib import Path
+
+    from nrmm.cli.run_outputs import read_raw_table
+    from nrmm.cycles import resample_duty_cycle, write_duty_cycle
+    from nrmm.signals.io import atomic_file
+
+    source = Path(args.input)
+    out = guard_output_file(args.out, [args.input], (".csv", ".parquet"))
+    if not source.is_file():
+        return fail(f"{args.input}: no such file; expected a duty-cycle log", args.json)
+    table = resample_duty_cycle(
+        read_raw_table(source), args.dt, source=args.input, max_gap_s=args.max_gap
+    )
+    with atomic_file(out) as tmp:
+        write_duty_cycle(table, tmp)
+    payload = {
+        "ok": True,
+        "path": str(out),
+        "n_samples": len(table),
+        "dt_s": args.dt,
+        "duration_s": float(table["time_s"].iloc[-1]),
+        "mean_load_power_W": float(table["load_power_W"].mean()),
+    }
+    text = (
+        f"wrote {out}: {len(table)} samples at {args.dt:g} s, "
+        f"{payload['duration_s']:.2f} s, mean load {payload['mean_load_power_W'] / 1e3:.1f} kW"
     )
     emit(payload, args.json, text)
     return 0

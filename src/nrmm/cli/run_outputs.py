@@ -87,9 +87,10 @@ def open_run_folder(args: argparse.Namespace) -> RunFolder:
     return RunFolder(args.out, "simulate", configuration, inputs, overwrite=args.overwrite)
 
 
-def read_cycle(path: str) -> Any:
-    """A duty-cycle file; every failure names the file."""
-    from nrmm.cycles import read_duty_cycle
+def read_cycle(path: str, resample_dt_s: float | None = None) -> Any:
+    """A duty-cycle file; every failure names the file. With ``resample_dt_s`` a log at any
+    rate is put onto that grid first (:func:`nrmm.cycles.resample_duty_cycle`)."""
+    from nrmm.cycles import read_duty_cycle, resample_duty_cycle
 
     file = Path(path)
     if not file.is_file():
@@ -103,6 +104,8 @@ def read_cycle(path: str) -> Any:
     try:
         if file.suffix.lower() == ".csv":
             check_csv_complete(file)
+        if resample_dt_s is not None:
+            return resample_duty_cycle(read_raw_table(file), resample_dt_s, source=path)
         return read_duty_cycle(file)
     except UnicodeDecodeError as err:
         raise CliError(
@@ -113,6 +116,17 @@ def read_cycle(path: str) -> Any:
         if path in text:
             raise
         raise CliError(path, text, "expected a duty-cycle table") from None
+
+
+def read_raw_table(file: Path) -> Any:
+    """A CSV or Parquet table as it is (no schema check), for explicit resampling."""
+    import pandas as pd
+
+    if file.suffix.lower() == ".parquet":
+        return pd.read_parquet(file)
+    if file.suffix.lower() == ".csv":
+        return pd.read_csv(file)
+    raise CliError(str(file), f"unknown file type {file.suffix!r}", "expected .csv or .parquet")
 
 
 def read_powertrain_config(path: str | None) -> Any:

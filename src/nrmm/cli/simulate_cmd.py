@@ -82,17 +82,23 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     parser.add_argument("--dp-step", type=float, default=0.5, help="dp: DP time step in s")
     parser.add_argument("--out", required=True, help="output folder")
     add_output_options(parser)
+    parser.add_argument(
+        "--resample",
+        action="store_true",
+        help="put a duty-cycle file logged at another rate onto the 0.01 s grid first (load "
+        "energy conserved; see nrmm cycles resample)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON summary line last")
     parser.set_defaults(func=run_simulate)
     return parser
 
 
-def _load_cycle(name: str) -> Any:
+def _load_cycle(name: str, resample: bool = False) -> Any:
     from nrmm.cycles import reference_cycle
 
     if name.startswith("reference-"):
         return reference_cycle(name)
-    return read_cycle(name)
+    return read_cycle(name, resample_dt_s=0.01 if resample else None)
 
 
 def _strategy_params(
@@ -182,7 +188,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         return 0
     try:
         config = read_powertrain_config(args.config)
-        cycle = _load_cycle(args.cycle)
+        cycle = _load_cycle(args.cycle, args.resample)
         warnings = check_load(cycle, config, args.strategy, args.cycle, args.accept_implausible)
         plant, strategy = _plant_and_strategy(args, config, cycle)
         dp_info = _dp_info(args, strategy) if args.strategy == "dp" else {}
