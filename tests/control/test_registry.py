@@ -142,3 +142,15 @@ def test_dp_needs_a_hybrid_plant_and_a_cycle(plant, short_cycle):
         make_strategy("dp", plant=plant, cycle=short_cycle, grid=DpGrid(), step_s=1.0)
     with pytest.raises(ValueError, match="'dp' itself"):
         make_strategy("dp", plant=plant, cycle=short_cycle, reference="dp")
+
+
+def test_the_cli_offers_exactly_the_registry_names():
+    import argparse
+
+    from nrmm.cli import simulate_cmd
+    from nrmm.control.registry import FORECASTERS
+
+    assert simulate_cmd.STRATEGIES == STRATEGY_NAMES
+    parser = simulate_cmd.add_parser(argparse.ArgumentParser().add_subparsers())
+    forecast = next(a for a in parser._actions if a.dest == "forecast")
+    assert tuple(forecast.choices) == FORECASTERS

@@ -13,7 +13,8 @@ from nrmm.cli.common import emit, fail
 
 __all__ = ["STRATEGIES", "add_parser", "run_simulate"]
 
-STRATEGIES = ("conventional", "hybrid-rule", "hybrid-mpc", "ecms", "dp")  # = STRATEGY_NAMES
+# nrmm.control.STRATEGY_NAMES, spelled out so that building the parser imports no numerics
+STRATEGIES = ("conventional", "hybrid-rule", "hybrid-mpc", "ecms", "dp")
 _PROGRESS_STEPS = 20_000  # runs longer than 200 s simulated show a progress bar
 
 
