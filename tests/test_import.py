@@ -17,6 +17,7 @@ PACKAGES = (
 )
 
 
+@pytest.mark.slow
 def test_import_nrmm_does_not_import_heavy_dependencies():
     code = (
         f"import sys, nrmm, nrmm.cli.main, {', '.join(PACKAGES)}; "

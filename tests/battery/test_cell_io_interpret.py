@@ -33,6 +33,7 @@ def fitted(cell_table):
     return LmnCellModel(STRUCTURE).fit(cell_table)
 
 
+@pytest.mark.slow
 def test_cell_model_tracks_the_synthetic_cell(fitted):
     check = synthetic_cell(seed=1, duration_s=3000.0)
     err = fitted.simulate(check) - check["voltage_V"].to_numpy()
@@ -52,6 +53,7 @@ def test_internal_resistance_and_ocv_are_recovered(fitted):
     assert np.shape(tables["r_int_discharge_ohm"]) == (3, 1)
 
 
+@pytest.mark.slow
 def test_charge_and_discharge_resistance_are_told_apart():
     table = synthetic_cell(r_charge=0.015, r_discharge=0.035)
     model = LmnCellModel(STRUCTURE).fit(table)
@@ -61,6 +63,7 @@ def test_charge_and_discharge_resistance_are_told_apart():
     assert np.all(r_dis - r_ch > 0.01)
 
 
+@pytest.mark.slow
 def test_json_round_trip_gives_identical_outputs(fitted, tmp_path, cell_table):
     path = save_model(fitted, tmp_path / "cell.json")
     loaded = load_model(path)
@@ -69,6 +72,7 @@ def test_json_round_trip_gives_identical_outputs(fitted, tmp_path, cell_table):
     assert "pickle" not in path.read_text()
 
 
+@pytest.mark.slow
 def test_ecm_round_trip_and_fit(cell_table, tmp_path):
     ecm = Ecm2RcModel(soc_nodes=5).fit(cell_table)
     assert ecm.fit_info_["rmse_V"] < 0.01

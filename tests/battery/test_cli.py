@@ -26,6 +26,7 @@ def _last_json(capsys):
     return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("structure", ["gamma5", "ecm2rc"])
 def test_identify_then_validate(files, capsys, structure):
     root, train, check = files
@@ -71,6 +72,7 @@ def test_identify_then_validate(files, capsys, structure):
     assert plot.stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_identify_reads_panasonic_mat(tmp_path, capsys):
     mat = PANASONIC_EXCERPTS / "25degC_NN_head.mat"
     out = tmp_path / "pan.json"

@@ -63,6 +63,7 @@ def _design(n: int = 200, seed: int = 0) -> np.ndarray:
     return u
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("relax", [False, True])
 def test_gradient_matches_central_differences(relax):
     model = small_model(relax=relax)
@@ -135,6 +136,7 @@ def test_histogram_bounds_follow_the_density():
         load_histogram(current, 0)
 
 
+@pytest.mark.slow
 def test_optimiser_stays_in_bounds_and_beats_step_and_random_signals():
     model = small_model()
     n = 300
@@ -156,6 +158,7 @@ def test_optimiser_stays_in_bounds_and_beats_step_and_random_signals():
     assert opt.log_det_ > log_det_and_gradient(model, step, 0.5, gradient=False)[0]
 
 
+@pytest.mark.slow
 def test_charge_neutral_projection_and_design():
     rng = np.random.default_rng(2)
     lower, upper = rng.uniform(-20.0, -1.0, 500), rng.uniform(0.5, 10.0, 500)
@@ -171,6 +174,7 @@ def test_charge_neutral_projection_and_design():
     assert opt.log_det_ > opt.initial_log_det_
 
 
+@pytest.mark.slow
 def test_extended_signal_keeps_rest_ratio_and_reaches_each_level():
     model = small_model(n_models=1, capacity_Ah=0.05)
     cycle = np.concatenate([np.full(50, -15.0), np.full(30, 10.0), np.full(20, 2.0)])
@@ -214,6 +218,7 @@ def test_bad_input_names_expected_and_got():
         sensitivities(model, np.zeros(3), 0.5)
 
 
+@pytest.mark.slow
 def test_cli_writes_a_profile_the_lab_can_read(tmp_path, capsys):
     from nrmm.cli.lab_cmd import read_profile
     from nrmm.cli.main import main

@@ -33,6 +33,7 @@ def _run(argv):
     return args.func(args)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["fuzzy", "coulomb"])
 def test_estimate_reports_json_with_errors(files, capsys, method, tmp_path):
     model, data = files

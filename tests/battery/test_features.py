@@ -59,6 +59,7 @@ def test_hysteresis_rejects_bad_initial_state():
         hysteresis_state(np.zeros(3), initial=0.0)
 
 
+@pytest.mark.slow
 def test_time_constant_recovered_from_rest_after_pulses():
     dt, tau = 0.1, 42.0
     t = np.arange(0, 3000, dt)

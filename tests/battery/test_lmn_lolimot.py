@@ -84,6 +84,7 @@ def test_simulate_feeds_back_the_output():
     np.testing.assert_allclose(p2[2:], by_hand, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_lolimot_recovers_piecewise_system_and_splits():
     frame = _piecewise_system()
     est = Lolimot(
@@ -98,6 +99,7 @@ def test_lolimot_recovers_piecewise_system_and_splits():
     assert est.history_[-1]["free_run_rmse_V"] is not None
 
 
+@pytest.mark.slow
 def test_forbidden_dimensions_are_never_split_and_prepartitions_kept():
     frame = _piecewise_system(20_000)
     est = Lolimot(

@@ -34,6 +34,7 @@ def _module_table(cell_model, r_charge, r_discharge, v_charge, v_discharge, seed
     return module
 
 
+@pytest.mark.slow
 def test_sigma1_is_n_series_cell_voltages(cell_model):
     table = _module_table(cell_model, 0.0, 0.0, 0.0, 0.0)
     model = ModuleModel(cell_model, N_SERIES, N_PARALLEL, "sigma1").fit(table)
@@ -41,6 +42,7 @@ def test_sigma1_is_n_series_cell_voltages(cell_model):
     assert model.parameters()["resistance_ohm"] == 0.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["sigma2", "sigma3"])
 def test_sigma2_and_sigma3_recover_resistance_and_offset(cell_model, kind):
     offset = 0.0 if kind == "sigma2" else 0.35
@@ -52,6 +54,7 @@ def test_sigma2_and_sigma3_recover_resistance_and_offset(cell_model, kind):
     np.testing.assert_allclose(model.simulate(table), table["voltage_V"], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_sigma4_recovers_resistance_and_offset_per_current_sign(cell_model):
     table = _module_table(cell_model, 0.05, 0.03, 0.2, -0.1)
     model = ModuleModel(cell_model, N_SERIES, N_PARALLEL, "sigma4").fit([table])

@@ -88,6 +88,7 @@ def test_coulomb_counting_bridges_dropped_and_repeated_samples():
 
 
 # -- the augmented state space and its gains ---------------------------------------------------
+@pytest.mark.slow
 def test_augmented_model_reproduces_simulate_exactly(model, check_table):
     observer = FuzzySocObserver(model)
     free = observer.estimate(check_table, soc_init=float(check_table["soc"].iloc[0]), correct=False)
@@ -134,6 +135,7 @@ def test_observer_refuses_a_model_without_soc_input_and_a_bad_q(model, cell_tabl
 
 
 # -- convergence -------------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("soc_init", [0.0, 0.4, 2.0])
 def test_exact_model_without_noise_converges_to_the_true_soc(model, exact_table, soc_init):
     est = FuzzySocObserver(model, process_noise=1.0).estimate(exact_table, soc_init=soc_init)
@@ -147,12 +149,14 @@ def test_exact_model_without_noise_converges_to_the_true_soc(model, exact_table,
         assert outside[:10].all() and not outside[-1000:].any()
 
 
+@pytest.mark.slow
 def test_validity_at_previous_sample_also_converges(model, exact_table):
     est = FuzzySocObserver(model, validity_at="previous").estimate(exact_table, soc_init=0.3)
     assert np.abs(est.soc_internal - exact_table["soc"].to_numpy())[-5000:].max() < 5e-3
 
 
 # -- robustness --------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_robust_to_current_offset_and_voltage_noise(model, check_table):
     rng = np.random.default_rng(3)
     table = check_table.copy()
@@ -167,6 +171,7 @@ def test_robust_to_current_offset_and_voltage_noise(model, check_table):
     assert np.abs(err[-5000:]).max() < np.abs(counted - check_table["soc"])[-5000:].max()
 
 
+@pytest.mark.slow
 def test_robust_to_dropped_repeated_and_missing_samples(model, check_table):
     table = check_table.copy()
     table.loc[1000:1003, "voltage_V"] = np.nan
@@ -205,6 +210,7 @@ def ecm(cell_table):
     return Ecm2RcModel(soc_nodes=6).fit(cell_table.iloc[:30000])  # 3000 s: enough for 2 RC
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("soc_init", [0.0, 2.0])
 def test_ekf_converges_from_a_wrong_start_and_bounds_its_output(ecm, check_table, soc_init):
     from nrmm.battery.estimation.ekf import EkfSocEstimator
@@ -219,6 +225,7 @@ def test_ekf_converges_from_a_wrong_start_and_bounds_its_output(ecm, check_table
     )
 
 
+@pytest.mark.slow
 def test_ekf_survives_missing_and_repeated_samples(ecm, check_table):
     from nrmm.battery.estimation.ekf import EkfSocEstimator, ekf_update
 

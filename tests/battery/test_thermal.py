@@ -58,6 +58,7 @@ def test_bad_inputs_are_rejected():
         CELL_B.simulate(1.0, [1.0, np.nan], 25.0, 0.01)
 
 
+@pytest.mark.slow
 def test_lmn_internal_resistance_matches_the_synthetic_cell(cell_table):
     from nrmm.battery.models.cell import LmnCellModel
 

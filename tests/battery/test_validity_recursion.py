@@ -19,6 +19,7 @@ from nrmm.battery.models.validity import validity
     k_sigma=st.floats(0.01, 2.0),
     spread=st.floats(0.0, 50.0),
 )
+@pytest.mark.slow
 def test_validities_sum_to_one_everywhere(seed, n_models, n_dims, k_sigma, spread):
     rng = np.random.default_rng(seed)
     lower = rng.uniform(0.0, 0.9, (n_models, n_dims))

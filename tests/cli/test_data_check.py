@@ -1,9 +1,12 @@
 import json
 
+import pytest
+
 from nrmm.cli.main import main
 from tests.conftest import PANASONIC_EXCERPTS
 
 
+@pytest.mark.slow
 def test_data_check_usable_file_exits_zero_with_json_last(capsys):
     status = main(["data", "check", str(PANASONIC_EXCERPTS / "25degC_NN_head.mat"), "--json"])
     lines = capsys.readouterr().out.strip().splitlines()

@@ -8,6 +8,7 @@ from nrmm.cli.main import main
 from nrmm.signals.io import read_parquet_table
 
 
+@pytest.mark.slow
 def test_lab_run_applies_a_profile_file(tmp_path, lab_cache, check, capsys):
     profile = tmp_path / "profile.csv"
     pd.DataFrame(

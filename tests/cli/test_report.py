@@ -31,6 +31,7 @@ def test_changes_are_relative_to_the_first_folder(tmp_path):
     assert "-25.0 %" in page and "+25.0 %" in page
 
 
+@pytest.mark.slow
 def test_end_to_end_on_two_simulations(tmp_path, capsys):
     """Two conventional runs that differ only in the soot transient gain: fuel is the same,
     soot differs, and the report's numbers are the runs' own summaries."""

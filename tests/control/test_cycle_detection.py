@@ -76,6 +76,7 @@ def test_noisy_periodic_signal_gives_its_period_within_one_sample(period_s, seed
     assert abs(result.s_cyc - period_s / TSM) <= 1.0
 
 
+@pytest.mark.slow
 def test_online_detector_finds_the_period_and_reports_it():
     detector = CycleDetector()
     _run(detector, _periodic(37.5, 250.0, noise_W=4e3, seed=3))
@@ -86,6 +87,7 @@ def test_online_detector_finds_the_period_and_reports_it():
     assert status.n_master_samples == 1000
 
 
+@pytest.mark.slow
 def test_period_change_is_detected_within_three_cycles():
     old, new = 40.0, 57.5
     change_s = 240.0
@@ -105,6 +107,7 @@ def test_period_change_is_detected_within_three_cycles():
     assert settled - change_s >= 2 * new  # two repetitions are needed: not seen by chance
 
 
+@pytest.mark.slow
 def test_aperiodic_noise_is_not_detected_as_a_cycle():
     rng = np.random.default_rng(6)
     n = round(400.0 / DT)
@@ -116,6 +119,7 @@ def test_aperiodic_noise_is_not_detected_as_a_cycle():
         assert rows[-1][1].mode == "mean"
 
 
+@pytest.mark.slow
 def test_random_load_steps_are_rarely_taken_for_a_cycle():
     # piecewise-constant random "phases": levels U(-30, 180) kW, durations U(1, 10) s. A part
     # holding one or two steps matches every similar step; the spacing, whole-cycle and level
@@ -129,6 +133,7 @@ def test_random_load_steps_are_rarely_taken_for_a_cycle():
     assert np.mean([s.detected for _, s in rows]) < 0.02
 
 
+@pytest.mark.slow
 def test_forecast_of_a_periodic_signal_equals_the_true_future():
     period_s, now_s = 30.0, 200.0
     load = _periodic(period_s, now_s + 300.0, noise_W=0.0, seed=7)
@@ -141,6 +146,7 @@ def test_forecast_of_a_periodic_signal_equals_the_true_future():
     np.testing.assert_allclose(detector.forecast(offsets), truth, rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_incremental_disturbance_sums_back_to_the_trajectory():
     detector = CycleDetector()
     load = _periodic(25.0, 120.0, noise_W=2e3, seed=8)
@@ -186,6 +192,7 @@ def test_mean_fallback_is_the_mean_over_its_window():
     assert detector.forecast(np.array([1.0]))[0] == pytest.approx(expected)
 
 
+@pytest.mark.slow
 def test_lost_cycle_is_held_then_falls_back():
     period_s = 20.0
     load = np.concatenate(
@@ -219,6 +226,7 @@ def test_invalid_input_is_rejected_or_counted():
         CycleDetectionParameters(fallback="zero")
 
 
+@pytest.mark.slow
 def test_reset_forgets_the_history():
     detector = CycleDetector()
     _run(detector, _periodic(20.0, 100.0, 1e3, seed=10))
@@ -245,6 +253,7 @@ def test_periodic_forecast_can_average_cycles():
     np.testing.assert_allclose(z3, [4.0])
 
 
+@pytest.mark.slow
 def test_anchored_forecast_starts_at_the_measured_load_and_decays_to_the_cycle():
     load = _periodic(20.0, 100.0, noise_W=3e3, seed=11)
     plain, anchored = CycleDetector(), CycleDetector(CycleDetectionParameters(anchor_tau_s=2.0))
@@ -257,6 +266,7 @@ def test_anchored_forecast_starts_at_the_measured_load_and_decays_to_the_cycle()
     assert za[2] == pytest.approx(z0[2], abs=1e-6 * abs(load[-1] - z0[0]) + 1e-9)
 
 
+@pytest.mark.slow
 def test_samples_since_change_counts_master_samples_from_the_detection():
     rows = _run(CycleDetector(), _periodic(30.0, 200.0, noise_W=2e3, seed=12), every=25)
     first = next(i for i, (_, s) in enumerate(rows) if s.mode == "cycle")
@@ -266,6 +276,7 @@ def test_samples_since_change_counts_master_samples_from_the_detection():
     assert last.samples_since_change == last.n_master_samples - rows[first][1].n_master_samples
 
 
+@pytest.mark.slow
 def test_samples_since_change_restarts_when_the_held_cycle_expires():
     load = np.concatenate(
         [

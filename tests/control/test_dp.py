@@ -88,6 +88,7 @@ def _brute_force(plant, problem, grid, soc_start, soc_end):
     return best
 
 
+@pytest.mark.slow
 def test_tiny_problem_equals_brute_force_enumeration(plant):
     problem = _tiny_problem()
     grid = DpGrid(
@@ -103,6 +104,7 @@ def test_tiny_problem_equals_brute_force_enumeration(plant):
         assert dp_total == pytest.approx(total, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_dp_meets_the_terminal_constraint_and_the_rate_band(solution, plant):
     b = plant.config.battery
     assert abs(solution.soc[-1] - solution.soc[0]) < 2e-4
@@ -113,6 +115,7 @@ def test_dp_meets_the_terminal_constraint_and_the_rate_band(solution, plant):
     assert len(solution.sample_torque_ice_Nm()) == len(solution.problem.speed_rad_s)
 
 
+@pytest.mark.slow
 def test_other_terminal_soc_costs_its_marginal_value(plant, ecms_run):
     problem = dp_problem_from_run(ecms_run.table.iloc[:2000], plant)
     base = solve_dp(problem, plant, 0.5)
@@ -146,10 +149,12 @@ def _ordering(plant, cycle, ecms_run, solution):
     assert np.sqrt(np.mean(speed_error**2)) < 8.0  # the replay follows the reference speed
 
 
+@pytest.mark.slow
 def test_ordering_dp_ecms_conventional_at_equal_soc(plant, ecms_run, solution):
     _ordering(plant, reference_cycle(1), ecms_run, solution)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("cycle_type", "seed"), [("v", 4), ("load-carry", 5)])
 def test_ordering_holds_on_generated_cycles(plant, cycle_type, seed):
     cycle = generate_cycle(cycle_type, 40.0, seed=seed)
@@ -158,6 +163,7 @@ def test_ordering_holds_on_generated_cycles(plant, cycle_type, seed):
     _ordering(plant, cycle, ecms_run, solution)
 
 
+@pytest.mark.slow
 def test_replay_refuses_a_mismatched_run(plant, solution):
     with pytest.raises(ValueError, match="cycle"):
         simulate(
@@ -217,6 +223,7 @@ def test_bad_problem_and_start_name_the_parameter(plant):
         dp_problem_from_run(table, plant)
 
 
+@pytest.mark.slow
 def test_emission_weights_trade_fuel_for_nox(plant, ecms_run):
     problem = dp_problem_from_run(ecms_run.table.iloc[:2000], plant)
     fuel_only = solve_dp(problem, plant, 0.5)

@@ -67,6 +67,7 @@ def _cost_scalar(plant, v0, r, w, t_ice, t_isg, s):
     return fuel + s * (-v0 * current) / plant.config.engine.fuel_lhv_J_g
 
 
+@pytest.mark.slow
 def test_split_is_the_independent_argmin_over_the_candidates(plant):
     rng = np.random.default_rng(7)
     for _ in range(25):
@@ -107,6 +108,7 @@ def test_huge_equivalence_factor_never_discharges_and_tiny_never_charges(plant):
         assert t_isg_cheap >= 0.0  # free electricity: never charge
 
 
+@pytest.mark.slow
 def test_huge_equivalence_factor_charges_in_the_closed_loop(plant):
     cycle = reference_cycle(1).iloc[:1500]
     result = simulate(cycle, EcmsStrategy(ecms=EcmsParameters(s0=1e4, kp=0.0)), plant)
@@ -115,6 +117,7 @@ def test_huge_equivalence_factor_charges_in_the_closed_loop(plant):
     assert np.mean(current < 0) < 0.05  # only the slave's speed transients draw current
 
 
+@pytest.mark.slow
 def test_ecms_runs_a_reference_cycle_charge_sustaining(run):
     _, result = run
     s = result.summary
@@ -128,6 +131,7 @@ def test_ecms_runs_a_reference_cycle_charge_sustaining(run):
     assert rates.max() <= 1500.0 + 1e-6  # phlegmatisation through the slave
 
 
+@pytest.mark.slow
 def test_ecms_saves_fuel_against_the_conventional_machine(plant, run):
     _, result = run
     conventional = simulate(

@@ -30,6 +30,7 @@ def run(plant):
     return strategy, simulate(reference_cycle(1), strategy, plant)
 
 
+@pytest.mark.slow
 def test_hybrid_rule_runs_the_reference_cycle_within_limits(run):
     _, result = run
     s = result.summary
@@ -42,6 +43,7 @@ def test_hybrid_rule_runs_the_reference_cycle_within_limits(run):
     assert rates.max() <= 1500.0 + 1e-6  # phlegmatisation, relaxed limit at most
 
 
+@pytest.mark.slow
 def test_injected_failures_are_counted_in_the_summary(plant):
     cycle = reference_cycle(1).iloc[:1500]
     strategy = HybridRuleStrategy(slave_solver=FailingSolver(fail_on=range(100, 110)))
@@ -82,6 +84,7 @@ def test_hybrid_rule_needs_the_hybrid_plant():
         simulate(reference_cycle(1).iloc[:100], HybridRuleStrategy(), ConventionalPlant())
 
 
+@pytest.mark.slow
 def test_cli_simulate_hybrid_rule_reports_step_times(tmp_path):
     out = subprocess.run(
         [

@@ -71,6 +71,7 @@ def test_incremental_trajectory_eq_4_77():
     )
 
 
+@pytest.mark.slow
 def test_online_prediction_equals_the_table_prediction():
     train = generate_cycle("y", 300.0, seed=1)
     test = generate_cycle("y", 60.0, seed=2)

@@ -113,6 +113,7 @@ def test_inner_loop_reaches_the_pack_fixed_point(plant, ctx):
     assert np.max(np.abs(lin.current_A - i_isg)) < 5.0  # fit error of eq. 4.14
 
 
+@pytest.mark.slow
 def test_dare_terminal_weight_solves_eq_4_51_and_matches_value_iteration():
     b, q, r = -2.0e-6 * 100.0, 10.0, 0.01
     P, K, A, B = master_terminal_weight(b / 100.0, q, r)
@@ -262,6 +263,7 @@ def _constant_cycle(seconds, load_W):
     return pd.DataFrame({"time_s": t, "load_power_W": np.full(t.size, load_W)})
 
 
+@pytest.mark.slow
 def test_closed_loop_regulates_soc_to_demand_on_constant_load():
     cfg = PowertrainConfig()
     cfg = dataclasses.replace(cfg, battery=dataclasses.replace(cfg.battery, initial_soc=0.45))
@@ -296,6 +298,7 @@ def test_known_cycle_forecast_prepares_for_a_coming_load_step(plant):
     assert m_known.statuses_[-1].status == "solved"
 
 
+@pytest.mark.slow
 def test_closed_loop_on_a_reference_cycle_keeps_battery_limits():
     from nrmm.cycles import reference_cycle
 
@@ -309,6 +312,7 @@ def test_closed_loop_on_a_reference_cycle_keeps_battery_limits():
     assert not result.summary["stalled"] and result.summary["master_fallback_count"] == 0
 
 
+@pytest.mark.slow
 def test_master_failures_in_closed_loop_are_counted_not_raised():
     strategy = HybridMpcStrategy(master_solver=_InfeasibleSolver("daqp"))
     result = simulate(_constant_cycle(5.0, 60e3), strategy, ParallelHybridPlant())
@@ -338,6 +342,7 @@ def test_broken_forecaster_gives_fallback(plant):
     torque_ice=st.floats(0.0, 1400.0),
     speed=st.floats(105.0, 205.0),
 )
+@pytest.mark.slow
 def test_master_plan_respects_constraints_for_random_states(
     ctx, soc, load_kW, swing_kW, torque_ice, speed
 ):

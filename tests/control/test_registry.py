@@ -105,12 +105,14 @@ def test_forecaster_choice(short_cycle):
         make_strategy("hybrid-mpc", forecaster="oracle")
 
 
+@pytest.mark.slow
 def test_registry_run_equals_the_hand_built_run(plant, short_cycle):
     built = simulate(short_cycle, make_strategy("ecms", s0=2.4, kp=10.0), plant)
     by_hand = simulate(short_cycle, EcmsStrategy(ecms=EcmsParameters(s0=2.4, kp=10.0)), plant)
     _same_run(built, by_hand)
 
 
+@pytest.mark.slow
 def test_dp_runs_reference_dp_and_replay_as_the_two_passes_by_hand(plant, short_cycle):
     grid = DpGrid(dt_s=0.5, n_soc=31, n_controls=31)
     replay = make_strategy("dp", plant=plant, cycle=short_cycle, reference="hybrid-rule", grid=grid)

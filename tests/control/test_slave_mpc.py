@@ -139,6 +139,7 @@ def plant():
     return ParallelHybridPlant()
 
 
+@pytest.mark.slow
 @settings(max_examples=12, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 10_000), peak_W=st.floats(0.0, 250e3), w_dmd=st.floats(100.0, 215.0))
 def test_applied_inputs_never_violate_the_constraints(plant, seed, peak_W, w_dmd):
@@ -189,6 +190,7 @@ def test_applied_inputs_never_violate_the_constraints(plant, seed, peak_W, w_dmd
     assert mpc.fallback_count_ == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("w0", [110.0, 80.0, 230.0])
 def test_closed_loop_converges_from_inside_and_outside_the_speed_window(w0):
     mpc = SlaveMpc()

@@ -25,6 +25,7 @@ def test_generate_reference_cycle_json(tmp_path, capsys):
     assert len(read_duty_cycle(out)) == 3848
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["y", "v", "load-carry", "session"])
 def test_generate_by_type_duration_seed(tmp_path, capsys, kind):
     out = tmp_path / f"{kind}.csv"

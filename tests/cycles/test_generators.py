@@ -47,6 +47,7 @@ def test_generate_cycle_duration_seed_and_mean_load_target(kind):
     assert b["load_power_W"].mean() == pytest.approx(55e3, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_phase_variability_matches_the_requested_spread():
     rng = np.random.default_rng(11)
     spread = 0.2
@@ -88,6 +89,7 @@ def test_bad_generator_input():
         cycle_phases("y", np.random.default_rng(0), spread=1.0)
 
 
+@pytest.mark.slow
 def test_operating_session_structure():
     session = operating_session(3600.0, seed=5)
     assert len(session) == 360000

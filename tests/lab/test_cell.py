@@ -20,6 +20,7 @@ def test_bad_configuration_is_refused(kwargs, match):
         LfpCellConfig(**kwargs)
 
 
+@pytest.mark.slow
 def test_thermal_parameters_reach_pybamm():
     values = parameter_values(LfpCellConfig())
     assert total_heat_capacity_J_K(values) == pytest.approx(833.34)
@@ -29,6 +30,7 @@ def test_thermal_parameters_reach_pybamm():
     )
 
 
+@pytest.mark.slow
 def test_cell_cools_with_the_lumped_time_constant():
     # A cell at 35 degC in a 25 degC chamber at rest: T = 25 + 10 exp(-t h / C), tau = C / h.
     cell = VirtualCell(initial_soc=0.5, ambient_degC=35.0)

@@ -16,6 +16,7 @@ def test_classes_cover_every_group_and_are_seeded():
     assert classes != representative_classes(ModuleConfig(seed=5))
 
 
+@pytest.mark.slow
 def test_uniform_module_equals_n_series_cells_at_the_parallel_share():
     config = ModuleConfig(
         n_series=10,
@@ -32,6 +33,7 @@ def test_uniform_module_equals_n_series_cells_at_the_parallel_share():
     assert module.voltage_V.to_numpy() == pytest.approx(expected, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_measured_module_table_has_its_soc_and_range():
     config = ModuleConfig(n_series=192, n_classes=2)
     table = measure_module(

@@ -7,6 +7,7 @@ from nrmm.lab.ocv import electrode_stoichiometries, true_ocv
 from nrmm.lab.procedure import full_charge_steps
 
 
+@pytest.mark.slow
 def test_true_ocv_is_the_rest_voltage_after_a_long_rest(check):
     # independent route: PyBaMM's own transient relaxed for 2 h at SoC 0.5 (discharge branch)
     cell = VirtualCell(initial_soc=0.5)
@@ -18,6 +19,7 @@ def test_true_ocv_is_the_rest_voltage_after_a_long_rest(check):
     )
 
 
+@pytest.mark.slow
 def test_branches_and_inventory():
     soc = np.linspace(0.1, 0.9, 9)
     up, down, mean = (true_ocv(soc, 4.31, b) for b in ("charge", "discharge", None))

@@ -7,6 +7,7 @@ from nrmm.lab.procedure import full_charge_steps
 from nrmm.signals import validate_measurement
 
 
+@pytest.mark.slow
 def test_capacity_check_agrees_with_an_independent_constant_current_discharge(check):
     cell = VirtualCell(initial_soc=0.5)
     cell.run_protocol(full_charge_steps(LfpCellConfig(), ProcedureConfig()))
@@ -18,6 +19,7 @@ def test_capacity_check_agrees_with_an_independent_constant_current_discharge(ch
     assert np.asarray(check.charge_efficiency) == pytest.approx(1.0, abs=2e-3)
 
 
+@pytest.mark.slow
 def test_power_cell_rate_capability(check):
     cell = VirtualCell(initial_soc=0.5)
     cell.run_protocol(full_charge_steps(LfpCellConfig(), ProcedureConfig()))
@@ -25,6 +27,7 @@ def test_power_cell_rate_capability(check):
     assert -frame.attrs["step_charge_As"][0] / 3600.0 >= 0.8 * check.capacity_Ah
 
 
+@pytest.mark.slow
 def test_measure_gives_a_valid_table_with_coulomb_counted_soc(check):
     current = np.concatenate([np.full(3000, -22.0), np.zeros(1000), np.full(2000, 11.0)])
     signal = Signal("test", 0.01, current, initial_soc=0.7)
@@ -39,6 +42,7 @@ def test_measure_gives_a_valid_table_with_coulomb_counted_soc(check):
     assert table.temperature_degC.max() - 20.0 < 2.0  # stays near the chamber
 
 
+@pytest.mark.slow
 def test_coulomb_counted_soc_matches_the_charge_the_cell_still_holds(check):
     # Independent route to the reference SoC: after a profile, discharge the cell at 1C to the
     # lower limit; what comes out must be soc * capacity (the capacity check's 1C capacity).

@@ -7,6 +7,7 @@ from nrmm.lab import run_signal
 from nrmm.lab.runs import RunCache, build_signal
 
 
+@pytest.mark.slow
 def test_runs_are_cached_and_reused(lab_cache, check, monkeypatch):
     first = run_signal("load-cycle", duration_s=5.0, cache_dir=lab_cache.root)
     monkeypatch.setattr(runs, "measure", lambda *a, **k: pytest.fail("not served from cache"))
@@ -15,6 +16,7 @@ def test_runs_are_cached_and_reused(lab_cache, check, monkeypatch):
     assert again.attrs["capacity_Ah"] == check.capacity_Ah
 
 
+@pytest.mark.slow
 def test_a_failed_run_leaves_no_table_behind(lab_cache, check, monkeypatch):
     before = set(lab_cache.root.iterdir())
 
@@ -39,12 +41,14 @@ def test_unknown_signal_and_bad_parameters():
         build_signal("step", 4.4, nonsense=1)
 
 
+@pytest.mark.slow
 def test_truncation_keeps_the_start(lab_cache, check):
     table = run_signal("random", duration_s=2.0, seed=4, cache_dir=lab_cache.root)
     assert len(table) == 200
     assert np.diff(table.time_s).max() == pytest.approx(0.01)
 
 
+@pytest.mark.slow
 def test_the_same_current_from_another_start_is_another_run(lab_cache, check):
     from nrmm.lab import Signal
 

@@ -23,6 +23,7 @@ def test_ideal_sensors_change_nothing():
     pd.testing.assert_frame_equal(apply_sensors(frame, IDEAL_SENSORS, seed=0), frame)
 
 
+@pytest.mark.slow
 def test_noise_offset_gain_and_quantisation():
     sensors = SensorModel(
         voltage_noise_V=1e-3,
@@ -46,6 +47,7 @@ def test_same_seed_same_noise():
     pd.testing.assert_frame_equal(a, b)
 
 
+@pytest.mark.slow
 def test_temperature_lag_is_a_first_order_step_response():
     out = apply_sensors(_frame(), SensorModel(0, 0, 0, 0, 0, temperature_lag_s=5.0), seed=0)
     t = out.time_s.to_numpy()

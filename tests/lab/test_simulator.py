@@ -4,6 +4,7 @@ import pytest
 from nrmm.lab import VirtualCell, VoltageLimitError
 
 
+@pytest.mark.slow
 def test_discharge_lowers_charge_and_voltage_and_charge_raises_them():
     cell = VirtualCell(initial_soc=0.5)
     current = np.concatenate([np.zeros(100), np.full(500, -8.8), np.zeros(100), np.full(500, 8.8)])
@@ -13,6 +14,7 @@ def test_discharge_lowers_charge_and_voltage_and_charge_raises_them():
     assert v[-1] > v[699] and q[-1] > q[699]  # charge
 
 
+@pytest.mark.slow
 def test_step_profile_keeps_its_charge():
     cell = VirtualCell(initial_soc=0.5)
     current = np.repeat([0.0, -44.0, 0.0, 22.0, -13.2, 0.0], 300)
@@ -26,6 +28,7 @@ def test_step_profile_keeps_its_charge():
     assert frame.time_s.to_numpy() == pytest.approx(0.01 * np.arange(1, current.size + 1))
 
 
+@pytest.mark.slow
 def test_profile_beyond_the_cell_is_stopped_with_the_partial_record():
     cell = VirtualCell(initial_soc=0.05)
     with pytest.raises(VoltageLimitError, match="voltage limit reached") as info:
@@ -35,6 +38,7 @@ def test_profile_beyond_the_cell_is_stopped_with_the_partial_record():
     assert partial.voltage_V.min() > 1.85
 
 
+@pytest.mark.slow
 def test_bad_profiles_are_refused():
     cell = VirtualCell()
     with pytest.raises(ValueError, match="1-D profile"):
@@ -47,6 +51,7 @@ def test_bad_profiles_are_refused():
         cell.apply_current(np.zeros(3), 0.01, ambient_degC=300.0)
 
 
+@pytest.mark.slow
 def test_hysteresis_rest_voltage_after_charge_exceeds_after_discharge():
     after_charge = VirtualCell(initial_soc=0.5)
     after_charge.run_protocol(["Discharge at 1C for 720 seconds", "Charge at 1C for 360 seconds"])

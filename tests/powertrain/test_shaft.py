@@ -54,6 +54,7 @@ def test_shaft_rejects_non_positive_speed():
         Shaft().step(0.0, 1.0, 0.0, 0.0, 0.01)
 
 
+@pytest.mark.slow
 def test_hybrid_plant_shaft_energy_is_conserved():
     plant = ParallelHybridPlant()
     rng = np.random.default_rng(3)

@@ -1,8 +1,11 @@
 import json
 
+import pytest
+
 from nrmm.reporting.demo import run_demo_report
 
 
+@pytest.mark.slow
 def test_demo_writes_a_complete_report(tmp_path, lab_cache, check, monkeypatch):
     monkeypatch.setenv("NRMM_CACHE", str(lab_cache.root))
     summary = run_demo_report(tmp_path / "demo", lab_seconds=5.0)

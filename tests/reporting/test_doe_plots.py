@@ -19,6 +19,7 @@ def _measured(n: int, offset: float) -> pd.DataFrame:
     return pd.DataFrame({"voltage_V": np.full(n, 3.3 + offset), "soc": np.linspace(0.9, 0.1, n)})
 
 
+@pytest.mark.slow
 def test_excitation_temperatures_one_line_per_temperature(tmp_path):
     design = _design(500)
     path = tmp_path / "fig34.png"
@@ -32,6 +33,7 @@ def test_excitation_temperatures_one_line_per_temperature(tmp_path):
     assert path.stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_excitation_temperatures_rejects_other_lengths():
     with pytest.raises(ValueError, match="'35 °C' has 499 samples"):
         plot_excitation_temperatures({"35 °C": _measured(499, 0.0)}, _design(500))

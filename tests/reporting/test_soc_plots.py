@@ -8,6 +8,7 @@ import pytest
 from nrmm.reporting.soc_plots import plot_soc_runs
 
 
+@pytest.mark.slow
 def test_plot_soc_runs_writes_png(tmp_path):
     t = np.linspace(0.0, 3600.0, 50)
     ref = 1.0 - t / 7200.0

@@ -29,6 +29,7 @@ def test_shape_mismatch_is_refused():
         mse([1.0, 2.0], [1.0])
 
 
+@pytest.mark.slow
 @settings(max_examples=50, deadline=None)
 @given(arrays(float, 20, elements=st.floats(-10, 10)), st.floats(-5, 5))
 def test_constant_offset_gives_its_square_and_its_magnitude(y, offset):

@@ -7,6 +7,7 @@ from nrmm.signals.timing import estimate_response_lag
 from tests.conftest import PANASONIC_EXCERPTS, shared_file
 
 
+@pytest.mark.slow
 def test_drive_cycle_excerpt_reads_into_the_schema():
     table = read_measurement(PANASONIC_EXCERPTS / "25degC_NN_head.mat")
     assert list(table.columns) == [
@@ -22,6 +23,7 @@ def test_drive_cycle_excerpt_reads_into_the_schema():
     assert np.median(np.diff(table.time_s)) == pytest.approx(0.1, abs=0.002)
 
 
+@pytest.mark.slow
 def test_discharge_lowers_soc_by_the_coulomb_count():
     table = read_panasonic_mat(PANASONIC_EXCERPTS / "25degC_NN_head.mat", capacity_Ah=2.8)
     t, i = table.time_s.to_numpy(), table.current_A.to_numpy()
@@ -39,6 +41,7 @@ def test_hidden_pause_becomes_a_gap_and_splits_the_record():
     assert parts[1].time_s.iloc[0] - parts[0].time_s.iloc[-1] > duration
 
 
+@pytest.mark.slow
 def test_voltage_follows_current_by_one_sample():
     table = read_panasonic_mat(PANASONIC_EXCERPTS / "25degC_NN_head.mat")
     assert estimate_response_lag(table) == 1
@@ -82,6 +85,7 @@ def test_bad_capacity_is_refused():
         ("25degC/Drive cycles/03-19-17_03.25 25degC_Cycle_2_Pan18650PF.mat", []),
     ],
 )
+@pytest.mark.slow
 def test_known_hidden_pauses_in_the_full_data(relative, hours):
     table = read_panasonic_mat(shared_file(relative))
     found = [d / 3600.0 for _, d in table.attrs["pauses"]]

@@ -18,6 +18,7 @@ def run(argv):
     return args.func(args)
 
 
+@pytest.mark.slow
 def test_simulate_reference_cycle_writes_table_and_summary(tmp_path, capsys):
     out = tmp_path / "run"
     argv = ["simulate", "--cycle", "reference-1", "--strategy", "conventional", "--repeat", "2"]
@@ -34,6 +35,7 @@ def test_simulate_reference_cycle_writes_table_and_summary(tmp_path, capsys):
     assert len(pd.read_csv(out / "per_repetition.csv")) == 2
 
 
+@pytest.mark.slow
 def test_simulate_a_generated_file(tmp_path, capsys):
     cycle = tmp_path / "y.csv"
     assert run(["cycles", "generate", "--type", "y", "--duration", "30", "--out", str(cycle)]) == 0
@@ -47,6 +49,7 @@ def test_simulate_errors(tmp_path, capsys):
     assert run(["simulate", "--cycle", "reference-1", "--repeat", "0", "--out", str(tmp_path)]) == 1
 
 
+@pytest.mark.slow
 def test_simulate_dp_beats_its_ecms_reference_at_equal_charge(tmp_path, capsys):
     """--strategy dp replays the optimum at the ECMS run's speed: corrected to equal SoC with
     the DP's own marginal value of charge, it burns less fuel than that ECMS run."""
@@ -64,6 +67,7 @@ def test_simulate_dp_beats_its_ecms_reference_at_equal_charge(tmp_path, capsys):
     assert corrected["dp"] < corrected["ecms"]
 
 
+@pytest.mark.slow
 def test_simulate_hybrid_mpc_runs_the_master_every_quarter_second(tmp_path, capsys):
     argv = ["simulate", "--cycle", "reference-1", "--strategy", "hybrid-mpc", "--forecast"]
     assert run([*argv, "known", "--out", str(tmp_path / "mpc"), "--json"]) == 0

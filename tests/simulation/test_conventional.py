@@ -29,6 +29,7 @@ def _constant_cycle(seconds, load_W, accelerator):
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("number", [1, 2, 3, 4])
 def test_reference_cycle_mean_speed_on_conventional_machine(plant, number):
     spec = REFERENCE_CYCLES[number]
@@ -93,6 +94,7 @@ def test_overload_stalls_the_conventional_machine_and_is_reported(plant):
     assert t["stalled"].iloc[-1]
 
 
+@pytest.mark.slow
 def test_repetitions_are_averaged(plant):
     cycle = reference_cycle(1)
     one = simulate(cycle, ConventionalStrategy(), plant)

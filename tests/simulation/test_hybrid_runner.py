@@ -31,6 +31,7 @@ def run():
     return plant, simulate(reference_cycle(1), LoadSharing(), plant, n_repeats=2)
 
 
+@pytest.mark.slow
 def test_hybrid_run_reports_battery_quantities(run):
     _, result = run
     s = result.summary
