@@ -50,6 +50,7 @@ def test_estimate_reports_json_with_errors(files, capsys, method, tmp_path):
         assert payload["errors"]["final_error"] == pytest.approx(-0.5, abs=0.01)
 
 
+@pytest.mark.slow
 def test_estimate_fails_cleanly_on_a_method_the_model_cannot_serve(files, capsys):
     model, data = files
     status = _run(["estimate", "--model", str(model), "--data", str(data), "--method", "ekf"])

@@ -44,6 +44,7 @@ def test_hybrid_run_reports_battery_quantities(run):
     assert np.isfinite(t["soc"]).all()
 
 
+@pytest.mark.slow
 def test_battery_energy_equals_isg_shaft_energy_plus_map_losses(run):
     plant, result = run
     t = result.table
