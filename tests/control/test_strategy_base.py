@@ -12,6 +12,7 @@ from nrmm.control.mpc.constraints import (
     SlaveConstraintParameters,
     structured_limits,
 )
+from nrmm.control.mpc.slave import SlaveMpc
 from nrmm.control.strategies.slave_driven import SlaveDrivenStrategy
 from nrmm.powertrain import ConventionalPlant, EquivalentCircuitPack, ParallelHybridPlant
 
@@ -38,6 +39,8 @@ def test_the_plants_and_pack_satisfy_the_protocols():
 
 def test_duck_typed_controllers_are_strategies():
     class Hold:
+        name = "hold"
+
         def reset(self, plant, first):
             return 140.0
 
@@ -45,10 +48,13 @@ def test_duck_typed_controllers_are_strategies():
             return 0.0, 0.0
 
     class NoStep:
+        name = "no-step"
+
         def reset(self, plant, first):
             return 140.0
 
     assert isinstance(Hold(), Strategy) and not isinstance(NoStep(), Strategy)
+    assert not isinstance(SlaveMpc(), Strategy)  # reset and step, but no strategy name
     with pytest.raises(TypeError):
         Strategy()  # abstract
 

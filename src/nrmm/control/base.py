@@ -8,7 +8,7 @@ in N·m. The plant clips them to the component limits and reports what it applie
 conventional governor (:mod:`nrmm.control.strategies.conventional`) and, through
 :class:`nrmm.control.strategies.slave_driven.SlaveDrivenStrategy` (the wiring they share), the
 hybrid supervisors. A class that does not derive from it still counts as a :class:`Strategy`
-when it has the methods ``reset`` and ``step`` (a structural check, as
+when its class has a ``name`` and the methods ``reset`` and ``step`` (a structural check, as
 :mod:`collections.abc` does), so a user's own controller needs no import from here.
 
 :class:`Plant`, :class:`HybridPlant` and :class:`Pack` are the read-only views of the plant a
@@ -134,9 +134,9 @@ class Strategy(ABC):
 
     @classmethod
     def __subclasshook__(cls, other: type) -> bool | Any:
-        """Any class with ``reset`` and ``step`` methods is a Strategy (duck typing)."""
+        """Any class with ``name``, ``reset`` and ``step`` is a Strategy (duck typing)."""
         if cls is Strategy:
-            members = ("reset", "step")
+            members = ("name", "reset", "step")
             if all(any(m in vars(k) for k in other.__mro__) for m in members):
                 return True
         return NotImplemented
