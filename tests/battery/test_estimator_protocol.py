@@ -39,11 +39,13 @@ def table():
     return synthetic_cell(seed=3, duration_s=300.0)
 
 
+@pytest.mark.slow
 def test_estimators_implement_the_protocol(ecm):
     assert isinstance(EkfSocEstimator(ecm), SocEstimator)
     assert isinstance(CoulombCounter(2.0), SocEstimator)
 
 
+@pytest.mark.slow
 def test_ekf_steps_equal_filterpy_on_the_same_model(ecm, table):
     """Predict/update of every step equal filterpy's EKF given the same F, u, H(x), h(x)."""
     from filterpy.kalman import ExtendedKalmanFilter
@@ -85,6 +87,7 @@ def test_ekf_steps_equal_filterpy_on_the_same_model(ecm, table):
         assert out.soc_sd == pytest.approx(math.sqrt(ref.P[0, 0]), rel=1e-8)
 
 
+@pytest.mark.slow
 def test_ekf_uncertainty_shrinks_as_it_converges(ecm, table):
     traj = EkfSocEstimator(ecm, initial_soc_sd=0.5).estimate(table, soc_init=0.9)
     assert traj.soc_sd[0] < 0.5  # the first voltage update already informs the SoC
@@ -111,6 +114,7 @@ def test_coulomb_counter_one_hour_at_one_c():
     assert out.soc_internal == pytest.approx(0.0, abs=1e-12)
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None)
 @given(
     st.lists(
@@ -140,6 +144,7 @@ def test_ekf_never_returns_nan_and_flags_what_it_skipped(ecm, samples, soc0):
             assert out.flags & FLAG_TIME_IRREGULAR
 
 
+@pytest.mark.slow
 def test_bad_arguments_are_refused(ecm, table):
     with pytest.raises(ValueError, match="soc0"):
         EkfSocEstimator(ecm).reset(math.nan)

@@ -62,6 +62,7 @@ def test_bad_logs_are_refused_naming_the_column(change, message):
         resample_duty_cycle(_log(), dt_s=0.0)
 
 
+@pytest.mark.slow
 def test_cli_resample_and_simulate_resample_agree(tmp_path, capsys):
     import json
 

@@ -65,6 +65,7 @@ def test_bad_studies_are_refused_before_any_run_naming_the_entry(change, message
         parse_study({**TINY, **change}, "bad.toml")
 
 
+@pytest.mark.slow
 def test_a_failing_run_is_recorded_and_the_others_complete(tmp_path):
     raw = {**TINY, "grid": {"strategy.ecms.s0": [2.6, -1.0]}}
     outcome = run_study(parse_study(raw, "f"), tmp_path, scheduler="serial", progress=False)
@@ -116,6 +117,7 @@ def test_a_local_dask_cluster_gives_the_rows_of_the_serial_runs(tmp_path):
     pd.testing.assert_frame_equal(parallel, serial, check_dtype=False)
 
 
+@pytest.mark.slow
 def test_cli_sweep_resumes_and_reports(tmp_path, capsys):
     study = tmp_path / "study.toml"
     study.write_text(
@@ -132,6 +134,7 @@ def test_cli_sweep_resumes_and_reports(tmp_path, capsys):
     assert (tmp_path / "report" / "sensitivity.png").is_file()
 
 
+@pytest.mark.slow
 def test_cli_sweep_refuses_bad_input_with_one_line_and_status_2(tmp_path, capsys):
     study = tmp_path / "bad.toml"
     study.write_text('[study]\nstrategies = ["ecms"]\n[[cycle]]\nreference = "reference-9"\n')
@@ -177,6 +180,7 @@ def test_pareto_ignores_non_finite_rows():
     assert pareto_mask(table, ["a", "b"]).tolist() == [True, False, True]
 
 
+@pytest.mark.slow
 def test_the_offline_optimum_emission_weights_are_study_parameters():
     from nrmm.control import make_strategy
     from nrmm.control.strategies.dp import DpGrid
