@@ -18,21 +18,32 @@ def isg():
     return Isg()
 
 
-def test_engine_fuel_map_equals_scaled_data_at_grid_points(engine):
+K_POWER = 290 / 205.7  # rated / source power
+S_SPEED = 2000 / 2180  # rated / source rated speed
+K_TORQUE = K_POWER / S_SPEED
+
+
+def test_engine_fuel_map_equals_scaled_data_at_measured_grid_points(engine):
+    # above the low-load boundary the map is the data at the similarity-scaled grid points
     data = read_package_csv("engine", "cat3126e_maps.csv")
-    k = 290 / 205.7
-    rows = data[data["torque_Nm"] > 0]
-    got = engine.fuel_rate_g_s(rows["speed_rad_s"].to_numpy(), k * rows["torque_Nm"].to_numpy())
-    np.testing.assert_allclose(got, k * rows["fuel_g_s"].to_numpy(), rtol=1e-12, atol=1e-12)
+    lim = read_package_csv("engine", "cat3126e_limits.csv")
+    full = np.interp(data["speed_rad_s"], lim["speed_rad_s"], lim["max_torque_Nm"])
+    rows = data[data["torque_Nm"] >= 0.25 * full]
+    w = S_SPEED * rows["speed_rad_s"].to_numpy()
+    got = engine.fuel_rate_g_s(w, K_TORQUE * rows["torque_Nm"].to_numpy())
+    np.testing.assert_allclose(got, K_POWER * rows["fuel_g_s"].to_numpy(), rtol=1e-12)
 
 
 def test_raw_emission_maps_equal_data_at_grid_points(engine):
     data = read_package_csv("engine", "cat3126e_maps.csv")
-    k = 290 / 205.7
-    w, t = data["speed_rad_s"].to_numpy(), k * data["torque_Nm"].to_numpy()
+    w = S_SPEED * data["speed_rad_s"].to_numpy()
+    t = K_TORQUE * data["torque_Nm"].to_numpy()
     for species in ("hc", "co", "nox"):
         np.testing.assert_allclose(
-            engine.raw_maps[species](w, t), k * data[f"{species}_g_s"], rtol=1e-12, atol=1e-12
+            engine.raw_maps[species](w, t),
+            K_POWER * data[f"{species}_g_s"],
+            rtol=1e-12,
+            atol=1e-12,
         )
 
 
@@ -45,8 +56,8 @@ def test_isg_efficiency_equals_data_at_scaled_grid_points(isg):
 
 def test_engine_full_load_equals_scaled_limits_where_not_power_limited(engine):
     lim = read_package_csv("engine", "cat3126e_limits.csv")
-    w = lim["speed_rad_s"].to_numpy()
-    expected = np.minimum(290 / 205.7 * lim["max_torque_Nm"].to_numpy(), 215e3 / w)
+    w = S_SPEED * lim["speed_rad_s"].to_numpy()
+    expected = np.minimum(K_TORQUE * lim["max_torque_Nm"].to_numpy(), 215e3 / w)
     np.testing.assert_allclose(engine.max_torque_Nm(w), expected, rtol=1e-12)
 
 

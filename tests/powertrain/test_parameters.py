@@ -16,7 +16,9 @@ def test_shipped_config_reproduces_table_5_1():
     assert cfg.shaft.speed_max_rad_s == pytest.approx(2000 * 2 * math.pi / 60)
     assert cfg.engine.max_power_W == 215e3
     assert cfg.engine.tau_s == 0.1
-    assert cfg.engine.torque_scale == pytest.approx(290 / 205.7)
+    assert cfg.engine.power_scale == pytest.approx(290 / 205.7)
+    assert cfg.engine.speed_scale == pytest.approx(2000 / 2180)
+    assert cfg.engine.torque_scale == pytest.approx(290 / 205.7 * 2180 / 2000)
     assert cfg.isg.tau_s == 0.05
     assert cfg.isg.peak_power_W == 120e3
     b = cfg.battery

@@ -1,17 +1,32 @@
 """Diesel engine: torque limits, first-order torque lag (eq. 4.5), fuel and emission maps.
 
 The 290 kW engine of section 5.1 is built from the maps of the 205.7 kW Caterpillar 3126E
-(``nrmm/data/engine``, see its NOTICE.md) by torque scaling with k = 290/205.7: the rated engine
-delivers k times the source torque at the same speed with the same brake-specific fuel consumption,
-so every flow map is scaled as ``m_dot(ω, T) = k · m_dot_src(ω, T / k)``. The rated engine is then
-limited to P_ice,max = 215 kW (Table 5.1): ``T_max(ω) = min(k · T_max,src(ω), P_ice,max / ω)``.
+(``nrmm/data/engine``, see its NOTICE.md) by **similarity scaling in normalised speed**: the usual
+scaling of engine maps between engines of one class, where speed is a fraction of the rated
+speed and torque a fraction of the rated torque. With the speed factor
+``s = ω_rated / ω_rated,src`` (2000/2180: rated at the top of the machine's speed range,
+Table 5.1, from the source's peak-power speed) and the power factor
+``k = P_rated / P_rated,src`` (290/205.7), the torque factor is ``k/s`` and
+
+.. math::
+    \\dot m(\\omega, T) = k\\, \\dot m_{src}(\\omega / s,\\; T s / k),
+
+so at corresponding points the rated engine delivers k times the power at the same
+brake-specific fuel consumption and the same emission indices; the map's optimal region moves
+down in speed with the rated speed (downspeeding is possible inside the machine's
+1000-2000 rpm range, as for the dissertation's engine, Fig. 5.2). The rated engine is then limited
+to P_ice,max = 215 kW (Table 5.1): ``T_max(ω) = min(k/s · T_max,src(ω/s), P_ice,max / ω)``.
+``rated_speed_rpm = source_rated_speed_rpm`` gives the torque-only scaling of the source speed axis.
 
 Treatments of the data, each an explicit, documented choice:
 
-* **Low-load emissions.** The source maps are fitted to 13-mode points at 25-100 % load and
-  extrapolated below, where HC and NOx per kWh explode. Below ``low_load_fraction`` (25 %) of the
-  full-load torque, the emission index (g pollutant per g fuel) is bounded at each speed by the
-  largest index the map shows in the measured region (>= 25 % load) at that speed.
+* **Part load (fuel).** The source maps are fitted to measurements at 25-100 % load and
+  extrapolated polynomially below. Below ``low_load_fraction`` (25 %) of the full-load torque the
+  fuel map is replaced by a Willans line fitted to the measured region
+  (``nrmm.powertrain.part_load``; Guzzella & Onder 2010).
+* **Part load (emissions).** The same treatment in the emission index (g pollutant per g fuel):
+  affine fit over the measured band, extrapolated below, bounded to ``[0, max measured index]`` at
+  each speed, times the Willans fuel flow.
 * **Motoring.** Between zero brake torque and the closed-throttle (motoring) torque the fuel flow
   falls linearly to zero (Willans line, fuel cut-off at the motoring torque); the emissions follow
   the fuel with the zero-torque emission index.
@@ -24,6 +39,8 @@ Treatments of the data, each an explicit, documented choice:
 
 References
 ----------
+.. [GO] L. Guzzella, C. H. Onder, *Introduction to Modeling and Control of Internal Combustion
+   Engine Systems*, 2nd ed., Springer 2010 (section 2.3: the Willans approximation).
 .. [110] T. Nüesch, M. Wang, P. Isenegger, C. H. Onder, R. Steiner, P. Macri-Lassus,
    L. Guzzella, "Optimal energy management for a diesel hybrid electric vehicle considering
    transient PM and quasi-static NOx emissions", Control Engineering Practice 29, 2014.
@@ -37,23 +54,17 @@ import numpy as np
 
 from nrmm.powertrain.maps import Curve, GridMap, read_package_csv
 from nrmm.powertrain.parameters import EngineParameters
+from nrmm.powertrain.part_load import (
+    WillansLine,
+    bounded_emission_index,
+    fit_willans_line,
+    willans_fuel_map,
+)
 
 __all__ = ["EMISSION_SPECIES", "Engine"]
 
 EMISSION_SPECIES = ("fuel", "co", "hc", "nox", "soot")
 _PM_GRID = (41, 21)  # normalised (speed, load) resampling of the small engine's PM index
-
-
-def _bounded_low_load(
-    fuel: np.ndarray, emission: np.ndarray, load: np.ndarray, low_load_fraction: float
-) -> np.ndarray:
-    """Bound the emission index below ``low_load_fraction`` by the measured region's maximum."""
-    index = np.where(fuel > 0, np.maximum(emission, 0.0) / np.maximum(fuel, 1e-12), 0.0)
-    measured = load >= low_load_fraction
-    cap = np.where(measured, index, -np.inf).max(axis=1, keepdims=True)
-    cap = np.where(np.isfinite(cap), cap, index.max(axis=1, keepdims=True))
-    bounded = np.where(measured, index, np.minimum(index, cap))
-    return bounded * fuel
 
 
 class Engine:
@@ -62,53 +73,66 @@ class Engine:
     Parameters
     ----------
     params : EngineParameters, optional
-        Rating, power limit, time constant, stall speed and soot transient gain.
+        Rating (power and speed), power limit, time constant, stall speed and soot transient gain.
 
     Attributes
     ----------
-    torque_scale : float
-        k = rated / source power.
+    speed_scale, power_scale, torque_scale : float
+        s, k and k/s of the similarity scaling (module docstring).
     fuel_map, co_map, hc_map, nox_map : GridMap
-        Scaled flows in g/s over (speed rad/s, torque N·m), low-load emissions bounded.
+        Scaled flows in g/s over (speed rad/s, torque N·m), low load from the Willans line.
+    raw_maps : dict of GridMap
+        The scaled source maps without the part-load treatment (for comparison).
+    willans_line : WillansLine
+        The part-load fit, in the source engine's coordinates.
     pm_index_map : GridMap
         Quasi-static PM per gram of fuel over (speed fraction, load fraction).
     """
 
     def __init__(self, params: EngineParameters | None = None) -> None:
         self.params = params if params is not None else EngineParameters()
-        k = self.params.torque_scale
-        self.torque_scale = k
+        self.speed_scale = s = self.params.speed_scale
+        self.power_scale = self.params.power_scale
+        self.torque_scale = k_t = self.params.torque_scale
         limits = read_package_csv("engine", "cat3126e_limits.csv")
-        speed = limits["speed_rad_s"].to_numpy(float)
-        self.full_load_curve = Curve(speed, k * limits["max_torque_Nm"].to_numpy(float))
-        self.motoring_curve = Curve(speed, k * limits["closed_throttle_torque_Nm"].to_numpy(float))
+        speed = s * limits["speed_rad_s"].to_numpy(float)
+        self.full_load_curve = Curve(speed, k_t * limits["max_torque_Nm"].to_numpy(float))
+        self.motoring_curve = Curve(
+            speed, k_t * limits["closed_throttle_torque_Nm"].to_numpy(float)
+        )
         self.speed_range_rad_s = (float(speed[0]), float(speed[-1]))
-        self._build_flow_maps(k)
+        self._build_flow_maps()
         self._build_pm_index()
 
     # -- construction -------------------------------------------------------------------------
-    def _build_flow_maps(self, k: float) -> None:
+    def _build_flow_maps(self) -> None:
+        """Part-load treatment on the source grid, then the similarity scaling of the axes."""
         table = read_package_csv("engine", "cat3126e_maps.csv")
         maps = {
             name: GridMap.from_long_table(table, "speed_rad_s", "torque_Nm", f"{name}_g_s")
             for name in ("fuel", "hc", "co", "nox")
         }
-        speed, torque_src = maps["fuel"].x, maps["fuel"].y
-        fuel = np.maximum(maps["fuel"].z, 0.0)
-        full_src = self.full_load_curve(speed)[:, None] / k
-        load = torque_src[None, :] / full_src
-        self.raw_maps = {name: GridMap(speed, k * torque_src, k * m.z) for name, m in maps.items()}
-        self.fuel_map = GridMap(speed, k * torque_src, k * fuel)
-        frac = self.params.low_load_fraction
-        self.hc_map = GridMap(
-            speed, k * torque_src, k * _bounded_low_load(fuel, maps["hc"].z, load, frac)
+        s, k, k_t = self.speed_scale, self.power_scale, self.torque_scale
+        speed_src, torque_src = maps["fuel"].x, maps["fuel"].y
+        full_src = self.full_load_curve(s * speed_src) / k_t
+        lhv, frac = self.params.fuel_lhv_J_g, self.params.low_load_fraction
+        raw_fuel = np.maximum(maps["fuel"].z, 0.0)
+        self.willans_line: WillansLine = fit_willans_line(
+            speed_src, torque_src, raw_fuel, full_src, lhv
         )
-        self.co_map = GridMap(
-            speed, k * torque_src, k * _bounded_low_load(fuel, maps["co"].z, load, frac)
+        fuel = willans_fuel_map(
+            self.willans_line, speed_src, torque_src, raw_fuel, full_src, lhv, frac
         )
-        self.nox_map = GridMap(
-            speed, k * torque_src, k * _bounded_low_load(fuel, maps["nox"].z, load, frac)
-        )
+        speed, torque = s * speed_src, k_t * torque_src
+        self.raw_maps = {name: GridMap(speed, torque, k * m.z) for name, m in maps.items()}
+        self.fuel_map = GridMap(speed, torque, k * fuel)
+        flows = {}
+        for name in ("hc", "co", "nox"):
+            index = bounded_emission_index(
+                speed_src, torque_src, raw_fuel, maps[name].z, full_src, frac
+            )
+            flows[name] = GridMap(speed, torque, k * index * fuel)
+        self.hc_map, self.co_map, self.nox_map = flows["hc"], flows["co"], flows["nox"]
 
     def _build_pm_index(self) -> None:
         table = read_package_csv("engine", "vw19tdi_maps.csv")

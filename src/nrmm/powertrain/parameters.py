@@ -69,10 +69,17 @@ class ShaftParameters:
 
 @dataclass(frozen=True)
 class EngineParameters:
-    """Diesel engine: rating, power limit, torque lag (eq. 4.5), stall speed, soot factor."""
+    """Diesel engine: rating, power limit, torque lag (eq. 4.5), stall speed, soot factor.
+
+    The source maps are mapped onto the rated engine by similarity scaling: speed by
+    :attr:`speed_scale` (rated speeds), power by :attr:`power_scale` (rated powers), torque by
+    their quotient :attr:`torque_scale` (see ``nrmm.powertrain.engine``).
+    """
 
     rated_power_W: float = 290e3
     source_rated_power_W: float = 205.7e3
+    rated_speed_rad_s: float = rpm_to_rad_s(2000.0)
+    source_rated_speed_rad_s: float = rpm_to_rad_s(2180.0)
     max_power_W: float = 215e3
     tau_s: float = 0.1
     stall_speed_rad_s: float = rpm_to_rad_s(600.0)
@@ -87,6 +94,8 @@ class EngineParameters:
             "engine",
             rated_power_W=self.rated_power_W,
             source_rated_power_W=self.source_rated_power_W,
+            rated_speed_rad_s=self.rated_speed_rad_s,
+            source_rated_speed_rad_s=self.source_rated_speed_rad_s,
             max_power_W=self.max_power_W,
             tau_s=self.tau_s,
             stall_speed_rad_s=self.stall_speed_rad_s,
@@ -110,9 +119,19 @@ class EngineParameters:
             )
 
     @property
-    def torque_scale(self) -> float:
-        """Torque scaling factor of the source maps (290/205.7 on the defaults)."""
+    def power_scale(self) -> float:
+        """Power factor of the source maps: rated / source rated power (290/205.7)."""
         return self.rated_power_W / self.source_rated_power_W
+
+    @property
+    def speed_scale(self) -> float:
+        """Speed factor of the source maps: rated / source rated speed (2000/2180)."""
+        return self.rated_speed_rad_s / self.source_rated_speed_rad_s
+
+    @property
+    def torque_scale(self) -> float:
+        """Torque factor of the source maps: power factor / speed factor (P = T ω)."""
+        return self.power_scale / self.speed_scale
 
 
 @dataclass(frozen=True)
@@ -301,6 +320,8 @@ _CONVERSIONS: dict[str, tuple[str, float]] = {
     "speed_min_rpm": ("speed_min_rad_s", RPM_TO_RAD_S),
     "speed_max_rpm": ("speed_max_rad_s", RPM_TO_RAD_S),
     "stall_speed_rpm": ("stall_speed_rad_s", RPM_TO_RAD_S),
+    "rated_speed_rpm": ("rated_speed_rad_s", RPM_TO_RAD_S),
+    "source_rated_speed_rpm": ("source_rated_speed_rad_s", RPM_TO_RAD_S),
     "idle_speed_rpm": ("idle_speed_rad_s", RPM_TO_RAD_S),
     "max_speed_rpm": ("max_speed_rad_s", RPM_TO_RAD_S),
     "rated_power_kW": ("rated_power_W", 1e3),
