@@ -48,9 +48,63 @@ def test_rare_configuration_uses_factored_likelihoods_by_hand(tiny):
     np.testing.assert_allclose(lp.posterior([1.0, 0.0, 10.0, 0.0], 1), [1 / 6, 5 / 6])
 
 
-def test_unseen_configuration_gets_the_prior(tiny):
+def test_unseen_configuration_gets_the_prior_as_posterior_but_persistence_as_prediction(tiny):
     lp = _fit(tiny, min_joint_count=1)
     np.testing.assert_allclose(lp.posterior([1.0, 1.0, 10.0, 0.0], 1), [5 / 9, 4 / 9])
+    row = pd.DataFrame({"load_power_W": [10.0], "accelerator": [1.0], "driving_speed_m_s": [1.0]})
+    assert lp.predict(row)[0, 0] == 10.0  # the measured load, not the prior's class (5.0)
+    assert not lp.trusted(row)[0, 0]
+
+
+def test_unseen_configuration_is_never_worse_than_persistence():
+    # training: a y-cycle session; test: a steady 140 kW phase at zero accelerator and the
+    # largest driving speed, a combination the session never shows
+    train = generate_cycle("y", 300.0, seed=1)
+    lp = BayesianLoadPredictor().fit(train)
+    n = 200
+    phase = pd.DataFrame(
+        {
+            "load_power_W": np.full(n, 140e3),
+            "accelerator": np.zeros(n),
+            "driving_speed_m_s": np.full(n, train["driving_speed_m_s"].abs().max()),
+        }
+    )
+    config = lp._config(lp.features(phase))
+    assert np.all(lp.joint_counts_[:, config].sum(axis=2) == 0)  # really unseen
+    z = lp.predict(phase)
+    future = phase["load_power_W"].to_numpy()
+    for h in range(1, lp.horizon + 1):
+        err_lp = np.abs(z[: n - h, h - 1] - future[h:])
+        err_persistence = np.abs(future[: n - h] - future[h:])
+        assert np.all(err_lp <= err_persistence + 1e-9)
+    # the prior would have been far off: the fallback matters here
+    prior_class = np.argmax(lp.prior_counts_[0])
+    assert abs(lp.class_values_[0, prior_class] - 140e3) > 30e3
+
+
+def test_prediction_without_confidence_falls_back_to_persistence():
+    # one configuration followed 20 times by the lowest and 21 times by the highest of 4 classes:
+    # the mass within one class of the most probable class (the highest) is 21/41
+    load = [0.0, 30.0] * 20 + [0.0, 30.0]
+    alpha = [0.0] * len(load)
+    table = pd.DataFrame(
+        {
+            "time_s": np.arange(len(load)) * 0.01,
+            "load_power_W": load,
+            "accelerator": alpha,
+            "driving_speed_m_s": 0.0,
+        }
+    )
+    args = dict(n_input_classes=(1, 1, 1, 1), n_output_classes=4, horizon=1, laplace=0.0)
+    row = pd.DataFrame({"load_power_W": [12.0], "accelerator": [0.0], "driving_speed_m_s": [0.0]})
+    confident = BayesianLoadPredictor(min_confidence=0.4, **args).fit(table)
+    assert confident.confidence_[0, 0] == pytest.approx(21 / 41)
+    assert confident.predict(row)[0, 0] == 30.0  # the most probable class's upper edge
+    doubtful = BayesianLoadPredictor(min_confidence=0.6, **args).fit(table)
+    assert doubtful.predict(row)[0, 0] == 12.0  # the measured load
+    state = doubtful.initial_state(12.0)
+    _, z = doubtful.predict_step(state, 0.0, 0.0, 12.0)
+    assert z[0] == 12.0
 
 
 def test_trajectory_values_max_and_mean(tiny):
@@ -92,3 +146,5 @@ def test_bad_input_names_expected_and_got(tiny):
         BayesianLoadPredictor().fit(tiny.drop(columns=["accelerator"]))
     with pytest.raises(ValueError, match="expected more than 27 rows"):
         BayesianLoadPredictor().fit(tiny)
+    with pytest.raises(ValueError, match=r"min_confidence: expected a probability in 0\.\.1"):
+        _fit(tiny, min_confidence=1.5)

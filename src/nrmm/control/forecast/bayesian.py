@@ -15,7 +15,18 @@ joint input configuration Φ:
 
 Where the configuration was seen, but fewer than ``min_joint_count`` times, the likelihood is
 factored (naive Bayes): ``P(Φ|ψ) ≈ Π_i P(φ_i|ψ)`` with Laplace smoothing ``λ``, over the inputs
-whose class occurs in training; a configuration never seen in training gets the prior.
+whose class occurs in training; a configuration never seen in training has the prior as its
+posterior (nothing was learned about it).
+
+**Confidence and fall-back.** A prediction is only as good as the evidence behind it. For every
+(h, configuration) the *confidence* is the posterior mass within one class of the most probable
+class (the probability that the load lies within about one class width of the prediction). Where
+the configuration was never seen, or its confidence is below ``min_confidence``, the trajectory
+holds the measured load instead (persistence, ``z_h = P_load(k)``): the controller that consumes
+``Z_LP`` then acts exactly as without prediction at that step (``ΔZ_LP = 0``), so an unknown or
+undecided situation can never be predicted worse than by persistence. The prior (a flat mean of
+the whole training session) is never used as a prediction. The default ``min_confidence`` was
+chosen on a split of the training session (``experiments/exp_engine.py``, part "lp-threshold").
 
 The trajectory ``Z_LP`` (eq. 4.76) takes per step the most probable class and its upper edge
 ("the corresponding maximum load value", ``representative="max"``) or the mean training load of
@@ -54,6 +65,14 @@ def incremental_trajectory(z_lp: np.ndarray, load_power_W: float) -> np.ndarray:
     return out
 
 
+def _mass_near(posterior: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Posterior mass of the classes ``centre − 1 .. centre + 1`` of each row."""
+    n = posterior.shape[1]
+    cols = np.arange(n)[None, :]
+    near = np.abs(cols - np.asarray(centre)[:, None]) <= 1
+    return np.where(near, posterior, 0.0).sum(axis=1)
+
+
 def _classes(x: np.ndarray, lo: float, hi: float, n: int) -> np.ndarray:
     """Equidistant classes over [lo, hi], outside values in the edge classes."""
     if hi <= lo:
@@ -84,6 +103,9 @@ class BayesianLoadPredictor:
         Fewer joint observations than this: factored likelihood.
     laplace : float
         λ of the factored likelihoods.
+    min_confidence : float
+        In 0..1: below this confidence (posterior mass within one class of the most probable one)
+        a horizon step falls back to persistence; unseen configurations always do.
     """
 
     def __init__(
@@ -96,6 +118,7 @@ class BayesianLoadPredictor:
         representative: str = "max",
         min_joint_count: int = 3,
         laplace: float = 1.0,
+        min_confidence: float = 0.5,
     ) -> None:
         self.n_input_classes = n_input_classes
         self.n_output_classes = n_output_classes
@@ -105,6 +128,7 @@ class BayesianLoadPredictor:
         self.representative = representative
         self.min_joint_count = min_joint_count
         self.laplace = laplace
+        self.min_confidence = min_confidence
 
     # -- features ------------------------------------------------------------------------------
     def _check_params(self) -> None:
@@ -120,6 +144,10 @@ class BayesianLoadPredictor:
         if self.representative not in ("max", "mean", "expected"):
             raise ValueError(
                 f"representative: expected 'max', 'mean' or 'expected', got {self.representative!r}"
+            )
+        if not (math.isfinite(self.min_confidence) and 0.0 <= self.min_confidence <= 1.0):
+            raise ValueError(
+                f"min_confidence: expected a probability in 0..1, got {self.min_confidence!r}"
             )
         if not (self.filter_tau_s > 0 and self.dt_s > 0 and self.laplace >= 0):
             raise ValueError(
@@ -203,6 +231,7 @@ class BayesianLoadPredictor:
             self.class_values_ = mean
         self.map_class_ = np.empty((n_h, n_conf), dtype=np.int64)
         self.trajectory_table_ = np.empty((n_h, n_conf))
+        self.confidence_ = np.zeros((n_h, n_conf))
         for h in range(n_h):
             post = self._posterior_table(h)
             self.map_class_[h] = np.argmax(post, axis=1)
@@ -210,6 +239,9 @@ class BayesianLoadPredictor:
                 self.trajectory_table_[h] = post @ mean[h]  # posterior mean load
             else:
                 self.trajectory_table_[h] = self.class_values_[h, self.map_class_[h]]
+            self.confidence_[h] = _mass_near(post, self.map_class_[h])
+        seen = self.joint_counts_.sum(axis=2) > 0
+        self.trusted_ = seen & (self.confidence_ >= self.min_confidence)
         return self
 
     def _posterior_table(self, h: int) -> np.ndarray:
@@ -269,10 +301,22 @@ class BayesianLoadPredictor:
         return self._factored(h - 1, np.array([config]))[0]
 
     def predict(self, table: pd.DataFrame) -> np.ndarray:
-        """Z_LP (eq. 4.76) for every row of a table, ``(n, horizon)`` in W."""
+        """Z_LP (eq. 4.76) for every row of a table, ``(n, horizon)`` in W.
+
+        Steps without confidence hold the row's measured load (module docstring).
+        """
+        x = self.features(table)
+        config = self._config(x)
+        h = np.arange(self.horizon)
+        z = self.trajectory_table_[h[None, :], config[:, None]]
+        trusted = self.trusted_[h[None, :], config[:, None]]
+        return np.where(trusted, z, x[:, 2:3])
+
+    def trusted(self, table: pd.DataFrame) -> np.ndarray:
+        """Which steps of :meth:`predict` come from the posterior, ``(n, horizon)`` bool."""
         config = self._config(self.features(table))
         h = np.arange(self.horizon)
-        return self.trajectory_table_[h[None, :], config[:, None]]
+        return self.trusted_[h[None, :], config[:, None]]
 
     def initial_state(self, load_power_W: float) -> LoadPredictionState:
         """Online filter memory for a start at ``load_power_W``."""
@@ -298,7 +342,8 @@ class BayesianLoadPredictor:
         ):
             c = 0 if not (hi > lo and math.isfinite(value)) else int((value - lo) / (hi - lo) * n)
             config = config * n + (0 if c < 0 else (n - 1 if c >= n else c))
-        return LoadPredictionState(f, state.filtered_W), self.trajectory_table_[:, config]
+        z = np.where(self.trusted_[:, config], self.trajectory_table_[:, config], load_power_W)
+        return LoadPredictionState(f, state.filtered_W), z
 
     def get_params(self) -> dict[str, Any]:
         """Hyperparameters (scikit-learn convention)."""
@@ -313,5 +358,6 @@ class BayesianLoadPredictor:
                 "representative",
                 "min_joint_count",
                 "laplace",
+                "min_confidence",
             )
         }
