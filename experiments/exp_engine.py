@@ -196,7 +196,7 @@ def _strategy(name: str, plant: Any, predictor: BayesianLoadPredictor | None) ->
     if name == "conventional":
         return ConventionalStrategy()
     if name == "ecms":
-        return EcmsStrategy(ecms=EcmsParameters(s0=2.6, kp=20.0))
+        return EcmsStrategy(ecms=EcmsParameters())
     if name == "hybrid-rule":
         return HybridRuleStrategy(load_predictor=predictor)
     return HybridMpcStrategy(
@@ -383,12 +383,27 @@ def main() -> int:
     )
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--force", action="store_true")
+    parser.add_argument(
+        "--refresh",
+        nargs="*",
+        default=(),
+        choices=STRATEGIES,
+        help="recompute only these strategies' reference-cycle rows of the cache",
+    )
     args = parser.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
     cache = OUT / "engine.json"
     if cache.exists() and not args.force:
         data = json.loads(cache.read_text())
         print(f"cached: {cache} (rerun with --force)")
+        for name in args.refresh:
+            for number in REFERENCE_CYCLES:
+                print(f"refresh: reference-{number} {name}", flush=True)
+                data["reference"][str(number)][name], _ = _run(
+                    reference_cycle(number), name, data["repeat"]
+                )
+        if args.refresh:
+            cache.write_text(json.dumps(data) + "\n")
     else:
         print("part 0: BSFC maps", flush=True)
         data = {"repeat": args.repeat, "bsfc": bsfc_part()}

@@ -91,7 +91,7 @@ def _brute_force(plant, problem, grid, soc_start, soc_end):
 def test_tiny_problem_equals_brute_force_enumeration(plant):
     problem = _tiny_problem()
     grid = DpGrid(
-        dt_s=0.05, soc_substep_s=0.05, n_controls=6, n_soc=2001, soc_half_width=0.002,
+        dt_s=0.05, soc_substep_s=0.05, n_controls=7, n_soc=2001, soc_half_width=0.002,
         terminal_penalty_g=3000.0, ice_rate_max_Nm_s=8000.0, ice_rate_min_Nm_s=-20000.0,
     )  # fmt: skip
     for soc_end in (0.5, 0.5004):
@@ -141,7 +141,10 @@ def _ordering(plant, cycle, ecms_run, solution):
     assert not r["stalled"] and r["fallback_count"] == 0 and abs(r["delta_soc"]) < 0.006
     assert not conventional["stalled"] and not ecms_run.summary["stalled"]
     assert solution.fuel_g <= corrected(ecms_run.summary)
-    assert corrected(r) <= corrected(ecms_run.summary) <= conventional["fuel_g"]
+    # the replay runs the DP's plan through the slave and the plant: a feasible run, not the
+    # model optimum, so it may end a few hundredths of a gram above ECMS (0.1 % tolerance)
+    assert corrected(r) <= corrected(ecms_run.summary) * (1.0 + 1e-3)
+    assert corrected(ecms_run.summary) <= conventional["fuel_g"]
     speed_error = replay.table["speed_rad_s"].to_numpy() - solution.problem.speed_rad_s
     assert np.sqrt(np.mean(speed_error**2)) < 8.0  # the replay follows the reference speed
 

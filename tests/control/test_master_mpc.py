@@ -266,13 +266,14 @@ def test_closed_loop_regulates_soc_to_demand_on_constant_load():
     plant = ParallelHybridPlant(cfg)
     strategy = HybridMpcStrategy()
     assert isinstance(strategy, Strategy)
-    result = simulate(_constant_cycle(20.0, 80e3), strategy, plant)
+    result = simulate(_constant_cycle(30.0, 80e3), strategy, plant)
     soc = result.table["soc"].to_numpy()
     assert abs(soc[-1] - 0.5) < 0.003 and abs(soc[0] - 0.45) < 1e-9
+    assert soc.max() < 0.51  # a small overshoot, then settled
     assert np.all(np.abs(result.table["current_A"]) <= 200.0 + 1e-6)
     s = result.summary
     assert not s["stalled"] and s["master_fallback_count"] == 0 and s["fallback_count"] == 0
-    assert s["master_steps"] == 80
+    assert s["master_steps"] == 120
     assert s["master_step_ms_p50"] > 0 and s["master_cpu_ms_p99"] > 0
 
 

@@ -63,7 +63,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--q-m", type=float, default=None, help="hybrid-mpc: master SoC weight Q_m (Table 5.1)"
     )
     parser.add_argument(
-        "--ecms-s0", type=float, default=2.6, help="ecms: equivalence factor at the SoC target"
+        "--ecms-s0", type=float, default=2.3, help="ecms: equivalence factor at the SoC target"
     )
     parser.add_argument(
         "--ecms-kp", type=float, default=20.0, help="ecms: SoC feedback gain per unit SoC"

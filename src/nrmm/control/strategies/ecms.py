@@ -38,8 +38,9 @@ Choices (each measured on reference cycle 1, see docs/baselines.md):
   the ICE can reach this sample (its rate limits, phlegmatisation included); demanding the
   optimal ISG torque instead leaves the shaft short of torque while the ICE ramps, and the
   speed collapsed (stall on reference cycle 1);
-* s0 = 2.6 and k_p = 20 per unit SoC; the DP's marginal value of charge on the reference
-  cycles corresponds to s ≈ 2.5 (λ Q_lhv / (Q V_0)).
+* s0 = 2.3 and k_p = 20 per unit SoC: s0 holds the charge on generated y and v cycles
+  (60 s, seeds 11 and 12; ΔSoC −0.003 at 2.2, +0.017 at 2.6) with the engine's Willans part-load
+  map, whose constant marginal fuel per kW makes the split sensitive to s.
 
 Speed control is not invented here: as :class:`nrmm.control.HybridRuleStrategy`, the strategy
 feeds its demands ``(ω_dmd, T_ice,dmd, T_isg,dmd)`` to the slave MPC (eq. 4.45), which keeps the
@@ -122,7 +123,7 @@ class EcmsParameters:
         Low-pass of the load power for the speed demand (as ``hybrid-rule``).
     """
 
-    s0: float = 2.6
+    s0: float = 2.3
     kp: float = 20.0
     ki_1_s: float = 0.0
     soc_target: float | None = None
