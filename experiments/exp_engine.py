@@ -213,6 +213,7 @@ def _run(cycle: pd.DataFrame, name: str, repeat: int, predictor: Any = None) -> 
     s = result.summary
     running = result.table[~result.table["stalled"]]
     d_soc = float(s.get("total_delta_soc") or 0.0) / repeat
+    d_soc = d_soc if math.isfinite(d_soc) else 0.0  # the conventional machine has no battery
     row = {
         "mean_speed_rpm": float(s["mean_speed_rpm"]),
         "min_speed_rpm": float(running["speed_rad_s"].min() * RPM),
@@ -263,7 +264,7 @@ def lp_part(repeat: int, reference: dict) -> dict:
 
 # -- page --------------------------------------------------------------------------------------
 def _f(x: float, digits: int = 1) -> str:
-    return f"{x:.{digits}f}"
+    return "—" if not math.isfinite(x) else f"{x:.{digits}f}"
 
 
 def markdown(data: dict) -> str:
@@ -323,8 +324,8 @@ def markdown(data: dict) -> str:
                     name,
                     _f(r["mean_speed_rpm"], 0),
                     _f(r["fuel_g"]),
-                    _f(r["fuel_corrected_g"]),
-                    f"{r['delta_soc']:+.4f}",
+                    _f(r["fuel_g"] if name == "conventional" else r["fuel_corrected_g"]),
+                    "—" if name == "conventional" else f"{r['delta_soc']:+.4f}",
                     _f(r["nox_g"], 2),
                     _f(r["soot_g"], 3),
                     _f(r["time_below_min_s"], 2),
