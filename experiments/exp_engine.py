@@ -47,10 +47,10 @@ from nrmm.control import (
     MasterMpcParameters,
 )
 from nrmm.cycles import REFERENCE_CYCLES, generate_cycle, operating_session, reference_cycle
-from nrmm.powertrain import ConventionalPlant, Engine, EngineParameters, ParallelHybridPlant
+from nrmm.powertrain import ConventionalPlant, Engine, ParallelHybridPlant
 from nrmm.powertrain.maps import GridMap
 from nrmm.powertrain.operating_line import OperatingLine
-from nrmm.powertrain.parameters import rpm_to_rad_s
+from nrmm.powertrain.parameters import EngineParameters, rpm_to_rad_s
 from nrmm.simulation import ConventionalStrategy, simulate
 
 OUT = Path("results/experiments")

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from nrmm.powertrain import Engine, EngineParameters
+from nrmm.powertrain import Engine
 from nrmm.powertrain.maps import GridMap, read_package_csv
-from nrmm.powertrain.parameters import rpm_to_rad_s
+from nrmm.powertrain.parameters import EngineParameters, rpm_to_rad_s
 from nrmm.powertrain.part_load import fit_willans_line, willans_fuel_map
 
 LHV_J_G = 42780.0
