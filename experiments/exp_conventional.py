@@ -1,10 +1,10 @@
 """Experiment: the conventional baseline on the four reference cycles (Table 5.2 analog).
 
-Writes to ``results/experiments/`` (cached: rerun with ``--force``):
+Writes to ``results/experiments/`` (cached by settings and code version: rerun with ``--force``):
 
-* ``conventional.json``: every figure below, with the settings that produced it;
-* ``conventional.md``: the tables for the README (Table 5.2 analog, fuel and emissions per cycle,
-  soot sensitivity to the transient gain k_tr = 0 / 0.5 / 1 / 2, ISG current-fit errors);
+* ``conventional.json``: every figure below, with the settings and commit that produced it;
+* ``docs/results/conventional.md``: the results page (Table 5.2 analog, fuel and emissions per
+  cycle, soot sensitivity to the transient gain k_tr = 0 / 0.5 / 1 / 2, ISG current-fit errors);
 * ``conventional_bsfc.png``: the operating points on the BSFC map (Fig. 5.2 style).
 
 Run: ``python experiments/exp_conventional.py [--repeat 10] [--force]``.
@@ -13,11 +13,12 @@ Run: ``python experiments/exp_conventional.py [--repeat 10] [--force]``.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 
 import numpy as np
+from _cache import cached_json, commits_of
+from _results import write_results_page
 
 from nrmm.cycles import REFERENCE_CYCLES, reference_cycle
 from nrmm.powertrain import ConventionalPlant, CurrentSurfaceFit, Isg
@@ -143,30 +144,35 @@ def main() -> int:
     parser.add_argument("--out", default=str(OUT))
     args = parser.parse_args()
     out = Path(args.out)
-    cache = out / "conventional.json"
-    if cache.exists() and not args.force:
-        payload = json.loads(cache.read_text())
-        if (
-            payload["settings"]["n_repeats"] == args.repeat
-            and (out / "conventional_bsfc.png").exists()
-        ):
-            print(f"cached: {cache} (use --force to recompute)")
-            print(markdown(payload))
-            return 0
-    payload, tables = run(args.repeat)
-    out.mkdir(parents=True, exist_ok=True)
-    cache.write_text(json.dumps(payload, indent=2) + "\n")
-    (out / "conventional.md").write_text(markdown(payload))
-    plant = ConventionalPlant()
-    first = {k: t[t["repetition"] == 0] for k, t in tables.items()}
-    plot_bsfc_operating_points(
-        plant.engine,
-        first,
-        out / "conventional_bsfc.png",
-        title="Conventional machine, reference cycles 1-4",
+    figure = out / "conventional_bsfc.png"
+
+    def compute() -> dict:
+        payload, tables = run(args.repeat)
+        out.mkdir(parents=True, exist_ok=True)
+        first = {k: t[t["repetition"] == 0] for k, t in tables.items()}
+        plot_bsfc_operating_points(
+            ConventionalPlant().engine,
+            first,
+            figure,
+            title="Conventional machine, reference cycles 1-4",
+        )
+        return payload
+
+    config = {"stage": "conventional", "n_repeats": args.repeat, "k_tr": K_TR}
+    payload = cached_json(out, "conventional", args.force or not figure.exists(), compute, config)
+    text = markdown(payload)
+    (out / "conventional.md").write_text(text)
+    page = write_results_page(
+        "conventional",
+        "Conventional baseline on the reference cycles",
+        text + "\n![Operating points of the conventional machine on the BSFC map, reference "
+        "cycles 1-4](img/conventional_bsfc.png)\n",
+        f"python experiments/exp_conventional.py --repeat {args.repeat}",
+        figures=[figure],
+        computed_at=commits_of(payload),
     )
-    print(markdown(payload))
-    print(f"wrote {cache}, {out / 'conventional.md'}, {out / 'conventional_bsfc.png'}")
+    print(text)
+    print(f"wrote {out / 'conventional.json'}, {page}")
     return 0
 
 
