@@ -26,7 +26,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from _results import ROOT, code_version
+from _results import ROOT, script_version
 
 SOURCE = ROOT / "src" / "nrmm"
 PROVENANCE = "provenance"
@@ -96,7 +96,7 @@ def cached_json(
         "cache_key": cache_key(config),
         "config": config,
         "source_hash": source_hash(),
-        "commit": code_version(),
+        "commit": script_version(),
         "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
     }
     folder.mkdir(parents=True, exist_ok=True)

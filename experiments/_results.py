@@ -11,6 +11,7 @@ import datetime as _dt
 import os
 import shutil
 import subprocess
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -18,8 +19,9 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS_DOCS = ROOT / "docs" / "results"
 
 
-def code_version() -> str:
-    """Short commit hash of the working tree, ``+dirty`` when it has uncommitted changes."""
+def code_version(paths: Sequence[str] = ("src", "experiments")) -> str:
+    """Short commit hash of the working tree, ``+dirty`` when ``paths`` (relative to the
+    repository root) have uncommitted changes."""
     try:
         head = subprocess.run(
             ["git", "rev-parse", "--short=10", "HEAD"],
@@ -29,7 +31,7 @@ def code_version() -> str:
             check=True,
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no", "--", "src", "experiments"],
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", *paths],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -38,6 +40,14 @@ def code_version() -> str:
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+dirty" if dirty else "")
+
+
+def script_version() -> str:
+    """:func:`code_version` of what a running experiment depends on: the library, the shared
+    helpers and the script itself (other scripts being edited do not make it dirty)."""
+    script = Path(sys.argv[0]).resolve()
+    own = [str(script.relative_to(ROOT))] if script.is_relative_to(ROOT) else []
+    return code_version(("src", "experiments/_cache.py", "experiments/_results.py", *own))
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
@@ -70,7 +80,7 @@ def write_results_page(
     for fig in figures:
         shutil.copy2(fig, img / Path(fig).name)
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
-    version = code_version()
+    version = script_version()
     others = [c for c in computed_at if c != version]
     computed = " Results computed at " + ", ".join(f"`{c}`" for c in others) + "." if others else ""
     text = (

@@ -4,7 +4,7 @@ Per reference cycle (``--repeat`` repetitions back to back, SoC 0.5 at the start
 the same plant and the same emission evaluation:
 
 * ``conventional``: engine only on the ECU governor;
-* ``hybrid-rule``: the rule supervisor + slave MPC (issue 7);
+* ``hybrid-rule``: the rule supervisor + slave MPC;
 * ``ecms``: :class:`nrmm.control.EcmsStrategy` (s0 = 2.6, k_p = 20, through the slave MPC);
 * ``dp@ecms``: the DP optimum on the ECMS run's speed trajectory, replayed in the 10 ms loop;
 * ``dp@rule``: the DP optimum on the hybrid-rule run's speed trajectory, replayed.
@@ -21,8 +21,9 @@ check of the correction: ECMS with s0 = 2.3 / 2.5 / 2.7 on cycle 1 ends at diffe
 should give the same corrected fuel (part ``s0-sweep``). The chain-efficiency credit of
 ``exp_slave.py`` (8.8 Ah · 630 V per unit SoC, 0.36 fuel-to-battery) is given for comparison.
 
-Caches one JSON per cycle in ``results/experiments/baselines/`` (rerun with ``--force``) and
-writes ``baselines.md`` (tables) and ``baselines_cycle1.png`` (ICE torque and SoC on cycle 1).
+Caches one JSON per cycle in ``results/experiments/baselines/`` (keyed by settings and code
+version; rerun with ``--force``) and writes the results page ``docs/results/baselines.md``
+(tables) with ``baselines_cycle1.png`` (ICE torque and SoC on cycle 1).
 
 Run: ``python experiments/exp_baselines.py [--repeat 3] [--cycles 1 2 3 4] [--force]``.
 """
@@ -34,7 +35,8 @@ import math
 from pathlib import Path
 
 import numpy as np
-from _cache import cached_json
+from _cache import cached_json, commits_of
+from _results import write_results_page
 
 from nrmm.control import (
     DpGrid,
@@ -258,27 +260,51 @@ def main() -> int:
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
     grid = DpGrid(dt_s=args.dt)
+    figure = OUT / "baselines_cycle1.png"
     results: list[dict] = []
     keep: dict = {}
     for number in args.cycles:
         print(f"reference cycle {number}", flush=True)
         store = keep if number == 1 else None
         name = f"cycle{number}-r{args.repeat}-dt{args.dt:g}"
+        config = {"stage": "cycle", "cycle": number, "n_repeats": args.repeat, "grid": str(grid)}
 
         def compute(n: int = number, s: dict | None = store) -> dict:
             return run_cycle(n, args.repeat, grid, s)
 
-        results.append(cached_json(OUT, name, args.force, compute))
+        force = args.force or (number == 1 and not figure.exists())
+        results.append(cached_json(OUT, name, force, compute, config))
+        if keep:
+            plot_cycle1(keep, figure)
+            keep = {}
+            print(f"wrote {figure}")
     print("s0 sweep (cycle 1)", flush=True)
     sweep = cached_json(
-        OUT, f"s0-sweep-r{args.repeat}", args.force, lambda: s0_sweep(args.repeat, grid)
+        OUT,
+        f"s0-sweep-r{args.repeat}",
+        args.force,
+        lambda: s0_sweep(args.repeat, grid),
+        {"stage": "s0-sweep", "n_repeats": args.repeat, "grid": str(grid)},
     )
     text = markdown(results, sweep)
     (OUT / "baselines.md").write_text(text)
+    figures = [figure] if 1 in args.cycles and figure.exists() else []
+    body = text + "".join(
+        "\n![Reference cycle 1: ICE torque and SoC of hybrid-rule, ECMS and the DP optimum "
+        "(plan and replay)](img/baselines_cycle1.png)\n"
+        for _ in figures
+    )
+    page = write_results_page(
+        "baselines",
+        "Baselines: ECMS and the offline optimum (DP)",
+        body,
+        "python experiments/exp_baselines.py "
+        f"--repeat {args.repeat} --cycles {' '.join(map(str, args.cycles))} --dt {args.dt:g}",
+        figures=figures,
+        computed_at=commits_of([results, sweep]),
+    )
     print(text)
-    if keep:
-        plot_cycle1(keep, OUT / "baselines_cycle1.png")
-        print(f"wrote {OUT / 'baselines_cycle1.png'}")
+    print(f"wrote {page}")
     return 0
 
 

@@ -1,6 +1,7 @@
 """Experiment: cycle detection by cross-correlation (section 4.4.2, Fig. 4.10 analog).
 
-Parts (cached as JSON in ``results/experiments/cycle_detection/``; rerun with ``--force``):
+Parts (cached as JSON in ``results/experiments/cycle_detection/``, keyed by settings and code
+version; rerun with ``--force``):
 
 1. **change**: a sequence of wheel-loader cycles without pauses (6 Y, 6 V, 4 load-and-carry,
    6 Y; generator variability ±15 %, seed 7): detected t_cyc against the true duration of the
@@ -18,8 +19,8 @@ Parts (cached as JSON in ``results/experiments/cycle_detection/``; rerun with ``
 3. **hold**: the forecast error for ``hold_cycles`` 0, 0.5 and 1 (how long a lost cycle is
    kept before the mean-load fallback) on ``operating_session(3600 s, seed=21)``.
 
-Plots: ``fig410.png`` (Fig. 4.10 analog), ``sessions_tcyc.png``, ``horizon_rmse.png``; tables in
-``cycle_detection.md``.
+Plots: ``fig410.png`` (Fig. 4.10 analog), ``sessions_tcyc.png``, ``horizon_rmse.png``; tables
+and plots in the results page ``docs/results/cycle-detection.md``.
 
 Run: ``python experiments/exp_cycle_detection.py [--sessions 2] [--hours 2] [--force]``
 (≈ 2 min per session hour on the shared 2-core machine).
@@ -30,11 +31,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from _cache import cached_json
+from _cache import cached_json, commits_of
+from _results import write_results_page
 
 from nrmm.control import BayesianLoadPredictor
 from nrmm.control.forecast.base import PersistenceForecaster
@@ -501,23 +504,34 @@ def main() -> int:
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
     print("part 1: cycle change", flush=True)
-    change = cached_json(OUT, "change", args.force, part_change)
+    change = cached_json(OUT, "change", args.force, part_change, {"part": "change"})
     lps: dict[str, BayesianLoadPredictor] = {}
+
+    def predictors() -> dict[str, BayesianLoadPredictor]:
+        """The short-term predictors, trained once and only when a session is computed."""
+        if not lps:
+            train = operating_session(3600.0, seed=1)
+            for r in ("max", "expected"):
+                lps[r] = BayesianLoadPredictor(representative=r).fit(train)
+        return lps
+
     sessions = []
     for i in range(args.sessions):
         seed = 21 + i
         name = f"session_{seed}_{args.hours:g}h"
-        if not lps and (args.force or not (OUT / f"{name}.json").exists()):
-            train = operating_session(3600.0, seed=1)
-            lps = {
-                r: BayesianLoadPredictor(representative=r).fit(train) for r in ("max", "expected")
-            }
         print(f"part 2: session seed {seed}", flush=True)
+        config = {"part": "session", "seed": seed, "hours": args.hours, "train_seed": 1}
         sessions.append(
-            cached_json(OUT, name, args.force, lambda s=seed, m=lps: part_session(s, args.hours, m))
+            cached_json(
+                OUT,
+                name,
+                args.force,
+                lambda s=seed: part_session(s, args.hours, predictors()),
+                config,
+            )
         )
     print("part 3: hold after a lost cycle", flush=True)
-    hold = cached_json(OUT, "hold", args.force, part_hold)
+    hold = cached_json(OUT, "hold", args.force, part_hold, {"part": "hold"})
     for data in (change, *sessions):
         blocks = data.get("blocks") or data["metrics"]["blocks"]  # older caches: in the metrics
         data["metrics"] = detection_metrics(data["record"], truth_at(data), blocks)
@@ -534,7 +548,28 @@ def main() -> int:
     )
     text = markdown(change, sessions) + _hold_table(hold)
     (OUT / "cycle_detection.md").write_text(text)
+    figures = {
+        "fig410.png": "Fig. 4.10 analog: one detection snapshot at a cycle change",
+        "sessions_tcyc.png": "Detected against true cycle duration over an operating session",
+        "horizon_rmse.png": "Forecast RMSE over the master's horizon per forecaster",
+    }
+    body = text + "\n" + "".join(f"![{c}](img/cycle_detection_{f})\n\n" for f, c in figures.items())
+    copies = []
+    for f in figures:
+        copy = OUT / f"cycle_detection_{f}"
+        shutil.copy2(OUT / f, copy)
+        copies.append(copy)
+    page = write_results_page(
+        "cycle-detection",
+        "Cycle detection by cross-correlation",
+        body,
+        "python experiments/exp_cycle_detection.py "
+        f"--sessions {args.sessions} --hours {args.hours:g}",
+        figures=copies,
+        computed_at=commits_of([change, sessions, hold]),
+    )
     print(text)
+    print(f"wrote {page}")
     return 0
 
 

@@ -22,9 +22,9 @@ charge efficiency ≈ 0.97; an assumption): ``m_corr = m_fuel − ΔE / (LHV · 
 A discharge (ΔSoC < 0) therefore *adds* fuel. Runs with ``|ΔSoC| > 0.05 %`` per cycle are marked
 ``*`` (discharge) or ``•`` (charge), as Table 5.3 does; the uncorrected figures are kept too.
 
-Results are cached per (cycle, strategy) under ``results/experiments/master/`` (JSON) with the
-tables in ``master_x<repeat>.md`` (``master_q<..>_x<repeat>.md`` for other ``--q`` or
-``--cycles``); rerun with ``--force``.
+Results are cached per (cycle, strategy) under ``results/experiments/master/`` (JSON, keyed by
+settings and code version; rerun with ``--force``); the tables go into the results page
+``docs/results/master.md`` (``master-q<..>-x<repeat>.md`` for other settings).
 
 Run: ``python experiments/exp_master.py [--repeat 3] [--cycles 1 2 3 4] [--q 10 0.1]
 [--forecasters known persistence cycle-detection] [--force]``.
@@ -37,7 +37,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from _cache import cached_json
+from _cache import cached_json, commits_of
+from _results import write_results_page
 
 from nrmm.control import (
     HybridMpcStrategy,
@@ -196,8 +197,9 @@ def main() -> int:
         for name in names:
             key = f"ref{number}_{name.replace(' ', '_')}_x{args.repeat}"
             print(f"reference-{number}: {name}", flush=True)
+            config = {"cycle": number, "strategy": name, "n_repeats": args.repeat}
             results[number][name] = cached_json(
-                OUT, key, args.force, lambda n=number, s=name: run(n, s, args.repeat)
+                OUT, key, args.force, lambda n=number, s=name: run(n, s, args.repeat), config
             )
     default = args.cycles == [1, 2, 3, 4] and args.q == [10.0, 0.1]
     cmd = f"python experiments/exp_master.py --repeat {args.repeat}"
@@ -209,7 +211,16 @@ def main() -> int:
     text = markdown(results, names, cmd)
     label = "" if default else "_q" + "_".join(f"{q:g}" for q in args.q)
     (OUT / f"master{label}_x{args.repeat}.md").write_text(text)
+    slug = "master" if default and args.repeat == 3 else f"master{label}-x{args.repeat}"
+    page = write_results_page(
+        slug.replace("_", "-").replace(".", "p"),
+        f"Master MPC on the reference cycles ({args.repeat} repetitions): a Table 5.3 analog",
+        text,
+        cmd,
+        computed_at=commits_of(results),
+    )
     print(text)
+    print(f"wrote {page}")
     return 0
 
 

@@ -1,6 +1,7 @@
-"""Experiment: the slave MPC and the load prediction (issue 7; Fig. 5.3, Table 5.3, Fig. 4.4 ideas).
+"""Experiment: the slave MPC and the load prediction (Fig. 5.3, Table 5.3, Fig. 4.4 ideas).
 
-Parts (each cached in ``results/experiments/slave.json``; rerun with ``--force``):
+Parts (cached together in ``results/experiments/slave.json``, keyed by settings and code version;
+rerun with ``--force``):
 
 0. **Load prediction accuracy**: the Bayesian predictor trained on a generated 1 h operating
    session (seed 1), evaluated on a 30 min session of another seed (2): RMSE per horizon step
@@ -18,7 +19,8 @@ Parts (each cached in ``results/experiments/slave.json``; rerun with ``--force``
    initial speeds inside and outside the speed window: convergence and constraint violations.
 
 Plots: ``slave_fig53.png`` (typical event), ``slave_min_speed.png`` (distributions),
-``slave_convergence.png``, ``slave_lp_rmse.png``; tables in ``slave.md``.
+``slave_convergence.png``, ``slave_lp_rmse.png``; tables and plots in the results page
+``docs/results/slave.md``.
 
 Run: ``python experiments/exp_slave.py [--events 40] [--repeat 10] [--force]``.
 """
@@ -27,12 +29,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from _cache import cached_json, commits_of
+from _results import write_results_page
 
 from nrmm.control import (
     BayesianLoadPredictor,
@@ -404,11 +407,8 @@ def main() -> int:
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
-    cache = OUT / "slave.json"
-    if cache.exists() and not args.force:
-        data = json.loads(cache.read_text())
-        print(f"cached: {cache} (rerun with --force)")
-    else:
+
+    def compute() -> dict:
         lp = _predictor()
         print("part 0: load prediction accuracy", flush=True)
         data = {
@@ -428,7 +428,10 @@ def main() -> int:
         print("part 3: convergence", flush=True)
         data["convergence"] = convergence()
         data["typical_event"] = typical
-        cache.write_text(json.dumps(_jsonable(data)) + "\n")
+        return _jsonable(data)
+
+    config = {"stage": "slave", "events": args.events, "n_repeats": args.repeat}
+    data = cached_json(OUT, "slave", args.force, compute, config)
     from nrmm.reporting.control_plots import (
         plot_convergence,
         plot_load_prediction_rmse,
@@ -442,7 +445,23 @@ def main() -> int:
     plot_load_prediction_rmse(data["load_prediction"], OUT / "slave_lp_rmse.png")
     text = markdown(data)
     (OUT / "slave.md").write_text(text)
+    figures = {
+        "slave_fig53.png": "A typical Y-cycle bucket-filling event, load prediction off and on",
+        "slave_min_speed.png": "Minimum engine speed over the peak events",
+        "slave_convergence.png": "The slave alone from speeds inside and outside the window",
+        "slave_lp_rmse.png": "Load prediction RMSE per horizon step against persistence",
+    }
+    body = text + "\n" + "".join(f"![{c}](img/{f})\n\n" for f, c in figures.items())
+    page = write_results_page(
+        "slave",
+        "Slave MPC and short-term load prediction",
+        body,
+        f"python experiments/exp_slave.py --events {args.events} --repeat {args.repeat}",
+        figures=[OUT / f for f in figures],
+        computed_at=commits_of(data),
+    )
     print(text)
+    print(f"wrote {page}")
     return 0
 
 
