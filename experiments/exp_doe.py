@@ -1,4 +1,4 @@
-"""Experiment: optimal DoE (issue 4, section 3.4.1): Γ1 on the step profile vs Γ2 on the optimal
+"""Experiment: optimal DoE (section 3.4.1): Γ1 on the step profile vs Γ2 on the optimal
 excitation, both validated on the SoC validation signal, on the virtual cell at 22.5 °C.
 
 Shortened signals (lab time is costly here: ~2-4 min of wall time per hour at 100 Hz), all in
@@ -24,13 +24,15 @@ exp_lmn's random-excitation models and an equal-budget random baseline.
 Run: ``python experiments/exp_doe.py [--stage all|lab|plots|free-run|retrain-lab|retrain]
 [--force]`` (``all``, the default, runs both parts; ``retrain-lab --parts optimal`` and
 ``--parts random,validation`` fill the lab cache from two processes); writes
-``results/experiments/doe/*.json``, ``doe.md``, ``doe_retrain.md`` and the plots
+``results/experiments/doe/*.json`` (keyed by settings and code version), the results pages
+``docs/results/doe.md`` and ``docs/results/doe-retrain.md`` and the plots
 ``doe_fig37.png``, ``doe_fig39.png``, ``doe_fig34.png``, ``doe_retrain_gamma5.png``.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import time
@@ -40,7 +42,8 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores
 
 import numpy as np
-from _cache import cached_json
+from _cache import cached_json, commits_of
+from _results import write_results_page
 
 from nrmm.battery.models.cell import LmnCellModel
 from nrmm.battery.models.features import SOC_COLUMN
@@ -71,8 +74,34 @@ LINEAR = GAMMA1.with_changes(
 )
 
 
+SETTINGS = {
+    "temperature_degC": TEMP,
+    "soc_window": SOC_WINDOW,
+    "step": STEP_KW,
+    "validation": VALID_KW,
+    "a_priori": APRIORI_KW,
+    "design": DESIGN_KW,
+}
+# The exp_lmn results the retrain stage reads: their contents are part of its cache key.
+LMN_INPUTS = ("lab_tau.json", "lab_table33.json", "lab_gamma3.json", "lab_gamma4.json",
+              "lab_gamma5.json")  # fmt: skip
+
+
+def _lmn_inputs() -> dict[str, str | None]:
+    import exp_lmn
+
+    paths = [exp_lmn.OUT / name for name in LMN_INPUTS]
+    return {
+        str(p): hashlib.sha256(p.read_bytes()).hexdigest()[:16] if p.exists() else None
+        for p in paths
+    }
+
+
 def _cached(name: str, force: bool, compute) -> dict[str, Any]:
-    return cached_json(OUT, name, force, compute)
+    config: dict[str, Any] = {"stage": name, "settings": SETTINGS}
+    if name.startswith("retrain"):
+        config["lmn_inputs"] = _lmn_inputs()
+    return cached_json(OUT, name, force, compute, config)
 
 
 def measure_fixed() -> dict[str, Any]:
@@ -482,7 +511,7 @@ def _mae_mV(errors: dict[str, float]) -> str:
     return f"{mae:.2f}" if mae < 1e3 else "diverges (free run unstable)"
 
 
-def write_markdown(result: dict[str, Any]) -> None:
+def write_markdown(result: dict[str, Any]) -> str:
     g1, g2 = result["gamma1"], result["gamma2"]
     d = result["d_criterion_reference"]
     lines = [
@@ -536,10 +565,11 @@ def write_markdown(result: dict[str, Any]) -> None:
             "| " + " | ".join(f"{r:.3g}" for r in ratio) + " |",
         ]
     (OUT.parent / "doe.md").write_text("\n".join(lines) + "\n")
+    return "\n".join(lines) + "\n"
 
 
 def run_retrain(force: bool, with_random: bool) -> None:
-    """The retrain stage, cached; writes ``doe_retrain.md`` and prints the tables."""
+    """The retrain stage, cached; writes the results page ``doe-retrain`` and prints the tables."""
     name = "retrain_errors" if with_random else "retrain_errors_optimal_only"
     res = _cached(name, force, lambda: retrain_stage(force, with_random))
     lo, hi = res["soc_range_optimal"]
@@ -552,6 +582,20 @@ def run_retrain(force: bool, with_random: bool) -> None:
     )
     (OUT.parent / "doe_retrain.md").write_text(text)
     _retrain_plots()
+    figures = {
+        "doe_fig34.png": "Fig. 3.4 analog: the full-range optimal excitation at 12.5 and 35 °C",
+        "doe_retrain_gamma5.png": "Γ5 on the SoC validation signal (25 °C), trained on random "
+        "vs optimal excitation",
+    }
+    page = write_results_page(
+        "doe-retrain",
+        "The Table 3.3 analog retrained on the optimal excitation",
+        text + "\n" + "".join(f"![{c}](img/{f})\n\n" for f, c in figures.items()),
+        "python experiments/exp_doe.py --stage retrain" + (" --random-baseline" * with_random),
+        figures=[OUT.parent / f for f in figures],
+        computed_at=commits_of(res),
+    )
+    print(f"wrote {page}")
     print(json.dumps({k: v for k, v in res.items() if not k.startswith("errors")}, indent=1))
     print(text)
 
@@ -648,8 +692,21 @@ def main() -> None:
         return
     result = _cached("doe", args.force, lambda: stage_all(args.force))
     result["variance"] = _cached("variance", args.force, variance_stage)
-    write_markdown(result)
+    text = write_markdown(result)
+    figures = {
+        "doe_fig37.png": "Fig. 3.7 analog: the optimal excitation and Γ2's output",
+        "doe_fig39.png": "Fig. 3.8/3.9 analog: Γ1 and Γ2 on the SoC validation signal",
+    }
+    page = write_results_page(
+        "doe",
+        "Optimal design of experiments: step profile against optimal excitation",
+        text + "\n" + "".join(f"![{c}](img/{f})\n\n" for f, c in figures.items()),
+        "python experiments/exp_doe.py",
+        figures=[OUT.parent / f for f in figures if (OUT.parent / f).exists()],
+        computed_at=commits_of(result),
+    )
     print(json.dumps(result, indent=1))
+    print(f"wrote {page}")
     run_retrain(args.force, True)  # `make experiments` runs both parts, the baseline too
 
 

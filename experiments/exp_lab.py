@@ -1,7 +1,9 @@
 """The virtual lab's figures: capacity check, rate capability, 20C pulses, signals at 25 °C.
 
-    python experiments/exp_lab.py
-    # cached in .cache/nrmm-lab; writes results/experiments/lab.{json,md}
+    python experiments/exp_lab.py [--force]
+    # lab runs cached in $NRMM_CACHE (default .cache/nrmm-lab); the figures in
+    # results/experiments/lab.json (keyed by settings and code version) and the results page
+    # docs/results/lab.md
 
 Every lab run goes through :func:`nrmm.lab.run_signal` and its cache, so an interrupted run
 resumes and the LMN experiments reuse the same measurements.
@@ -9,9 +11,13 @@ resumes and the LMN experiments reuse the same measurements.
 
 from __future__ import annotations
 
+import argparse
 import json
 import time
 from pathlib import Path
+
+from _cache import cached_json, commits_of
+from _results import write_results_page
 
 from nrmm.lab import ProcedureConfig, VirtualCell, cached_capacity_check, run_signal
 from nrmm.lab.cell import LfpCellConfig
@@ -129,8 +135,7 @@ def markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main() -> None:
-    OUT.mkdir(parents=True, exist_ok=True)
+def compute() -> dict:
     result = {
         "capacity_check": cached_capacity_check().to_dict(),
         "rate_capability": rate_capability(),
@@ -138,9 +143,26 @@ def main() -> None:
     }
     print(json.dumps(result, indent=1), flush=True)
     result["signals"] = signals()
-    (OUT / "lab.json").write_text(json.dumps(result, indent=2))
-    (OUT / "lab.md").write_text(markdown(result))
-    print((OUT / "lab.md").read_text())
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--force", action="store_true", help="recompute even if cached")
+    args = parser.parse_args()
+    config = {"stage": "lab", "signals": SIGNALS, "temperature_degC": 25.0}
+    result = cached_json(OUT, "lab", args.force, compute, config)
+    text = markdown(result)
+    (OUT / "lab.md").write_text(text)
+    page = write_results_page(
+        "lab",
+        "The virtual cell on the test bench",
+        text,
+        "python experiments/exp_lab.py",
+        computed_at=commits_of(result),
+    )
+    print(text)
+    print(f"wrote {page}")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Experiment: SoC estimation (issue 5) on the real Panasonic 18650PF cell.
+"""Experiment: SoC estimation on the real Panasonic 18650PF cell.
 
 Models: the Panasonic LMN (M = 30, SoC/current/relaxation inputs) and the ``ecm2rc`` baseline
 of ``experiments/exp_lmn.py --stage panasonic`` (trained on Cycle_1..4 at 0/10/25 °C;
@@ -6,7 +6,8 @@ of ``experiments/exp_lmn.py --stage panasonic`` (trained on Cycle_1..4 at 0/10/2
 coulomb-counted from the full charge at the start of each file with the capacity the LMN
 experiment measured. The validation files are not in the training set.
 
-Stages (each cached as JSON under ``results/experiments/soc/``; ``--force`` recomputes):
+Stages (each cached as JSON under ``results/experiments/soc/``, keyed by the stage, the model files
+it reads and the code version; ``--force`` recomputes):
 
 * ``panasonic``: HWFET (``HWFTa`` at 25 °C) and NN at 25, 10, 0 °C. Fuzzy observer (Q = 1,
   R = 25000, section 3.7.1) and EKF from a wrong initial SoC of 50 %; coulomb counting from the
@@ -31,7 +32,7 @@ Stages (each cached as JSON under ``results/experiments/soc/``; ``--force`` reco
   (M = 30, ten temperatures) against the ``lab`` stage's Γ5, Q = 0.01 and 1, from SoC − 30 %.
   Writes ``soc_extra.md`` and ``soc_lab_temps.png``.
 
-Writes ``results/experiments/soc/*.json``, ``soc.md`` (the README tables) and plots
+Writes ``results/experiments/soc/*.json``, the results page ``docs/results/soc.md`` and plots
 ``soc_panasonic.png``, ``soc_convergence.png``, ``soc_q.png``, ``soc_lab.png``.
 Run: ``python experiments/exp_soc.py [--stage panasonic|convergence|q|lab|module|thermal|
 module-soc|lab-temps|all] [--force]``.
@@ -40,6 +41,7 @@ module-soc|lab-temps|all] [--force]``.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import time
@@ -49,7 +51,8 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded BLAS only spins
 
 import numpy as np
-from _cache import cached_json
+from _cache import cached_json, commits_of
+from _results import write_results_page
 
 from nrmm.battery.estimation.runs import estimate_records, make_estimator, soc_errors
 from nrmm.battery.models.cell import prepare_records
@@ -70,8 +73,27 @@ TRACE_POINTS = 1500
 COMMAND = "python experiments/exp_soc.py"
 
 
+# The model files each stage reads (from exp_lmn.py and from this script's ``lab`` stage): their
+# contents are part of the stage's cache key, so a retrained model recomputes what used it.
+STAGE_INPUTS: dict[str, tuple[Path, ...]] = {
+    "panasonic": (MODELS / "panasonic_lmn.json", MODELS / "panasonic_ecm2rc.json"),
+    "convergence": (MODELS / "panasonic_lmn.json", MODELS / "panasonic_ecm2rc.json"),
+    "q": (MODELS / "panasonic_lmn.json",),
+    "lab": (MODELS / "lab_tau.json",),
+    "thermal": (MODELS / "panasonic_lmn.json", OUT / "lab_gamma5.json"),
+    "module": (MODELS / "lab_gamma5.json", OUT / "lab_gamma5.json"),
+    "module-soc": (MODELS / "lab_gamma5.json", OUT / "lab_gamma5.json"),
+    "lab-temps": (MODELS / "lab_gamma5.json", OUT / "lab_gamma5.json"),
+}
+
+
+def _file_hash(path: Path) -> str | None:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.exists() else None
+
+
 def _cached(name: str, force: bool, compute) -> dict[str, Any]:
-    return cached_json(OUT, name, force, compute)
+    config = {"stage": name, "inputs": {str(p): _file_hash(p) for p in STAGE_INPUTS[name]}}
+    return cached_json(OUT, name, force, compute, config)
 
 
 def _models():
@@ -444,7 +466,7 @@ def _seconds(value: float | None) -> str:
     return "never" if value is None else f"{value:.0f}"
 
 
-def report(results: dict[str, dict[str, Any]]) -> None:
+def report(results: dict[str, dict[str, Any]]) -> str:
     from nrmm.reporting.soc_plots import plot_soc_runs
 
     lines: list[str] = []
@@ -483,7 +505,7 @@ def report(results: dict[str, dict[str, Any]]) -> None:
             if c["temperature"] in ("25degC", "0degC") and c["cycle"] == "NN"
         ]
         plot_soc_runs(panels, OUT / "soc_panasonic.png")
-        lines += [f"![SoC, Panasonic NN at 25 and 0 °C]({OUT}/soc_panasonic.png)", ""]
+        lines += ["![SoC, Panasonic NN at 25 and 0 °C](img/soc_panasonic.png)", ""]
     if "convergence" in results:
         conv = results["convergence"]
         lines += [
@@ -514,7 +536,7 @@ def report(results: dict[str, dict[str, Any]]) -> None:
                 }
             )
         plot_soc_runs(panels, OUT / "soc_convergence.png")
-        lines += [f"![convergence]({OUT}/soc_convergence.png)", ""]
+        lines += ["![convergence](img/soc_convergence.png)", ""]
     if "q" in results:
         qr = results["q"]
         lines += [
@@ -540,7 +562,7 @@ def report(results: dict[str, dict[str, Any]]) -> None:
             }
         ]
         plot_soc_runs(panels, OUT / "soc_q.png")
-        lines += [f"![Q sweep]({OUT}/soc_q.png)", ""]
+        lines += ["![Q sweep](img/soc_q.png)", ""]
     if "lab" in results:
         lab = results["lab"]
         lines += [
@@ -577,7 +599,7 @@ def report(results: dict[str, dict[str, Any]]) -> None:
             "estimates": {k: v["soc"] for k, v in lab["traces"].items()},
         }
         plot_soc_runs([panel], OUT / "soc_lab.png")
-        lines += [f"![virtual cell]({OUT}/soc_lab.png)", ""]
+        lines += ["![virtual cell](img/soc_lab.png)", ""]
     if "module" in results:
         mod = results["module"]
         cfg = mod["config"]
@@ -650,10 +672,10 @@ def report(results: dict[str, dict[str, Any]]) -> None:
                 )
             lines.append("")
     (OUT / "soc.md").write_text("\n".join(lines))
-    print("\n".join(lines))
+    return "\n".join(lines)
 
 
-def report_extra(results: dict[str, dict[str, Any]]) -> None:
+def report_extra(results: dict[str, dict[str, Any]]) -> str:
     """``soc_extra.md``: the module SoC and several-temperature stages (tables and plots)."""
     from nrmm.reporting.soc_plots import plot_soc_runs
 
@@ -716,7 +738,7 @@ def report_extra(results: dict[str, dict[str, Any]]) -> None:
                               for r in runs},
             })  # fmt: skip
         plot_soc_runs(panels, OUT / "soc_module.png")
-        lines += [f"![module SoC]({OUT}/soc_module.png)", ""]
+        lines += ["![module SoC](img/soc_module.png)", ""]
     if "lab-temps" in results:
         lt = results["lab-temps"]
         lines += [
@@ -750,10 +772,10 @@ def report_extra(results: dict[str, dict[str, Any]]) -> None:
                            "estimates": {k: v["soc"] for k, v in c["traces"].items()}})  # fmt: skip
         if panels:
             plot_soc_runs(panels, OUT / "soc_lab_temps.png")
-            lines += [f"![cell temperatures]({OUT}/soc_lab_temps.png)", ""]
+            lines += ["![cell temperatures](img/soc_lab_temps.png)", ""]
     if lines:
         (OUT / "soc_extra.md").write_text("\n".join(lines))
-        print("\n".join(lines))
+    return "\n".join(lines)
 
 
 def main() -> int:
@@ -790,8 +812,19 @@ def main() -> int:
     for name in stages:
         if name in chosen or (OUT / f"{name}.json").exists():
             results[name] = _cached(name, args.force and name in chosen, stages[name])
-    report({k: v for k, v in results.items() if k not in ("module-soc", "lab-temps")})
-    report_extra(results)
+    text = report({k: v for k, v in results.items() if k not in ("module-soc", "lab-temps")})
+    text += "\n\n" + report_extra(results)
+    figures = [p for p in OUT.glob("soc_*.png") if f"img/{p.name}" in text]
+    page = write_results_page(
+        "soc",
+        "SoC estimation, thermal and module models",
+        text,
+        f"{COMMAND} --stage {args.stage}",
+        figures=figures,
+        computed_at=commits_of(results),
+    )
+    print(text)
+    print(f"wrote {page}")
     return 0
 
 
