@@ -1,12 +1,13 @@
 """The JSON result cache shared by the experiment scripts (`python experiments/exp_*.py`).
 
 A stage's result is stored as ``folder/name.json`` together with its *provenance*: the stage's
-configuration, a hash of the library's source code (every ``src/nrmm/**.py`` file), the commit
-and the date it was computed. The cache key is the hash of configuration and source together, so
-a cached result is reused only for the same settings on the same code: after a change to the
-settings or to ``src/nrmm`` the stage is recomputed, and the script says why. Set
-``NRMM_ALLOW_STALE=1`` to reuse a result computed by other code anyway (it is then reported as
-stale on every read, and the results page carries the commit it came from).
+configuration, a hash of the library's code (every ``src/nrmm/**.py`` file, docstrings and
+comments left out), the commit and the date it was computed. The cache key is the hash of
+configuration and code together, so a cached result is reused only for the same settings on the
+same code: after a change to the settings or to what ``src/nrmm`` computes, the stage is
+recomputed and the script says why. Set ``NRMM_ALLOW_STALE=1`` to reuse a result computed by
+other code anyway (it is then reported as stale on every read, and the results page carries the
+commit it came from).
 
 The key covers ``src/nrmm`` only, not the experiment scripts: a change to how a script *reports*
 does not discard hours of computation, a change to what it *computes* must change the
@@ -15,6 +16,7 @@ configuration it passes.
 
 from __future__ import annotations
 
+import ast
 import datetime as _dt
 import hashlib
 import json
@@ -32,14 +34,35 @@ SOURCE = ROOT / "src" / "nrmm"
 PROVENANCE = "provenance"
 
 
+def _code_of(path: Path) -> str:
+    """The module's syntax tree without docstrings: what it computes, not how it is documented
+    (comments and formatting are not in the tree either)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (
+            isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
+            and body
+            and isinstance(body[0], ast.Expr)
+            and isinstance(body[0].value, ast.Constant)
+            and isinstance(body[0].value.value, str)
+        ):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree, include_attributes=False)
+
+
 @cache
 def source_hash() -> str:
-    """SHA-256 (first 16 hex digits) over the paths and contents of ``src/nrmm/**.py``."""
+    """SHA-256 (first 16 hex digits) over the paths and the code of ``src/nrmm/**.py``.
+
+    Hashes each module's syntax tree without docstrings, so editing documentation does not
+    discard results while any change to what the code does makes them stale.
+    """
     digest = hashlib.sha256()
     for path in sorted(SOURCE.rglob("*.py")):
         digest.update(path.relative_to(SOURCE).as_posix().encode())
         digest.update(b"\0")
-        digest.update(path.read_bytes())
+        digest.update(_code_of(path).encode())
         digest.update(b"\0")
     return digest.hexdigest()[:16]
 
