@@ -59,7 +59,7 @@ class CellTables:
     resistance_temperature_degC : tuple of float
         Temperature axis of the resistance table.
     resistance_ohm : tuple of tuple of float
-        R[i][j] at ``resistance_soc[i]``, ``resistance_temperature_degC[j]``.
+        ``R[i][j]`` at ``resistance_soc[i]``, ``resistance_temperature_degC[j]``.
     source : str
         Where the tables come from (stated in every result that uses them).
     """
