@@ -25,8 +25,34 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python tools/run_scripts.py benchmarks 'bench_*.py'
 
-experiments: $(STAMP)
-	$(BIN)/python tools/run_scripts.py experiments 'exp_*.py'
+# Experiments in dependency order; each stage is cached by its configuration and the code
+# version (experiments/_cache.py), so a rerun resumes and recomputes only what went stale.
+# exp-ocv, exp-soc and exp-doe use the cell models of exp-lmn.
+EXPERIMENTS := exp-conventional exp-master exp-baselines exp-slave exp-cycle-detection \
+	exp-lab exp-lmn exp-ocv exp-soc exp-doe
+.PHONY: docs readme $(EXPERIMENTS)
+
+experiments: $(EXPERIMENTS)
+	$(MAKE) readme
+
+exp-conventional exp-master exp-baselines exp-slave exp-cycle-detection exp-lab exp-lmn: $(STAMP)
+	$(BIN)/python experiments/$(subst -,_,$@).py
+
+exp-ocv exp-soc exp-doe: exp-lmn
+	$(BIN)/python experiments/$(subst -,_,$@).py
+
+# The README's headline table, generated from the results (between its headline markers).
+readme: $(STAMP)
+	$(BIN)/python tools/update_readme.py
+
+DOCS_STAMP := $(VENV)/.docs-installed
+$(DOCS_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,docs]'
+	touch $(DOCS_STAMP)
+
+# The documentation site, built offline into site/; warnings are errors.
+docs: $(DOCS_STAMP)
+	$(BIN)/mkdocs build --strict --site-dir site
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks experiments tools
@@ -38,4 +64,4 @@ format: $(STAMP)
 	$(BIN)/ruff check --fix src tests benchmarks experiments tools
 
 clean:
-	rm -rf $(VENV) build *.egg-info src/*.egg-info .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) build site *.egg-info src/*.egg-info .pytest_cache .mypy_cache .ruff_cache
