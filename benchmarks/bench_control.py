@@ -1,6 +1,6 @@
 """Benchmark: slave MPC step per QP backend, load prediction per step, hybrid-rule real time.
 
-Targets (issue 7): slave step (update + solve) p50 <= 0.2 ms and p99 <= 1 ms over a whole
+Targets: slave step (update + solve) p50 <= 0.2 ms and p99 <= 1 ms over a whole
 reference cycle; load prediction <= 50 µs per step; ``hybrid-rule`` on the 190 s reference
 cycle 3 >= 20x faster than real time.
 

@@ -1,4 +1,4 @@
-"""Benchmark: optimal DoE speed (issue 4). Target: optimise N = 6000 samples (60 s at 100 Hz)
+"""Benchmark: optimal DoE speed. Target: optimise N = 6000 samples (60 s at 100 Hz)
 for the Γ1/Γ2 structure in <= 60 s on this machine; scaling with N.
 
 Reference models (Table 3.1 inputs: current of order 5, output order 5), identified from the

@@ -1,4 +1,4 @@
-"""Benchmark: LMN speed (issue 3). Targets: simulate Γ5 (M = 30) >= 300 000 samples/s on one
+"""Benchmark: LMN speed. Targets: simulate Γ5 (M = 30) >= 300 000 samples/s on one
 core; LOLIMOT to M = 30 on 10⁶ samples <= 120 s. PyBaMM SPMe on the same current profile for
 the ratio.
 

@@ -1,4 +1,4 @@
-"""Benchmark: fuzzy SoC observer step (issue 5). Target: <= 25 µs per step for M = 30, so a 1 h,
+"""Benchmark: fuzzy SoC observer step. Target: <= 25 µs per step for M = 30, so a 1 h,
 100 Hz record (360 000 samples) is estimated in <= 10 s.
 
 The model is the Panasonic 18650PF LMN of ``experiments/exp_lmn.py`` (M = 30, n = 5, inputs

@@ -1,4 +1,4 @@
-"""Optimal DoE (issue 4): gradient vs finite differences, FIM closed form, bounds, optimiser gain,
+"""Optimal DoE: gradient vs finite differences, FIM closed form, bounds, optimiser gain,
 extensions (8:1 rests, SoC levels), CLI."""
 
 from __future__ import annotations

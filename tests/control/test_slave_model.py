@@ -15,7 +15,7 @@ def test_eq_4_10_entries_and_load_sign(model):
     assert model.A[0, 1] == model.A[0, 2] == pytest.approx(0.001)
     assert model.A[1, 1] == pytest.approx(0.1 / 0.11)
     assert model.B[2, 1] == pytest.approx(0.01 / 0.06)
-    # eq. 4.4: a positive load torque decelerates the shaft (DESIGN.md sign slip of eq. 4.10)
+    # eq. 4.4: a positive load torque decelerates the shaft (docs/conventions.md: eq. 4.10's slip)
     assert model.E[0, 0] == pytest.approx(-0.001)
 
 

@@ -1,6 +1,6 @@
 """The duty-cycle table: validation, reading and writing (CSV, Parquet).
 
-Schema (DESIGN.md): ``time_s, load_power_W`` and, where known, ``accelerator`` (0..1) and
+Schema (docs/conventions.md): ``time_s, load_power_W`` and, where known, ``accelerator`` (0..1) and
 ``driving_speed_m_s`` (signed here: negative when reversing), one row per 0.01 s sample.
 Generated operating sessions add the label columns ``cycle_type`` and ``cycle_index`` (training
 data for load prediction and cycle detection); other columns are refused so that a misspelt

@@ -9,7 +9,7 @@ inventory (constant: PyBaMM's cell has no side reactions) and its charge:
 * inventory ``n = x Q_n + y Q_p`` from the initial concentrations;
 * SoC 1 is the end of the CC-CV charge to ``upper_voltage_V`` on the charge branch (the C/20
   cut-off leaves about 1 mV of overpotential, neglected); SoC ``s`` lies ``(1 - s) C`` below it,
-  with ``C`` the capacity check's capacity (nrmm's SoC definition, DESIGN.md).
+  with ``C`` the capacity check's capacity (nrmm's SoC definition, see docs/conventions.md).
 
 Used to judge what an LMN's local biases (the extracted OCV, section 2.4) get right.
 """

@@ -10,7 +10,7 @@ For the master controller the current is approximated at each voltage level v by
 
 and k_I is interpolated linearly in the terminal voltage between the levels (eq. 4.16). The fit
 samples the ISG model (efficiency map, limits at that voltage) on the hybrid speed range and
-reports its error. Signs follow DESIGN.md: I > 0 charges, T > 0 drives, so k_I < 0.
+reports its error. Signs follow docs/conventions.md: I > 0 charges, T > 0 drives, so k_I < 0.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ voltage (630 V, the pack's nominal); at another voltage the field-weakening regi
 voltage, ``T_max(ω, V) = T_peak(ω · V_ref / V)`` (assumption: back-EMF proportional to speed).
 The limits are symmetric (motoring and generating).
 
-Sign convention (DESIGN.md): ISG torque positive drives the shaft; the electrical power drawn
+Signs (docs/conventions.md): ISG torque positive drives the shaft; the electrical power drawn
 from the DC bus is ``P_el = T ω / η`` when motoring and ``T ω η`` when generating (negative);
 the battery current, positive when charging, is ``I = −P_el / V``.
 

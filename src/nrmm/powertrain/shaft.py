@@ -6,7 +6,7 @@
     \\tau \\dot T + T = T_{set} \\qquad (4.5, 4.6)
 
 Discretisation at the plant step ``dt_s`` (the structure of eq. 4.8-4.10, with the load entering
-with a minus sign as eq. 4.4 demands; DESIGN.md notes the sign slip of eq. 4.10):
+with a minus sign as eq. 4.4 demands; docs/conventions.md notes the sign slip of eq. 4.10):
 
 * speed: explicit Euler with the torques of step k,
   ``ω(k+1) = ω(k) + dt/Θ · (T_ice(k) + T_isg(k) − P_load(k)/ω(k))``. With this update the change of

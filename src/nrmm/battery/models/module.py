@@ -12,7 +12,7 @@ model       module voltage                                                      
 ``sigma4``  ``n V_cell + R± I + V_off±`` (``+`` for ``I > 0``, ``−`` else)      2.29-2.30
 ==========  ==================================================================  ==========
 
-Sign: the current is positive when it charges (DESIGN.md), so a connection resistance raises
+Sign (docs/conventions.md): the current is positive on charge, so a connection resistance raises
 the voltage by ``+R I`` with ``R > 0``; the dissertation writes ``−R I`` with its module current
 positive in discharge (the physics wins). ``+`` of Σ4 is the charging branch.
 

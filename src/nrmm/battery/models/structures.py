@@ -194,7 +194,7 @@ GAMMA5 = LmnStructure(
 
 # The Panasonic 18650PF (NCA) drive-cycle data at 0, 10 and 25 degC, 0.1 s: chosen among four
 # candidates by the held-out error on the training cycles (train Cycle_1..3, check Cycle_4 at
-# each temperature; docs/battery-models.md, "Choosing the Panasonic structure"):
+# each temperature; docs/cell-models.md, "Modelling the Panasonic data"):
 # * the voltage answers one sample after the logged current: dead time 1 on the current and
 #   the relaxation input;
 # * the data's temperatures (cell 0..30 degC) lie outside Γ5's 12.5..35 degC: the temperature

@@ -7,7 +7,7 @@ The slave MPC solves, every 10 ms, a dense strictly convex QP of fixed structure
     lb \\le x \\le ub, \\qquad l \\le A x \\le u
 
 in which ``H`` and ``A`` never change and only ``q, lb, ub, l, u`` do. Following OSQP's
-lifecycle (STYLE.md), :meth:`QpSolver.setup` factorises once and :meth:`QpSolver.update`
+lifecycle (docs/contributing.md), :meth:`QpSolver.setup` factorises once and :meth:`QpSolver.update`
 replaces vectors; :meth:`QpSolver.solve` warm-starts from the previous solution where the
 backend can. A failed solve is a status (:class:`QpResult`), never an exception.
 

@@ -17,7 +17,7 @@ Symbols (the dissertation's, section 4.3.2 and 4.3.4):
 
 with ``a = τ/(τ + t_s)`` as eq. 4.10 writes it (backward-Euler lag; ``lag="zoh"`` gives the
 exact ``a = exp(−t_s/τ)`` the plant uses). **E has a minus sign**: eq. 4.10 prints
-``E = [t_s/Θ 0 0]ᵀ``, which with ``+ E T_load`` contradicts eq. 4.4 (DESIGN.md, known slips).
+``E = [t_s/Θ 0 0]ᵀ``, which with ``+ E T_load`` contradicts eq. 4.4 (docs/conventions.md, signs).
 
 Prediction (eq. 4.40): ``Ŷ = [ω(k+1) … ω(k+n_p−1), x_s(k+n_p)ᵀ]ᵀ = F x_s + Φ_u ΔU + Φ_z ΔZ``
 with ``ΔU = [Δu(k) … Δu(k+n_c−1)]`` (the indices of eq. 4.38/4.42; eq. 4.37 counts from k+1)
@@ -102,7 +102,7 @@ def slave_model(
     A = np.array([[1.0, k, k], [0.0, a_ice, 0.0], [0.0, 0.0, a_isg]])  # eq. 4.10
     B = np.array([[0.0, 0.0], [1.0 - a_ice, 0.0], [0.0, 1.0 - a_isg]])  # eq. 4.10
     C = np.array([[1.0, 0.0, 0.0]])  # eq. 4.9
-    E = np.array([[-k], [0.0], [0.0]])  # eq. 4.10 with the sign of eq. 4.4 (DESIGN.md)
+    E = np.array([[-k], [0.0], [0.0]])  # eq. 4.10 with the sign of eq. 4.4 (docs/conventions.md)
     A_s, B_s, C_s, E_s = augment(A, B, C, E)
     return SlaveModel(A, B, C, E, A_s, B_s, C_s, E_s, float(dt_s))
 

@@ -13,7 +13,7 @@ heating value,
     P_{batt} = -V_0 I, \\qquad P_{el}(\\omega, T_{isg}) = -(V_0 + R I) I
 
 (``P_batt`` positive when discharging, battery current ``I`` positive when charging as
-DESIGN.md; ``P_el`` the ISG's DC power from :meth:`nrmm.powertrain.Isg.electrical_power_W`,
+docs/conventions.md; ``P_el`` the ISG's DC power, :meth:`nrmm.powertrain.Isg.electrical_power_W`,
 ``V_0`` and ``R`` from the pack model at the measured SoC and temperature). ``s`` is adapted by a
 PI law on the SoC deviation so the strategy stays charge sustaining (the "adaptive ECMS" of
 Onori/Serrao, here in its simplest feedback form):
