@@ -32,7 +32,7 @@ plugins:
             heading_level: 2
             members_order: source
             filters: ["!^_"]
-            show_if_no_docstring: false
+            show_if_no_docstring: true
             merge_init_into_class: true
             show_signature_annotations: true
             separate_signature: true

@@ -1,7 +1,8 @@
-"""Run every script matching a pattern in a folder, in turn (``make bench``, ``make experiments``).
+"""Run every script matching a pattern in a folder, in turn (``make bench``).
 
     python tools/run_scripts.py benchmarks 'bench_*.py'
-    python tools/run_scripts.py experiments 'exp_*.py'
+
+(``make experiments`` runs the experiments as make targets instead, in dependency order.)
 
 Each script prints its own table and writes its JSON; a failing script is reported and the rest
 still run. The exit status is 1 if any failed.
