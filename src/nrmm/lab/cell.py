@@ -9,7 +9,7 @@ documented changes, each stated with what it does:
 2. **A power cell**: Prada2013 is an energy-type set whose graphite side limits the rate
    (1.94 Ah at 1C but 0.60 Ah at 10C with SPMe). The negative particle diffusivity is
    multiplied by ``negative_diffusivity_factor`` (default 10); the rate capability this gives
-   is measured by ``experiments/exp_lab.py`` and quoted in the README.
+   is measured by ``experiments/exp_lab.py`` (its results page, docs/results/lab.md).
 3. **Lumped thermal model** (``"thermal": "lumped"``). Prada2013 lacks the thermal keys: the
    missing ones are taken from ``Chen2020``; then all specific heat capacities are scaled so the
    cell's total heat capacity is ``heat_capacity_J_K`` (833.34 J/K) and the heat transfer
