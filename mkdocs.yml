@@ -16,6 +16,9 @@ theme:
     - scheme: default
       primary: blue grey
 
+extra_css:
+  - stylesheets/extra.css
+
 plugins:
   - search
   - offline
