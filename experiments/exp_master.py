@@ -211,7 +211,9 @@ def main() -> int:
     text = markdown(results, names, cmd)
     label = "" if default else "_q" + "_".join(f"{q:g}" for q in args.q)
     (OUT / f"master{label}_x{args.repeat}.md").write_text(text)
-    slug = "master" if default and args.repeat == 3 else f"master{label}-x{args.repeat}"
+    slug = "master"  # the page of the default settings; other settings get their own page
+    if not (default and args.repeat == 3):
+        slug += "-cycles-" + "-".join(map(str, args.cycles)) + label + f"-x{args.repeat}"
     page = write_results_page(
         slug.replace("_", "-").replace(".", "p"),
         f"Master MPC on the reference cycles ({args.repeat} repetitions): a Table 5.3 analog",
