@@ -52,7 +52,7 @@ $(DOCS_STAMP): $(STAMP)
 
 # The documentation site, built offline into site/; warnings are errors.
 docs: $(DOCS_STAMP)
-	$(BIN)/mkdocs build --strict --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks experiments tools
