@@ -42,8 +42,8 @@ Coulomb counting: 1 A discharged for one hour takes a 2 Ah cell from SoC 0.9 to 
 >>> round(float(est.soc[-1]), 9)
 0.4
 >>> from nrmm.battery import GAMMA5
->>> [p.column for p in GAMMA5.partitions]
-['soc_counted', 'hyst', 'temperature_degC']
+>>> tuple(p.column for p in GAMMA5.partitions)
+('soc_counted', 'hyst', 'temperature_degC')
 """
 
 from nrmm.battery.doe.optimizer import DOptimalDesign

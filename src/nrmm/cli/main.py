@@ -96,6 +96,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = "--debug" in argv or os.environ.get("NRMM_DEBUG", "") not in ("", "0")
     argv = [a for a in argv if a != "--debug"]
     common.DEBUG = debug
+    try:
+        return _run(argv, debug)
+    finally:
+        common.DEBUG = False  # a command function called without main() reports, not raises
+
+
+def _run(argv: list[str], debug: bool) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
