@@ -70,6 +70,7 @@ nav:
       - Cascaded MPC: cascaded-mpc.md
       - Baselines (ECMS, DP): baselines.md
       - Cycle detection: cycle-detection.md
+      - Studies at scale (Dask): studies.md
       - Command line: cli.md
   - Results:
       - results/index.md
@@ -82,6 +83,7 @@ nav:
       - nrmm.lab: api/lab.md
       - nrmm.control: api/control.md
       - nrmm.simulation: api/simulation.md
+      - nrmm.studies: api/studies.md
       - nrmm.reporting: api/reporting.md
   - Experiments: experiments.md
   - Contributing: contributing.md

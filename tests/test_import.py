@@ -13,6 +13,7 @@ PACKAGES = (
     "nrmm.powertrain",
     "nrmm.control",
     "nrmm.simulation",
+    "nrmm.studies",
     "nrmm.reporting",
 )
 

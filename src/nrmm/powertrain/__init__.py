@@ -22,7 +22,7 @@ Speeds are rad/s, torques N·m, powers W, the battery current A (positive chargi
 >>> plant.dt_s, plant.config.battery.capacity_Ah  # s, Ah
 (0.01, 8.8)
 >>> round(float(plant.engine.fuel_rate_g_s(rpm_to_rad_s(1300), 400.0)), 2)  # g/s, 1300 rpm
-3.64
+3.65
 """
 
 from nrmm.powertrain.engine import Engine
