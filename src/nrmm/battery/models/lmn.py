@@ -143,6 +143,23 @@ class LocalModelNetwork:
         out["bias"] = slice(pos, pos + 1)
         return out
 
+    def regressor_names(self) -> list[str]:
+        """A name per regressor column, e.g. ``voltage_V(k-1)``, ``current_A(k-2)``, ``bias``."""
+        names = [f"{OUTPUT_COLUMN}(k-{j})" for j in range(1, self.output_order + 1)]
+        for term in self.inputs:
+            for j in range(term.delay, term.delay + term.order + 1):
+                names.append(f"{term.column}(k-{j})" if j else f"{term.column}(k)")
+        return [*names, "bias"]
+
+    def output_coefficient_l1(self) -> np.ndarray:
+        """``Σ_j |a_ij|`` of each local model, shape (M,).
+
+        Below 1 for every local model, the blended free run is stable for any validities: the
+        blended coefficients are a convex combination, so ``Σ_j |a_j(k)|`` is below the same
+        bound at every sample and the recursion contracts (:mod:`nrmm.battery.models.stability`).
+        """
+        return np.abs(self.theta[:, : self.output_order]).sum(axis=1)
+
     def local_spectral_radii(self) -> np.ndarray:
         """Largest pole magnitude of each local model's output recursion, shape (M,).
 
@@ -257,8 +274,9 @@ class LocalModelNetwork:
             self.partition_matrix(frame)[lag:], self.lower, self.upper, self.k_sigma
         )
         x_u = self.exogenous_regressors(frame)
-        a = (mu @ self.theta[:, :n]) / total[:, None]  # Σ_i Φ_i a_i, eq. 2.3-2.4
-        e = np.einsum("km,km->k", mu, x_u @ self.theta[:, n:].T) / total
+        blended = (mu @ self.theta) / total[:, None]  # Σ_i Φ_i ϑ_i, eq. 2.3-2.4
+        a = np.ascontiguousarray(blended[:, :n])
+        e = np.einsum("kp,kp->k", x_u, blended[:, n:])
         return a, e
 
     # -- checks ----------------------------------------------------------------------------

@@ -4,7 +4,9 @@
    hysteresis 2 × temperature 3 = 6 partitions) instead of one global partition.
 2. Fit every local model by weighted least squares on the series-parallel (one-step)
    regression, regularised towards the global linear model (so a prepartition cell without
-   data falls back to the global model instead of to zero).
+   data falls back to the global model instead of to zero); with a ``stability_bound`` the
+   least squares are constrained to ``Σ_j |a_ij| ≤ ρ_max`` (:mod:`.stability`). Before any
+   fit the stacked regressor is checked for linearly dependent columns (:mod:`.regressor_rank`).
 3. Repeat until ``M`` local models: take the worst local model (largest validity-weighted
    loss), try an axis-orthogonal halving split in every *allowed* dimension (forbidden
    dimensions are never split), re-estimate the two halves, keep the split with the lowest
@@ -25,6 +27,8 @@ import numpy as np
 import pandas as pd
 
 from nrmm.battery.models.lmn import OUTPUT_COLUMN, InputTerm, LocalModelNetwork, check_sampling
+from nrmm.battery.models.regressor_rank import check_regressor_rank
+from nrmm.battery.models.stability import constrained_least_squares
 from nrmm.battery.models.validity import centers_and_sigmas, log_memberships
 
 __all__ = ["Lolimot"]
@@ -63,6 +67,9 @@ class Lolimot:
         Least total validity of each half of a split (default ``10 p``).
     track_free_run
         Record the free-run error after every iteration (else only at the end).
+    stability_bound
+        ``ρ_max < 1``: every local model is estimated under ``Σ_j |a_ij| ≤ ρ_max``
+        (:mod:`nrmm.battery.models.stability`); ``None``: unconstrained.
     """
 
     def __init__(
@@ -80,6 +87,7 @@ class Lolimot:
         selection: str = "one-step",
         min_weight: float | None = None,
         track_free_run: bool = True,
+        stability_bound: float | None = None,
     ) -> None:
         self.inputs = inputs
         self.partition_columns = partition_columns
@@ -94,6 +102,7 @@ class Lolimot:
         self.selection = selection
         self.min_weight = min_weight
         self.track_free_run = track_free_run
+        self.stability_bound = stability_bound
 
     # -- public ----------------------------------------------------------------------------
     def fit(self, frames: pd.DataFrame | Sequence[pd.DataFrame]) -> Lolimot:
@@ -107,6 +116,7 @@ class Lolimot:
         self._validate(frames)
         template = self._template(frames)
         x, y, z = self._stack(template, frames)
+        check_regressor_rank((x[sl] for sl in _blocks(y.size)), template.regressor_names())
         self.n_samples_ = int(y.size)
         lower, upper = self._prepartition(template)
         p = template.n_parameters
@@ -114,7 +124,7 @@ class Lolimot:
         allowed = self._allowed_dims()
         k_sigma = np.asarray(self.k_sigma, float)
 
-        prior = _solve_wls(*_normal_equations(x, y, np.ones(y.size)), None, 0.0)
+        prior = _solve_wls(*_normal_equations(x, y, np.ones(y.size)), None, 0.0, self._bound())
         # cached per local model: log-memberships (eq. 2.5) and local outputs (eq. 2.2)
         log_mu = log_memberships(z, *centers_and_sigmas(lower, upper, k_sigma))
         phi = _softmax(log_mu)
@@ -229,7 +239,13 @@ class Lolimot:
     def _wls(self, x: np.ndarray, y: np.ndarray, w: np.ndarray, prior: np.ndarray) -> np.ndarray:
         """Regularised weighted least squares of one local model (validities ``w``)."""
         gram, rhs = _normal_equations(x, y, w)
-        return _solve_wls(gram, rhs, prior, self.regularization * max(float(w.sum()), 1.0))
+        lam = self.regularization * max(float(w.sum()), 1.0)
+        return _solve_wls(gram, rhs, prior, lam, self._bound())
+
+    def _bound(self) -> tuple[int, float] | None:
+        if self.stability_bound is None:
+            return None
+        return self.output_order, float(self.stability_bound)
 
     def _best_split(self, template, frames, x, y, z, state, worst, allowed, prior, min_weight):
         best, best_loss = None, np.inf
@@ -309,6 +325,10 @@ class Lolimot:
             raise ValueError(
                 f"n_local_models: expected an integer >= 1, got {self.n_local_models!r}"
             )
+        if self.stability_bound is not None and not 0.0 < self.stability_bound < 1.0:
+            raise ValueError(
+                f"stability_bound: expected 0 < ρ_max < 1 (or None), got {self.stability_bound}"
+            )
         if not self.regularization >= 0.0:
             raise ValueError(f"regularization: expected >= 0, got {self.regularization}")
         if len(self.k_sigma) != len(self.partition_columns):
@@ -356,13 +376,21 @@ def _normal_equations(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.n
 
 
 def _solve_wls(
-    gram: np.ndarray, rhs: np.ndarray, prior: np.ndarray | None, lam: float
+    gram: np.ndarray,
+    rhs: np.ndarray,
+    prior: np.ndarray | None,
+    lam: float,
+    bound: tuple[int, float] | None = None,
 ) -> np.ndarray:
-    """``argmin Σ w e² + lam ‖ϑ - prior‖²`` from the normal equations."""
+    """``argmin Σ w e² + lam ‖ϑ - prior‖²`` from the normal equations, optionally under the
+    stability bound ``(n, ρ_max)``: ``Σ_{j<n} |ϑ_j| ≤ ρ_max``."""
     p = gram.shape[0]
     prior = np.zeros(p) if prior is None else prior
     lam = max(lam, 1e-12 * float(np.trace(gram)) / p, 1e-12)
-    return np.linalg.solve(gram + lam * np.eye(p), rhs + lam * prior)
+    hessian, target = gram + lam * np.eye(p), rhs + lam * prior
+    if bound is None:
+        return np.linalg.solve(hessian, target)
+    return constrained_least_squares(hessian, target, bound[0], bound[1])
 
 
 def _blocks(n: int) -> list[slice]:

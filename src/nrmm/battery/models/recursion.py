@@ -6,8 +6,13 @@ Once the validities of an LMN are known (they depend on exogenous signals only),
 .. math:: y(k) = \sum_{j=1}^{n} a_j(k)\, y(k-j) + e(k)
 
 with interpolated coefficients ``a_j(k) = Σ_i Φ_i(k) a_{j,i}`` and exogenous part ``e(k)``.
-A Python loop over ``k`` costs microseconds per sample; instead the record is cut into ``C``
-chunks of ``L`` samples and
+A Python loop over ``k`` costs microseconds per sample, so the loop is compiled with numba
+(:func:`solve_ltv_recursion`, the default; nanoseconds per sample). The same module compiles
+the output-error sensitivities (:func:`sensitivity_block`): the derivative of the free run with
+respect to a local parameter obeys the same recursion with another input.
+
+The numpy alternative (``chunk=L``), kept as an independent check of the compiled loop: the
+record is cut into ``C`` chunks of ``L`` samples and
 
 1. all chunks are stepped *together* (numpy over the chunk axis) for ``L`` steps, each chunk
    from a zero state with ``e`` (the particular response) and from the ``n`` unit states
@@ -26,8 +31,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
-__all__ = ["solve_ltv_recursion", "solve_ltv_recursion_loop"]
+__all__ = ["sensitivity_block", "solve_ltv_recursion", "solve_ltv_recursion_loop"]
 
 
 def solve_ltv_recursion(
@@ -45,7 +51,8 @@ def solve_ltv_recursion(
         The first ``s >= n`` outputs, given (``y[:s] = y_init``); rows ``< s`` of ``a``, ``e``
         are not used.
     chunk
-        Chunk length ``L`` (default about ``√N``).
+        Solve chunk-parallel in numpy with chunks of ``L`` samples (``0``: about ``√N``)
+        instead of the compiled sequential loop (the default, ``None``).
 
     Returns
     -------
@@ -60,7 +67,10 @@ def solve_ltv_recursion(
     count = n_samples - start
     if count <= 0:
         return y
-    length = max(order, chunk if chunk is not None else int(math.sqrt(count)) + 1)
+    if chunk is None:
+        _ltv_loop(np.ascontiguousarray(a), e, y, start)
+        return y
+    length = max(order, chunk if chunk > 0 else int(math.sqrt(count)) + 1)
     n_chunks = -(-count // length)
     pad = n_chunks * length - count
     a_c = np.concatenate([a[start:], np.zeros((pad, order))]).reshape(n_chunks, length, order)
@@ -101,6 +111,65 @@ def solve_ltv_recursion_loop(a: np.ndarray, e: np.ndarray, y_init: np.ndarray) -
     for k in range(y_init.size, n_samples):
         y[k] = np.dot(a[k], y[k - order : k][::-1]) + e[k]
     return y
+
+
+@njit(cache=True, nogil=True)
+def _ltv_loop(a: np.ndarray, e: np.ndarray, y: np.ndarray, start: int) -> None:
+    order = a.shape[1]
+    for k in range(start, y.size):
+        acc = e[k]
+        for j in range(order):
+            acc += a[k, j] * y[k - 1 - j]
+        y[k] = acc
+
+
+@njit(cache=True, nogil=True)
+def sensitivity_block(
+    carry: np.ndarray, a: np.ndarray, phi: np.ndarray, regressor: np.ndarray, out: np.ndarray
+) -> None:
+    r"""Sensitivities of the free run to every local parameter, for one block of samples.
+
+    With ``ŷ(k) = Σ_j a_j(k) ŷ(k-j) + Σ_i Φ_i(k) φ(k)ᵀ ϑ_i`` (eq. 2.1-2.3, the simulated
+    outputs in ``φ``), the derivative ``s_il(k) = ∂ŷ(k)/∂ϑ_il`` obeys
+
+    .. math:: s_{il}(k) = \sum_j a_j(k)\, s_{il}(k-j) + \Phi_i(k)\, \varphi_l(k)
+
+    Parameters (rows are the samples of the block, columns ``i·p + l``)
+    ----------
+    carry
+        ``s`` of the ``n`` samples before the block, most recent first, shape (n, M·p);
+        updated in place to the block's last ``n`` rows.
+    a
+        Blended output coefficients ``a_j(k)``, shape (B, n).
+    phi
+        Validities ``Φ_i(k)``, shape (B, M).
+    regressor
+        ``φ(k)`` with the simulated outputs, shape (B, p).
+    out
+        Written: the sensitivities, shape (B, M·p).
+    """
+    order = a.shape[1]
+    n_models, p = phi.shape[1], regressor.shape[1]
+    n_rows = a.shape[0]
+    for r in range(n_rows):
+        for i in range(n_models):
+            w = phi[r, i]
+            for l_ in range(p):
+                col = i * p + l_
+                acc = w * regressor[r, l_]
+                for j in range(order):
+                    back = r - 1 - j
+                    prev = out[back, col] if back >= 0 else carry[j - r, col]
+                    acc += a[r, j] * prev
+                out[r, col] = acc
+    if n_rows >= order:
+        for j in range(order):
+            carry[j, :] = out[n_rows - 1 - j, :]
+    else:
+        for j in range(order - 1, n_rows - 1, -1):
+            carry[j, :] = carry[j - n_rows, :]
+        for j in range(n_rows):
+            carry[j, :] = out[n_rows - 1 - j, :]
 
 
 def _check(a: np.ndarray, e: np.ndarray, y_init: np.ndarray) -> tuple[np.ndarray, ...]:
