@@ -27,25 +27,21 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded B
 
 import numpy as np
 from _cache import cached_json
+from _results import markdown_table, write_results_page
 
 from nrmm.battery.models.cell import LmnCellModel, prepare_records
 from nrmm.battery.models.ecm import Ecm2RcModel
 from nrmm.battery.models.interpret import lookup_tables
 from nrmm.battery.models.io import save_model
-from nrmm.battery.models.lmn import InputTerm
-from nrmm.battery.models.structures import (
-    GAMMA3,
-    GAMMA4,
-    GAMMA5,
-    PANASONIC_18650PF,
-    PartitionTerm,
-)
+from nrmm.battery.models.structures import GAMMA3, GAMMA4, GAMMA5, PANASONIC_18650PF
 from nrmm.signals import c20_capacity_Ah, error_metrics, read_measurement
 
 OUT = Path("results/experiments/lmn")
 PANASONIC = Path(__file__).resolve().parents[2] / "shared" / "data" / "cells" / "panasonic-18650pf"
 PAN_DT = 0.1
-PAN_TAU_S = None  # set from the HPPC rests in stage_panasonic
+PAN_TEMPS = ("25degC", "10degC", "0degC")
+PAN_DEFAULT = "preset"  # the candidate the parts "lmn" uses without a selection run
+PAN_FIGURE_FILE = ("0degC", "NN")
 LAB_TEMPS = tuple(12.5 + 2.5 * k for k in range(10))
 
 
@@ -73,33 +69,18 @@ def _pan_records(path: Path, capacity_Ah: float) -> list:
     return prepare_records(table, PAN_DT, max_gap_s=120.0)
 
 
-def _pan_candidates() -> dict[str, Any]:
-    delayed = (
-        InputTerm("soc_counted", 1),
-        InputTerm("current_A", 5, delay=1),
-        InputTerm("relax_A", 3, delay=1),
-    )
-    soc, hyst = (
-        PartitionTerm("soc_counted", 0.6),
-        PartitionTerm("hyst", 0.05, cuts=(0.0,), splittable=False),
-    )
-    t_cut = PartitionTerm("temperature_degC", 0.6, cuts=(5.0, 17.5), splittable=False)
-    t_free = PartitionTerm("temperature_degC", 0.6)
+def _pan_candidates() -> dict[str, tuple[Any, dict[str, Any]]]:
+    """Structures and fit settings compared on the training split (name: (structure, kwargs))."""
     return {
-        "gamma5-d1": GAMMA5.with_changes(name="gamma5-d1", inputs=delayed),
-        "gamma5-d1-Tcut": GAMMA5.with_changes(
-            name="gamma5-d1-Tcut", inputs=delayed, partitions=(soc, hyst, t_cut)
-        ),
-        "hyst2-split-soc-T": GAMMA5.with_changes(
-            name="hyst2-split-soc-T", inputs=delayed, partitions=(soc, hyst, t_free)
-        ),
-        # the candidate that became the preset PANASONIC_18650PF
-        "no-hyst-Tcut": PANASONIC_18650PF.with_changes(name="no-hyst-Tcut"),
+        # the preset with the defaults of `nrmm battery identify`: stability bound (the pole
+        # of a 100 s lag), LOLIMOT, then output-error refinement early-stopped on held-out
+        # training records
+        "preset": (PANASONIC_18650PF, {}),
     }
 
 
 # -- Panasonic -------------------------------------------------------------------------------
-def stage_panasonic(force: bool) -> dict[str, Any]:
+def _pan_info(force: bool) -> dict[str, Any]:
     from nrmm.battery.models.features import estimate_relaxation_time_constant
 
     def capacity() -> dict[str, Any]:
@@ -110,7 +91,7 @@ def stage_panasonic(force: bool) -> dict[str, Any]:
             / "05-08-17_13.26 C20 OCV Test_C20_25dC.mat"
         )
         taus = {}
-        for temp in ("25degC", "10degC", "0degC"):
+        for temp in PAN_TEMPS:
             (hppc,) = sorted(PANASONIC.glob(f"{temp}/5*/*HPPC*.mat"))
             taus[temp] = estimate_relaxation_time_constant(read_measurement(hppc), min_rest_s=60.0)[
                 "time_constant_s"
@@ -121,88 +102,181 @@ def stage_panasonic(force: bool) -> dict[str, Any]:
             "tau_s": float(np.median(list(taus.values()))),
         }
 
-    info = _cached("panasonic_capacity", force, capacity)
-    cap, tau = info["c20"]["capacity_Ah"], info["tau_s"]
-    temps = ("25degC", "10degC", "0degC")
+    return _cached("panasonic_capacity", force, capacity)
 
-    def load(names):
-        return [r for t in temps for n in names for r in _pan_records(_pan_file(t, n), cap)]
 
-    def selection() -> dict[str, Any]:
-        train = load(["Cycle_1", "Cycle_2", "Cycle_3"])
-        held = {t: _pan_records(_pan_file(t, "Cycle_4"), cap) for t in temps}
+def _pan_load(names: list[str], cap: float) -> list:
+    return [r for t in PAN_TEMPS for n in names for r in _pan_records(_pan_file(t, n), cap)]
+
+
+def _pan_lmn(structure, cap: float, tau: float, **settings) -> LmnCellModel:
+    return LmnCellModel(
+        structure, dt_s=PAN_DT, capacity_Ah=cap, relaxation_time_constant_s=tau, **settings
+    )
+
+
+def _pan_selection(force: bool, cap: float, tau: float) -> dict[str, Any]:
+    """Train Cycle_1..3, check the held-out Cycle_4 of each temperature (never HWFET/NN)."""
+
+    def compute() -> dict[str, Any]:
+        train = _pan_load(["Cycle_1", "Cycle_2", "Cycle_3"], cap)
+        held = {t: _pan_records(_pan_file(t, "Cycle_4"), cap) for t in PAN_TEMPS}
         out = {}
-        for name, structure in _pan_candidates().items():
-            t0 = time.perf_counter()
-            model = LmnCellModel(
-                structure, dt_s=PAN_DT, capacity_Ah=cap, relaxation_time_constant_s=tau
-            ).fit(train)
-            errs = {t: _errors(model, recs) for t, recs in held.items()}
+        for name, (structure, settings) in _pan_candidates().items():
+            model = _pan_lmn(structure, cap, tau, **settings).fit(train)
+            stage1 = LmnCellModel.from_parts(
+                model.lolimot_network_, model.structure_, cap, tau, model.coulombic_efficiency
+            )
+            refined = {t: _errors(model, recs) for t, recs in held.items()}
+            lolimot = {t: _errors(stage1, recs) for t, recs in held.items()}
             out[name] = {
-                "held_out": errs,
-                "mean_nrmse": float(np.mean([e["nrmse"] for e in errs.values()])),
-                "fit_s": time.perf_counter() - t0,
-                "train_free_run_rmse_V": model.history_[-1]["free_run_rmse_V"],
+                "held_out": refined,
+                "held_out_lolimot_only": lolimot,
+                "mean_nrmse": float(np.mean([e["nrmse"] for e in refined.values()])),
+                "mean_nrmse_lolimot_only": float(np.mean([e["nrmse"] for e in lolimot.values()])),
+                "fit_cpu_s": model.fit_cpu_s_,
+                "refinement": model.refinement_,
+                "stability_bound": model.stability_bound_,
+                "max_l1": float(model.network_.output_coefficient_l1().max()),
             }
             print(
                 f"  {name}: held-out mean NRMSE {100 * out[name]['mean_nrmse']:.2f} %", flush=True
             )
         return {"candidates": out, "n_train_samples": int(sum(len(r) for r in train))}
 
-    sel = _cached("panasonic_selection", force, selection)
-    chosen = min(sel["candidates"], key=lambda k: sel["candidates"][k]["mean_nrmse"])
+    return _cached("panasonic_selection", force, compute)
 
-    def final() -> dict[str, Any]:
-        train = load(["Cycle_1", "Cycle_2", "Cycle_3", "Cycle_4"])
-        lmn = LmnCellModel(
-            _pan_candidates()[chosen], dt_s=PAN_DT, capacity_Ah=cap, relaxation_time_constant_s=tau
-        ).fit(train)
+
+def _pan_final(force: bool, cap: float, tau: float, chosen: str) -> dict[str, Any]:
+    def compute() -> dict[str, Any]:
+        train = _pan_load(["Cycle_1", "Cycle_2", "Cycle_3", "Cycle_4"], cap)
+        structure, settings = _pan_candidates()[chosen]
+        c0 = time.process_time()
+        lmn = _pan_lmn(structure, cap, tau, **settings).fit(train)
+        fit_cpu = time.process_time() - c0
+        save_model(lmn, OUT / "panasonic_lmn.json")
+        return {
+            "chosen": chosen,
+            "n_train_samples": int(sum(len(r) for r in train)),
+            "fit_cpu_s": fit_cpu,
+            "fit_cpu_parts_s": lmn.fit_cpu_s_,
+            "lmn_history": lmn.history_[-1],
+            "refinement": lmn.refinement_,
+            "stability_bound": lmn.stability_bound_,
+            "max_l1": float(lmn.network_.output_coefficient_l1().max()),
+        }
+
+    return _cached("panasonic_final_lmn", force, compute)
+
+
+def _pan_ecm(force: bool, cap: float) -> dict[str, Any]:
+    """The ecm2rc baseline exactly as before (current dead time 1, nodes 0/10/25 °C)."""
+
+    def compute() -> dict[str, Any]:
+        train = _pan_load(["Cycle_1", "Cycle_2", "Cycle_3", "Cycle_4"], cap)
         ecm = Ecm2RcModel(
             dt_s=PAN_DT, capacity_Ah=cap, current_delay=1, temperature_nodes=(0.0, 10.0, 25.0)
         ).fit(train)
-        save_model(lmn, OUT / "panasonic_lmn.json")
         save_model(ecm, OUT / "panasonic_ecm2rc.json")
-        rows = {}
-        for temp in temps:
-            for name in ("HWFTa" if temp == "25degC" else "HWFET", "NN"):
-                recs = _pan_records(_pan_file(temp, name), cap)
-                rows[f"{temp} {name}"] = {"lmn": _errors(lmn, recs), "ecm2rc": _errors(ecm, recs)}
-        return {
-            "chosen": chosen,
-            "capacity_Ah": cap,
-            "tau_s": tau,
-            "validation": rows,
-            "n_train_samples": int(sum(len(r) for r in train)),
-            "lmn_history": lmn.history_[-1],
-            "ecm_fit": ecm.fit_info_,
-        }
+        return {"ecm_fit": ecm.fit_info_}
 
-    fin = _cached("panasonic_final", force, final)
+    return _cached("panasonic_final_ecm", force, compute)
+
+
+def _pan_validation_files() -> list[tuple[str, str]]:
+    return [(t, n) for t in PAN_TEMPS for n in ("HWFTa" if t == "25degC" else "HWFET", "NN")]
+
+
+def _pan_validation(force: bool, cap: float) -> dict[str, Any]:
+    def compute() -> dict[str, Any]:
+        from nrmm.battery.models.io import load_model
+
+        lmn = load_model(OUT / "panasonic_lmn.json")
+        ecm = load_model(OUT / "panasonic_ecm2rc.json")
+        rows = {}
+        for temp, name in _pan_validation_files():
+            recs = _pan_records(_pan_file(temp, name), cap)
+            rows[f"{temp} {name}"] = {"lmn": _errors(lmn, recs), "ecm2rc": _errors(ecm, recs)}
+        return {"validation": rows}
+
+    return _cached("panasonic_validation", force, compute)
+
+
+def _pan_figure(cap: float, temp: str, name: str) -> Path:
+    from matplotlib.figure import Figure
+
+    from nrmm.battery.models.io import load_model
+
+    lmn = load_model(OUT / "panasonic_lmn.json")
+    ecm = load_model(OUT / "panasonic_ecm2rc.json")
+    recs = _pan_records(_pan_file(temp, name), cap)
+    fig = Figure(figsize=(10, 5.5), layout="constrained")
+    ax_v, ax_e = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
+    for rec in recs:
+        t = rec["time_s"].to_numpy(float) / 3600.0
+        y = rec["voltage_V"].to_numpy(float)
+        y_l, y_e = lmn.simulate(rec), ecm.simulate(rec)
+        step = max(1, t.size // 20000)
+        ax_v.plot(t[::step], y[::step], lw=0.6, color="k", label="measured")
+        ax_v.plot(t[::step], y_l[::step], lw=0.6, color="C0", label="LMN (free run)")
+        ax_v.plot(t[::step], y_e[::step], lw=0.6, color="C1", label="ecm2rc (free run)")
+        ax_e.plot(t[::step], 1e3 * (y_l - y)[::step], lw=0.5, color="C0", label="LMN")
+        ax_e.plot(t[::step], 1e3 * (y_e - y)[::step], lw=0.5, color="C1", label="ecm2rc")
+    ax_v.set_ylabel("voltage / V")
+    ax_v.set_title(f"Panasonic 18650PF, {temp} {name} (validation file)")
+    ax_v.legend(loc="lower left", fontsize=8)
+    ax_e.set_ylabel("error / mV")
+    ax_e.set_xlabel("time / h")
+    ax_e.legend(loc="lower left", fontsize=8)
+    path = OUT / f"panasonic_{temp}_{name}.png"
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def stage_panasonic(force: bool, part: str = "all") -> dict[str, Any] | None:
+    info = _pan_info(force)
+    cap, tau = info["c20"]["capacity_Ah"], info["tau_s"]
+    if part in ("all", "selection"):
+        sel = _pan_selection(force, cap, tau)
+        chosen = min(sel["candidates"], key=lambda k: sel["candidates"][k]["mean_nrmse"])
+    else:
+        sel, chosen = None, PAN_DEFAULT
+    if part == "selection":
+        return None
+    if part in ("all", "lmn"):
+        fin = _pan_final(force, cap, tau, chosen)
+    if part in ("all", "ecm"):
+        ecm = _pan_ecm(force, cap)
+    if part != "all":
+        return None
+    val = _pan_validation(force, cap)
+    figure = _pan_figure(cap, *PAN_FIGURE_FILE)
 
     def lookup() -> dict[str, Any]:
         from nrmm.battery.models.io import load_model
         from nrmm.reporting.battery_plots import plot_lookup_tables
 
         lmn = load_model(OUT / "panasonic_lmn.json")
-        ecm = load_model(OUT / "panasonic_ecm2rc.json")
+        ecm_model = load_model(OUT / "panasonic_ecm2rc.json")
         tables = lookup_tables(
             lmn, soc_grid=np.arange(0.1, 0.951, 0.1), temperature_grid_degC=(0.0, 10.0, 25.0)
         )
         plot_lookup_tables(tables, OUT / "panasonic_lookup.png")
-        dc = ecm.r0_ohm_ + ecm.r1_ohm_ + ecm.r2_ohm_
+        dc = ecm_model.r0_ohm_ + ecm_model.r1_ohm_ + ecm_model.r2_ohm_
         return {
             "lmn": tables,
-            "ecm_soc_grid": ecm.soc_grid_.tolist(),
-            "ecm_temperature_grid_degC": ecm.temperature_grid_.tolist(),
+            "ecm_soc_grid": ecm_model.soc_grid_.tolist(),
+            "ecm_temperature_grid_degC": ecm_model.temperature_grid_.tolist(),
             "ecm_dc_resistance_ohm": dc.tolist(),
-            "ecm_ocv_V": ecm.ocv_V_.tolist(),
+            "ecm_ocv_V": ecm_model.ocv_V_.tolist(),
         }
 
     return {
         "info": info,
         "selection": sel,
-        "final": fin,
+        "final": {**fin, **ecm, **val, "capacity_Ah": cap, "tau_s": tau},
         "lookup": _cached("panasonic_lookup", force, lookup),
+        "figure": str(figure),
     }
 
 
@@ -268,66 +342,7 @@ def stage_lab(force: bool) -> dict[str, Any]:
 def markdown(pan: dict[str, Any] | None, lab: dict[str, Any] | None) -> str:
     lines: list[str] = []
     if pan is not None:
-        f = pan["final"]
-        lines += [
-            "### Panasonic 18650PF: structure selection (train Cycle_1..3, held-out Cycle_4)",
-            "",
-            "| candidate | 25 °C NRMSE % | 10 °C | 0 °C | mean |",
-            "|---|---|---|---|---|",
-        ]
-        for name, c in pan["selection"]["candidates"].items():
-            e = c["held_out"]
-            lines.append(
-                f"| {name} | {100 * e['25degC']['nrmse']:.2f} | "
-                f"{100 * e['10degC']['nrmse']:.2f} | {100 * e['0degC']['nrmse']:.2f} | "
-                f"{100 * c['mean_nrmse']:.2f} |"
-            )
-        lines += [
-            "",
-            f"### Panasonic 18650PF: {f['chosen']} (M = 30) vs ecm2rc, trained on "
-            f"Cycle_1..4 ({f['n_train_samples']} samples), capacity {f['capacity_Ah']:.3f} Ah, "
-            f"τ = {f['tau_s']:.1f} s",
-            "",
-            "| file | LMN NRMSE % | LMN max mV | LMN mean mV | ECM NRMSE % | ECM max mV | "
-            "ECM mean mV |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for name, row in f["validation"].items():
-            a, b = row["lmn"], row["ecm2rc"]
-            lines.append(
-                f"| {name} | {100 * a['nrmse']:.2f} | {1e3 * a['max_abs']:.0f} | "
-                f"{1e3 * a['mean_abs']:.1f} | {100 * b['nrmse']:.2f} | "
-                f"{1e3 * b['max_abs']:.0f} | {1e3 * b['mean_abs']:.1f} |"
-            )
-        if "lookup" in pan:
-            lk = pan["lookup"]
-            r_dis = np.asarray(lk["lmn"]["r_int_discharge_ohm"])
-            v0 = np.asarray(lk["lmn"]["v0_V"])
-            dc = np.asarray(lk["ecm_dc_resistance_ohm"])
-            lines += [
-                "",
-                "### Panasonic 18650PF: interpretation (Fig. 2.8 analog), R_int "
-                "(discharge branch) and V0 of the LMN; ECM R0+R1+R2 beside",
-                "",
-                "| SoC | "
-                + " | ".join(f"R_int {t:g} °C mΩ" for t in lk["lmn"]["temperature_degC"])
-                + " | "
-                + " | ".join(f"ECM {t:g} °C mΩ" for t in lk["ecm_temperature_grid_degC"])
-                + " | V0 25 °C V |",
-                "|---"
-                * (2 + len(lk["lmn"]["temperature_degC"]) + len(lk["ecm_temperature_grid_degC"]))
-                + "|",
-            ]
-            soc_e = np.asarray(lk["ecm_soc_grid"])
-            for n, soc in enumerate(lk["lmn"]["soc"]):
-                ecm_r = [np.interp(soc, soc_e, dc[:, j]) for j in range(dc.shape[1])]
-                lines.append(
-                    f"| {soc:.1f} | "
-                    + " | ".join(f"{1e3 * r:.0f}" for r in r_dis[n])
-                    + " | "
-                    + " | ".join(f"{1e3 * r:.0f}" for r in ecm_r)
-                    + f" | {v0[n, -1]:.3f} |"
-                )
+        lines += _pan_markdown(pan)
     if lab is not None:
         signals = [k for k in next(iter(lab["models"].values())) if k != "lookup"]
         lines += [
@@ -373,21 +388,105 @@ def markdown(pan: dict[str, Any] | None, lab: dict[str, Any] | None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _pct(x: float) -> str:
+    return f"{100 * x:.2f}"
+
+
+def _pan_markdown(pan: dict[str, Any]) -> list[str]:
+    f, info = pan["final"], pan["info"]
+    lines = [
+        "## Panasonic 18650PF: choice on the training split (train Cycle_1..3, held-out Cycle_4)",
+        "",
+        f"Capacity {f['capacity_Ah']:.3f} Ah (C/20), relaxation τ = {f['tau_s']:.1f} s (median of "
+        "the HPPC rest estimates "
+        + ", ".join(f"{t} {v:.1f} s" for t, v in info["hppc_tau_s"].items())
+        + "). NRMSE % of the free run on each temperature's Cycle_4; LOLIMOT only = the same fit "
+        "before the output-error refinement.",
+        "",
+    ]
+    rows = []
+    for name, c in pan["selection"]["candidates"].items():
+        for label, key, mean in (
+            ("LOLIMOT only", "held_out_lolimot_only", "mean_nrmse_lolimot_only"),
+            ("+ refinement", "held_out", "mean_nrmse"),
+        ):
+            e = c[key]
+            rows.append(
+                [f"{name} ({label})", *(_pct(e[t]["nrmse"]) for t in PAN_TEMPS), _pct(c[mean])]
+            )
+    lines += [markdown_table(["candidate", "25 °C", "10 °C", "0 °C", "mean"], rows), ""]
+    lines += [
+        f"## Panasonic 18650PF: {f['chosen']} (M = 30) vs ecm2rc, trained on Cycle_1..4 "
+        f"({f['n_train_samples']} samples), validated on the drive files",
+        "",
+        f"LMN fit {f['fit_cpu_s']:.0f} CPU s (LOLIMOT {f['fit_cpu_parts_s']['lolimot']:.0f} s, "
+        f"refinement {f['fit_cpu_parts_s']['refinement']:.0f} s, "
+        f"{len(f['refinement']) - 1} iterations); stability bound Σ|a| ≤ "
+        f"{f['stability_bound']:.6f}, largest Σ|a| of a local model {f['max_l1']:.6f}. "
+        "Free-run errors over every sample after the initial condition.",
+        "",
+    ]
+    rows = []
+    for name, row in f["validation"].items():
+        a, b = row["lmn"], row["ecm2rc"]
+        rows.append(
+            [
+                name,
+                _pct(a["nrmse"]),
+                f"{1e3 * a['max_abs']:.0f}",
+                f"{1e3 * a['mean_abs']:.1f}",
+                _pct(b["nrmse"]),
+                f"{1e3 * b['max_abs']:.0f}",
+                f"{1e3 * b['mean_abs']:.1f}",
+                "yes" if a["nrmse"] <= b["nrmse"] else "no",
+            ]
+        )
+    header = [
+        "file",
+        "LMN NRMSE %",
+        "LMN max mV",
+        "LMN mean mV",
+        "ECM NRMSE %",
+        "ECM max mV",
+        "ECM mean mV",
+        "LMN ≤ ECM",
+    ]
+    lines += [markdown_table(header, rows), ""]
+    lines += [f"![measured vs LMN vs ecm2rc](img/{Path(pan['figure']).name})", ""]
+    return lines
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--stage", choices=("panasonic", "lab", "all"), default="all")
     parser.add_argument("--force", action="store_true")
+    parser.add_argument(
+        "--part",
+        choices=("all", "selection", "lmn", "ecm"),
+        default="all",
+        help="panasonic: compute (and cache) only one part, e.g. to run them in parallel",
+    )
     args = parser.parse_args()
     pan = lab = None
     if args.stage in ("panasonic", "all"):
         if PANASONIC.exists():
-            pan = stage_panasonic(args.force)
+            pan = stage_panasonic(args.force, args.part)
+            if args.part != "all":
+                return 0
         else:
             print(f"skipped: Panasonic data not present at {PANASONIC}")
     if args.stage in ("lab", "all"):
         lab = stage_lab(args.force)
     text = markdown(pan, lab)
     (OUT / "lmn.md").write_text(text)
+    if pan is not None:
+        write_results_page(
+            "cell-models",
+            "Battery cell models: LMN vs the 2-RC equivalent circuit",
+            "\n".join(_pan_markdown(pan)),
+            "python experiments/exp_lmn.py --stage panasonic",
+            [Path(pan["figure"])],
+        )
     print(text)
     return 0
 

@@ -115,10 +115,12 @@ def test_mismatched_inputs_are_rejected(fitted, cell_table):
 
 def test_presets_match_tables_3_1_and_3_2():
     g5 = get_structure("Γ5")
+    # Table 3.2 with a full-rank regressor: SoC as one term, the relaxation input with its
+    # filter's order (three lags) instead of SoC order 1 and relaxation order 3
     assert [(t.column, t.order) for t in g5.inputs] == [
-        ("soc_counted", 1),
+        ("soc_counted", 0),
         ("current_A", 5),
-        ("relax_A", 3),
+        ("relax_A", 2),
     ]
     assert g5.output_order == 5 and g5.n_local_models == 30
     assert {p.column: p.k_sigma for p in g5.partitions} == {

@@ -73,6 +73,25 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     ident.add_argument("--selection", choices=("one-step", "free-run"), default="one-step")
     ident.add_argument(
+        "--stability-bound",
+        type=float,
+        default=None,
+        dest="stability_bound",
+        help="LMN: bound ρ_max < 1 on Σ_j|a_ij| of every local model (default: the pole of a "
+        "100 s lag at --dt)",
+    )
+    ident.add_argument(
+        "--no-stability-bound",
+        action="store_true",
+        help="LMN: estimate without the stability bound",
+    )
+    ident.add_argument(
+        "--refine-iterations",
+        type=int,
+        default=20,
+        help="LMN: most output-error refinement iterations after LOLIMOT (0: none; default 20)",
+    )
+    ident.add_argument(
         "--current-delay",
         type=int,
         default=None,
@@ -167,12 +186,18 @@ def run_identify(args: argparse.Namespace) -> int:
                 relaxation_time_constant_s=args.tau_s,
                 n_local_models=args.n_local_models,
                 selection=args.selection,
+                stability_bound=None
+                if args.no_stability_bound
+                else (args.stability_bound if args.stability_bound is not None else "auto"),
+                refine_iterations=args.refine_iterations,
             ).fit(records)
             train_rmse = model.history_[-1]["free_run_rmse_V"]
             summary = {
                 "n_local_models": model.network_.n_local_models,
                 "relaxation_time_constant_s": model.relaxation_time_constant_s_,
                 "one_step_rmse_V": model.history_[-1]["one_step_rmse_V"],
+                "stability_bound": model.stability_bound_,
+                "refinement": model.refinement_[-1] if model.refinement_ else None,
             }
         path = save_model(model, args.out)
     except (ValueError, TypeError) as exc:
@@ -234,12 +259,33 @@ def run_validate(args: argparse.Namespace) -> int:
             f"{Path(row['file']).name[:40]:40s} {row['mse']:10.3e} {100 * row['nrmse']:8.3f} "
             f"{1e3 * row['max_abs']:8.1f} {1e3 * row['mean_abs']:8.2f}"
         )
+    stability = _stability_summary(model)
+    if stability is not None:
+        lines.append(
+            f"stability bound Σ|a| <= {stability['bound']:.6g}: margin {stability['margin']:.3g}"
+            if stability["bound"] is not None
+            else f"no stability bound; largest Σ|a| of a local model {stability['max_l1']:.6g}"
+        )
     payload = {
         "ok": True,
         "model": args.model,
         "kind": model.kind,
         "files": per_file,
         "plot": args.plot,
+        "stability": stability,
     }
     emit(payload, args.json, "" if args.json else "\n".join(lines))
     return 0
+
+
+def _stability_summary(model: Any) -> dict[str, Any] | None:
+    """The stability bound of an LMN, its largest Σ|a| and the margin (None for the ECM)."""
+    if model.kind != "lmn":
+        return None
+    max_l1 = float(model.network_.output_coefficient_l1().max())
+    bound = getattr(model, "stability_bound_", None)
+    return {
+        "bound": bound,
+        "max_l1": max_l1,
+        "margin": None if bound is None else float(bound) - max_l1,
+    }

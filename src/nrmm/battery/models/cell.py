@@ -2,7 +2,9 @@
 
 :class:`LmnCellModel` is the estimator behind ``nrmm battery identify``: it computes the
 inputs of section 2.2.3 (:mod:`nrmm.battery.models.features`) from each table, constructs the local
-model network with LOLIMOT for a structure (:mod:`nrmm.battery.models.structures`) and then
+model network with LOLIMOT for a structure (:mod:`nrmm.battery.models.structures`) under the
+stability bound (:mod:`nrmm.battery.models.stability`), refines it on the free-run error
+(:mod:`nrmm.battery.models.refine`, early-stopped on held-out training records) and then
 simulates (free run) or predicts cell voltages for new tables.
 
 Every table must be one contiguous record sampled uniformly at the model's ``dt_s``:
@@ -14,6 +16,7 @@ gaps). Each record states its start SoC (the first value of its ``soc`` column, 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -28,6 +31,8 @@ from nrmm.battery.models.features import (
 )
 from nrmm.battery.models.lmn import LocalModelNetwork, check_sampling
 from nrmm.battery.models.lolimot import Lolimot
+from nrmm.battery.models.refine import OutputErrorRefinement
+from nrmm.battery.models.stability import default_stability_bound
 from nrmm.battery.models.structures import LmnStructure, get_structure
 
 __all__ = ["LmnCellModel", "prepare_records", "record_capacity_Ah", "record_soc_start"]
@@ -53,6 +58,18 @@ class LmnCellModel:
         Overrides the structure's ``M``.
     regularization, selection
         Passed to :class:`~nrmm.battery.models.lolimot.Lolimot`.
+    stability_bound
+        ``ρ_max`` of ``Σ_j |a_ij| ≤ ρ_max``; ``"auto"`` (default): the pole of a 100 s lag at
+        ``dt_s`` (:func:`~nrmm.battery.models.stability.default_stability_bound`); ``None``: off.
+    refine_iterations
+        Most Levenberg-Marquardt iterations of the output-error refinement; 0: LOLIMOT only.
+    holdout_every
+        Without explicit ``check_tables`` in :meth:`fit`, every ``holdout_every``-th training
+        record stops the refinement early (and is not refined on); a single record gives up
+        its last ``1/holdout_every`` instead.
+    hessian_stride
+        The refinement's Gauss-Newton matrix from every ``hessian_stride``-th sample
+        (:class:`~nrmm.battery.models.refine.OutputErrorRefinement`).
     """
 
     kind = "lmn"
@@ -67,6 +84,10 @@ class LmnCellModel:
         n_local_models: int | None = None,
         regularization: float = 1e-6,
         selection: str = "one-step",
+        stability_bound: float | str | None = "auto",
+        refine_iterations: int = 20,
+        holdout_every: int = 5,
+        hessian_stride: int = 4,
     ) -> None:
         self.structure = structure
         self.dt_s = dt_s
@@ -76,9 +97,21 @@ class LmnCellModel:
         self.n_local_models = n_local_models
         self.regularization = regularization
         self.selection = selection
+        self.stability_bound = stability_bound
+        self.refine_iterations = refine_iterations
+        self.holdout_every = holdout_every
+        self.hessian_stride = hessian_stride
 
-    def fit(self, tables: pd.DataFrame | Sequence[pd.DataFrame]) -> LmnCellModel:
-        """Identify the model from contiguous, uniformly sampled measurement tables."""
+    def fit(
+        self,
+        tables: pd.DataFrame | Sequence[pd.DataFrame],
+        check_tables: Sequence[pd.DataFrame] | None = None,
+    ) -> LmnCellModel:
+        """Identify the model from contiguous, uniformly sampled measurement tables.
+
+        ``check_tables`` (held-out training records) stop the refinement early; default: every
+        ``holdout_every``-th of ``tables`` (LOLIMOT still uses them all).
+        """
         tables = _as_list(tables)
         structure = get_structure(self.structure)
         if self.n_local_models is not None:
@@ -97,7 +130,10 @@ class LmnCellModel:
         self.dt_s_ = dt_s
         self.capacity_Ah_ = float(capacity)
         self.relaxation_time_constant_s_ = None if tau is None else float(tau)
+        bound = self._bound(dt_s)
+        self.stability_bound_ = bound
         frames = [self.features(t) for t in tables]
+        cpu_start = time.process_time()
         lolimot = Lolimot(
             inputs=structure.inputs,
             partition_columns=[p.column for p in structure.partitions],
@@ -110,8 +146,26 @@ class LmnCellModel:
             split_columns=[p.column for p in structure.partitions if p.splittable],
             regularization=self.regularization,
             selection=self.selection,
+            stability_bound=bound,
         ).fit(frames)
-        self.network_ = lolimot.network_
+        self.network_ = self.lolimot_network_ = lolimot.network_
+        self.fit_cpu_s_ = {"lolimot": time.process_time() - cpu_start, "refinement": 0.0}
+        self.refinement_: list[dict[str, Any]] = []
+        if self.refine_iterations > 0:
+            if check_tables is None:
+                fit_frames, check_frames = _holdout(frames, self.holdout_every)
+            else:
+                fit_frames, check_frames = frames, [self.features(t) for t in check_tables]
+            refinement = OutputErrorRefinement(
+                stability_bound=bound,
+                max_iterations=self.refine_iterations,
+                hessian_stride=self.hessian_stride,
+            ).fit(lolimot.network_, fit_frames, check_frames)
+            self.network_ = refinement.network_
+            self.refinement_ = refinement.history_
+            self.fit_cpu_s_["refinement"] = (
+                time.process_time() - cpu_start - self.fit_cpu_s_["lolimot"]
+            )
         self.history_ = lolimot.history_
         self.splits_ = lolimot.splits_
         self.training_ = {
@@ -120,6 +174,17 @@ class LmnCellModel:
             "sources": sorted({str(t.attrs.get("source", "<table>")) for t in tables}),
         }
         return self
+
+    def _bound(self, dt_s: float) -> float | None:
+        if self.stability_bound is None:
+            return None
+        if self.stability_bound == "auto":
+            return default_stability_bound(dt_s)
+        if isinstance(self.stability_bound, str):
+            raise ValueError(
+                f"stability_bound: expected 'auto', a number or None, got {self.stability_bound!r}"
+            )
+        return float(self.stability_bound)
 
     # -- use -------------------------------------------------------------------------------
     def features(self, table: pd.DataFrame) -> pd.DataFrame:
@@ -180,6 +245,9 @@ class LmnCellModel:
         model.relaxation_time_constant_s_ = relaxation_time_constant_s
         model.network_ = network
         extra = extra or {}
+        bound = extra.get("stability_bound")
+        model.stability_bound = model.stability_bound_ = None if bound is None else float(bound)
+        model.refinement_ = list(extra.get("refinement", []))
         model.history_ = list(extra.get("history", []))
         model.splits_ = list(extra.get("splits", []))
         model.training_ = dict(extra.get("training", {}))
@@ -269,6 +337,21 @@ def _estimate_tau(tables: list[pd.DataFrame]) -> float:
             "pulse to estimate it from; pass it explicitly"
         )
     return float(np.median(taus))
+
+
+def _holdout(
+    frames: list[pd.DataFrame], every: int
+) -> tuple[list[pd.DataFrame], list[pd.DataFrame]]:
+    """Split training records into refined and held-out ones (every ``every``-th held out)."""
+    if int(every) != every or every < 2:
+        raise ValueError(f"holdout_every: expected an integer >= 2, got {every!r}")
+    if len(frames) == 1:
+        frame = frames[0]
+        cut = len(frame) - len(frame) // every
+        return [frame.iloc[:cut]], [frame.iloc[cut:]]
+    held = [f for n, f in enumerate(frames) if (n + 1) % every == 0] or [frames[-1]]
+    kept = [f for n, f in enumerate(frames) if (n + 1) % every != 0 and f is not held[-1]]
+    return kept or frames, held
 
 
 def _median_step(table: pd.DataFrame) -> float:

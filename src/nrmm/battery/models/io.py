@@ -1,15 +1,19 @@
 """Battery cell models as versioned JSON files (never pickle), validated on load.
 
-Layout (``format = "nrmm.battery-model"``, ``version = 1``)::
+Layout (``format = "nrmm.battery-model"``, ``version = 2``)::
 
-    {"format": ..., "version": 1, "kind": "lmn" | "ecm2rc", "created_by": "nrmm x.y",
+    {"format": ..., "version": 2, "kind": "lmn" | "ecm2rc", "created_by": "nrmm x.y",
      "model": {...}}
 
 For ``lmn``, ``model`` holds ``dt_s, capacity_Ah, coulombic_efficiency,
-relaxation_time_constant_s, structure`` (:meth:`LmnStructure.to_dict`), ``network``
-(inputs, partition columns, ``k_sigma``, output order, scalers, partition bounds, ``theta``) and
-the training record (``history, splits, training``). Floats are written with ``repr``
-precision, so a loaded model reproduces the saved one's outputs exactly.
+relaxation_time_constant_s, stability_bound, structure`` (:meth:`LmnStructure.to_dict`),
+``network`` (inputs, partition columns, ``k_sigma``, output order, scalers, partition bounds,
+``theta``) and the training record (``history, splits, training, refinement``). Floats are
+written with ``repr`` precision, so a loaded model reproduces the saved one's outputs exactly.
+
+Version 1 LMN files (regressors with linearly dependent SoC and relaxation lags, no stability
+bound) are refused with a message to refit; version 1 ``ecm2rc`` files are read unchanged.
+Loading an LMN whose local models violate its stored stability bound warns.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -25,12 +30,13 @@ import numpy as np
 from nrmm.battery.models.cell import LmnCellModel
 from nrmm.battery.models.ecm import Ecm2RcModel
 from nrmm.battery.models.lmn import InputTerm, LocalModelNetwork
+from nrmm.battery.models.stability import stability_margin
 from nrmm.battery.models.structures import LmnStructure
 
 __all__ = ["FORMAT", "VERSION", "load_model", "model_from_dict", "model_to_dict", "save_model"]
 
 FORMAT = "nrmm.battery-model"
-VERSION = 1
+VERSION = 2
 
 
 def model_to_dict(model: LmnCellModel | Ecm2RcModel) -> dict[str, Any]:
@@ -45,6 +51,7 @@ def model_to_dict(model: LmnCellModel | Ecm2RcModel) -> dict[str, Any]:
             "capacity_Ah": model.capacity_Ah_,
             "coulombic_efficiency": float(model.coulombic_efficiency),
             "relaxation_time_constant_s": model.relaxation_time_constant_s_,
+            "stability_bound": getattr(model, "stability_bound_", None),
             "structure": model.structure_.to_dict(),
             "network": {
                 "inputs": [
@@ -61,6 +68,7 @@ def model_to_dict(model: LmnCellModel | Ecm2RcModel) -> dict[str, Any]:
             "history": list(getattr(model, "history_", [])),
             "splits": list(getattr(model, "splits_", [])),
             "training": dict(getattr(model, "training_", {})),
+            "refinement": list(getattr(model, "refinement_", [])),
         }
     else:
         raise TypeError(f"expected an LmnCellModel or Ecm2RcModel, got {type(model).__name__}")
@@ -79,7 +87,14 @@ def model_from_dict(data: Any, source: str = "<dict>") -> LmnCellModel | Ecm2RcM
         raise ValueError(f"{source}: expected a JSON object, got {type(data).__name__}")
     if data.get("format") != FORMAT:
         raise ValueError(f"{source}: expected format {FORMAT!r}, got {data.get('format')!r}")
-    if data.get("version") != VERSION:
+    kind = data.get("kind")
+    if data.get("version") == 1 and kind == "lmn":
+        raise ValueError(
+            f"{source}: an LMN model file of version 1 (a regressor with linearly dependent SoC "
+            "and relaxation lags, no stability bound); this nrmm reads version 2: refit the "
+            "model with `nrmm battery identify`"
+        )
+    if data.get("version") not in (1, VERSION):
         raise ValueError(
             f"{source}: unsupported model file version {data.get('version')!r} "
             f"(this nrmm reads version {VERSION})"
@@ -87,12 +102,11 @@ def model_from_dict(data: Any, source: str = "<dict>") -> LmnCellModel | Ecm2RcM
     body = data.get("model")
     if not isinstance(body, dict):
         raise ValueError(f"{source}: expected an object under 'model'")
-    kind = data.get("kind")
     try:
         if kind == "ecm2rc":
             return Ecm2RcModel.from_parameters(body)
         if kind == "lmn":
-            return _lmn_from_dict(body)
+            return _lmn_from_dict(body, source)
     except (ValueError, TypeError, KeyError) as err:
         raise ValueError(f"{source}: invalid {kind} model: {err}") from None
     raise ValueError(f"{source}: expected kind 'lmn' or 'ecm2rc', got {kind!r}")
@@ -122,7 +136,7 @@ def load_model(path: str | os.PathLike[str]) -> LmnCellModel | Ecm2RcModel:
     return model_from_dict(data, source=str(path))
 
 
-def _lmn_from_dict(body: dict[str, Any]) -> LmnCellModel:
+def _lmn_from_dict(body: dict[str, Any], source: str) -> LmnCellModel:
     for key in ("dt_s", "capacity_Ah", "coulombic_efficiency", "structure", "network"):
         if key not in body:
             raise ValueError(f"missing field {key!r}")
@@ -151,13 +165,21 @@ def _lmn_from_dict(body: dict[str, Any]) -> LmnCellModel:
     tau = None if tau is None else float(tau)
     if structure.uses_relaxation and (tau is None or not tau > 0.0):
         raise ValueError("the structure uses the relaxation input but no positive τ is stored")
+    bound = body.get("stability_bound")
+    if bound is not None:
+        bound = float(bound)
+        margin = stability_margin(network.theta, network.output_order, bound)
+        if margin < -1e-12:
+            warnings.warn(
+                f"{source}: a local model violates the stored stability bound "
+                f"Σ|a| <= {bound:.6g} by {-margin:.3g}: its free run may diverge; refit it",
+                stacklevel=3,
+            )
+    extra: dict[str, Any] = {k: body.get(k) or {} for k in ("history", "splits", "training")}
+    extra["stability_bound"] = bound
+    extra["refinement"] = body.get("refinement") or []
     return LmnCellModel.from_parts(
-        network,
-        structure,
-        capacity,
-        tau,
-        float(body["coulombic_efficiency"]),
-        extra={k: body.get(k) or {} for k in ("history", "splits", "training")},
+        network, structure, capacity, tau, float(body["coulombic_efficiency"]), extra=extra
     )
 
 

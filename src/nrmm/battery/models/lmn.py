@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from nrmm.battery.models.recursion import solve_ltv_recursion
-from nrmm.battery.models.validity import memberships, validity
+from nrmm.battery.models.recursion import factor_log_memberships, lmn_free_run
+from nrmm.battery.models.validity import centers_and_sigmas, memberships, validity
 
 __all__ = ["InputTerm", "LocalModelNetwork", "check_sampling"]
 
@@ -231,11 +231,55 @@ class LocalModelNetwork:
         y_init = np.asarray(y_init, float)
         if y_init.shape != (lag,):
             raise ValueError(f"y_init: expected {lag} initial outputs, got shape {y_init.shape}")
-        a, e = self._recursion_terms(frame)
-        pad_a = np.vstack([np.zeros((lag, self.output_order)), a])
-        pad_e = np.concatenate([np.zeros(lag), e])
-        y = solve_ltv_recursion(pad_a, pad_e, self.normalise(OUTPUT_COLUMN, y_init))
+        self._require(frame, [t.column for t in self.inputs])
+        if len(frame) <= lag:
+            raise ValueError(
+                f"expected more than {lag} samples (the largest lag), got {len(frame)}"
+            )
+        columns = list(dict.fromkeys(t.column for t in self.inputs))
+        inputs = np.column_stack([self.normalise(c, frame[c].to_numpy(float)) for c in columns])
+        term_column, term_lag = [], []
+        for term in self.inputs:
+            for j in range(term.delay, term.delay + term.order + 1):
+                term_column.append(columns.index(term.column))
+                term_lag.append(j)
+        log_factor, factor_index = self._log_factors(self.partition_matrix(frame))
+        y = np.zeros(len(frame))
+        y[:lag] = self.normalise(OUTPUT_COLUMN, y_init)
+        lmn_free_run(
+            np.exp(log_factor),
+            log_factor,
+            factor_index,
+            np.ascontiguousarray(self.theta),
+            inputs,
+            np.array([*term_column, -1], np.int64),
+            np.array([*term_lag, 0], np.int64),
+            y,
+            lag,
+        )
         return self.denormalise_output(y)
+
+    def _log_factors(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distinct per-dimension log-membership factors (N, U), each dimension's block shifted
+        by its maximum, and each model's factor column per dimension (M, φ); eq. 2.5."""
+        centers, sigmas = centers_and_sigmas(self.lower, self.upper, self.k_sigma)
+        index = np.empty(centers.shape, np.int64)
+        pair_c, pair_s, starts = [], [], [0]
+        for d in range(centers.shape[1]):
+            pairs, inverse = np.unique(
+                np.column_stack([centers[:, d], sigmas[:, d]]), axis=0, return_inverse=True
+            )
+            index[:, d] = starts[-1] + inverse.reshape(-1)
+            pair_c += pairs[:, 0].tolist()
+            pair_s += pairs[:, 1].tolist()
+            starts.append(starts[-1] + len(pairs))
+        log_factor = factor_log_memberships(
+            np.ascontiguousarray(z, float),
+            np.array(pair_c),
+            1.0 / np.array(pair_s),
+            np.array(starts, np.int64),
+        )
+        return log_factor, index
 
     def predict(
         self, frame: pd.DataFrame, outputs: np.ndarray | None = None, steps_ahead: int = 1

@@ -33,7 +33,15 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["sensitivity_block", "solve_ltv_recursion", "solve_ltv_recursion_loop"]
+_NEGLIGIBLE = 1e-18  # local models below this fraction of the largest membership are skipped
+
+__all__ = [
+    "factor_log_memberships",
+    "lmn_free_run",
+    "sensitivity_block",
+    "solve_ltv_recursion",
+    "solve_ltv_recursion_loop",
+]
 
 
 def solve_ltv_recursion(
@@ -150,18 +158,20 @@ def sensitivity_block(
     """
     order = a.shape[1]
     n_models, p = phi.shape[1], regressor.shape[1]
-    n_rows = a.shape[0]
-    for r in range(n_rows):
+    n_rows, size = a.shape[0], out.shape[1]
+    for r in range(n_rows):  # contiguous inner loops over the columns (vectorised)
+        row = out[r]
         for i in range(n_models):
             w = phi[r, i]
+            base = i * p
             for l_ in range(p):
-                col = i * p + l_
-                acc = w * regressor[r, l_]
-                for j in range(order):
-                    back = r - 1 - j
-                    prev = out[back, col] if back >= 0 else carry[j - r, col]
-                    acc += a[r, j] * prev
-                out[r, col] = acc
+                row[base + l_] = w * regressor[r, l_]
+        for j in range(order):
+            back = r - 1 - j
+            source = out[back] if back >= 0 else carry[j - r]
+            coefficient = a[r, j]
+            for col in range(size):
+                row[col] += coefficient * source[col]
     if n_rows >= order:
         for j in range(order):
             carry[j, :] = out[n_rows - 1 - j, :]
@@ -170,6 +180,102 @@ def sensitivity_block(
             carry[j, :] = carry[j - n_rows, :]
         for j in range(n_rows):
             carry[j, :] = out[n_rows - 1 - j, :]
+
+
+@njit(cache=True, nogil=True)
+def factor_log_memberships(
+    z: np.ndarray, centers: np.ndarray, inv_sigmas: np.ndarray, dim_start: np.ndarray
+) -> np.ndarray:
+    """``-½ ((z_d − c_u) / σ_u)²`` for every sample and distinct factor ``u`` (N, U), each
+    dimension's block ``dim_start[d] : dim_start[d+1]`` shifted by its row maximum."""
+    n_samples, n_dims = z.shape
+    out = np.empty((n_samples, centers.size))
+    for k in range(n_samples):
+        for d in range(n_dims):
+            best = -np.inf
+            for u in range(dim_start[d], dim_start[d + 1]):
+                r = (z[k, d] - centers[u]) * inv_sigmas[u]
+                out[k, u] = -0.5 * r * r
+                best = max(best, out[k, u])
+            for u in range(dim_start[d], dim_start[d + 1]):
+                out[k, u] -= best
+    return out
+
+
+@njit(cache=True, nogil=True)
+def lmn_free_run(
+    factor: np.ndarray,
+    log_factor: np.ndarray,
+    factor_index: np.ndarray,
+    theta: np.ndarray,
+    inputs: np.ndarray,
+    term_column: np.ndarray,
+    term_lag: np.ndarray,
+    y: np.ndarray,
+    lag: int,
+) -> None:
+    """The LMN free run (eq. 2.1-2.6) in one compiled pass, written into ``y``.
+
+    The Gaussian memberships factor over the partition dimensions,
+    ``μ_i(k) = Π_d g_d(k; c_id, σ_id)``, and the partitions share few distinct ``(c, σ)`` per
+    dimension, so the caller evaluates each distinct factor once per sample (vectorised):
+    ``log_factor`` (N, U), each dimension's block shifted by its maximum (a common factor of all
+    ``μ_i``: ``Φ`` is unchanged), and ``factor = exp(log_factor)``. ``factor_index[i, d]`` is the
+    column of model ``i``'s factor in dimension ``d``. A sample whose memberships all underflow
+    is recomputed from the log factors, shifted by their overall maximum. Local models whose
+    membership is below 1e-18 of the largest are left out of the sum (far below rounding).
+
+    ``inputs`` (N, q) are the normalised input columns; regressor column ``n + l`` is
+    ``inputs[k − term_lag[l], term_column[l]]`` (``term_column[l] < 0``: the bias 1).
+    ``y[:lag]`` holds the initial outputs.
+    """
+    n_samples = y.size
+    n_models, p = theta.shape
+    n_dims = factor_index.shape[1]
+    n_out = p - term_column.size
+    phi = np.empty(p)
+    mu = np.empty(n_models)
+    blended = np.empty(p)
+    for k in range(lag, n_samples):
+        for j in range(n_out):
+            phi[j] = y[k - 1 - j]
+        for l_ in range(term_column.size):
+            c = term_column[l_]
+            phi[n_out + l_] = inputs[k - term_lag[l_], c] if c >= 0 else 1.0
+        total = 0.0
+        largest = 0.0
+        for i in range(n_models):
+            w = 1.0
+            for d in range(n_dims):
+                w *= factor[k, factor_index[i, d]]
+            mu[i] = w
+            total += w
+            largest = max(largest, w)
+        if not total > 1e-280:  # every membership underflowed: exact log-domain fallback
+            best = -np.inf
+            for i in range(n_models):
+                acc = 0.0
+                for d in range(n_dims):
+                    acc += log_factor[k, factor_index[i, d]]
+                mu[i] = acc
+                best = max(best, acc)
+            total = 0.0
+            for i in range(n_models):
+                mu[i] = np.exp(mu[i] - best)
+                total += mu[i]
+        # Σ_i μ_i ϑ_i first: p independent sums (pipelined), then one dot product with φ
+        blended[:] = 0.0
+        negligible = _NEGLIGIBLE * largest
+        for i in range(n_models):
+            w = mu[i]
+            if w <= negligible:
+                continue
+            for l_ in range(p):
+                blended[l_] += w * theta[i, l_]
+        out = 0.0
+        for l_ in range(p):
+            out += blended[l_] * phi[l_]
+        y[k] = out / total
 
 
 def _check(a: np.ndarray, e: np.ndarray, y_init: np.ndarray) -> tuple[np.ndarray, ...]:

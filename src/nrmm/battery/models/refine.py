@@ -102,9 +102,14 @@ def sensitivities(rec: _Record, theta: np.ndarray, n: int) -> np.ndarray:
 
 
 def _normal_equations(
-    records: Sequence[_Record], theta: np.ndarray, n: int
+    records: Sequence[_Record], theta: np.ndarray, n: int, stride: int = 1
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """``JᵀJ``, ``Jᵀe`` and ``eᵀe`` of the free run, accumulated in blocks of samples."""
+    """``JᵀJ``, ``Jᵀe`` and ``eᵀe`` of the free run, accumulated in blocks of samples.
+
+    With ``stride > 1``, ``JᵀJ`` is estimated from every ``stride``-th sample (scaled by
+    ``stride``): the Gauss-Newton matrix only shapes the step, while the gradient ``Jᵀe`` and
+    every accepted step's cost use all samples. The sensitivities are always propagated through
+    every sample (the recursion needs them)."""
     from scipy.linalg.blas import dsyrk
 
     m, p = theta.shape
@@ -124,7 +129,9 @@ def _normal_equations(
             block = out[:count]
             regressor = _regressor_block(rec, y_hat, n, rows)
             sensitivity_block(carry, a[rows], np.ascontiguousarray(rec.phi[rows]), regressor, block)
-            jtj = dsyrk(1.0, block, beta=1.0, c=jtj, trans=1, lower=0, overwrite_c=1)
+            jtj = dsyrk(
+                float(stride), block[::stride], beta=1.0, c=jtj, trans=1, lower=0, overwrite_c=1
+            )
             jte += block.T @ err[rows]
     upper = np.triu(jtj)
     return upper + np.triu(upper, 1).T, jte, sse
@@ -143,6 +150,9 @@ class OutputErrorRefinement:
         ``λ`` of the pull towards the start parameters (relative to ``diag(JᵀJ)``).
     patience
         Stop after this many accepted steps without a lower held-out error.
+    hessian_stride
+        Estimate ``JᵀJ`` from every ``hessian_stride``-th sample (see :func:`_normal_equations`);
+        the gradient and the accepted costs always use every sample.
     """
 
     def __init__(
@@ -151,6 +161,7 @@ class OutputErrorRefinement:
         max_iterations: int = 20,
         regularization: float = 1e-7,
         patience: int = 3,
+        hessian_stride: int = 1,
     ) -> None:
         if stability_bound is not None and not 0.0 < stability_bound < 1.0:
             raise ValueError(f"stability_bound: expected 0 < ρ_max < 1, got {stability_bound}")
@@ -162,6 +173,9 @@ class OutputErrorRefinement:
         self.max_iterations = int(max_iterations)
         self.regularization = float(regularization)
         self.patience = int(patience)
+        if int(hessian_stride) != hessian_stride or hessian_stride < 1:
+            raise ValueError(f"hessian_stride: expected an integer >= 1, got {hessian_stride}")
+        self.hessian_stride = int(hessian_stride)
 
     def fit(
         self,
@@ -208,7 +222,7 @@ class OutputErrorRefinement:
         damping, stale, weights = 1e-6, 0, None
         sse = start_sse
         for iteration in range(1, self.max_iterations + 1):
-            jtj, jte, sse = _normal_equations(train, theta, n)
+            jtj, jte, sse = _normal_equations(train, theta, n, self.hessian_stride)
             if weights is None:  # d = diag(JᵀJ) at the start, floored for unseen parameters
                 diag = np.diag(jtj)
                 weights = np.maximum(diag, 1e-9 * max(float(diag.max()), 1e-300))

@@ -10,15 +10,24 @@ plus the features of :mod:`nrmm.battery.models.features`: ``soc_counted``, ``cur
 model      Z (k_σ)                       Q (order)                            prepartition
 =========  ============================  ===================================  =================
 Γ1, Γ2     SoC 0.75, hyst 0.05           current 5                            hyst 2
-Γ3         SoC 0.6, current 0.05,        SoC 1, current 5                     current ± × T 3
+Γ3         SoC 0.6, current 0.05,        SoC 0, current 5                     current ± × T 3
            temperature 0.6
-Γ4         SoC 0.6, hyst 0.05, T 0.6     SoC 1, current 5                     hyst 2 × T 3
-Γ5         SoC 0.6, hyst 0.05, T 0.6     SoC 1, current 5, relax 3            hyst 2 × T 3
+Γ4         SoC 0.6, hyst 0.05, T 0.6     SoC 0, current 5                     hyst 2 × T 3
+Γ5         SoC 0.6, hyst 0.05, T 0.6     SoC 0, current 5, relax 2            hyst 2 × T 3
 =========  ============================  ===================================  =================
 
 Everywhere ``n_voltage = 5`` and ``M = 30``; splits only along SoC (section 2.2.3: the
 hysteresis and temperature dimensions are prepartitioned and forbidden). Γ1 and Γ2 share one
 structure (they differ by their training data, section 3.4.1).
+
+**A full-rank regressor.** Tables 3.1/3.2 give the SoC order 1 and the relaxation input order 3.
+Both make the regressor (nearly) rank-deficient: SoC is the running sum of the current, so two
+SoC lags differ by a multiple of ``i(k)`` (exactly but for the coulombic efficiency on charge);
+the relaxation input is a third-order filter of ``Δi``, so of its lags ``r(k-d) … r(k-d-3)`` the
+newest is a combination of the three older ones and the current lags. Here SoC enters as one
+term ``b_SoC · SoC(k)`` (eq. 2.35-2.37 use a single ``b_SoC``) and the relaxation input with
+order 2 (three lags, the filter's own order): the regressor has full rank (checked at fit
+time, :mod:`nrmm.battery.models.regressor_rank`).
 """
 
 from __future__ import annotations
@@ -175,19 +184,19 @@ GAMMA2 = GAMMA1.with_changes(
 )
 GAMMA3 = LmnStructure(
     "gamma3",
-    inputs=(InputTerm(SOC_COLUMN, 1), InputTerm(CURRENT, 5)),
+    inputs=(InputTerm(SOC_COLUMN, 0), InputTerm(CURRENT, 5)),
     partitions=(_SOC_06, _CURRENT_SIGN, _TEMP3),
     description="Table 3.2: Z = [SoC, current, T], Q = [SoC, current]",
 )
 GAMMA4 = LmnStructure(
     "gamma4",
-    inputs=(InputTerm(SOC_COLUMN, 1), InputTerm(CURRENT, 5)),
+    inputs=(InputTerm(SOC_COLUMN, 0), InputTerm(CURRENT, 5)),
     partitions=(_SOC_06, _HYST, _TEMP3),
     description="Table 3.2: Z = [SoC, hyst, T], Q = [SoC, current]",
 )
 GAMMA5 = LmnStructure(
     "gamma5",
-    inputs=(InputTerm(SOC_COLUMN, 1), InputTerm(CURRENT, 5), InputTerm(RELAX_COLUMN, 3)),
+    inputs=(InputTerm(SOC_COLUMN, 0), InputTerm(CURRENT, 5), InputTerm(RELAX_COLUMN, 2)),
     partitions=(_SOC_06, _HYST, _TEMP3),
     description="Table 3.2: Z = [SoC, hyst, T], Q = [SoC, current, relax]",
 )
@@ -207,9 +216,9 @@ GAMMA5 = LmnStructure(
 PANASONIC_18650PF = LmnStructure(
     "panasonic18650pf",
     inputs=(
-        InputTerm(SOC_COLUMN, 1),
+        InputTerm(SOC_COLUMN, 0),
         InputTerm(CURRENT, 5, delay=1),
-        InputTerm(RELAX_COLUMN, 3, delay=1),
+        InputTerm(RELAX_COLUMN, 2, delay=1),
     ),
     partitions=(
         PartitionTerm(SOC_COLUMN, 0.6),
