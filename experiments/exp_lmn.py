@@ -1,11 +1,14 @@
-"""Experiment: LMN battery cell models (issue 3) on the real Panasonic cell and the virtual cell.
+"""Experiment: LMN battery cell models on the real Panasonic cell and the virtual cell.
 
 Stages (each cached as JSON under ``results/experiments/lmn/``; rerun a stage with ``--force``):
 
-* ``panasonic``: Panasonic 18650PF (NCA) drive cycles at 25, 10, 0 °C, 0.1 s. Structure choice
-  by held-out error (train Cycle_1..3, check Cycle_4); the chosen preset and the ``ecm2rc``
-  baseline are then trained on Cycle_1..4 and validated on HWFET (``HWFTa`` at 25 °C) and NN at
-  each temperature: NRMSE, max and mean absolute error per file.
+* ``panasonic``: Panasonic 18650PF (NCA) drive cycles at 25, 10, 0 °C, 0.1 s. Settings are
+  checked on a split of the training files only (train Cycle_1..3, check Cycle_4 of each
+  temperature, with and without the output-error refinement); the chosen model and the
+  ``ecm2rc`` baseline are then trained on Cycle_1..4 and validated on HWFET (``HWFTa`` at
+  25 °C) and NN at each temperature: NRMSE, max and mean absolute error per file, a figure of
+  measured vs LMN vs ECM voltage on one validation file, and the results page ``cell-models``.
+  ``--part selection|lmn|ecm`` computes one cached part alone (to run them in parallel).
 * ``lab``: Table 3.3 analog. Γ3, Γ4, Γ5 (and ``ecm2rc``) trained on the lab's high-dynamic random
   excitation at the ten temperatures 12.5..35 °C (2000 s each, 2·10⁶ samples in all), validated
   on the temperature validation signal and the SoC validation signals at 20, 25, 30 °C;
