@@ -6,7 +6,8 @@
    regression, regularised towards the global linear model (so a prepartition cell without
    data falls back to the global model instead of to zero); with a ``stability_bound`` the
    least squares are constrained to ``Σ_j |a_ij| ≤ ρ_max`` (:mod:`.stability`). Before any
-   fit the stacked regressor is checked for linearly dependent columns (:mod:`.regressor_rank`).
+   fit the input lags and bias of the stacked regressor are checked for linearly dependent
+   columns (:mod:`.regressor_rank`).
 3. Repeat until ``M`` local models: take the worst local model (largest validity-weighted
    loss), try an axis-orthogonal halving split in every *allowed* dimension (forbidden
    dimensions are never split), re-estimate the two halves, keep the split with the lowest
@@ -116,7 +117,13 @@ class Lolimot:
         self._validate(frames)
         template = self._template(frames)
         x, y, z = self._stack(template, frames)
-        check_regressor_rank((x[sl] for sl in _blocks(y.size)), template.regressor_names())
+        # the input lags and the bias: a dependence there is structural (an input that is a
+        # linear filter of another's history); output lags can only be dependent on noise-free
+        # data of a lower-order system, which the ridge term handles
+        n_out = template.output_order
+        check_regressor_rank(
+            (x[sl, n_out:] for sl in _blocks(y.size)), template.regressor_names()[n_out:]
+        )
         self.n_samples_ = int(y.size)
         lower, upper = self._prepartition(template)
         p = template.n_parameters
