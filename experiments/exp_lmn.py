@@ -36,6 +36,7 @@ from nrmm.battery.models.cell import LmnCellModel, prepare_records
 from nrmm.battery.models.ecm import Ecm2RcModel
 from nrmm.battery.models.interpret import lookup_tables
 from nrmm.battery.models.io import save_model
+from nrmm.battery.models.stability import default_stability_bound
 from nrmm.battery.models.structures import GAMMA3, GAMMA4, GAMMA5, PANASONIC_18650PF
 from nrmm.signals import c20_capacity_Ah, error_metrics, read_measurement
 
@@ -79,6 +80,12 @@ def _pan_candidates() -> dict[str, tuple[Any, dict[str, Any]]]:
         # of a 100 s lag), LOLIMOT, then output-error refinement early-stopped on held-out
         # training records
         "preset": (PANASONIC_18650PF, {}),
+        # the bound is active at the default (largest Σ|a| = ρ_max): a looser bound, the pole
+        # of a 1000 s lag
+        "preset-bound-1000s": (
+            PANASONIC_18650PF,
+            {"stability_bound": default_stability_bound(PAN_DT, 1000.0)},
+        ),
     }
 
 
@@ -119,35 +126,41 @@ def _pan_lmn(structure, cap: float, tau: float, **settings) -> LmnCellModel:
 
 
 def _pan_selection(force: bool, cap: float, tau: float) -> dict[str, Any]:
-    """Train Cycle_1..3, check the held-out Cycle_4 of each temperature (never HWFET/NN)."""
+    """Train Cycle_1..3, check the held-out Cycle_4 of each temperature (never HWFET/NN).
 
-    def compute() -> dict[str, Any]:
+    Each candidate is cached on its own (``panasonic_selection_<name>.json``)."""
+
+    def candidate(name: str, structure: Any, settings: dict[str, Any]) -> dict[str, Any]:
         train = _pan_load(["Cycle_1", "Cycle_2", "Cycle_3"], cap)
         held = {t: _pan_records(_pan_file(t, "Cycle_4"), cap) for t in PAN_TEMPS}
-        out = {}
-        for name, (structure, settings) in _pan_candidates().items():
-            model = _pan_lmn(structure, cap, tau, **settings).fit(train)
-            stage1 = LmnCellModel.from_parts(
-                model.lolimot_network_, model.structure_, cap, tau, model.coulombic_efficiency
-            )
-            refined = {t: _errors(model, recs) for t, recs in held.items()}
-            lolimot = {t: _errors(stage1, recs) for t, recs in held.items()}
-            out[name] = {
-                "held_out": refined,
-                "held_out_lolimot_only": lolimot,
-                "mean_nrmse": float(np.mean([e["nrmse"] for e in refined.values()])),
-                "mean_nrmse_lolimot_only": float(np.mean([e["nrmse"] for e in lolimot.values()])),
-                "fit_cpu_s": model.fit_cpu_s_,
-                "refinement": model.refinement_,
-                "stability_bound": model.stability_bound_,
-                "max_l1": float(model.network_.output_coefficient_l1().max()),
-            }
-            print(
-                f"  {name}: held-out mean NRMSE {100 * out[name]['mean_nrmse']:.2f} %", flush=True
-            )
-        return {"candidates": out, "n_train_samples": int(sum(len(r) for r in train))}
+        model = _pan_lmn(structure, cap, tau, **settings).fit(train)
+        stage1 = LmnCellModel.from_parts(
+            model.lolimot_network_, model.structure_, cap, tau, model.coulombic_efficiency
+        )
+        refined = {t: _errors(model, recs) for t, recs in held.items()}
+        lolimot = {t: _errors(stage1, recs) for t, recs in held.items()}
+        out = {
+            "held_out": refined,
+            "held_out_lolimot_only": lolimot,
+            "mean_nrmse": float(np.mean([e["nrmse"] for e in refined.values()])),
+            "mean_nrmse_lolimot_only": float(np.mean([e["nrmse"] for e in lolimot.values()])),
+            "fit_cpu_s": model.fit_cpu_s_,
+            "refinement": model.refinement_,
+            "stability_bound": model.stability_bound_,
+            "max_l1": float(model.network_.output_coefficient_l1().max()),
+            "n_train_samples": int(sum(len(r) for r in train)),
+        }
+        print(f"  {name}: held-out mean NRMSE {100 * out['mean_nrmse']:.2f} %", flush=True)
+        return out
 
-    return _cached("panasonic_selection", force, compute)
+    candidates = {}
+    for name, (structure, settings) in _pan_candidates().items():
+        candidates[name] = _cached(
+            f"panasonic_selection_{name}",
+            force,
+            lambda n=name, s=structure, k=settings: candidate(n, s, k),
+        )
+    return {"candidates": candidates}
 
 
 def _pan_final(force: bool, cap: float, tau: float, chosen: str) -> dict[str, Any]:
@@ -169,7 +182,7 @@ def _pan_final(force: bool, cap: float, tau: float, chosen: str) -> dict[str, An
             "max_l1": float(lmn.network_.output_coefficient_l1().max()),
         }
 
-    return _cached("panasonic_final_lmn", force, compute)
+    return _cached(f"panasonic_final_lmn_{chosen}", force, compute)
 
 
 def _pan_ecm(force: bool, cap: float) -> dict[str, Any]:
@@ -190,7 +203,7 @@ def _pan_validation_files() -> list[tuple[str, str]]:
     return [(t, n) for t in PAN_TEMPS for n in ("HWFTa" if t == "25degC" else "HWFET", "NN")]
 
 
-def _pan_validation(force: bool, cap: float) -> dict[str, Any]:
+def _pan_validation(force: bool, cap: float, chosen: str) -> dict[str, Any]:
     def compute() -> dict[str, Any]:
         from nrmm.battery.models.io import load_model
 
@@ -202,7 +215,7 @@ def _pan_validation(force: bool, cap: float) -> dict[str, Any]:
             rows[f"{temp} {name}"] = {"lmn": _errors(lmn, recs), "ecm2rc": _errors(ecm, recs)}
         return {"validation": rows}
 
-    return _cached("panasonic_validation", force, compute)
+    return _cached(f"panasonic_validation_{chosen}", force, compute)
 
 
 def _pan_figure(cap: float, temp: str, name: str) -> Path:
@@ -252,7 +265,7 @@ def stage_panasonic(force: bool, part: str = "all") -> dict[str, Any] | None:
         ecm = _pan_ecm(force, cap)
     if part != "all":
         return None
-    val = _pan_validation(force, cap)
+    val = _pan_validation(force, cap, chosen)
     figure = _pan_figure(cap, *PAN_FIGURE_FILE)
 
     def lookup() -> dict[str, Any]:
@@ -278,7 +291,7 @@ def stage_panasonic(force: bool, part: str = "all") -> dict[str, Any] | None:
         "info": info,
         "selection": sel,
         "final": {**fin, **ecm, **val, "capacity_Ah": cap, "tau_s": tau},
-        "lookup": _cached("panasonic_lookup", force, lookup),
+        "lookup": _cached(f"panasonic_lookup_{chosen}", force, lookup),
         "figure": str(figure),
     }
 
