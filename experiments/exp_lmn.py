@@ -163,6 +163,16 @@ def _pan_selection(force: bool, cap: float, tau: float) -> dict[str, Any]:
     return {"candidates": candidates}
 
 
+def _choose(candidates: dict[str, Any], tie_pct: float = 0.05) -> str:
+    """The candidate with the lowest mean held-out NRMSE; the default (first) candidate stays
+    unless another beats it by more than ``tie_pct`` %-points (smaller differences are within
+    the spread between the temperatures' held-out files)."""
+    default = next(iter(candidates))
+    best = min(candidates, key=lambda k: candidates[k]["mean_nrmse"])
+    gain = 100 * (candidates[default]["mean_nrmse"] - candidates[best]["mean_nrmse"])
+    return best if gain > tie_pct else default
+
+
 def _pan_final(force: bool, cap: float, tau: float, chosen: str) -> dict[str, Any]:
     def compute() -> dict[str, Any]:
         train = _pan_load(["Cycle_1", "Cycle_2", "Cycle_3", "Cycle_4"], cap)
@@ -254,7 +264,7 @@ def stage_panasonic(force: bool, part: str = "all") -> dict[str, Any] | None:
     cap, tau = info["c20"]["capacity_Ah"], info["tau_s"]
     if part in ("all", "selection"):
         sel = _pan_selection(force, cap, tau)
-        chosen = min(sel["candidates"], key=lambda k: sel["candidates"][k]["mean_nrmse"])
+        chosen = _choose(sel["candidates"])
     else:
         sel, chosen = None, PAN_DEFAULT
     if part == "selection":
