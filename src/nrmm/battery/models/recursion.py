@@ -6,8 +6,13 @@ Once the validities of an LMN are known (they depend on exogenous signals only),
 .. math:: y(k) = \sum_{j=1}^{n} a_j(k)\, y(k-j) + e(k)
 
 with interpolated coefficients ``a_j(k) = Σ_i Φ_i(k) a_{j,i}`` and exogenous part ``e(k)``.
-A Python loop over ``k`` costs microseconds per sample; instead the record is cut into ``C``
-chunks of ``L`` samples and
+A Python loop over ``k`` costs microseconds per sample, so the loop is compiled with numba
+(:func:`solve_ltv_recursion`, the default; nanoseconds per sample). The same module compiles
+the output-error sensitivities (:func:`sensitivity_block`): the derivative of the free run with
+respect to a local parameter obeys the same recursion with another input.
+
+The numpy alternative (``chunk=L``), kept as an independent check of the compiled loop: the
+record is cut into ``C`` chunks of ``L`` samples and
 
 1. all chunks are stepped *together* (numpy over the chunk axis) for ``L`` steps, each chunk
    from a zero state with ``e`` (the particular response) and from the ``n`` unit states
@@ -26,8 +31,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
-__all__ = ["solve_ltv_recursion", "solve_ltv_recursion_loop"]
+_NEGLIGIBLE = 1e-18  # local models below this fraction of the largest membership are skipped
+
+__all__ = [
+    "factor_log_memberships",
+    "lmn_free_run",
+    "sensitivity_block",
+    "solve_ltv_recursion",
+    "solve_ltv_recursion_loop",
+]
 
 
 def solve_ltv_recursion(
@@ -45,7 +59,8 @@ def solve_ltv_recursion(
         The first ``s >= n`` outputs, given (``y[:s] = y_init``); rows ``< s`` of ``a``, ``e``
         are not used.
     chunk
-        Chunk length ``L`` (default about ``√N``).
+        Solve chunk-parallel in numpy with chunks of ``L`` samples (``0``: about ``√N``)
+        instead of the compiled sequential loop (the default, ``None``).
 
     Returns
     -------
@@ -60,7 +75,10 @@ def solve_ltv_recursion(
     count = n_samples - start
     if count <= 0:
         return y
-    length = max(order, chunk if chunk is not None else int(math.sqrt(count)) + 1)
+    if chunk is None:
+        _ltv_loop(np.ascontiguousarray(a), e, y, start)
+        return y
+    length = max(order, chunk if chunk > 0 else int(math.sqrt(count)) + 1)
     n_chunks = -(-count // length)
     pad = n_chunks * length - count
     a_c = np.concatenate([a[start:], np.zeros((pad, order))]).reshape(n_chunks, length, order)
@@ -101,6 +119,163 @@ def solve_ltv_recursion_loop(a: np.ndarray, e: np.ndarray, y_init: np.ndarray) -
     for k in range(y_init.size, n_samples):
         y[k] = np.dot(a[k], y[k - order : k][::-1]) + e[k]
     return y
+
+
+@njit(cache=True, nogil=True)
+def _ltv_loop(a: np.ndarray, e: np.ndarray, y: np.ndarray, start: int) -> None:
+    order = a.shape[1]
+    for k in range(start, y.size):
+        acc = e[k]
+        for j in range(order):
+            acc += a[k, j] * y[k - 1 - j]
+        y[k] = acc
+
+
+@njit(cache=True, nogil=True)
+def sensitivity_block(
+    carry: np.ndarray, a: np.ndarray, phi: np.ndarray, regressor: np.ndarray, out: np.ndarray
+) -> None:
+    r"""Sensitivities of the free run to every local parameter, for one block of samples.
+
+    With ``ŷ(k) = Σ_j a_j(k) ŷ(k-j) + Σ_i Φ_i(k) φ(k)ᵀ ϑ_i`` (eq. 2.1-2.3, the simulated
+    outputs in ``φ``), the derivative ``s_il(k) = ∂ŷ(k)/∂ϑ_il`` obeys
+
+    .. math:: s_{il}(k) = \sum_j a_j(k)\, s_{il}(k-j) + \Phi_i(k)\, \varphi_l(k)
+
+    Parameters (rows are the samples of the block, columns ``i·p + l``)
+    ----------
+    carry
+        ``s`` of the ``n`` samples before the block, most recent first, shape (n, M·p);
+        updated in place to the block's last ``n`` rows.
+    a
+        Blended output coefficients ``a_j(k)``, shape (B, n).
+    phi
+        Validities ``Φ_i(k)``, shape (B, M).
+    regressor
+        ``φ(k)`` with the simulated outputs, shape (B, p).
+    out
+        Written: the sensitivities, shape (B, M·p).
+    """
+    order = a.shape[1]
+    n_models, p = phi.shape[1], regressor.shape[1]
+    n_rows, size = a.shape[0], out.shape[1]
+    for r in range(n_rows):  # contiguous inner loops over the columns (vectorised)
+        row = out[r]
+        for i in range(n_models):
+            w = phi[r, i]
+            base = i * p
+            for l_ in range(p):
+                row[base + l_] = w * regressor[r, l_]
+        for j in range(order):
+            back = r - 1 - j
+            source = out[back] if back >= 0 else carry[j - r]
+            coefficient = a[r, j]
+            for col in range(size):
+                row[col] += coefficient * source[col]
+    if n_rows >= order:
+        for j in range(order):
+            carry[j, :] = out[n_rows - 1 - j, :]
+    else:
+        for j in range(order - 1, n_rows - 1, -1):
+            carry[j, :] = carry[j - n_rows, :]
+        for j in range(n_rows):
+            carry[j, :] = out[n_rows - 1 - j, :]
+
+
+@njit(cache=True, nogil=True)
+def factor_log_memberships(
+    z: np.ndarray, centers: np.ndarray, inv_sigmas: np.ndarray, dim_start: np.ndarray
+) -> np.ndarray:
+    """``-½ ((z_d − c_u) / σ_u)²`` for every sample and distinct factor ``u`` (N, U), each
+    dimension's block ``dim_start[d] : dim_start[d+1]`` shifted by its row maximum."""
+    n_samples, n_dims = z.shape
+    out = np.empty((n_samples, centers.size))
+    for k in range(n_samples):
+        for d in range(n_dims):
+            best = -np.inf
+            for u in range(dim_start[d], dim_start[d + 1]):
+                r = (z[k, d] - centers[u]) * inv_sigmas[u]
+                out[k, u] = -0.5 * r * r
+                best = max(best, out[k, u])
+            for u in range(dim_start[d], dim_start[d + 1]):
+                out[k, u] -= best
+    return out
+
+
+@njit(cache=True, nogil=True)
+def lmn_free_run(
+    factor: np.ndarray,
+    log_factor: np.ndarray,
+    factor_index: np.ndarray,
+    theta: np.ndarray,
+    inputs: np.ndarray,
+    term_column: np.ndarray,
+    term_lag: np.ndarray,
+    y: np.ndarray,
+    lag: int,
+) -> None:
+    """The LMN free run (eq. 2.1-2.6) in one compiled pass, written into ``y``.
+
+    The Gaussian memberships factor over the partition dimensions,
+    ``μ_i(k) = Π_d g_d(k; c_id, σ_id)``, and the partitions share few distinct ``(c, σ)`` per
+    dimension, so the caller evaluates each distinct factor once per sample (vectorised):
+    ``log_factor`` (N, U), each dimension's block shifted by its maximum (a common factor of all
+    ``μ_i``: ``Φ`` is unchanged), and ``factor = exp(log_factor)``. ``factor_index[i, d]`` is the
+    column of model ``i``'s factor in dimension ``d``. A sample whose memberships all underflow
+    is recomputed from the log factors, shifted by their overall maximum. Local models whose
+    membership is below 1e-18 of the largest are left out of the sum (far below rounding).
+
+    ``inputs`` (N, q) are the normalised input columns; regressor column ``n + l`` is
+    ``inputs[k − term_lag[l], term_column[l]]`` (``term_column[l] < 0``: the bias 1).
+    ``y[:lag]`` holds the initial outputs.
+    """
+    n_samples = y.size
+    n_models, p = theta.shape
+    n_dims = factor_index.shape[1]
+    n_out = p - term_column.size
+    phi = np.empty(p)
+    mu = np.empty(n_models)
+    blended = np.empty(p)
+    for k in range(lag, n_samples):
+        for j in range(n_out):
+            phi[j] = y[k - 1 - j]
+        for l_ in range(term_column.size):
+            c = term_column[l_]
+            phi[n_out + l_] = inputs[k - term_lag[l_], c] if c >= 0 else 1.0
+        total = 0.0
+        largest = 0.0
+        for i in range(n_models):
+            w = 1.0
+            for d in range(n_dims):
+                w *= factor[k, factor_index[i, d]]
+            mu[i] = w
+            total += w
+            largest = max(largest, w)
+        if not total > 1e-280:  # every membership underflowed: exact log-domain fallback
+            best = -np.inf
+            for i in range(n_models):
+                acc = 0.0
+                for d in range(n_dims):
+                    acc += log_factor[k, factor_index[i, d]]
+                mu[i] = acc
+                best = max(best, acc)
+            total = 0.0
+            for i in range(n_models):
+                mu[i] = np.exp(mu[i] - best)
+                total += mu[i]
+        # Σ_i μ_i ϑ_i first: p independent sums (pipelined), then one dot product with φ
+        blended[:] = 0.0
+        negligible = _NEGLIGIBLE * largest
+        for i in range(n_models):
+            w = mu[i]
+            if w <= negligible:
+                continue
+            for l_ in range(p):
+                blended[l_] += w * theta[i, l_]
+        out = 0.0
+        for l_ in range(p):
+            out += blended[l_] * phi[l_]
+        y[k] = out / total
 
 
 def _check(a: np.ndarray, e: np.ndarray, y_init: np.ndarray) -> tuple[np.ndarray, ...]:
