@@ -1,4 +1,4 @@
-"""Issue 3, item 2: the OCV an LMN extracts (its local biases, section 2.4) vs the true OCV.
+"""Experiment: the OCV an LMN extracts (its local biases, section 2.4) vs the true OCV.
 
     python experiments/exp_ocv.py    # needs results/experiments/lmn/lab_gamma5.json
                                      # (python experiments/exp_lmn.py --stage lab)
