@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from nrmm.cycles.schema import DEFAULT_DT_S, LABEL_COLUMNS, OPTIONAL_COLUMNS, validate_duty_cycle
+from nrmm.signals.resample import interval_mean
 
 __all__ = ["resample_duty_cycle"]
 
@@ -58,7 +59,7 @@ def resample_duty_cycle(
     n = int(np.floor((t[-1] - t[0]) / dt_s + 1e-9)) + 1
     grid = t[0] + dt_s * np.arange(n)
     out = pd.DataFrame({"time_s": grid - t[0]})
-    out["load_power_W"] = _mean_power(t, p, grid, dt_s)
+    out["load_power_W"] = interval_mean(t, p, grid, dt_s)
     for column in OPTIONAL_COLUMNS:
         if column in table.columns:
             out[column] = np.interp(grid, t, table[column].to_numpy(float))
@@ -68,13 +69,3 @@ def resample_duty_cycle(
             out[column] = table[column].to_numpy()[np.clip(index, 0, t.size - 1)]
     out["time_s"] = np.round(out["time_s"].to_numpy(), 9)
     return validate_duty_cycle(out, source=f"{source} (resampled)", dt_s=dt_s)
-
-
-def _mean_power(t: np.ndarray, p: np.ndarray, grid: np.ndarray, dt_s: float) -> np.ndarray:
-    # cumulative energy under zero-order hold: the power of sample k acts over (t[k-1], t[k]]
-    energy = np.concatenate([[0.0], np.cumsum(p[1:] * np.diff(t))])
-    e_grid = np.interp(grid, t, energy)
-    e_before = np.interp(grid - dt_s, t, energy, left=np.nan)
-    mean = (e_grid - e_before) / dt_s
-    mean[0] = p[0]
-    return np.where(np.isfinite(mean), mean, p[0])

@@ -13,7 +13,7 @@ import pandas as pd
 
 from nrmm.signals.schema import validate_measurement
 
-__all__ = ["resample_uniform", "select_segment"]
+__all__ = ["interval_mean", "resample_uniform", "select_segment"]
 
 
 def resample_uniform(
@@ -48,7 +48,7 @@ def resample_uniform(
     n = int(np.floor((t[-1] - t[0]) / dt_s + 1e-9)) + 1
     grid = t[0] + dt_s * np.arange(n)
     out = pd.DataFrame({"time_s": grid})
-    out["current_A"] = _mean_current(t, table["current_A"].to_numpy(float), grid, dt_s)
+    out["current_A"] = interval_mean(t, table["current_A"].to_numpy(float), grid, dt_s)
     for column in table.columns:
         if column not in ("time_s", "current_A"):
             out[column] = np.interp(grid, t, table[column].to_numpy(float))
@@ -77,11 +77,16 @@ def select_segment(
     return part
 
 
-def _mean_current(t: np.ndarray, i: np.ndarray, grid: np.ndarray, dt_s: float) -> np.ndarray:
-    # cumulative charge under zero-order hold: the current of sample k flows over (t[k-1], t[k]]
-    charge = np.concatenate([[0.0], np.cumsum(i[1:] * np.diff(t))])
-    q_grid = np.interp(grid, t, charge)
-    q_before = np.interp(grid - dt_s, t, charge, left=np.nan)
-    mean = (q_grid - q_before) / dt_s
-    mean[0] = i[0]
-    return np.where(np.isfinite(mean), mean, i[0])
+def interval_mean(t: np.ndarray, x: np.ndarray, grid: np.ndarray, dt_s: float) -> np.ndarray:
+    """Mean of a zero-order-held signal over ``(g − dt_s, g]`` for every grid time ``g``.
+
+    The value of sample k holds over ``(t[k-1], t[k]]`` (as a logger averages), so the
+    integral of the result equals the log's: charge for a current, energy for a power. The first
+    grid point (no full interval before it) takes the first sample.
+    """
+    integral = np.concatenate([[0.0], np.cumsum(x[1:] * np.diff(t))])
+    at_grid = np.interp(grid, t, integral)
+    before = np.interp(grid - dt_s, t, integral, left=np.nan)
+    mean = (at_grid - before) / dt_s
+    mean[0] = x[0]
+    return np.where(np.isfinite(mean), mean, x[0])
