@@ -45,7 +45,7 @@ def read_model(path: str | Path, option: str = "--model") -> Any:
 
 
 class _NonFiniteError(Exception):
-    pass
+    """A NaN or infinity in a model file (JSON allows them; a model must not hold them)."""
 
 
 def _reject_non_finite_json(path: Path) -> None:
