@@ -60,6 +60,8 @@ def test_bad_logs_are_refused_naming_the_column(change, message):
         resample_duty_cycle(change(_log()), source="log.csv")
     with pytest.raises(ValueError, match="dt_s"):
         resample_duty_cycle(_log(), dt_s=0.0)
+    with pytest.raises(ValueError, match="max_gap_s"):
+        resample_duty_cycle(_log(), max_gap_s=-1.0)
 
 
 @pytest.mark.slow

@@ -36,6 +36,8 @@ def resample_duty_cycle(
     """
     if not (np.isfinite(dt_s) and dt_s > 0.0):
         raise ValueError(f"dt_s: expected a positive interval in s, got {dt_s}")
+    if not (np.isfinite(max_gap_s) and max_gap_s > 0.0):
+        raise ValueError(f"max_gap_s: expected a positive duration in s, got {max_gap_s}")
     for column in ("time_s", "load_power_W"):
         if column not in table.columns:
             raise ValueError(
