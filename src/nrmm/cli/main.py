@@ -25,6 +25,7 @@ from nrmm.cli import (
     data_cmd,
     demo_cmd,
     lab_cmd,
+    machine_cmd,
     report_cmd,
     simulate_cmd,
     sweep_cmd,
@@ -46,6 +47,7 @@ COMMAND_MODULES = (
     battery_cmd,
     cycles_cmd,
     simulate_cmd,
+    machine_cmd,
     sweep_cmd,
     report_cmd,
 )

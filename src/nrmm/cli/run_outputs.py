@@ -25,12 +25,12 @@ __all__ = [
     "check_load",
     "open_run_folder",
     "read_cycle",
-    "read_powertrain_config",
+    "read_machine_file",
     "warn_stall",
     "write_run",
 ]
 
-MAX_CONFIG_BYTES = 1 << 20  # the shipped powertrain TOML is 5 kB
+MAX_CONFIG_BYTES = 1 << 20  # the shipped machine file is 9 kB
 # options that do not change the result
 _NOT_CONFIGURATION = (
     "func",
@@ -81,9 +81,9 @@ def open_run_folder(args: argparse.Namespace) -> RunFolder:
     if not str(args.cycle).startswith("reference-"):
         inputs.append(args.cycle)
         configuration["cycle_sha256"] = file_digest(args.cycle)
-    if args.config is not None:
-        inputs.append(args.config)
-        configuration["config_sha256"] = file_digest(args.config)
+    if args.machine is not None:
+        inputs.append(args.machine)
+        configuration["machine_sha256"] = file_digest(args.machine)
     return RunFolder(args.out, "simulate", configuration, inputs, overwrite=args.overwrite)
 
 
@@ -129,15 +129,20 @@ def read_raw_table(file: Path) -> Any:
     raise CliError(str(file), f"unknown file type {file.suffix!r}", "expected .csv or .parquet")
 
 
-def read_powertrain_config(path: str | None) -> Any:
-    """The powertrain TOML (default Table 5.1), bounded in size, errors naming the file."""
+def read_machine_file(path: str | None) -> Any:
+    """The machine file (default: the shipped wheel loader of Table 5.1), bounded in size,
+    with its map files checked; every error names the file (and the field)."""
     from nrmm.powertrain import load_powertrain_config
 
     if path is None:
         return load_powertrain_config(None)
     file = Path(path)
     if not file.is_file():
-        raise CliError(f"--config {path}", "no such file", "expected a powertrain TOML file")
+        raise CliError(
+            f"--machine {path}",
+            "no such file",
+            "expected a machine file (TOML; nrmm machine default --out FILE writes one)",
+        )
     size = file.stat().st_size
     if size > MAX_CONFIG_BYTES:
         raise CliError(path, f"{size} bytes", f"expected a TOML file of at most {MAX_CONFIG_BYTES}")
@@ -147,14 +152,14 @@ def read_powertrain_config(path: str | None) -> Any:
         raise CliError(
             path,
             f"not UTF-8 text (byte 0x{err.object[err.start]:02x} at position {err.start})",
-            "expected a powertrain TOML file",
+            "expected a machine file (TOML)",
         ) from None
     _check_sections(file)
     return load_powertrain_config(file)
 
 
 def _check_sections(file: Path) -> None:
-    """Every top-level key of the powertrain TOML is a section (a table)."""
+    """Every top-level key of the machine file is a section (a table)."""
     import tomllib
 
     try:

@@ -7,20 +7,22 @@ import sys
 from typing import Any
 
 from nrmm.cli.common import command, emit, fail
+from nrmm.cli.errors import CliError
 from nrmm.cli.run_outputs import (
     add_output_options,
     check_load,
     open_run_folder,
     read_cycle,
-    read_powertrain_config,
+    read_machine_file,
     warn_stall,
     write_run,
 )
 
-__all__ = ["STRATEGIES", "add_parser", "run_simulate"]
+__all__ = ["SOC_SOURCES", "STRATEGIES", "add_parser", "run_simulate"]
 
 # nrmm.control.STRATEGY_NAMES, spelled out so that building the parser imports no numerics
 STRATEGIES = ("conventional", "hybrid-rule", "hybrid-mpc", "ecms", "dp")
+SOC_SOURCES = ("true", "ekf", "coulomb", "fuzzy")  # nrmm.powertrain.bms_parameters.SOC_SOURCES
 _PROGRESS_STEPS = 20_000  # runs longer than 200 s simulated show a progress bar
 
 
@@ -42,7 +44,26 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     parser.add_argument(
         "--repeat", type=int, default=1, help="run the cycle N times back to back (paper: 10)"
     )
-    parser.add_argument("--config", default=None, help="powertrain TOML (default: Table 5.1)")
+    parser.add_argument(
+        "--machine",
+        default=None,
+        metavar="FILE",
+        help="machine file (TOML: maps, limits, pack, BMS, tunings; default the shipped wheel "
+        "loader of Table 5.1; nrmm machine default --out FILE writes it for editing)",
+    )
+    parser.add_argument(
+        "--config", dest="machine", help=argparse.SUPPRESS
+    )  # deprecated alias of --machine
+    parser.add_argument(
+        "--soc-source",
+        default=None,
+        choices=SOC_SOURCES,
+        help="where the energy manager's SoC comes from: true (the plant's SoC) or an onboard "
+        "estimator on the pack's measured current, voltage and temperature with the machine "
+        "file's sensor errors (ekf: on the pack's cell tables or the [bms] model_file; coulomb; "
+        "fuzzy: not available yet). Default: the machine file's [bms] soc_source, 'true' in the "
+        "shipped one. With an estimator the true-SoC run is made too, for the comparison",
+    )
     parser.add_argument(
         "--soot-k-tr", type=float, default=None, help="soot transient gain k_tr (default 1)"
     )
@@ -159,6 +180,28 @@ def _plant_and_strategy(args: argparse.Namespace, config: Any, cycle: Any) -> tu
     return plant, make_strategy(args.strategy, **_strategy_params(args, config, cycle, plant))
 
 
+def _soc_source(args: argparse.Namespace, config: Any) -> str:
+    """The run's SoC source: the option, else the machine file's; only online hybrids have one."""
+    source = args.soc_source or config.bms.soc_source
+    if source != "true" and args.strategy in ("conventional", "dp"):
+        if args.soc_source is None:
+            return "true"  # the machine file's BMS has nothing to feed
+        raise CliError(
+            f"--soc-source {source}",
+            f"not with --strategy {args.strategy} (no online energy manager reads the SoC)",
+            "expected --strategy hybrid-rule, hybrid-mpc or ecms",
+        )
+    return source
+
+
+def _make_bms(config: Any, plant: Any, source: str) -> Any:
+    from nrmm.simulation.bms import make_bms
+
+    if source == "true":
+        return None
+    return make_bms(config.bms, config.battery, plant.pack.cell, config.dt_s, source)
+
+
 def _dp_info(args: argparse.Namespace, strategy: Any) -> dict[str, Any]:
     """What ``--strategy dp`` reports of the DP besides the replay's summary."""
     solution = strategy.solution
@@ -188,22 +231,32 @@ def run_simulate(args: argparse.Namespace) -> int:
         )
         return 0
     try:
-        config = read_powertrain_config(args.config)
+        config = read_machine_file(args.machine)
+        soc_source = _soc_source(args, config)
         cycle = _load_cycle(args.cycle, args.resample)
         warnings = check_load(cycle, config, args.strategy, args.cycle, args.accept_implausible)
         plant, strategy = _plant_and_strategy(args, config, cycle)
+        bms = _make_bms(config, plant, soc_source)
         dp_info = _dp_info(args, strategy) if args.strategy == "dp" else {}
         progress = len(cycle) * args.repeat > _PROGRESS_STEPS
+        run = {
+            "n_repeats": args.repeat,
+            "progress": progress,
+            "soot_transient_gain": args.soot_k_tr,
+        }
         with folder:
-            result = simulate(
-                cycle,
-                strategy,
-                plant,
-                n_repeats=args.repeat,
-                progress=progress,
-                soot_transient_gain=args.soot_k_tr,
-            )
+            reference = None
+            if bms is not None:  # the same run on the true SoC, for the comparison
+                print("the reference run on the true SoC ...", file=sys.stderr, flush=True)
+                true_plant, true_strategy = _plant_and_strategy(args, config, cycle)
+                reference = simulate(cycle, true_strategy, true_plant, **run)
+            result = simulate(cycle, strategy, plant, bms=bms, **run)
             summary = dict(result.summary)
+            summary["soc_source"] = soc_source
+            if reference is not None:
+                from nrmm.simulation.soc_source_comparison import compare_soc_sources
+
+                summary.update(compare_soc_sources(result.summary, reference.summary))
             summary["cycle"] = args.cycle
             summary["n_repeats"] = args.repeat
             summary.update(dp_info)
@@ -235,6 +288,15 @@ def run_simulate(args: argparse.Namespace) -> int:
             f"{s['master_step_ms_p99']:.1f} ms (CPU p99 {s['master_cpu_ms_p99']:.1f} ms), "
             f"{s['master_steps']} steps, fallbacks {s['master_fallback_count']}, "
             f"forecaster {s['forecaster']}"
+        )
+    if "soc_estimation_rmse" in s:
+        text += (
+            f"\nSoC source {s['soc_source']}: estimation RMSE {100 * s['soc_estimation_rmse']:.2f} "
+            f"%, max {100 * s['soc_estimation_max_error']:.2f} %; against the true-SoC run: fuel "
+            f"{100 * s['fuel_change']:+.2f} %, SoC-corrected fuel "
+            f"{100 * s['fuel_corrected_change']:+.2f} %, NOx {100 * s['nox_change']:+.2f} %, soot "
+            f"{100 * s['soot_change']:+.2f} %; time outside the SoC window added by the estimate "
+            f"{s['estimate_added_time_soc_outside_s']:.1f} s"
         )
     emit({"ok": True, **summary, "out": str(out)}, args.json, text)
     return 0

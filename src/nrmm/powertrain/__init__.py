@@ -1,6 +1,6 @@
 """Powertrain plant models: engine, ISG + inverter, battery pack, shaft (eq. 4.4-4.6), plants.
 
-Parameters come from ``nrmm/config/powertrain.toml`` (Table 5.1) via
+Parameters come from ``nrmm/config/wheel_loader.toml`` (Table 5.1) via
 :func:`load_powertrain_config`; the engine and ISG maps are package data under ``nrmm/data``.
 Speeds are rad/s, torques N·m, powers W, the battery current A (positive charging), SoC 0-1.
 

@@ -52,7 +52,8 @@ import math
 
 import numpy as np
 
-from nrmm.powertrain.maps import Curve, GridMap, read_package_csv
+from nrmm.powertrain.map_files import read_map_file
+from nrmm.powertrain.maps import Curve, GridMap
 from nrmm.powertrain.parameters import EngineParameters
 from nrmm.powertrain.part_load import (
     WillansLine,
@@ -94,7 +95,7 @@ class Engine:
         self.speed_scale = s = self.params.speed_scale
         self.power_scale = self.params.power_scale
         self.torque_scale = k_t = self.params.torque_scale
-        limits = read_package_csv("engine", "cat3126e_limits.csv")
+        limits = read_map_file(self.params.limits_file, "engine.limits_file")
         speed = s * limits["speed_rad_s"].to_numpy(float)
         self.full_load_curve = Curve(speed, k_t * limits["max_torque_Nm"].to_numpy(float))
         self.motoring_curve = Curve(
@@ -107,7 +108,7 @@ class Engine:
     # -- construction -------------------------------------------------------------------------
     def _build_flow_maps(self) -> None:
         """Part-load treatment on the source grid, then the similarity scaling of the axes."""
-        table = read_package_csv("engine", "cat3126e_maps.csv")
+        table = read_map_file(self.params.maps_file, "engine.maps_file")
         maps = {
             name: GridMap.from_long_table(table, "speed_rad_s", "torque_Nm", f"{name}_g_s")
             for name in ("fuel", "hc", "co", "nox")
@@ -135,8 +136,8 @@ class Engine:
         self.hc_map, self.co_map, self.nox_map = flows["hc"], flows["co"], flows["nox"]
 
     def _build_pm_index(self) -> None:
-        table = read_package_csv("engine", "vw19tdi_maps.csv")
-        limits = read_package_csv("engine", "vw19tdi_limits.csv")
+        table = read_map_file(self.params.soot_maps_file, "engine.soot_maps_file")
+        limits = read_map_file(self.params.soot_limits_file, "engine.soot_limits_file")
         fuel = GridMap.from_long_table(table, "speed_rad_s", "torque_Nm", "fuel_g_s")
         pm = GridMap.from_long_table(table, "speed_rad_s", "torque_Nm", "pm_g_s")
         full = Curve(limits["speed_rad_s"].to_numpy(float), limits["max_torque_Nm"].to_numpy(float))

@@ -27,7 +27,8 @@ import math
 
 import numpy as np
 
-from nrmm.powertrain.maps import Curve, GridMap, read_package_csv
+from nrmm.powertrain.map_files import read_map_file
+from nrmm.powertrain.maps import Curve, GridMap
 from nrmm.powertrain.parameters import IsgParameters
 
 __all__ = ["Isg"]
@@ -51,13 +52,16 @@ class Isg:
     def __init__(self, params: IsgParameters | None = None) -> None:
         self.params = params if params is not None else IsgParameters()
         s_w, s_t = self.params.speed_scale, self.params.torque_scale
-        table = read_package_csv("isg", "uqm_pm100_eff.csv")
+        table = read_map_file(self.params.efficiency_file, "isg.efficiency_file")
         source = GridMap.from_long_table(table, "speed_rad_s", "torque_Nm", "efficiency")
         if not np.all((source.z > 0) & (source.z <= 1)):
-            raise ValueError("nrmm/data/isg/uqm_pm100_eff.csv: expected efficiencies in (0, 1]")
+            raise ValueError(
+                f"isg.efficiency_file {self.params.efficiency_file!r}: expected efficiencies "
+                "in (0, 1]"
+            )
         self.source_efficiency_map = source
         self.efficiency_map = GridMap(s_w * source.x, s_t * source.y, source.z)
-        limits = read_package_csv("isg", "uqm_pm100_limits.csv")
+        limits = read_map_file(self.params.limits_file, "isg.limits_file")
         self.peak_torque_curve = Curve(
             s_w * limits["speed_rad_s"].to_numpy(float),
             s_t * limits["peak_torque_Nm"].to_numpy(float),

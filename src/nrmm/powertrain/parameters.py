@@ -1,20 +1,28 @@
-"""Powertrain parameters: frozen dataclasses in SI units, loaded from TOML.
+"""Machine parameters: frozen dataclasses in SI units, loaded from a machine file (TOML).
 
-The shipped file ``nrmm/config/powertrain.toml`` reproduces Table 5.1 of the dissertation and
-documents every assumption beside its value. The TOML holds units for people (rpm, kW, %); the
-dataclasses hold SI (rad/s, W, fractions) and validate themselves in ``__post_init__``.
+The machine file is the run configuration: engine and ISG map files and ratings, limits, shaft
+inertia, the pack (cells in series/parallel, cell tables), the BMS (SoC source, estimator model,
+sensor errors) and the controllers' tuning. The shipped file ``nrmm/config/wheel_loader.toml``
+(``nrmm machine default`` writes it) reproduces Table 5.1 of the dissertation and documents every
+field's unit and source beside its value. The TOML holds units for people (rpm, kW, %); the
+dataclasses hold SI (rad/s, W, fractions) and validate themselves in ``__post_init__``; map
+files are checked against their schemas (:mod:`nrmm.powertrain.map_files`) when a machine file
+is loaded. Every error names the file and the field (``[section] key``).
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from nrmm.powertrain.bms_parameters import BmsParameters, bms_from_mapping
+
 __all__ = [
+    "DEFAULT_MACHINE_FILE",
     "BatteryParameters",
     "ControllerParameters",
     "EngineParameters",
@@ -24,11 +32,19 @@ __all__ = [
     "ShaftParameters",
     "config_from_mapping",
     "default_config_mapping",
+    "default_machine_text",
     "load_powertrain_config",
     "rpm_to_rad_s",
 ]
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+DEFAULT_MACHINE_FILE = "wheel_loader.toml"  # in nrmm/config
+
+
+def _text(owner: str, **values: object) -> None:
+    for name, value in values.items():
+        if not isinstance(value, str):
+            raise ValueError(f"{owner}.{name}: expected a text (a file reference), got {value!r}")
 
 
 def rpm_to_rad_s(speed_rpm: float) -> float:
@@ -90,8 +106,19 @@ class EngineParameters:
     soot_gradient_ref_Nm_s: float = 1000.0
     fuel_density_g_l: float = 839.0
     fuel_lhv_J_g: float = 42780.0
+    maps_file: str = "nrmm:engine/cat3126e_maps.csv"
+    limits_file: str = "nrmm:engine/cat3126e_limits.csv"
+    soot_maps_file: str = "nrmm:engine/vw19tdi_maps.csv"
+    soot_limits_file: str = "nrmm:engine/vw19tdi_limits.csv"
 
     def __post_init__(self) -> None:
+        _text(
+            "engine",
+            maps_file=self.maps_file,
+            limits_file=self.limits_file,
+            soot_maps_file=self.soot_maps_file,
+            soot_limits_file=self.soot_limits_file,
+        )
         _positive(
             "engine",
             rated_power_W=self.rated_power_W,
@@ -149,8 +176,20 @@ class IsgParameters:
     heat_transfer_W_K: float = 100.0
     coolant_degC: float = 40.0
     initial_degC: float = 40.0
+    voltage_min_V: float = 500.0
+    voltage_max_V: float = 750.0
+    efficiency_file: str = "nrmm:isg/uqm_pm100_eff.csv"
+    limits_file: str = "nrmm:isg/uqm_pm100_limits.csv"
 
     def __post_init__(self) -> None:
+        _text("isg", efficiency_file=self.efficiency_file, limits_file=self.limits_file)
+        _ordered("isg", "voltage_min_V", self.voltage_min_V, "voltage_max_V", self.voltage_max_V)
+        if not self.voltage_min_V <= self.reference_voltage_V <= self.voltage_max_V:
+            raise ValueError(
+                f"isg.reference_voltage_V: expected a voltage inside the ISG's window "
+                f"{self.voltage_min_V!r}..{self.voltage_max_V!r} V, "
+                f"got {self.reference_voltage_V!r}"
+            )
         _positive(
             "isg",
             peak_power_W=self.peak_power_W,
@@ -191,8 +230,15 @@ class BatteryParameters:
     initial_degC: float = 25.0
     temperature_min_degC: float = 0.0
     temperature_max_degC: float = 40.0
+    cell_ocv_file: str = ""
+    cell_resistance_file: str = ""
 
     def __post_init__(self) -> None:
+        _text(
+            "battery",
+            cell_ocv_file=self.cell_ocv_file,
+            cell_resistance_file=self.cell_resistance_file,
+        )
         for name in ("n_series", "n_parallel"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
@@ -312,9 +358,18 @@ class PowertrainConfig:
     battery: BatteryParameters = BatteryParameters()
     governor: GovernorParameters = GovernorParameters()
     controller: ControllerParameters = ControllerParameters()
+    bms: BmsParameters = field(default_factory=BmsParameters)
 
     def __post_init__(self) -> None:
         _positive("simulation", dt_s=self.dt_s)
+        isg, pack = self.isg, self.battery
+        if isg.voltage_min_V > pack.voltage_min_V or isg.voltage_max_V < pack.voltage_max_V:
+            raise ValueError(
+                f"isg.voltage_min_V/voltage_max_V: the ISG's DC window {isg.voltage_min_V!r}.."
+                f"{isg.voltage_max_V!r} V does not cover the pack's window "
+                f"{pack.voltage_min_V!r}..{pack.voltage_max_V!r} V (battery.voltage_min_V/"
+                "voltage_max_V); expected the inverter to run at every pack voltage"
+            )
 
 
 # TOML key -> (dataclass field, factor to SI)
@@ -337,7 +392,11 @@ _CONVERSIONS: dict[str, tuple[str, float]] = {
 }
 
 
-def _section(cls: type, name: str, raw: dict[str, Any]) -> Any:
+def _section(cls: type, name: str, raw: dict[str, Any], base_dir: Path | None) -> Any:
+    from nrmm.powertrain.map_files import resolve_reference
+
+    if not isinstance(raw, dict):
+        raise ValueError(f"[{name}]: expected a section with its keys, got {raw!r}")
     allowed = {f.name for f in fields(cls)}
     kwargs: dict[str, Any] = {}
     for key, value in raw.items():
@@ -349,6 +408,8 @@ def _section(cls: type, name: str, raw: dict[str, Any]) -> Any:
             )
         if isinstance(value, list):
             value = tuple(float(v) for v in value)
+        elif isinstance(value, str) and field_name.endswith("_file"):
+            value = resolve_reference(value, base_dir)
         elif factor != 1.0:
             value = float(value) * factor
         kwargs[field_name] = value
@@ -361,40 +422,66 @@ def load_powertrain_config(path: str | Path | None = None) -> PowertrainConfig:
     Parameters
     ----------
     path : str or Path, optional
-        A TOML file with the sections of ``nrmm/config/powertrain.toml``; missing sections and
+        A TOML file with the sections of ``nrmm/config/wheel_loader.toml``; missing sections and
         keys take the defaults.
 
     Returns
     -------
     PowertrainConfig
+        For a file, its map files are read and checked too
+        (:func:`nrmm.powertrain.map_files.check_map_files`); an error names the file and field.
     """
     if path is None:
-        text = (resources.files("nrmm") / "config" / "powertrain.toml").read_text(encoding="utf-8")
-        source = "nrmm/config/powertrain.toml"
-    else:
-        source = str(path)
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ValueError(f"{source}: cannot read the powertrain configuration ({exc})") from exc
+        return config_from_mapping(default_config_mapping(), f"nrmm/config/{DEFAULT_MACHINE_FILE}")
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ValueError(f"{source}: cannot read the machine file ({exc})") from exc
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{source}: not valid TOML ({exc})") from exc
-    return config_from_mapping(raw, source)
+    config = config_from_mapping(raw, source, base_dir=Path(path).resolve().parent)
+    from nrmm.powertrain.map_files import check_map_files
+
+    try:
+        check_map_files(config)
+    except ValueError as err:
+        raise ValueError(f"{source}: {err}") from None
+    return config
+
+
+def default_machine_text() -> str:
+    """The shipped machine file (the wheel loader of Table 5.1) as text, with its comments."""
+    resource = resources.files("nrmm") / "config" / DEFAULT_MACHINE_FILE
+    return resource.read_text(encoding="utf-8")
 
 
 def default_config_mapping() -> dict[str, Any]:
     """The shipped configuration as the TOML's nested mapping (sections -> keys -> values)."""
-    text = (resources.files("nrmm") / "config" / "powertrain.toml").read_text(encoding="utf-8")
-    return tomllib.loads(text)
+    return tomllib.loads(default_machine_text())
 
 
-def config_from_mapping(raw: dict[str, Any], source: str = "configuration") -> PowertrainConfig:
+def config_from_mapping(
+    raw: dict[str, Any], source: str = "configuration", base_dir: Path | None = None
+) -> PowertrainConfig:
     """Validate a TOML-shaped mapping (the units of the TOML file) into a PowertrainConfig.
 
-    ``source`` names the mapping in error messages (a file name, or a study's run).
+    ``source`` names the mapping in error messages (a file name, or a study's run);
+    ``base_dir`` is the folder that relative map-file paths start from (default: the working
+    folder).
     """
+    try:
+        return _config_from_mapping(raw, source, base_dir)
+    except ValueError as err:
+        text = str(err)
+        raise ValueError(text if text.startswith(source) else f"{source}: {text}") from None
+
+
+def _config_from_mapping(
+    raw: dict[str, Any], source: str, base_dir: Path | None
+) -> PowertrainConfig:
     sections = {
         "shaft": ShaftParameters,
         "engine": EngineParameters,
@@ -403,15 +490,23 @@ def config_from_mapping(raw: dict[str, Any], source: str = "configuration") -> P
         "governor": GovernorParameters,
         "controller": ControllerParameters,
     }
-    unknown = set(raw) - set(sections) - {"simulation"}
+    unknown = set(raw) - set(sections) - {"simulation", "bms"}
     if unknown:
         raise ValueError(
             f"{source}: unknown sections {sorted(unknown)}; "
-            f"expected {sorted([*sections, 'simulation'])}"
+            f"expected {sorted([*sections, 'simulation', 'bms'])}"
         )
     kwargs: dict[str, Any] = {
-        name: _section(cls, name, raw.get(name, {})) for name, cls in sections.items()
+        name: _section(cls, name, raw.get(name, {}), base_dir) for name, cls in sections.items()
     }
+    bms = bms_from_mapping(raw.get("bms", {}))
+    if bms.model_file:
+        from dataclasses import replace
+
+        from nrmm.powertrain.map_files import resolve_reference
+
+        bms = replace(bms, model_file=resolve_reference(bms.model_file, base_dir))
+    kwargs["bms"] = bms
     simulation = raw.get("simulation", {})
     if set(simulation) - {"dt_s"}:
         raise ValueError(f"{source}: [simulation] expects only dt_s, got {sorted(simulation)}")

@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 from nrmm.powertrain.engine import Engine
 from nrmm.powertrain.isg import Isg
+from nrmm.powertrain.map_files import cell_tables_of
 from nrmm.powertrain.pack import BatteryPack, EquivalentCircuitPack, PackState
 from nrmm.powertrain.parameters import PowertrainConfig
 from nrmm.powertrain.shaft import Shaft
@@ -124,7 +125,8 @@ class ParallelHybridPlant:
     ----------
     config : PowertrainConfig, optional
     pack : BatteryPack, optional
-        Default: :class:`EquivalentCircuitPack` of the configuration's battery parameters.
+        Default: :class:`EquivalentCircuitPack` of the configuration's battery parameters and
+        cell tables (:func:`nrmm.powertrain.map_files.cell_tables_of`).
     engine : Engine, optional
     isg : Isg, optional
     """
@@ -142,7 +144,11 @@ class ParallelHybridPlant:
         self.dt_s = _check_dt(self.config.dt_s, 0.0)
         self.engine = engine if engine is not None else Engine(self.config.engine)
         self.isg = isg if isg is not None else Isg(self.config.isg)
-        self.pack = pack if pack is not None else EquivalentCircuitPack(self.config.battery)
+        self.pack = (
+            pack
+            if pack is not None
+            else EquivalentCircuitPack(self.config.battery, cell_tables_of(self.config.battery))
+        )
         if not isinstance(self.pack, BatteryPack):
             raise TypeError(f"pack: expected a BatteryPack, got {type(self.pack).__name__}")
         self.shaft = Shaft(self.config.shaft)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -22,6 +22,9 @@ from nrmm.control.base import CycleInput, Observation, Strategy
 from nrmm.cycles.schema import validate_duty_cycle
 from nrmm.powertrain.plants import ConventionalPlant, ParallelHybridPlant
 from nrmm.simulation.results import SimulationResult, summarize_repetitions
+
+if TYPE_CHECKING:
+    from nrmm.simulation.bms import OnboardBms
 
 __all__ = ["repeat_cycle", "simulate"]
 
@@ -64,6 +67,7 @@ def simulate(
     n_repeats: int = 1,
     progress: bool = False,
     soot_transient_gain: float | None = None,
+    bms: OnboardBms | None = None,
 ) -> SimulationResult:
     """Run ``strategy`` on ``plant`` over a duty cycle (repeated ``n_repeats`` times).
 
@@ -81,6 +85,10 @@ def simulate(
         Show a progress bar on standard error.
     soot_transient_gain : float, optional
         k_tr for the soot post-processing; default the engine parameter.
+    bms : OnboardBms, optional
+        An onboard BMS (:func:`nrmm.simulation.bms.make_bms`): the strategy then sees its SoC
+        estimate and measured signals instead of the plant's truth; the table gains the
+        estimate and the readings, the summary the estimation error. Default: the true SoC.
 
     Returns
     -------
@@ -102,6 +110,9 @@ def simulate(
     state = plant.initial_state(
         strategy.reset(plant, CycleInput(times[0], load[0], acc[0], vel[0]))
     )
+    if bms is not None:
+        bms.reset(state.soc)
+    observe = bms.observe if bms is not None else None
     current = 0.0
     rows: list[tuple[Any, ...]] = []
     append = rows.append
@@ -114,6 +125,8 @@ def simulate(
         obs = Observation(
             times[k], w, t_ice, t_isg, load[k], acc[k], vel[k], soc, v, current, b_deg, g_deg
         )
+        if observe is not None:  # the EMS sees what the BMS measures and estimates
+            obs = observe(obs)
         t_ice_set, t_isg_set = step_strategy(obs)
         state, current, v_k, ti_app, tg_app = step_plant(state, t_ice_set, t_isg_set, load[k])
         append((w, t_ice, t_isg, ti_app, tg_app, soc, current, v_k, b_deg, g_deg, stalled))
@@ -129,12 +142,17 @@ def simulate(
     for name, values in rates.items():
         out[name] = values
     out["repetition"] = table["repetition"].to_numpy()
+    if bms is not None:
+        for name, values in bms.columns().items():
+            out[name] = values
     wall = time.perf_counter() - start
     per, summary = summarize_repetitions(out, dt, plant.config)
     summary["strategy"] = getattr(strategy, "name", type(strategy).__name__)
     summary["total_delta_soc"] = (
         float(out["soc"].iloc[-1] - out["soc"].iloc[0]) if plant.has_battery else math.nan
     )
+    if bms is not None:
+        summary.update(bms.error_summary(out["soc"].to_numpy()))
     summary["wall_clock_s"] = wall
     summary["realtime_factor"] = n * dt / wall if wall > 0 else math.inf
     stats = getattr(strategy, "controller_stats", None)

@@ -24,7 +24,7 @@
     "isg.speed_scale" = 0.5
 
 A parameter is addressed by its path: ``section.key`` of the machine's powertrain file
-(``nrmm/config/powertrain.toml``, in that file's units), or ``strategy.NAME.PARAM``, a
+(``nrmm/config/wheel_loader.toml``, in that file's units), or ``strategy.NAME.PARAM``, a
 :func:`nrmm.control.make_strategy` parameter that applies to the runs of strategy ``NAME`` only.
 Everything is checked here, before any run starts; an error names the file and the path.
 """

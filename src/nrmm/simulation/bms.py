@@ -1,0 +1,280 @@
+"""The onboard BMS in the closed loop: sensors, an SoC estimator, and what the EMS is told.
+
+Per 10 ms step the runner hands the BMS the observation it built from the plant's true state;
+:meth:`OnboardBms.observe` reads the pack's current, voltage and temperature through the
+sensor model (:mod:`nrmm.simulation.sensors`), steps the SoC estimator (any
+:class:`~nrmm.battery.estimation.base.SocEstimator`) on the measured signals and returns the
+observation the EMS sees: the **estimated** SoC and the measured current, voltage and
+temperature (a dropped sample holds the last valid reading). The true SoC stays in the
+results table (column ``soc``) and the fuel's ΔSoC correction uses it.
+
+The estimator works on one average cell (``estimator_level = "cell"``: current / n_p,
+voltage / n_s, the cell model as identified) or on the whole pack (``"pack"``: the model
+scaled to n_s × n_p cells).
+
+Estimators (``soc_source`` of the machine file's ``[bms]`` or ``nrmm simulate --soc-source``):
+
+* ``ekf``: :class:`~nrmm.battery.estimation.ekf.EkfSocEstimator` on an ``ecm2rc`` model, from
+  the ``model_file`` named in the machine file, or, without one, built from **the pack's own
+  cell tables** (:func:`ecm_from_cell_tables`: OCV(SoC) and R(SoC, ϑ) as the series resistance
+  ``R_0``, no RC branches), which is then the controllers' and the plant's model too;
+* ``coulomb``: :class:`~nrmm.battery.estimation.coulomb.CoulombCounter` (eq. 2.33);
+* ``fuzzy``: the fuzzy observer on an LMN model file, once it can be stepped sample by sample.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, cast
+
+import numpy as np
+
+from nrmm.battery.estimation.base import SocEstimator
+from nrmm.control.base import Observation
+from nrmm.powertrain.bms_parameters import BmsParameters
+from nrmm.powertrain.pack import CellTables
+from nrmm.powertrain.parameters import BatteryParameters
+from nrmm.simulation.sensors import PackSensors
+
+__all__ = ["OnboardBms", "ecm_from_cell_tables", "make_bms", "make_estimator"]
+
+# the series-resistance ECM has no RC branches; the EKF still needs positive time constants
+_UNUSED_TAU_S = (1.0, 10.0)
+
+
+def ecm_from_cell_tables(
+    cell: CellTables, capacity_Ah: float, coulombic_efficiency: float, dt_s: float
+) -> Any:
+    """An ``ecm2rc`` model equal to the pack's series-resistance cell model (R_1 = R_2 = 0).
+
+    The OCV and resistance tables are put on one SoC grid (the union of both tables' SoC
+    nodes) × the resistance's temperature nodes. Both tables are piecewise (bi)linear on their
+    own grids, so on the refined grid the bilinear interpolation of the EKF reproduces them
+    exactly, and the EKF's held resistance outside the grid equals the plant's edge clamping.
+    """
+    from nrmm.battery.models.ecm import Ecm2RcModel
+    from nrmm.powertrain.maps import Curve, GridMap
+
+    soc = np.union1d(np.asarray(cell.soc, float), np.asarray(cell.resistance_soc, float))
+    temperature = np.asarray(cell.resistance_temperature_degC, float)
+    ocv = Curve(np.asarray(cell.soc), np.asarray(cell.ocv_V))(soc)
+    resistance = GridMap(
+        np.asarray(cell.resistance_soc), temperature, np.asarray(cell.resistance_ohm)
+    )
+    s_grid, t_grid = np.meshgrid(soc, temperature, indexing="ij")
+    zeros = np.zeros_like(s_grid)
+    return Ecm2RcModel.from_parameters(
+        {
+            "dt_s": dt_s,
+            "capacity_Ah": capacity_Ah,
+            "coulombic_efficiency": coulombic_efficiency,
+            "current_delay": 0,
+            "soc_grid": soc.tolist(),
+            "temperature_grid_degC": temperature.tolist(),
+            "tau1_s": _UNUSED_TAU_S[0],
+            "tau2_s": _UNUSED_TAU_S[1],
+            "ocv_V": np.repeat(ocv[:, None], temperature.size, axis=1).tolist(),
+            "r0_ohm": resistance(s_grid, t_grid).tolist(),
+            "r1_ohm": zeros.tolist(),
+            "r2_ohm": zeros.tolist(),
+            "fit_info": {"source": f"pack cell tables: {cell.source}"},
+        }
+    )
+
+
+def _ecm_for_loop(model: Any, dt_s: float, n_series: int, n_parallel: int) -> Any:
+    """An ``ecm2rc`` model at the loop's step, scaled to ``n_series`` × ``n_parallel`` cells.
+
+    The time constants are continuous-time, so only the sampling step and the dead time (in
+    samples) change with ``dt_s``; a pack of identical cells has n_s times the voltage and
+    n_s / n_p times the resistance of one cell and n_p times its capacity.
+    """
+    from nrmm.battery.models.ecm import Ecm2RcModel
+
+    p = model.parameters()
+    delay_s = p["current_delay"] * p["dt_s"]
+    r_scale = n_series / n_parallel
+    p.update(
+        dt_s=dt_s,
+        current_delay=round(delay_s / dt_s),
+        capacity_Ah=p["capacity_Ah"] * n_parallel,
+        ocv_V=(np.asarray(p["ocv_V"]) * n_series).tolist(),
+        **{n: (np.asarray(p[n]) * r_scale).tolist() for n in ("r0_ohm", "r1_ohm", "r2_ohm")},
+    )
+    return Ecm2RcModel.from_parameters(p)
+
+
+def _load_model_file(path: str, kind: str, soc_source: str) -> Any:
+    from nrmm.battery.models.io import load_model
+
+    model = load_model(path)
+    if getattr(model, "kind", None) != kind:
+        raise ValueError(
+            f"bms.model_file {path}: a {getattr(model, 'kind', '?')} model; "
+            f"soc_source {soc_source!r} expects a {kind} model file"
+        )
+    return model
+
+
+def make_estimator(
+    bms: BmsParameters, battery: BatteryParameters, cell: CellTables, dt_s: float
+) -> SocEstimator:
+    """The SoC estimator of ``bms.soc_source`` (not ``true``), at cell or pack level."""
+    from nrmm.battery.estimation.coulomb import CoulombCounter
+
+    cell_level = bms.estimator_level == "cell"
+    n_s, n_p = (1, 1) if cell_level else (battery.n_series, battery.n_parallel)
+    if bms.soc_source == "coulomb":
+        return CoulombCounter(
+            capacity_Ah=battery.cell_capacity_Ah * n_p,
+            coulombic_efficiency=battery.charge_efficiency,
+        )
+    if bms.soc_source == "ekf":
+        from nrmm.battery.estimation.ekf import EkfSocEstimator
+
+        if bms.model_file:
+            cell_model = _load_model_file(bms.model_file, "ecm2rc", "ekf")
+        else:
+            cell_model = ecm_from_cell_tables(
+                cell, battery.cell_capacity_Ah, battery.charge_efficiency, dt_s
+            )
+        model = _ecm_for_loop(cell_model, dt_s, n_s, n_p)
+        noise_V = bms.ekf_voltage_noise_V / (battery.n_series if cell_level else 1)
+        return EkfSocEstimator(
+            model,
+            process_noise=(bms.ekf_soc_process_noise, 1e-4, 1e-4),
+            measurement_noise_V=noise_V,
+            initial_soc_sd=bms.initial_soc_sd_percent / 100.0,
+            voltage_margin_V=max(1.0, 50.0 * noise_V),
+        )
+    if bms.soc_source == "fuzzy":
+        from nrmm.battery.estimation.fuzzy import FuzzySocObserver
+
+        if not callable(getattr(FuzzySocObserver, "step", None)):
+            raise ValueError(
+                "soc_source 'fuzzy': the fuzzy observer cannot be stepped sample by sample in "
+                "this version of nrmm yet; use 'ekf' or 'coulomb'"
+            )
+        if not bms.model_file or not cell_level:
+            raise ValueError(
+                "soc_source 'fuzzy': expected bms.model_file (an LMN cell model file) and "
+                "bms.estimator_level = 'cell'"
+            )
+        observer: Any = FuzzySocObserver(_load_model_file(bms.model_file, "lmn", "fuzzy"))
+        return cast(SocEstimator, observer)
+    raise ValueError(f"soc_source {bms.soc_source!r}: no estimator (expected ekf|coulomb|fuzzy)")
+
+
+class OnboardBms:
+    """Sensors + SoC estimator between the plant and the EMS (see the module docstring).
+
+    Parameters
+    ----------
+    estimator : SocEstimator
+    sensors : PackSensors
+    n_series, n_parallel : int
+        The divisors of voltage and current for a cell-level estimator (1, 1 at pack level).
+    dt_s : float
+        The loop's step.
+    initial_soc_error : float
+        The estimator's start guess minus the true initial SoC (fraction).
+    name : str
+        The ``soc_source`` (stated in the summary).
+    """
+
+    def __init__(
+        self,
+        estimator: SocEstimator,
+        sensors: PackSensors,
+        n_series: int,
+        n_parallel: int,
+        dt_s: float,
+        initial_soc_error: float = 0.0,
+        name: str = "",
+    ) -> None:
+        if not isinstance(estimator, SocEstimator):
+            raise TypeError(f"estimator: expected a SocEstimator, got {type(estimator).__name__}")
+        self.estimator, self.sensors, self.name = estimator, sensors, name
+        self._ns, self._np = float(n_series), float(n_parallel)
+        self.dt_s = float(dt_s)
+        self.initial_soc_error = float(initial_soc_error)
+        self._step = estimator.step
+        self.reset(0.5)
+
+    def reset(self, true_soc0: float) -> None:
+        """Start a run whose true initial SoC is ``true_soc0``."""
+        self.estimator.reset(true_soc0 + self.initial_soc_error)
+        self._first = True
+        self._held = (math.nan, math.nan, math.nan)
+        self.log: list[tuple[float, float, float, float]] = []
+
+    def observe(self, obs: Observation) -> Observation:
+        """The EMS's observation: estimated SoC, measured current, voltage and temperature."""
+        i_m, v_m, t_m = self.sensors.read(obs.current_A, obs.voltage_V, obs.battery_degC)
+        estimate = self._step(
+            i_m / self._np, v_m / self._ns, t_m, 0.0 if self._first else self.dt_s
+        )
+        if self._first:  # before any valid reading the BMS reports the first true values
+            self._held = (obs.current_A, obs.voltage_V, obs.battery_degC)
+            self._first = False
+        held_i, held_v, held_t = self._held
+        i = i_m if i_m == i_m else held_i  # x == x is False only for NaN (fast path)
+        v = v_m if v_m == v_m else held_v
+        t = t_m if t_m == t_m else held_t
+        self._held = (i, v, t)
+        soc = estimate.soc
+        self.log.append((soc, i_m, v_m, t_m))
+        return obs._replace(soc=soc, current_A=i, voltage_V=v, battery_degC=t)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The run's estimate and readings, one entry per step (results-table columns)."""
+        data = np.array(self.log, dtype=float).reshape(-1, 4)
+        return {
+            "soc_estimated": data[:, 0],
+            "current_measured_A": data[:, 1],
+            "voltage_measured_V": data[:, 2],
+            "battery_measured_degC": data[:, 3],
+        }
+
+    def error_summary(self, true_soc: np.ndarray) -> dict[str, Any]:
+        """RMSE and largest absolute error of the estimate against the true SoC (fractions)."""
+        estimate = self.columns()["soc_estimated"]
+        error = estimate - np.asarray(true_soc, float)
+        readings = np.array(self.log, dtype=float).reshape(-1, 4)[:, 1:]
+        return {
+            "soc_source": self.name,
+            "soc_estimation_rmse": float(np.sqrt(np.mean(error**2))),
+            "soc_estimation_max_error": float(np.max(np.abs(error))),
+            "soc_estimation_final_error": float(error[-1]),
+            "sensor_dropouts": int(np.sum(~np.isfinite(readings))),
+        }
+
+
+def make_bms(
+    bms: BmsParameters,
+    battery: BatteryParameters,
+    cell: CellTables,
+    dt_s: float,
+    soc_source: str | None = None,
+) -> OnboardBms | None:
+    """The onboard BMS of the machine file's ``[bms]`` (None for ``soc_source = "true"``).
+
+    ``soc_source`` overrides the machine file's choice (the ``--soc-source`` option).
+    """
+    from dataclasses import replace
+
+    if soc_source is not None:
+        bms = replace(bms, soc_source=soc_source)
+    if bms.soc_source == "true":
+        return None
+    estimator = make_estimator(bms, battery, cell, dt_s)
+    cell_level = bms.estimator_level == "cell"
+    return OnboardBms(
+        estimator,
+        PackSensors(bms.sensors, dt_s, bms.seed),
+        battery.n_series if cell_level else 1,
+        battery.n_parallel if cell_level else 1,
+        dt_s,
+        initial_soc_error=bms.initial_soc_error_percent / 100.0,
+        name=bms.soc_source,
+    )
