@@ -1,0 +1,164 @@
+"""Experiment: the onboard BMS in the loop on the four reference cycles.
+
+For each reference cycle (``nrmm.cycles.reference_cycle(1..4)``, one pass each) and each
+strategy in ``--strategies`` (default ``hybrid-mpc`` with its default cycle-detection forecast,
+``hybrid-rule`` and ``ecms``), the same run twice on the shipped machine file:
+
+- the EMS on the plant's **true** SoC;
+- the EMS on the SoC of the onboard estimator (``--estimators``, default ``ekf``: the EKF on the
+  pack's own cell tables at cell level) fed by the pack's *measured* current, voltage and
+  temperature, with the machine file's default sensor errors (current offset 0.5 % of the 200 A
+  full scale = 1 A, 1 A and 1 V white noise, seed 1).
+
+Reported per run: the SoC estimation RMSE and largest error (%-points, against the plant's
+SoC), the change of fuel, SoC-corrected fuel (``m − λ ΔSoC`` with the *true* ΔSoC of each run,
+λ = 1175 g per unit SoC), NOx and soot against the true-SoC run, and the time outside the SoC
+window (20-80 %) the estimate added. Targets (the issue's): RMSE ≤ 2 %, fuel within 0.5 %.
+
+The plant's battery and the EKF's model are the same series-resistance tables here (no
+plant-model mismatch): the error comes from the sensors alone.
+
+Results are cached per (cycle, strategy, SoC source) under ``results/experiments/bms/``; the
+table goes into ``docs/results/bms.md``.
+
+Run: ``python experiments/exp_bms.py [--cycles 1 2 3 4] [--strategies hybrid-mpc hybrid-rule
+ecms] [--estimators ekf] [--force]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from _cache import cached_json, commits_of
+from _results import markdown_table, write_results_page
+
+from nrmm.control import make_strategy
+from nrmm.cycles import reference_cycle
+from nrmm.powertrain import ParallelHybridPlant, load_powertrain_config
+from nrmm.simulation import simulate
+from nrmm.simulation.bms import make_bms
+from nrmm.simulation.soc_source_comparison import compare_soc_sources
+
+OUT = Path("results/experiments/bms")
+KEYS = (
+    "fuel_g", "co_g", "hc_g", "nox_g", "soot_g", "delta_soc", "engine_work_J",
+    "time_soc_outside_s", "time_current_outside_s", "time_voltage_outside_s",
+    "time_speed_below_min_s", "time_speed_above_max_s", "realtime_factor", "stalled",
+)  # fmt: skip
+ESTIMATION_KEYS = (
+    "soc_estimation_rmse", "soc_estimation_max_error", "soc_estimation_final_error",
+    "sensor_dropouts",
+)  # fmt: skip
+
+
+def run(number: int, strategy: str, soc_source: str) -> dict:
+    """One strategy on one reference cycle with the EMS's SoC from ``soc_source``."""
+    config = load_powertrain_config(None)
+    cycle = reference_cycle(number)
+    plant = ParallelHybridPlant(config)
+    params = {"cycle": cycle} if strategy == "hybrid-mpc" else {}
+    bms = (
+        None
+        if soc_source == "true"
+        else make_bms(config.bms, config.battery, plant.pack.cell, config.dt_s, soc_source)
+    )
+    result = simulate(cycle, make_strategy(strategy, **params), plant, bms=bms)
+    s = result.summary
+    return {k: s[k] for k in (*KEYS, *ESTIMATION_KEYS) if k in s}
+
+
+def _rows(results: dict, strategies: list[str], estimators: list[str]) -> list[list[str]]:
+    rows = []
+    for number in sorted(results):
+        for strategy in strategies:
+            true = results[number][(strategy, "true")]
+            for source in estimators:
+                est = results[number][(strategy, source)]
+                c = compare_soc_sources(est, true)
+                rows.append(
+                    [
+                        str(number), strategy, source,
+                        f"{100 * est['soc_estimation_rmse']:.2f}",
+                        f"{100 * est['soc_estimation_max_error']:.2f}",
+                        f"{100 * c['fuel_change']:+.2f}",
+                        f"{100 * c['fuel_corrected_change']:+.2f}",
+                        f"{100 * true['delta_soc']:+.2f} / {100 * est['delta_soc']:+.2f}",
+                        f"{100 * c['nox_change']:+.2f}",
+                        f"{100 * c['soot_change']:+.2f}",
+                        f"{c['estimate_added_time_soc_outside_s']:.1f}",
+                    ]
+                )  # fmt: skip
+    return rows
+
+
+def markdown(results: dict, strategies: list[str], estimators: list[str], cmd: str) -> str:
+    header = [
+        "cycle", "strategy", "SoC source", "SoC RMSE %", "SoC max error %", "fuel",
+        "fuel SoC-corr.", "ΔSoC % true / est. run", "NOx", "soot",
+        "SoC-window time added s",
+    ]  # fmt: skip
+    rows = _rows(results, strategies, estimators)
+    rmse = [float(r[3]) for r in rows]
+    corrected = [abs(float(r[6])) for r in rows]
+    text = (
+        "Each run against the same run on the true SoC (changes in %, one pass of the cycle; "
+        f"`{cmd}`). Sensor errors: the machine file's defaults (current offset 1 A = 0.5 % of "
+        "200 A, 1 A and 1 V white noise). ΔSoC is the plant's (true) SoC change of each run; "
+        "the SoC-corrected fuel uses it with λ = 1175 g per unit SoC.\n\n"
+        + markdown_table(header, rows)
+        + f"\n\nLargest SoC RMSE {max(rmse):.2f} % (target ≤ 2 %); largest |SoC-corrected fuel "
+        f"change| {max(corrected):.2f} % (target ≤ 0.5 %).\n"
+    )
+    return text
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--cycles", type=int, nargs="+", default=[1, 2, 3, 4])
+    parser.add_argument("--strategies", nargs="+", default=["hybrid-mpc", "hybrid-rule", "ecms"])
+    parser.add_argument("--estimators", nargs="+", default=["ekf"])
+    parser.add_argument("--force", action="store_true")
+    args = parser.parse_args()
+    results: dict[int, dict] = {}
+    for number in args.cycles:
+        results[number] = {}
+        for strategy in args.strategies:
+            for source in ("true", *args.estimators):
+                print(f"reference-{number}: {strategy}, SoC {source}", flush=True)
+                config = {"cycle": number, "strategy": strategy, "soc_source": source}
+                results[number][(strategy, source)] = cached_json(
+                    OUT,
+                    f"ref{number}_{strategy}_{source}",
+                    args.force,
+                    lambda n=number, s=strategy, e=source: run(n, s, e),
+                    config,
+                )
+    cmd = "python experiments/exp_bms.py"
+    default = (
+        args.cycles == [1, 2, 3, 4]
+        and args.strategies == ["hybrid-mpc", "hybrid-rule", "ecms"]
+        and args.estimators == ["ekf"]
+    )
+    if not default:
+        cmd += (
+            " --cycles " + " ".join(map(str, args.cycles))
+            + " --strategies " + " ".join(args.strategies)
+            + " --estimators " + " ".join(args.estimators)
+        )  # fmt: skip
+    text = markdown(results, args.strategies, args.estimators, cmd)
+    slug = "bms" if default else "bms-" + "-".join([*map(str, args.cycles), *args.estimators])
+    computed = commits_of([r for rows in results.values() for r in rows.values()])
+    page = write_results_page(
+        slug, "The onboard BMS in the loop: estimated against true SoC", text, cmd,
+        computed_at=computed,
+    )  # fmt: skip
+    print(text)
+    print(f"wrote {page}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
