@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import textwrap
 from typing import Any
 
 from nrmm.cli.common import command, emit, fail
@@ -18,12 +19,28 @@ CYCLE_CHOICES = (
     "y",
     "v",
     "load-carry",
+    "excavator",
     "session",
     "reference-1",
     "reference-2",
     "reference-3",
     "reference-4",
 )
+
+
+def columns_epilog() -> str:
+    """The duty-cycle columns and what each means (``nrmm.cycles.schema.COLUMN_HELP``)."""
+    from nrmm.cycles.schema import COLUMN_HELP
+
+    lines = ["duty-cycle columns:"]
+    for name, text in COLUMN_HELP.items():
+        lines += textwrap.wrap(f"{name}: {text}", 78, initial_indent="  ", subsequent_indent="    ")
+    return "\n".join(lines)
+
+
+def wrapped(text: str) -> str:
+    """``text`` filled to 78 columns (for parsers that print their texts as they are)."""
+    return textwrap.fill(text, 78)
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -34,13 +51,17 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="cycles_command", metavar="SUBCOMMAND")
     gen = sub.add_parser(
         "generate",
-        help="generate a wheel-loader duty cycle",
-        description=(
-            "Generate a wheel-loader duty cycle at 0.01 s from the phase model: Y, V or "
-            "load-and-carry cycles repeated for --duration seconds, an operating session (cycle "
-            "types changing after a few repetitions, labelled), or one of the four reference "
-            "cycles of Table 5.2 (fixed duration and seed)."
+        help="generate a wheel-loader or excavator duty cycle",
+        description=wrapped(
+            "Generate a duty cycle at 0.01 s from a phase model: wheel-loader Y, V or "
+            "load-and-carry cycles, or excavator truck loading (dig, swing loaded, dump, swing "
+            "back; 5 passes per truck, then a wait), repeated for --duration seconds; a "
+            "wheel-loader operating session (cycle types changing after a few repetitions, "
+            "labelled); or one of the four reference cycles of Table 5.2 (fixed duration and "
+            "seed)."
         ),
+        epilog=columns_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     gen.add_argument("--type", required=True, choices=CYCLE_CHOICES, dest="cycle_type")
     gen.add_argument(
@@ -56,12 +77,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     res = sub.add_parser(
         "resample",
         help="a duty-cycle log at any rate -> the 0.01 s grid of the closed loop",
-        description=(
+        description=wrapped(
             "Resample a logged duty cycle (CSV/Parquet with time_s, load_power_W and optional "
             "accelerator, driving_speed_m_s) onto a uniform grid: the load power as the mean "
             "over each new interval (its energy is kept), accelerator and speed interpolated "
             "linearly. The grid starts at 0 s; a logged gap longer than --max-gap is refused."
         ),
+        epilog=columns_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     res.add_argument("input", metavar="IN", help="the logged duty cycle, .csv or .parquet")
     res.add_argument("--dt", type=float, default=0.01, help="new sampling interval in s")
@@ -107,6 +130,10 @@ def run_generate(args: argparse.Namespace) -> int:
                 return fail(f"--duration: expected seconds for --type {kind}, got none", args.json)
             if kind == "session":
                 table = operating_session(args.duration, seed=args.seed)
+            elif kind == "excavator":
+                from nrmm.cycles.excavator import generate_excavator_cycle
+
+                table = generate_excavator_cycle(args.duration, seed=args.seed)
             else:
                 table = generate_cycle(kind, args.duration, seed=args.seed)
         with atomic_file(out) as tmp:

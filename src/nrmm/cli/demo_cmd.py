@@ -16,6 +16,13 @@ def add_parser(subparsers: Any) -> None:
     demo = subparsers.add_parser("demo", help="run the main job on shipped defaults")
     demo.add_argument("--out", default="results/demo", help="report folder (default results/demo)")
     demo.add_argument(
+        "--machine",
+        default=None,
+        metavar="FILE",
+        help="machine file for the machine part (default: the shipped wheel loader; nrmm "
+        "machine default --out FILE writes it for editing)",
+    )
+    demo.add_argument(
         "--overwrite",
         action="store_true",
         help="write into an existing folder nrmm did not mark as a demo (default: refuse)",
@@ -27,12 +34,16 @@ def add_parser(subparsers: Any) -> None:
 @command
 def run_demo(args: argparse.Namespace) -> int:
     """Run ``nrmm demo``."""
+    from nrmm.cli.outputs import file_digest
+    from nrmm.cli.run_outputs import read_machine_file
     from nrmm.reporting.demo import run_demo_report
 
-    # the demo has no options: running it again into its own folder redoes it
-    folder = OutputFolder(args.out, "demo", {}, overwrite=args.overwrite)
+    config = read_machine_file(args.machine)  # checked before any work
+    # running the demo again into its own folder redoes it
+    configuration = {"machine_sha256": file_digest(args.machine)} if args.machine else {}
+    folder = OutputFolder(args.out, "demo", configuration, overwrite=args.overwrite)
     with folder:
-        payload = run_demo_report(args.out)
+        payload = run_demo_report(args.out, config=config)
         folder.finish()
     emit(payload, args.json, f"demo report written to {payload['report']}")
     return 0

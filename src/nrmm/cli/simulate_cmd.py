@@ -26,16 +26,30 @@ SOC_SOURCES = ("true", "ekf", "coulomb", "fuzzy")  # nrmm.powertrain.bms_paramet
 _PROGRESS_STEPS = 20_000  # runs longer than 200 s simulated show a progress bar
 
 
+def _columns_epilog() -> str:
+    from nrmm.cli.cycles_cmd import columns_epilog
+
+    return columns_epilog()
+
+
+def _wrapped(text: str) -> str:
+    from nrmm.cli.cycles_cmd import wrapped
+
+    return wrapped(text)
+
+
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``simulate``."""
     parser = subparsers.add_parser(
         "simulate",
         help="a duty cycle + strategy -> results table + summary",
-        description=(
+        description=_wrapped(
             "Run the 10 ms closed loop on a reference cycle of Table 5.2 or a duty-cycle file "
             "(CSV/Parquet: time_s, load_power_W, accelerator[, driving_speed_m_s]). Writes "
             "results.parquet (one row per step), per_repetition.csv and summary.json to --out."
         ),
+        epilog=_columns_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument(
         "--cycle", required=True, help="reference-1 .. reference-4, or a duty-cycle file"

@@ -9,14 +9,14 @@ seeded, low-pass filtered noise on the load (ground, material and hydraulics).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
 from scipy.signal import lfilter
 
-__all__ = ["Phase", "RenderSettings", "render_phases", "scale_durations"]
+__all__ = ["Phase", "RenderSettings", "render_phases", "render_repeated", "scale_durations"]
 
 
 @dataclass(frozen=True)
@@ -126,3 +126,24 @@ def render_phases(
             "driving_speed_m_s": speed,
         }
     )
+
+
+def render_repeated(
+    next_cycle: Callable[[np.random.Generator], list[Phase]],
+    duration_s: float,
+    seed: int | None = None,
+    settings: RenderSettings | None = None,
+) -> pd.DataFrame:
+    """Work cycles from ``next_cycle(rng)`` (each with fresh variability) back to back, rendered
+    and cut to exactly ``duration_s`` (the last, partial cycle is cut); same seed, same table."""
+    s = settings if settings is not None else RenderSettings()
+    if not duration_s >= 2 * s.dt_s:
+        raise ValueError(f"duration_s: expected at least {2 * s.dt_s} s, got {duration_s!r}")
+    rng = np.random.default_rng(seed)
+    phases: list[Phase] = []
+    while sum(p.duration_s for p in phases) < duration_s:
+        phases.extend(next_cycle(rng))
+    n = round(duration_s / s.dt_s)
+    total = sum(p.duration_s for p in phases)
+    table = render_phases(phases, settings=s, n_samples=round(total / s.dt_s), rng=rng)
+    return table.iloc[:n].reset_index(drop=True)

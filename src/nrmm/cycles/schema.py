@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 __all__ = [
+    "COLUMN_HELP",
     "DUTY_CYCLE_COLUMNS",
     "LABEL_COLUMNS",
     "OPTIONAL_COLUMNS",
@@ -27,6 +28,28 @@ DUTY_CYCLE_COLUMNS = ("time_s", "load_power_W")
 OPTIONAL_COLUMNS = ("accelerator", "driving_speed_m_s")
 LABEL_COLUMNS = ("cycle_type", "cycle_index")
 DEFAULT_DT_S = 0.01
+# what every column means, for ``--help`` and the docs (one text, one place)
+COLUMN_HELP: dict[str, str] = {
+    "time_s": "s, one row per 0.01 s (a log at another rate: nrmm cycles resample)",
+    "load_power_W": (
+        "W, the power the work functions (hydraulic pumps, drivetrain) take from the engine "
+        "shaft; negative when they return power (regenerative braking)"
+    ),
+    "accelerator": (
+        "0..1, the driver's pedal or throttle-dial position. It sets the speed of the "
+        "conventional baseline only: its speed governor demands idle + accelerator x (high idle "
+        "- idle), 800..2100 rpm in the shipped machine file ([governor]); the hybrid strategies "
+        "choose the shaft speed themselves. Every fuel saving is measured against that "
+        "baseline, so log the real position: a guessed constant moves the saving by several %. "
+        "Required by --strategy conventional; also an input of --load-prediction"
+    ),
+    "driving_speed_m_s": (
+        "m/s, signed (negative when reversing), 0 for a machine that does not travel; an input "
+        "of --load-prediction, otherwise carried along"
+    ),
+    "cycle_type": "label of generated operating sessions: the work-cycle type of the row",
+    "cycle_index": "label of generated operating sessions: the number of the work cycle",
+}
 _MAX_ABS_LOAD_W = 5e6  # a sanity bound that catches kW or mW files read as W
 
 

@@ -27,7 +27,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from nrmm.cycles.phases import Phase, RenderSettings, render_phases
+from nrmm.cycles.phases import Phase, RenderSettings, render_repeated
 
 __all__ = ["CYCLE_TYPES", "cycle_phases", "generate_cycle", "nominal_phases"]
 
@@ -159,17 +159,10 @@ def generate_cycle(
     DataFrame
         The duty-cycle table at 0.01 s.
     """
-    s = settings if settings is not None else RenderSettings()
-    if not duration_s >= 2 * s.dt_s:
-        raise ValueError(f"duration_s: expected at least {2 * s.dt_s} s, got {duration_s!r}")
-    rng = np.random.default_rng(seed)
-    phases: list[Phase] = []
-    while sum(p.duration_s for p in phases) < duration_s:
-        phases.extend(cycle_phases(cycle_type, rng, spread))
-    n = round(duration_s / s.dt_s)
-    total = sum(p.duration_s for p in phases)
-    table = render_phases(phases, settings=s, n_samples=round(total / s.dt_s), rng=rng)
-    table = table.iloc[:n].reset_index(drop=True)
+    nominal_phases(cycle_type)  # an unknown type is refused before any work
+    table = render_repeated(
+        lambda rng: cycle_phases(cycle_type, rng, spread), duration_s, seed, settings
+    )
     if mean_load_W is not None:
         table["load_power_W"] *= mean_load_W / table["load_power_W"].mean()
     return table

@@ -20,12 +20,18 @@ from typing import Any
 __all__ = ["run_demo_report"]
 
 
-def run_demo_report(out: str | os.PathLike[str], lab_seconds: float = 120.0) -> dict[str, Any]:
-    """Run the demo into the folder ``out``; return its summary (also written as JSON)."""
+def run_demo_report(
+    out: str | os.PathLike[str], lab_seconds: float = 120.0, config: Any = None
+) -> dict[str, Any]:
+    """Run the demo into the folder ``out``; return its summary (also written as JSON).
+
+    ``config`` is the machine (a :class:`~nrmm.powertrain.PowertrainConfig`, e.g. from a
+    machine file); default the shipped wheel loader.
+    """
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     lab = _lab_part(folder, lab_seconds)
-    machine = _machine_part(folder)
+    machine = _machine_part(folder, config)
     summary = {"report": str(folder / "index.html"), "lab": lab, "machine": machine}
     (folder / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     (folder / "index.html").write_text(_html(summary))
@@ -58,13 +64,13 @@ def _lab_part(folder: Path, seconds: float) -> dict[str, Any]:
     }
 
 
-def _machine_part(folder: Path) -> dict[str, Any]:
+def _machine_part(folder: Path, config: Any = None) -> dict[str, Any]:
     from nrmm.cycles import reference_cycle
     from nrmm.powertrain import ConventionalPlant
     from nrmm.reporting.plant_plots import plot_bsfc_operating_points
     from nrmm.simulation import ConventionalStrategy, simulate
 
-    plant = ConventionalPlant()
+    plant = ConventionalPlant(config)
     result = simulate(reference_cycle("reference-1"), ConventionalStrategy(), plant)
     plot_bsfc_operating_points(
         plant.engine, {"conventional, reference-1": result.table}, folder / "machine_bsfc.png"
