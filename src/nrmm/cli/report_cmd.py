@@ -31,7 +31,10 @@ def add_parser(subparsers: Any) -> None:
     report.add_argument(
         "--label", action="append", default=None, help="a name per folder, in order (repeat)"
     )
-    report.add_argument("--config", default=None, help="powertrain TOML of the runs (BSFC map)")
+    report.add_argument(
+        "--machine", default=None, metavar="FILE", help="machine file of the runs (BSFC map)"
+    )
+    report.add_argument("--config", dest="machine", help=argparse.SUPPRESS)  # deprecated alias
     report.add_argument(
         "--overwrite",
         action="store_true",
@@ -59,17 +62,17 @@ def run_report(args: argparse.Namespace) -> int:
             owned.finish()
         emit(payload, args.json, f"study report written to {payload['report']}")
         return 0
-    inputs = [*args.folders, *([args.config] if args.config else [])]
+    inputs = [*args.folders, *([args.machine] if args.machine else [])]
     configuration = {
         "folders": [str(Path(f).resolve()) for f in args.folders],
         "summaries_sha256": [file_digest(Path(f) / "summary.json") for f in args.folders],
         "labels": args.label,
-        "config_sha256": file_digest(args.config) if args.config else None,
+        "config_sha256": file_digest(args.machine) if args.machine else None,
     }
     folder = OutputFolder(args.out, "report", configuration, inputs, overwrite=args.overwrite)
     try:
         with folder:
-            payload = build_report(args.folders, args.out, labels=args.label, config=args.config)
+            payload = build_report(args.folders, args.out, labels=args.label, config=args.machine)
             folder.finish()
     except (ValueError, TypeError) as exc:
         return fail(str(exc), args.json)

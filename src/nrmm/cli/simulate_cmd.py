@@ -104,10 +104,16 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--q-m", type=float, default=None, help="hybrid-mpc: master SoC weight Q_m (Table 5.1)"
     )
     parser.add_argument(
-        "--ecms-s0", type=float, default=2.3, help="ecms: equivalence factor at the SoC target"
+        "--ecms-s0",
+        type=float,
+        default=None,
+        help="ecms: equivalence factor at the SoC target (default: the machine file's, 2.3)",
     )
     parser.add_argument(
-        "--ecms-kp", type=float, default=20.0, help="ecms: SoC feedback gain per unit SoC"
+        "--ecms-kp",
+        type=float,
+        default=None,
+        help="ecms: SoC feedback gain per unit SoC (default: the machine file's, 20)",
     )
     parser.add_argument(
         "--dp-reference",
@@ -143,15 +149,15 @@ def _strategy_params(
     """The :func:`nrmm.control.make_strategy` parameters of the command line's options."""
     if args.strategy == "conventional":
         return {}
+    s0 = args.ecms_s0 if args.ecms_s0 is not None else config.controller.ecms_s0
+    kp = args.ecms_kp if args.ecms_kp is not None else config.controller.ecms_kp
     if args.strategy == "ecms":
-        return {"s0": args.ecms_s0, "kp": args.ecms_kp, "backend": args.qp_backend}
+        return {"s0": s0, "kp": kp, "backend": args.qp_backend}
     if args.strategy == "dp":
         from nrmm.control import make_strategy
 
         if args.dp_reference == "ecms":
-            reference = make_strategy(
-                "ecms", s0=args.ecms_s0, kp=args.ecms_kp, backend=args.qp_backend
-            )
+            reference = make_strategy("ecms", s0=s0, kp=kp, backend=args.qp_backend)
         else:
             reference = make_strategy(args.dp_reference, backend=args.qp_backend)
         return {

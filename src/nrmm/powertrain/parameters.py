@@ -317,7 +317,7 @@ class GovernorParameters:
 
 @dataclass(frozen=True)
 class ControllerParameters:
-    """MPC tuning of Table 5.1, for the hybrid energy manager."""
+    """MPC tuning of Table 5.1 for the hybrid energy manager, and the ECMS baseline's tuning."""
 
     dt_master_s: float = 0.25
     horizon_master: int = 100
@@ -328,10 +328,13 @@ class ControllerParameters:
     r_slave: tuple[float, float] = (10.0, 2.0)
     r_tilde_slave: tuple[float, float] = (0.5, 1.0)
     torque_gradient_max_Nm_s: float = 1000.0
+    ecms_s0: float = 2.3
+    ecms_kp: float = 20.0
 
     def __post_init__(self) -> None:
         _positive(
             "controller",
+            ecms_s0=self.ecms_s0,
             dt_master_s=self.dt_master_s,
             r_master=self.r_master,
             q_slave=self.q_slave,
