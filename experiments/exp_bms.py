@@ -5,10 +5,12 @@ strategy in ``--strategies`` (default ``hybrid-mpc`` with its default cycle-dete
 ``hybrid-rule`` and ``ecms``), the same run twice on the shipped machine file:
 
 - the EMS on the plant's **true** SoC;
-- the EMS on the SoC of the onboard estimator (``--estimators``, default ``ekf``: the EKF on the
-  pack's own cell tables at cell level) fed by the pack's *measured* current, voltage and
-  temperature, with the machine file's default sensor errors (current offset 0.5 % of the 200 A
-  full scale = 1 A, 1 A and 1 V white noise, seed 1).
+- the EMS on the SoC of the onboard estimator (``--estimators``, default ``ekf`` and
+  ``ekf-uncalibrated``: the EKF on the pack's own cell tables at cell level) fed by the pack's
+  *measured* current, voltage and temperature, with the machine file's default sensor errors
+  (current offset 0.5 % of the 200 A full scale = 1 A, 1 A and 1 V white noise, seed 1). ``ekf``
+  is the shipped BMS, which calibrates the current sensor's zero for 2 s at key-on;
+  ``ekf-uncalibrated`` the same without that calibration (the full 1 A offset in the loop).
 
 Reported per run: the SoC estimation RMSE and largest error (%-points, against the plant's
 SoC), the change of fuel, SoC-corrected fuel (``m − λ ΔSoC`` with the *true* ΔSoC of each run,
@@ -22,12 +24,13 @@ Results are cached per (cycle, strategy, SoC source) under ``results/experiments
 table goes into ``docs/results/bms.md``.
 
 Run: ``python experiments/exp_bms.py [--cycles 1 2 3 4] [--strategies hybrid-mpc hybrid-rule
-ecms] [--estimators ekf] [--force]``.
+ecms] [--estimators ekf ekf-uncalibrated] [--force]``.
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from _cache import cached_json, commits_of
@@ -58,10 +61,14 @@ def run(number: int, strategy: str, soc_source: str) -> dict:
     cycle = reference_cycle(number)
     plant = ParallelHybridPlant(config)
     params = {"cycle": cycle} if strategy == "hybrid-mpc" else {}
+    bms_params = config.bms
+    if soc_source.endswith("-uncalibrated"):
+        soc_source = soc_source.removesuffix("-uncalibrated")
+        bms_params = replace(bms_params, current_zero_calibration_s=0.0)
     bms = (
         None
         if soc_source == "true"
-        else make_bms(config.bms, config.battery, plant.pack.cell, config.dt_s, soc_source)
+        else make_bms(bms_params, config.battery, plant.pack.cell, config.dt_s, soc_source)
     )
     result = simulate(cycle, make_strategy(strategy, **params), plant, bms=bms)
     s = result.summary
@@ -99,17 +106,25 @@ def markdown(results: dict, strategies: list[str], estimators: list[str], cmd: s
         "SoC-window time added s",
     ]  # fmt: skip
     rows = _rows(results, strategies, estimators)
-    rmse = [float(r[3]) for r in rows]
-    corrected = [abs(float(r[6])) for r in rows]
     text = (
         "Each run against the same run on the true SoC (changes in %, one pass of the cycle; "
         f"`{cmd}`). Sensor errors: the machine file's defaults (current offset 1 A = 0.5 % of "
-        "200 A, 1 A and 1 V white noise). ΔSoC is the plant's (true) SoC change of each run; "
-        "the SoC-corrected fuel uses it with λ = 1175 g per unit SoC.\n\n"
+        "200 A, 1 A and 1 V white noise). `ekf`: the shipped BMS, EKF on the pack's cell "
+        "tables after a 2 s zero calibration of the current sensor at key-on; "
+        "`ekf-uncalibrated`: without the calibration. ΔSoC is the plant's (true) SoC change of "
+        "each run; the SoC-corrected fuel uses it with λ = 1175 g per unit SoC.\n\n"
         + markdown_table(header, rows)
-        + f"\n\nLargest SoC RMSE {max(rmse):.2f} % (target ≤ 2 %); largest |SoC-corrected fuel "
-        f"change| {max(corrected):.2f} % (target ≤ 0.5 %).\n"
+        + "\n\nAgainst the targets (SoC RMSE ≤ 2 %, |SoC-corrected fuel change| ≤ 0.5 %):\n\n"
     )
+    for source in estimators:
+        mine = [r for r in rows if r[2] == source]
+        rmse = max(float(r[3]) for r in mine)
+        fuel = max(abs(float(r[6])) for r in mine)
+        met = sum(float(r[3]) <= 2.0 and abs(float(r[6])) <= 0.5 for r in mine)
+        text += (
+            f"- `{source}`: largest RMSE {rmse:.2f} %, largest |fuel change| {fuel:.2f} %; "
+            f"both targets met in {met} of {len(mine)} runs\n"
+        )
     return text
 
 
@@ -119,7 +134,7 @@ def main() -> int:
     )
     parser.add_argument("--cycles", type=int, nargs="+", default=[1, 2, 3, 4])
     parser.add_argument("--strategies", nargs="+", default=["hybrid-mpc", "hybrid-rule", "ecms"])
-    parser.add_argument("--estimators", nargs="+", default=["ekf"])
+    parser.add_argument("--estimators", nargs="+", default=["ekf", "ekf-uncalibrated"])
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
     results: dict[int, dict] = {}
@@ -140,7 +155,7 @@ def main() -> int:
     default = (
         args.cycles == [1, 2, 3, 4]
         and args.strategies == ["hybrid-mpc", "hybrid-rule", "ecms"]
-        and args.estimators == ["ekf"]
+        and args.estimators == ["ekf", "ekf-uncalibrated"]
     )
     if not default:
         cmd += (

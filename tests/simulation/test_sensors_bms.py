@@ -125,12 +125,18 @@ def test_comparison_of_identical_runs_is_zero_and_corrects_with_the_true_soc():
     assert c["estimate_added_time_soc_outside_s"] == 2.0
 
 
-def _run(strategy_name: str, sensors: PackSensorErrors | None, source: str, seconds: float):
+def _run(
+    strategy_name: str,
+    sensors: PackSensorErrors | None,
+    source: str,
+    seconds: float,
+    calibration_s: float = 0.0,
+):
     cycle = reference_cycle(1).iloc[: int(seconds / 0.01)]
     plant = ParallelHybridPlant()
     bms = None
     if sensors is not None:
-        params = BmsParameters(sensors=sensors)
+        params = BmsParameters(sensors=sensors, current_zero_calibration_s=calibration_s)
         bms = make_bms(params, plant.config.battery, plant.pack.cell, plant.dt_s, source)
     return simulate(cycle, make_strategy(strategy_name), plant, bms=bms)
 
@@ -167,3 +173,13 @@ def test_the_ems_sees_the_estimate_and_the_table_keeps_the_truth():
     noise = table["current_measured_A"] - table["current_A"].shift(1).fillna(0.0)
     assert noise.std() == pytest.approx(1.0, rel=0.1)
     assert math.isfinite(est.summary["soc_estimation_rmse"])
+
+
+@pytest.mark.slow
+def test_the_key_on_zero_calibration_removes_the_current_offset():
+    """2 s of readings at zero current: the 1 A offset is known to 1 A / sqrt(200) = 0.07 A."""
+    est = _run("hybrid-rule", PackSensorErrors(), "coulomb", 20.0, calibration_s=2.0)
+    assert est.summary["current_zero_calibration_A"] == pytest.approx(1.0, abs=0.25)
+    drift = est.table["soc_estimated"].iloc[-1] - est.table["soc"].iloc[-1]
+    uncalibrated_drift = 1.0 * 20.0 / (3600.0 * 8.8)
+    assert abs(drift) < 0.3 * uncalibrated_drift

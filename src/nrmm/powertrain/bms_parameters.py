@@ -148,6 +148,10 @@ class BmsParameters:
         The EKF's measurement noise (pack level, V; divided by n_s at cell level).
     ekf_soc_process_noise
         The EKF's SoC process noise variance per sample (fraction²).
+    current_zero_calibration_s
+        Length of the current sensor's zero calibration at key-on (contactors open, the true
+        current is zero): the BMS averages the readings and subtracts the mean from every later
+        reading. 0 switches it off.
     sensors
         The sensor errors.
     seed
@@ -161,6 +165,7 @@ class BmsParameters:
     initial_soc_sd_percent: float = 2.0
     ekf_voltage_noise_V: float = 1.0
     ekf_soc_process_noise: float = 1e-10
+    current_zero_calibration_s: float = 2.0
     sensors: PackSensorErrors = field(default_factory=PackSensorErrors)
     seed: int = 1
 
@@ -189,6 +194,11 @@ class BmsParameters:
             raise ValueError(
                 "bms.ekf_soc_process_noise: expected a number >= 0, "
                 f"got {self.ekf_soc_process_noise!r}"
+            )
+        calibration = self.current_zero_calibration_s
+        if not (math.isfinite(calibration) and 0.0 <= calibration <= 600.0):
+            raise ValueError(
+                f"bms.current_zero_calibration_s: expected 0..600 s, got {calibration!r}"
             )
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ValueError(f"bms.seed: expected an integer >= 0, got {self.seed!r}")
@@ -234,6 +244,7 @@ def bms_from_mapping(raw: Any) -> BmsParameters:
         "initial_soc_sd_percent": float,
         "ekf_voltage_noise_V": float,
         "ekf_soc_process_noise": float,
+        "current_zero_calibration_s": float,
         "seed": int,
     }
     kwargs: dict[str, Any] = {}

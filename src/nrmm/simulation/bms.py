@@ -8,6 +8,11 @@ observation the EMS sees: the **estimated** SoC and the measured current, voltag
 temperature (a dropped sample holds the last valid reading). The true SoC stays in the
 results table (column ``soc``) and the fuel's ΔSoC correction uses it.
 
+At key-on, before the run, the BMS can calibrate the current sensor's zero (the usual practice:
+the contactors are open, the true current is zero): it averages ``current_zero_calibration_s``
+of readings and subtracts the mean from every reading of the run. The calibration removes the
+constant offset up to the noise's average over the calibration (σ/√n); the gain error stays.
+
 The estimator works on one average cell (``estimator_level = "cell"``: current / n_p,
 voltage / n_s, the cell model as identified) or on the whole pack (``"pack"``: the model
 scaled to n_s × n_p cells).
@@ -180,6 +185,8 @@ class OnboardBms:
         The estimator's start guess minus the true initial SoC (fraction).
     name : str
         The ``soc_source`` (stated in the summary).
+    zero_calibration_samples : int
+        Readings of the current sensor at zero current averaged at key-on (0: none).
     """
 
     def __init__(
@@ -191,6 +198,7 @@ class OnboardBms:
         dt_s: float,
         initial_soc_error: float = 0.0,
         name: str = "",
+        zero_calibration_samples: int = 0,
     ) -> None:
         if not isinstance(estimator, SocEstimator):
             raise TypeError(f"estimator: expected a SocEstimator, got {type(estimator).__name__}")
@@ -198,19 +206,32 @@ class OnboardBms:
         self._ns, self._np = float(n_series), float(n_parallel)
         self.dt_s = float(dt_s)
         self.initial_soc_error = float(initial_soc_error)
+        self.zero_calibration_samples = int(zero_calibration_samples)
+        self.current_zero_A = 0.0
         self._step = estimator.step
         self.reset(0.5)
 
     def reset(self, true_soc0: float) -> None:
         """Start a run whose true initial SoC is ``true_soc0``."""
         self.estimator.reset(true_soc0 + self.initial_soc_error)
+        self.current_zero_A = self._calibrate_zero()
         self._first = True
         self._held = (math.nan, math.nan, math.nan)
         self.log: list[tuple[float, float, float, float]] = []
 
+    def _calibrate_zero(self) -> float:
+        """Mean reading of the current sensor at zero current (0 without a calibration)."""
+        if self.zero_calibration_samples <= 0:
+            return 0.0
+        read = self.sensors.current.read
+        readings = np.array([read(0.0) for _ in range(self.zero_calibration_samples)])
+        valid = readings[np.isfinite(readings)]
+        return float(valid.mean()) if valid.size else 0.0
+
     def observe(self, obs: Observation) -> Observation:
         """The EMS's observation: estimated SoC, measured current, voltage and temperature."""
         i_m, v_m, t_m = self.sensors.read(obs.current_A, obs.voltage_V, obs.battery_degC)
+        i_m -= self.current_zero_A
         estimate = self._step(
             i_m / self._np, v_m / self._ns, t_m, 0.0 if self._first else self.dt_s
         )
@@ -247,6 +268,7 @@ class OnboardBms:
             "soc_estimation_max_error": float(np.max(np.abs(error))),
             "soc_estimation_final_error": float(error[-1]),
             "sensor_dropouts": int(np.sum(~np.isfinite(readings))),
+            "current_zero_calibration_A": self.current_zero_A,
         }
 
 
@@ -277,4 +299,5 @@ def make_bms(
         dt_s,
         initial_soc_error=bms.initial_soc_error_percent / 100.0,
         name=bms.soc_source,
+        zero_calibration_samples=round(bms.current_zero_calibration_s / dt_s),
     )
