@@ -511,7 +511,7 @@ def test_simulate_resumes_the_same_run_and_refuses_a_different_one(files, tmp_pa
 def test_a_failed_demo_leaves_no_folder(tmp_path, monkeypatch):
     import nrmm.reporting.demo as demo
 
-    def broken(out, lab_seconds=120.0):
+    def broken(out, lab_seconds=120.0, config=None):
         raise OSError(28, "No space left on device", str(out))
 
     monkeypatch.setattr(demo, "run_demo_report", broken)
