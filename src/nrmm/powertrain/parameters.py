@@ -416,7 +416,15 @@ def _section(cls: type, name: str, raw: dict[str, Any], base_dir: Path | None) -
         elif factor != 1.0:
             value = float(value) * factor
         kwargs[field_name] = value
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except ValueError as err:  # name the file's key beside the SI field it became
+        text = str(err)
+        for key in raw:
+            field_name = _CONVERSIONS.get(key, (key, 1.0))[0]
+            if field_name != key:
+                text = text.replace(f"{name}.{field_name}", f"[{name}] {key} ({field_name})")
+        raise ValueError(text) from None
 
 
 def load_powertrain_config(path: str | Path | None = None) -> PowertrainConfig:
