@@ -183,3 +183,50 @@ def test_the_key_on_zero_calibration_removes_the_current_offset():
     drift = est.table["soc_estimated"].iloc[-1] - est.table["soc"].iloc[-1]
     uncalibrated_drift = 1.0 * 20.0 / (3600.0 * 8.8)
     assert abs(drift) < 0.3 * uncalibrated_drift
+
+
+def _estimates(bms, n_steps: int = 600) -> tuple[np.ndarray, np.ndarray]:
+    """The BMS's SoC estimates and the true SoC on a pack driven by a seeded random current."""
+    from nrmm.control.base import Observation
+
+    pack = EquivalentCircuitPack(cell=LFP_CELL_TABLES)
+    state = pack.initial_state()
+    bms.reset(state.soc)
+    rng = np.random.default_rng(5)
+    out, truth, current = [], [], 0.0
+    for k in range(n_steps):
+        voltage = pack.voltage_V(state, current)
+        obs = Observation(
+            0.01 * k, 150.0, 0.0, 0.0, 0.0, 0.5, 0.0, state.soc, voltage, current,
+            state.temperature_degC, 40.0,
+        )  # fmt: skip
+        out.append(bms.observe(obs).soc)
+        truth.append(state.soc)
+        state = pack.step(state, current, 0.01)
+        current = float(rng.uniform(-150.0, 150.0))
+    return np.array(out), np.array(truth)
+
+
+@pytest.mark.slow
+def test_a_model_file_and_the_pack_level_give_the_built_in_cell_level_estimate(tmp_path):
+    """The pack of identical cells scales voltage by n_s and current by 1/n_p: the EKF's
+    gain scales inversely, so pack level, cell level and the same model from a file agree."""
+    from dataclasses import replace
+
+    from nrmm.battery.models.io import save_model
+
+    plant = ParallelHybridPlant()
+    battery, cell = plant.config.battery, plant.pack.cell
+    params = BmsParameters(initial_soc_error_percent=3.0)
+    built_in, truth = _estimates(make_bms(params, battery, cell, 0.01, "ekf"))
+    path = save_model(ecm_from_cell_tables(cell, 4.4, 0.99, 1.0), tmp_path / "cell.json")
+    from_file, _ = _estimates(
+        make_bms(replace(params, model_file=str(path)), battery, cell, 0.01, "ekf")
+    )
+    pack_level, _ = _estimates(
+        make_bms(replace(params, estimator_level="pack"), battery, cell, 0.01, "ekf")
+    )
+    np.testing.assert_allclose(from_file, built_in, atol=1e-12)
+    np.testing.assert_allclose(pack_level, built_in, atol=1e-9)
+    error = np.abs(built_in - truth)
+    assert error[0] > 0.02 and error[300:].max() < 0.01  # started 3 %-points high, converged
