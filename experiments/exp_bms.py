@@ -1,11 +1,13 @@
-"""Experiment: the onboard BMS in the loop on the four reference cycles.
+"""Experiment: the onboard BMS in the loop on the reference cycles and two held-out cycles.
 
-For each reference cycle (``nrmm.cycles.reference_cycle(1..4)``, one pass each) and each
-strategy in ``--strategies`` (default ``hybrid-mpc`` with its default cycle-detection forecast,
-``hybrid-rule`` and ``ecms``), the same run twice on the shipped machine file:
+For each reference cycle (``nrmm.cycles.reference_cycle(1..4)``, one pass each), two held-out
+generated cycles that no setting was chosen on (``load-carry`` and ``excavator`` truck loading,
+200 s, seeds 101 and 103; label ``TYPE-DURATIONs-seedSEED``) and each strategy in
+``--strategies`` (default ``hybrid-mpc`` with its default cycle-detection forecast,
+``hybrid-rule`` and ``ecms``), the same run on the shipped machine file:
 
 - the EMS on the plant's **true** SoC;
-- the EMS on the SoC of the onboard estimator (``--estimators``, default ``ekf`` and
+- the EMS on the SoC of each onboard estimator (``--estimators``, default ``ekf`` and
   ``ekf-uncalibrated``: the EKF on the pack's own cell tables at cell level) fed by the pack's
   *measured* current, voltage and temperature, with the machine file's default sensor errors
   (current offset 0.5 % of the 200 A full scale = 1 A, 1 A and 1 V white noise, seed 1). ``ekf``
@@ -23,7 +25,11 @@ plant-model mismatch): the error comes from the sensors alone.
 Results are cached per (cycle, strategy, SoC source) under ``results/experiments/bms/``; the
 table goes into ``docs/results/bms.md``.
 
-Run: ``python experiments/exp_bms.py [--cycles 1 2 3 4] [--strategies hybrid-mpc hybrid-rule
+The BMS settings (2 s calibration, 2 % start uncertainty) were chosen looking at reference
+cycle 1; the generated cycles are the held-out check.
+
+Run: ``python experiments/exp_bms.py [--cycles 1 2 3 4 load-carry-200s-seed101
+excavator-200s-seed103] [--strategies hybrid-mpc hybrid-rule
 ecms] [--estimators ekf ekf-uncalibrated] [--force]``.
 """
 
@@ -37,7 +43,8 @@ from _cache import cached_json, commits_of
 from _results import markdown_table, write_results_page
 
 from nrmm.control import make_strategy
-from nrmm.cycles import reference_cycle
+from nrmm.cycles import generate_cycle, reference_cycle
+from nrmm.cycles.excavator import generate_excavator_cycle
 from nrmm.powertrain import ParallelHybridPlant, load_powertrain_config
 from nrmm.simulation import simulate
 from nrmm.simulation.bms import make_bms
@@ -55,10 +62,24 @@ ESTIMATION_KEYS = (
 )  # fmt: skip
 
 
-def run(number: int, strategy: str, soc_source: str) -> dict:
-    """One strategy on one reference cycle with the EMS's SoC from ``soc_source``."""
+DEFAULT_CYCLES = ["1", "2", "3", "4", "load-carry-200s-seed101", "excavator-200s-seed103"]
+
+
+def cycle_of(label: str):
+    """Reference cycle ``"1"`` .. ``"4"``, or a generated ``TYPE-DURATIONs-seedSEED``."""
+    if label.isdigit():
+        return reference_cycle(int(label))
+    kind, duration, seed = label.rsplit("-", 2)
+    duration_s, seed_value = float(duration.removesuffix("s")), int(seed.removeprefix("seed"))
+    if kind == "excavator":
+        return generate_excavator_cycle(duration_s, seed=seed_value)
+    return generate_cycle(kind, duration_s, seed=seed_value)
+
+
+def run(label: str, strategy: str, soc_source: str) -> dict:
+    """One strategy on one cycle with the EMS's SoC from ``soc_source``."""
     config = load_powertrain_config(None)
-    cycle = reference_cycle(number)
+    cycle = cycle_of(label)
     plant = ParallelHybridPlant(config)
     params = {"cycle": cycle} if strategy == "hybrid-mpc" else {}
     bms_params = config.bms
@@ -77,7 +98,7 @@ def run(number: int, strategy: str, soc_source: str) -> dict:
 
 def _rows(results: dict, strategies: list[str], estimators: list[str]) -> list[list[str]]:
     rows = []
-    for number in sorted(results):
+    for number in results:
         for strategy in strategies:
             true = results[number][(strategy, "true")]
             for source in estimators:
@@ -108,6 +129,7 @@ def markdown(results: dict, strategies: list[str], estimators: list[str], cmd: s
     rows = _rows(results, strategies, estimators)
     text = (
         "Each run against the same run on the true SoC (changes in %, one pass of the cycle; "
+        "cycles 1-4 the reference cycles, the generated ones held out; "
         f"`{cmd}`). Sensor errors: the machine file's defaults (current offset 1 A = 0.5 % of "
         "200 A, 1 A and 1 V white noise). `ekf`: the shipped BMS, EKF on the pack's cell "
         "tables after a 2 s zero calibration of the current sensor at key-on; "
@@ -132,39 +154,39 @@ def main() -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--cycles", type=int, nargs="+", default=[1, 2, 3, 4])
+    parser.add_argument("--cycles", nargs="+", default=DEFAULT_CYCLES)
     parser.add_argument("--strategies", nargs="+", default=["hybrid-mpc", "hybrid-rule", "ecms"])
     parser.add_argument("--estimators", nargs="+", default=["ekf", "ekf-uncalibrated"])
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
-    results: dict[int, dict] = {}
+    results: dict[str, dict] = {}
     for number in args.cycles:
         results[number] = {}
         for strategy in args.strategies:
             for source in ("true", *args.estimators):
-                print(f"reference-{number}: {strategy}, SoC {source}", flush=True)
+                print(f"cycle {number}: {strategy}, SoC {source}", flush=True)
                 config = {"cycle": number, "strategy": strategy, "soc_source": source}
                 results[number][(strategy, source)] = cached_json(
                     OUT,
-                    f"ref{number}_{strategy}_{source}",
+                    f"cycle{number}_{strategy}_{source}",
                     args.force,
                     lambda n=number, s=strategy, e=source: run(n, s, e),
                     config,
                 )
     cmd = "python experiments/exp_bms.py"
     default = (
-        args.cycles == [1, 2, 3, 4]
+        args.cycles == DEFAULT_CYCLES
         and args.strategies == ["hybrid-mpc", "hybrid-rule", "ecms"]
         and args.estimators == ["ekf", "ekf-uncalibrated"]
     )
     if not default:
         cmd += (
-            " --cycles " + " ".join(map(str, args.cycles))
+            " --cycles " + " ".join(args.cycles)
             + " --strategies " + " ".join(args.strategies)
             + " --estimators " + " ".join(args.estimators)
         )  # fmt: skip
     text = markdown(results, args.strategies, args.estimators, cmd)
-    slug = "bms" if default else "bms-" + "-".join([*map(str, args.cycles), *args.estimators])
+    slug = "bms" if default else "bms-" + "-".join([*args.cycles, *args.estimators])
     computed = commits_of([r for rows in results.values() for r in rows.values()])
     page = write_results_page(
         slug, "The onboard BMS in the loop: estimated against true SoC", text, cmd,
