@@ -419,6 +419,7 @@ class FuzzySocObserver:
             zero_current_A=model.structure_.zero_current_A,
             hysteresis_start=float(table.attrs.get("hysteresis_start", -1.0)),
             coulombic_efficiency=model.coulombic_efficiency,
+            lowpass_time_constants_s=model.structure_.lowpass_time_constants_s,
         )  # fmt: skip
         return features, keep, flags
 

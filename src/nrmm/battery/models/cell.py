@@ -201,6 +201,7 @@ class LmnCellModel:
             zero_current_A=self.structure_.zero_current_A,
             hysteresis_start=float(table.attrs.get("hysteresis_start", -1.0)),
             coulombic_efficiency=self.coulombic_efficiency,
+            lowpass_time_constants_s=self.structure_.lowpass_time_constants_s,
         )
 
     def simulate(self, table: pd.DataFrame, y_init: np.ndarray | None = None) -> np.ndarray:

@@ -11,9 +11,15 @@
   (:func:`estimate_relaxation_time_constant`): an exponential fitted to every rest that follows
   a current pulse, the median taken.
 * **Hysteresis state**: ``sign(i)``, held at its last value while ``|i| <= zero_current_A``.
+* **Low-passed currents** ``i_τ`` (:func:`lowpass_current`): the current through a first-order
+  lag of time constant ``τ``, from rest, ``i_τ(k) = α i_τ(k-1) + (1-α) i(k)``,
+  ``α = e^{-t_s/τ}``. A set of them spanning the cell's time constants is an orthonormal-
+  basis-like input set (Laguerre filters of order one at several poles): a local model linear
+  in them holds the polarisation voltages of an RC ladder with those time constants, and needs
+  no output feedback (:mod:`nrmm.battery.models.structures`, the Panasonic preset).
 
 The column names of the features are fixed here: :data:`SOC_COLUMN`, :data:`RELAX_COLUMN`,
-:data:`HYST_COLUMN`.
+:data:`HYST_COLUMN`, :func:`lowpass_column`.
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ __all__ = [
     "coulomb_count",
     "estimate_relaxation_time_constant",
     "hysteresis_state",
+    "lowpass_column",
+    "lowpass_current",
     "relaxation_input",
 ]
 
@@ -92,6 +100,26 @@ def relaxation_input(current_A: ArrayLike, dt_s: float, time_constant_s: float) 
     return out * (time_constant_s / dt_s)
 
 
+def lowpass_column(time_constant_s: float) -> str:
+    """Column name of the current low-passed with ``time_constant_s``, e.g. ``current_lp_30s``."""
+    return f"current_lp_{float(time_constant_s):g}s"
+
+
+def lowpass_current(current_A: ArrayLike, dt_s: float, time_constant_s: float) -> np.ndarray:
+    """The current through a first-order lag ``τ``, from rest, in A (see the module notes)."""
+    from scipy.signal import lfilter
+
+    i = _vector(current_A, "current_A")
+    if not dt_s > 0.0:
+        raise ValueError(f"dt_s: expected a positive interval, got {dt_s}")
+    if not time_constant_s > 0.0:
+        raise ValueError(
+            f"time_constant_s: expected a positive time constant, got {time_constant_s}"
+        )
+    alpha = np.exp(-dt_s / time_constant_s)
+    return lfilter([1.0 - alpha], [1.0, -alpha], i)
+
+
 def hysteresis_state(
     current_A: ArrayLike, zero_current_A: float = 0.1, initial: float = -1.0
 ) -> np.ndarray:
@@ -120,8 +148,10 @@ def add_features(
     zero_current_A: float = 0.1,
     hysteresis_start: float = -1.0,
     coulombic_efficiency: float = DEFAULT_COULOMBIC_EFFICIENCY,
+    lowpass_time_constants_s: tuple[float, ...] = (),
 ) -> pd.DataFrame:
-    """A copy of a uniformly sampled ``table`` with the columns ``soc_counted, relax_A, hyst``.
+    """A copy of a uniformly sampled ``table`` with the columns ``soc_counted, relax_A, hyst``
+    and one low-passed current per entry of ``lowpass_time_constants_s``.
 
     ``relax_A`` is left out when ``relaxation_time_constant_s`` is None.
     """
@@ -132,6 +162,8 @@ def add_features(
     if relaxation_time_constant_s is not None:
         out[RELAX_COLUMN] = relaxation_input(i, dt_s, relaxation_time_constant_s)
     out[HYST_COLUMN] = hysteresis_state(i, zero_current_A, hysteresis_start)
+    for tau in lowpass_time_constants_s:
+        out[lowpass_column(tau)] = lowpass_current(i, dt_s, tau)
     return out
 
 

@@ -208,6 +208,8 @@ class LocalModelNetwork:
     def output_regressors(self, y_norm: np.ndarray) -> np.ndarray:
         """Output lags ``y(k-1) … y(k-n)`` for ``k = max_lag .. N-1``, shape (N - L, n)."""
         n_samples, lag = y_norm.size, self.max_lag
+        if self.output_order == 0:
+            return np.empty((n_samples - lag, 0))
         return np.column_stack(
             [y_norm[lag - j : n_samples - j] for j in range(1, self.output_order + 1)]
         )
@@ -336,8 +338,8 @@ class LocalModelNetwork:
     def _check(self) -> None:
         m, p = self.theta.shape
         phi_dim = len(self.partition_columns)
-        if self.output_order < 1:
-            raise ValueError(f"output_order: expected >= 1, got {self.output_order}")
+        if self.output_order < 0:
+            raise ValueError(f"output_order: expected >= 0, got {self.output_order}")
         if OUTPUT_COLUMN in self.partition_columns:
             raise ValueError("the partition space may hold exogenous signals only, not voltage_V")
         if p != self.n_parameters:

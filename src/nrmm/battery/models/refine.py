@@ -85,6 +85,8 @@ def free_run_sse(records: Sequence[_Record], theta: np.ndarray, n: int) -> float
 
 
 def _regressor_block(rec: _Record, y_hat: np.ndarray, n: int, rows: slice) -> np.ndarray:
+    if n == 0:  # no output feedback: the sensitivity is the validity-weighted regressor
+        return rec.x_u[rows]
     ks = np.arange(rows.start, rows.stop) + rec.lag
     lags = np.column_stack([y_hat[ks - j] for j in range(1, n + 1)])
     return np.hstack([lags, rec.x_u[rows]])

@@ -35,7 +35,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN
+from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN, lowpass_column
 from nrmm.battery.models.lmn import InputTerm
 
 __all__ = [
@@ -52,6 +52,7 @@ __all__ = [
 ]
 
 CURRENT, TEMPERATURE = "current_A", "temperature_degC"
+LOWPASS_PREFIX = lowpass_column(1.0).split("1")[0]  # "current_lp_"
 
 
 @dataclass(frozen=True)
@@ -93,7 +94,10 @@ class LmnStructure:
     """Input space, partition space and configuration of an LMN cell model.
 
     ``zero_current_A`` is the threshold below which the hysteresis state holds its value;
-    ``current_delay`` documents a dead time applied to the current-derived inputs.
+    ``lowpass_time_constants_s`` the time constants of the low-passed current features
+    (columns :func:`~nrmm.battery.models.features.lowpass_column`) that Q or Z may use.
+    ``output_order = 0`` makes a network without output feedback: stable by construction, and
+    its equation error is its free-run error.
     """
 
     name: str
@@ -104,6 +108,7 @@ class LmnStructure:
     zero_current_A: float = 0.1
     description: str = ""
     notes: tuple[str, ...] = field(default=())
+    lowpass_time_constants_s: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.inputs:
@@ -115,8 +120,23 @@ class LmnStructure:
             raise ValueError(f"{self.name}: partition columns repeat: {columns}")
         if "voltage_V" in columns:
             raise ValueError(f"{self.name}: the output voltage_V cannot be a partition variable")
-        if self.output_order < 1 or self.n_local_models < 1:
-            raise ValueError(f"{self.name}: expected output_order >= 1 and n_local_models >= 1")
+        if self.output_order < 0 or self.n_local_models < 1:
+            raise ValueError(f"{self.name}: expected output_order >= 0 and n_local_models >= 1")
+        taus = tuple(float(t) for t in self.lowpass_time_constants_s)
+        if any(not t > 0.0 for t in taus) or len(set(taus)) != len(taus):
+            raise ValueError(
+                f"{self.name}: lowpass_time_constants_s: expected distinct positive time "
+                f"constants, got {list(taus)}"
+            )
+        object.__setattr__(self, "lowpass_time_constants_s", taus)
+        known = {lowpass_column(t) for t in taus}
+        used = {t.column for t in self.inputs} | set(columns)
+        unknown = sorted(c for c in used if c.startswith(LOWPASS_PREFIX) and c not in known)
+        if unknown:
+            raise ValueError(
+                f"{self.name}: column(s) {unknown} need their time constant in "
+                f"lowpass_time_constants_s (has {list(taus)})"
+            )
 
     @property
     def uses_relaxation(self) -> bool:
@@ -143,6 +163,7 @@ class LmnStructure:
         out["inputs"] = [asdict(t) for t in self.inputs]
         out["partitions"] = [asdict(p) for p in self.partitions]
         out["notes"] = list(self.notes)
+        out["lowpass_time_constants_s"] = list(self.lowpass_time_constants_s)
         return out
 
     @classmethod
@@ -161,6 +182,7 @@ class LmnStructure:
                 zero_current_A=float(data["zero_current_A"]),
                 description=str(data.get("description", "")),
                 notes=tuple(data.get("notes", ())),
+                lowpass_time_constants_s=tuple(data.get("lowpass_time_constants_s", ())),
             )
         except (KeyError, TypeError) as err:
             raise ValueError(f"structure: malformed description ({err!r})") from None
@@ -201,33 +223,34 @@ GAMMA5 = LmnStructure(
     description="Table 3.2: Z = [SoC, hyst, T], Q = [SoC, current, relax]",
 )
 
-# The Panasonic 18650PF (NCA) drive-cycle data at 0, 10 and 25 degC, 0.1 s: chosen among four
-# candidates by the held-out error on the training cycles (train Cycle_1..3, check Cycle_4 at
-# each temperature; docs/cell-models.md, "Modelling the Panasonic data"):
-# * the voltage answers one sample after the logged current: dead time 1 on the current and
-#   the relaxation input;
-# * the data's temperatures (cell 0..30 degC) lie outside Γ5's 12.5..35 degC: the temperature
-#   is prepartitioned at the physical mid-points between the chamber temperatures (5, 17.5 degC)
-#   rather than in equal thirds of the range, and not split further;
+# The Panasonic 18650PF (NCA) drive-cycle data at 0, 10 and 25 degC, 0.1 s. Chosen by the
+# held-out error on the training cycles only (train Cycle_1..3, check Cycle_4 at each
+# temperature; docs/cell-models.md, "Modelling the Panasonic data"):
+# * no output feedback (n = 0): at 10 Hz an ARX network's output lags explain nearly everything
+#   (Σa -> 1), which leaves the steady state barely determined and the free run fragile; here
+#   the dynamics are the current low-passed at 3, 30 and 300 s (an RC ladder spanning the
+#   cell's time constants, one coefficient each per local model), so every local model is a
+#   local equivalent circuit with its own OCV slope and resistances, the network is stable by
+#   construction and LOLIMOT's least squares already minimise the free-run error;
+# * the voltage answers one sample after the logged current: dead time 1 on the current terms;
+# * the partition by the cell's own (measured) temperature, splittable, instead of cuts at the
+#   chamber temperatures: a 0 degC chamber heats the cell to 1..10 degC, a 25 degC one to 29;
 # * no hysteresis partition: below 10 degC the cycles have no regenerative charge, so a charge
-#   half would be empty at 0 degC, and where both halves have data (Γ5 with the same
-#   temperature cuts) it gained nothing on the held-out cycles (NCA shows little hysteresis);
-# * LOLIMOT splits along SoC only, M = 30.
+#   half would be empty at 0 degC; it gained nothing on the held-out cycles on average.
 PANASONIC_18650PF = LmnStructure(
     "panasonic18650pf",
     inputs=(
         InputTerm(SOC_COLUMN, 0),
-        InputTerm(CURRENT, 5, delay=1),
-        InputTerm(RELAX_COLUMN, 2, delay=1),
+        InputTerm(CURRENT, 0, delay=1),
+        *(InputTerm(lowpass_column(tau), 0, delay=1) for tau in (3.0, 30.0, 300.0)),
     ),
-    partitions=(
-        PartitionTerm(SOC_COLUMN, 0.6),
-        PartitionTerm(TEMPERATURE, 0.6, cuts=(5.0, 17.5), splittable=False),
-    ),
+    partitions=(PartitionTerm(SOC_COLUMN, 0.6), PartitionTerm(TEMPERATURE, 0.6)),
+    output_order=0,
     zero_current_A=0.1,
+    lowpass_time_constants_s=(3.0, 30.0, 300.0),
     description=(
-        "Panasonic 18650PF preset: Z = [SoC, T cut at 5/17.5 degC], Q = [SoC, current (d=1), "
-        "relax (d=1)]"
+        "Panasonic 18650PF preset: Z = [SoC, cell temperature], Q = [SoC, current (d=1), "
+        "current low-passed at 3/30/300 s (d=1)], no output feedback"
     ),
 )
 
