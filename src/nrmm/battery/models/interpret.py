@@ -8,7 +8,8 @@ steady state with constant inputs (the relaxation input is zero in steady state,
     \bar y = \frac{\sum_l \bar b_l\, \bar u_l + b_0}{1 - \sum_j a_j},
     \qquad \bar b_l = \sum_{m=0}^{m_l} b_{l,m}
 
-in normalised units. Transformed back to physical units, the steady-state gain from the current
+in normalised units; a low-passed current (``current_lp_…``) equals the current in steady
+state, so its coefficients add to the current's. Transformed back to physical units, the steady-state gain from the current
 is the internal resistance (positive: the voltage rises with charging current) and the steady
 state at zero current is the open-circuit voltage:
 
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN
+from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN, lowpass_column
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.validity import validity
 
@@ -91,7 +92,10 @@ def steady_state(
     slices = net.parameter_slices()
     denominator = 1.0 - theta[:, slices["output"]].sum(axis=1)
     numerator = theta[:, slices["bias"]].sum(axis=1)
-    steady_inputs = {**values, CURRENT: np.full(soc_b.size, float(current_A))}
+    lowpass = [lowpass_column(t) for t in getattr(model.structure_, "lowpass_time_constants_s", ())]
+    current_like = {CURRENT, *lowpass}  # equal to the current in steady state
+    steady_current = np.full(soc_b.size, float(current_A))
+    steady_inputs = {**values, **dict.fromkeys(current_like, steady_current)}
     gain_current = np.zeros(soc_b.size)
     eta = model.coulombic_efficiency if branch > 0 else 1.0
     soc_rate = eta * net.dt_s / (3600.0 * model.capacity_Ah_)  # ΔSoC per sample per A, eq. 2.33
@@ -101,7 +105,7 @@ def steady_state(
             raise ValueError(f"steady_state: no steady value for input {term.column!r}")
         numerator += b.sum(axis=1) * net.normalise(term.column, steady_inputs[term.column])
         low, high = net.scalers[term.column]
-        if term.column == CURRENT:
+        if term.column in current_like:
             gain_current += b.sum(axis=1) / (high - low)
         elif term.column == SOC_COLUMN:
             # under constant current the SoC lags differ: soc(k-j) = soc(k) - j ΔSoC
