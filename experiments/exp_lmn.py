@@ -34,10 +34,18 @@ from _results import markdown_table, write_results_page
 
 from nrmm.battery.models.cell import LmnCellModel, prepare_records
 from nrmm.battery.models.ecm import Ecm2RcModel
+from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN
 from nrmm.battery.models.interpret import lookup_tables
 from nrmm.battery.models.io import save_model
-from nrmm.battery.models.stability import default_stability_bound
-from nrmm.battery.models.structures import GAMMA3, GAMMA4, GAMMA5, PANASONIC_18650PF
+from nrmm.battery.models.lmn import InputTerm
+from nrmm.battery.models.structures import (
+    GAMMA3,
+    GAMMA4,
+    GAMMA5,
+    PANASONIC_18650PF,
+    LmnStructure,
+    PartitionTerm,
+)
 from nrmm.signals import c20_capacity_Ah, error_metrics, read_measurement
 
 OUT = Path("results/experiments/lmn")
@@ -73,19 +81,50 @@ def _pan_records(path: Path, capacity_Ah: float) -> list:
     return prepare_records(table, PAN_DT, max_gap_s=120.0)
 
 
+# the earlier ARX preset (output order 5 under the stability bound, refined on the free-run
+# error), kept as a candidate so the page shows what feedback-free local models gain
+_ARX_PRESET = LmnStructure(
+    "panasonic18650pf-arx",
+    inputs=(
+        InputTerm(SOC_COLUMN, 0),
+        InputTerm("current_A", 5, delay=1),
+        InputTerm(RELAX_COLUMN, 2, delay=1),
+    ),
+    partitions=(
+        PartitionTerm(SOC_COLUMN, 0.6),
+        PartitionTerm("temperature_degC", 0.6, cuts=(5.0, 17.5), splittable=False),
+    ),
+    description="ARX: Z = [SoC, T cut at 5/17.5 degC], Q = [SoC, current (5), relax (2)]",
+)
+
+
 def _pan_candidates() -> dict[str, tuple[Any, dict[str, Any]]]:
-    """Structures and fit settings compared on the training split (name: (structure, kwargs))."""
+    """Structures and fit settings compared on the training split (name: (structure, kwargs)).
+
+    The first is the default of `nrmm battery identify`; the others vary one of its choices."""
+    preset = PANASONIC_18650PF
+    soc, temp = preset.partitions
     return {
-        # the preset with the defaults of `nrmm battery identify`: stability bound (the pole
-        # of a 100 s lag), LOLIMOT, then output-error refinement early-stopped on held-out
-        # training records
-        "preset": (PANASONIC_18650PF, {}),
-        # the bound is active at the default (largest Σ|a| = ρ_max): a looser bound, the pole
-        # of a 1000 s lag
-        "preset-bound-1000s": (
-            PANASONIC_18650PF,
-            {"stability_bound": default_stability_bound(PAN_DT, 1000.0)},
+        "preset": (preset, {}),
+        "preset, k_σ 0.6": (
+            preset.with_changes(
+                partitions=(PartitionTerm(SOC_COLUMN, 0.6), PartitionTerm(temp.column, 0.6))
+            ),
+            {},
         ),
+        "preset + hysteresis": (
+            preset.with_changes(
+                partitions=(soc, temp, PartitionTerm(HYST_COLUMN, 0.05, (0.0,), 1, False))
+            ),
+            {},
+        ),
+        "preset, chamber-temperature cuts": (
+            preset.with_changes(
+                partitions=(soc, PartitionTerm(temp.column, soc.k_sigma, (5.0, 17.5), 1, False))
+            ),
+            {},
+        ),
+        "ARX n = 5 (refined, bounded)": (_ARX_PRESET, {}),
     }
 
 
@@ -153,14 +192,21 @@ def _pan_selection(force: bool, cap: float, tau: float) -> dict[str, Any]:
         print(f"  {name}: held-out mean NRMSE {100 * out['mean_nrmse']:.2f} %", flush=True)
         return out
 
+    def ecm() -> dict[str, Any]:
+        train = _pan_load(["Cycle_1", "Cycle_2", "Cycle_3"], cap)
+        model = _pan_ecm_model(cap).fit(train)
+        held = {t: _errors(model, _pan_records(_pan_file(t, "Cycle_4"), cap)) for t in PAN_TEMPS}
+        return {"held_out": held, "mean_nrmse": float(np.mean([e["nrmse"] for e in held.values()]))}
+
     candidates = {}
     for name, (structure, settings) in _pan_candidates().items():
         candidates[name] = _cached(
-            f"panasonic_selection_{name}",
+            f"panasonic_selection_{_slug(name)}",
             force,
             lambda n=name, s=structure, k=settings: candidate(n, s, k),
         )
-    return {"candidates": candidates}
+    baseline = _cached("panasonic_selection_ecm2rc", force, ecm)
+    return {"candidates": candidates, "ecm2rc": baseline}
 
 
 def _choose(candidates: dict[str, Any], tie_pct: float = 0.05) -> str:
@@ -192,7 +238,18 @@ def _pan_final(force: bool, cap: float, tau: float, chosen: str) -> dict[str, An
             "max_l1": float(lmn.network_.output_coefficient_l1().max()),
         }
 
-    return _cached(f"panasonic_final_lmn_{chosen}", force, compute)
+    return _cached(f"panasonic_final_lmn_{_slug(chosen)}", force, compute)
+
+
+def _pan_ecm_model(cap: float) -> Ecm2RcModel:
+    """The ecm2rc baseline exactly as before (current dead time 1, nodes 0/10/25 °C)."""
+    return Ecm2RcModel(
+        dt_s=PAN_DT, capacity_Ah=cap, current_delay=1, temperature_nodes=(0.0, 10.0, 25.0)
+    )
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "-" for c in name.lower()).strip("-")
 
 
 def _pan_ecm(force: bool, cap: float) -> dict[str, Any]:
@@ -200,9 +257,7 @@ def _pan_ecm(force: bool, cap: float) -> dict[str, Any]:
 
     def compute() -> dict[str, Any]:
         train = _pan_load(["Cycle_1", "Cycle_2", "Cycle_3", "Cycle_4"], cap)
-        ecm = Ecm2RcModel(
-            dt_s=PAN_DT, capacity_Ah=cap, current_delay=1, temperature_nodes=(0.0, 10.0, 25.0)
-        ).fit(train)
+        ecm = _pan_ecm_model(cap).fit(train)
         save_model(ecm, OUT / "panasonic_ecm2rc.json")
         return {"ecm_fit": ecm.fit_info_}
 
@@ -225,7 +280,7 @@ def _pan_validation(force: bool, cap: float, chosen: str) -> dict[str, Any]:
             rows[f"{temp} {name}"] = {"lmn": _errors(lmn, recs), "ecm2rc": _errors(ecm, recs)}
         return {"validation": rows}
 
-    return _cached(f"panasonic_validation_{chosen}", force, compute)
+    return _cached(f"panasonic_validation_{_slug(chosen)}", force, compute)
 
 
 def _pan_figure(cap: float, temp: str, name: str) -> Path:
@@ -301,7 +356,7 @@ def stage_panasonic(force: bool, part: str = "all") -> dict[str, Any] | None:
         "info": info,
         "selection": sel,
         "final": {**fin, **ecm, **val, "capacity_Ah": cap, "tau_s": tau},
-        "lookup": _cached(f"panasonic_lookup_{chosen}", force, lookup),
+        "lookup": _cached(f"panasonic_lookup_{_slug(chosen)}", force, lookup),
         "figure": str(figure),
     }
 
@@ -414,6 +469,15 @@ def markdown(pan: dict[str, Any] | None, lab: dict[str, Any] | None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _stability_text(f: dict[str, Any]) -> str:
+    if f["max_l1"] == 0.0:
+        return "no output feedback: stable by construction."
+    return (
+        f"stability bound Σ|a| ≤ {f['stability_bound']:.6f}, largest Σ|a| of a local model "
+        f"{f['max_l1']:.6f}."
+    )
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:.2f}"
 
@@ -426,30 +490,43 @@ def _pan_markdown(pan: dict[str, Any]) -> list[str]:
         f"Capacity {f['capacity_Ah']:.3f} Ah (C/20), relaxation τ = {f['tau_s']:.1f} s (median of "
         "the HPPC rest estimates "
         + ", ".join(f"{t} {v:.1f} s" for t, v in info["hppc_tau_s"].items())
-        + "). NRMSE % of the free run on each temperature's Cycle_4; LOLIMOT only = the same fit "
-        "before the output-error refinement.",
+        + "; used by the relaxation input of the ARX candidate). NRMSE % of the free run on "
+        "each temperature's Cycle_4 (never on a validation file); before refinement = the same "
+        "fit after LOLIMOT alone.",
         "",
     ]
     rows = []
     for name, c in pan["selection"]["candidates"].items():
-        for label, key, mean in (
-            ("LOLIMOT only", "held_out_lolimot_only", "mean_nrmse_lolimot_only"),
-            ("+ refinement", "held_out", "mean_nrmse"),
-        ):
-            e = c[key]
-            rows.append(
-                [f"{name} ({label})", *(_pct(e[t]["nrmse"]) for t in PAN_TEMPS), _pct(c[mean])]
-            )
-    lines += [markdown_table(["candidate", "25 °C", "10 °C", "0 °C", "mean"], rows), ""]
+        e = c["held_out"]
+        rows.append(
+            [
+                name,
+                *(_pct(e[t]["nrmse"]) for t in PAN_TEMPS),
+                _pct(c["mean_nrmse"]),
+                _pct(c["mean_nrmse_lolimot_only"]),
+            ]
+        )
+    base = pan["selection"]["ecm2rc"]
+    rows.append(
+        [
+            "ecm2rc (baseline)",
+            *(_pct(base["held_out"][t]["nrmse"]) for t in PAN_TEMPS),
+            _pct(base["mean_nrmse"]),
+            "",
+        ]
+    )
+    header = ["candidate", "25 °C", "10 °C", "0 °C", "mean", "mean before refinement"]
+    lines += [markdown_table(header, rows), ""]
     lines += [
         f"## Panasonic 18650PF: {f['chosen']} (M = 30) vs ecm2rc, trained on Cycle_1..4 "
         f"({f['n_train_samples']} samples), validated on the drive files",
         "",
         f"LMN fit {f['fit_cpu_s']:.0f} CPU s (LOLIMOT {f['fit_cpu_parts_s']['lolimot']:.0f} s, "
         f"refinement {f['fit_cpu_parts_s']['refinement']:.0f} s, "
-        f"{len(f['refinement']) - 1} iterations); stability bound Σ|a| ≤ "
-        f"{f['stability_bound']:.6f}, largest Σ|a| of a local model {f['max_l1']:.6f}. "
-        "Free-run errors over every sample after the initial condition.",
+        f"{len(f['refinement']) - 1} accepted iterations, the held-out training records "
+        "choosing the result); "
+        + _stability_text(f)
+        + " Free-run errors over every sample after the initial condition.",
         "",
     ]
     rows = []

@@ -9,8 +9,8 @@ steady state with constant inputs (the relaxation input is zero in steady state,
     \qquad \bar b_l = \sum_{m=0}^{m_l} b_{l,m}
 
 in normalised units; a low-passed current (``current_lp_…``) equals the current in steady
-state, so its coefficients add to the current's. Transformed back to physical units, the steady-state gain from the current
-is the internal resistance (positive: the voltage rises with charging current) and the steady
+state, so its coefficients add to the current's. Transformed back to physical units, the
+steady-state gain from the current is the internal resistance (positive: the voltage rises with charging current) and the steady
 state at zero current is the open-circuit voltage:
 
 .. math::
