@@ -10,8 +10,8 @@ steady state with constant inputs (the relaxation input is zero in steady state,
 
 in normalised units; a low-passed current (``current_lp_…``) equals the current in steady
 state, so its coefficients add to the current's. Transformed back to physical units, the
-steady-state gain from the current is the internal resistance (positive: the voltage rises with charging current) and the steady
-state at zero current is the open-circuit voltage:
+steady-state gain from the current is the internal resistance (positive: the voltage rises
+with charging current) and the steady state at zero current is the open-circuit voltage:
 
 .. math::
     R_{int} = \frac{\bar b_{I}}{1 - \sum_j a_j}\,\frac{V_{hi} - V_{lo}}{I_{hi} - I_{lo}},
