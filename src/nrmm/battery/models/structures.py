@@ -235,6 +235,9 @@ GAMMA5 = LmnStructure(
 # * the voltage answers one sample after the logged current: dead time 1 on the current terms;
 # * the partition by the cell's own (measured) temperature, splittable, instead of cuts at the
 #   chamber temperatures: a 0 degC chamber heats the cell to 1..10 degC, a 25 degC one to 29;
+# * sharper validities than Table 3.2's (k_σ = 0.4 instead of 0.6 in both dimensions): the
+#   held-out error was lowest at 0.4 of 0.2/0.3/0.4/0.6/0.8 (the OCV's knee at low SoC needs
+#   local models that do not blur into their neighbours);
 # * no hysteresis partition: below 10 degC the cycles have no regenerative charge, so a charge
 #   half would be empty at 0 degC; it gained nothing on the held-out cycles on average.
 PANASONIC_18650PF = LmnStructure(
@@ -244,12 +247,12 @@ PANASONIC_18650PF = LmnStructure(
         InputTerm(CURRENT, 0, delay=1),
         *(InputTerm(lowpass_column(tau), 0, delay=1) for tau in (3.0, 30.0, 300.0)),
     ),
-    partitions=(PartitionTerm(SOC_COLUMN, 0.6), PartitionTerm(TEMPERATURE, 0.6)),
+    partitions=(PartitionTerm(SOC_COLUMN, 0.4), PartitionTerm(TEMPERATURE, 0.4)),
     output_order=0,
     zero_current_A=0.1,
     lowpass_time_constants_s=(3.0, 30.0, 300.0),
     description=(
-        "Panasonic 18650PF preset: Z = [SoC, cell temperature], Q = [SoC, current (d=1), "
+        "Panasonic 18650PF preset: Z = [SoC, cell temperature] (k_σ 0.4), Q = [SoC, current (d=1), "
         "current low-passed at 3/30/300 s (d=1)], no output feedback"
     ),
 )
