@@ -239,3 +239,45 @@ def test_cli_writes_a_profile_the_lab_can_read(tmp_path, capsys):
     bad = [*argv[:5], "x.txt", *argv[6:]]
     assert main(bad) == 2
     assert "x.txt" in capsys.readouterr().err
+
+
+def small_feedback_free_model() -> LmnCellModel:
+    """A hand-made LMN without output feedback on [SoC, current, current low-passed at 0.05 s]."""
+    from nrmm.battery.models.features import lowpass_column
+    from nrmm.battery.models.structures import LmnStructure, PartitionTerm
+
+    column = lowpass_column(0.05)
+    inputs = (InputTerm("soc_counted", 0), InputTerm("current_A", 0), InputTerm(column, 0))
+    structure = LmnStructure(
+        "feedback-free-test",
+        inputs=inputs,
+        partitions=(PartitionTerm("soc_counted", 0.5), PartitionTerm("hyst", 0.05, (0.0,))),
+        output_order=0,
+        n_local_models=3,
+        lowpass_time_constants_s=(0.05,),
+    )
+    theta = np.random.default_rng(2).normal(0.0, 0.3, (3, 4))
+    lower = np.array([[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]])
+    upper = np.array([[0.3, 1.0], [0.6, 1.0], [1.0, 1.0]])
+    scalers = {**SCALERS, column: (-20.0, 20.0)}
+    net = LocalModelNetwork(
+        inputs, ["soc_counted", "hyst"], [0.5, 0.05], 0, scalers, lower, upper, theta, 0.01
+    )
+    return LmnCellModel.from_parts(net, structure, 0.0046, None, 0.99)
+
+
+@pytest.mark.slow
+def test_gradient_of_a_feedback_free_model_matches_central_differences():
+    model = small_feedback_free_model()
+    u = _design(seed=4)
+    _, grad = log_det_and_gradient(model, u, 0.2)
+    h = 1e-4
+    samples = np.arange(0, u.size, 7)
+    fd = np.empty(samples.size)
+    for n, r in enumerate(samples):
+        d = np.zeros(u.size)
+        d[r] = h
+        plus = log_det_and_gradient(model, u + d, 0.2, gradient=False)[0]
+        minus = log_det_and_gradient(model, u - d, 0.2, gradient=False)[0]
+        fd[n] = (plus - minus) / (2 * h)
+    assert np.max(np.abs(grad[samples] - fd)) / np.max(np.abs(fd)) < 1e-5

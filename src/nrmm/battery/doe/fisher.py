@@ -46,7 +46,7 @@ from scipy.linalg import solve_triangular
 from scipy.signal import lfilter
 
 from nrmm.battery.models.cell import LmnCellModel
-from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN
+from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN, lowpass_column
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.recursion import solve_ltv_recursion
 from nrmm.battery.models.validity import centers_and_sigmas, memberships
@@ -303,6 +303,10 @@ def _to_current(
         grad = bar_inc.copy()
         grad[:-1] -= bar_inc[1:]
         return grad
+    for tau in model.structure_.lowpass_time_constants_s:
+        if column == lowpass_column(tau):  # a first-order lag: its adjoint is the reversed lag
+            alpha = np.exp(-model.dt_s_ / tau)
+            return lfilter([1.0 - alpha], [1.0, -alpha], bar[::-1])[::-1]
     raise ValueError(
         f"doe: the derivative of feature {column!r} w.r.t. the current is not known; expected "
         f"one of {[CURRENT, SOC_COLUMN, RELAX_COLUMN, *_CONSTANT_COLUMNS]}"
