@@ -202,7 +202,7 @@ def factor_log_memberships(
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract", "nsz", "arcp"})
 def lmn_free_run(
     factor: np.ndarray,
     log_factor: np.ndarray,
@@ -235,7 +235,6 @@ def lmn_free_run(
     n_out = p - term_column.size
     phi = np.empty(p)
     mu = np.empty(n_models)
-    blended = np.empty(p)
     for k in range(lag, n_samples):
         for j in range(n_out):
             phi[j] = y[k - 1 - j]
@@ -263,18 +262,17 @@ def lmn_free_run(
             for i in range(n_models):
                 mu[i] = np.exp(mu[i] - best)
                 total += mu[i]
-        # Σ_i μ_i ϑ_i first: p independent sums (pipelined), then one dot product with φ
-        blended[:] = 0.0
+        # Σ_i μ_i (ϑ_i · φ): one contiguous dot product per local model that matters
         negligible = _NEGLIGIBLE * largest
+        out = 0.0
         for i in range(n_models):
             w = mu[i]
             if w <= negligible:
                 continue
+            local = 0.0
             for l_ in range(p):
-                blended[l_] += w * theta[i, l_]
-        out = 0.0
-        for l_ in range(p):
-            out += blended[l_] * phi[l_]
+                local += theta[i, l_] * phi[l_]
+            out += w * local
         y[k] = out / total
 
 
