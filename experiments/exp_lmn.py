@@ -69,6 +69,18 @@ def _errors(model, records) -> dict[str, float]:
     return error_metrics(y, y_hat)
 
 
+def _errors_from_first_load(model, records) -> dict[str, float]:
+    """Errors from the first sample under load on: without the rest a record may start with
+    (the validation files at 0 and 10 °C begin with 1-2 h at full charge while the cell cools
+    from room temperature, a regime the training cycles do not contain)."""
+    ys, y_hats = [], []
+    for r in records:
+        start = max(model.warmup_samples, int(np.argmax(np.abs(r["current_A"].to_numpy()) > 0.1)))
+        ys.append(r["voltage_V"].to_numpy(float)[start:])
+        y_hats.append(model.simulate(r)[start:])
+    return error_metrics(np.concatenate(ys), np.concatenate(y_hats))
+
+
 def _pan_file(temp: str, name: str) -> Path:
     hits = sorted(PANASONIC.glob(f"{temp}/*/*{temp}_{name}_*.mat"))
     if len(hits) != 1:
@@ -277,7 +289,18 @@ def _pan_validation(force: bool, cap: float, chosen: str) -> dict[str, Any]:
         rows = {}
         for temp, name in _pan_validation_files():
             recs = _pan_records(_pan_file(temp, name), cap)
-            rows[f"{temp} {name}"] = {"lmn": _errors(lmn, recs), "ecm2rc": _errors(ecm, recs)}
+            rows[f"{temp} {name}"] = {
+                "lmn": _errors(lmn, recs),
+                "ecm2rc": _errors(ecm, recs),
+                "lmn_from_first_load": _errors_from_first_load(lmn, recs),
+                "ecm2rc_from_first_load": _errors_from_first_load(ecm, recs),
+                "initial_rest_s": float(
+                    recs[0]["time_s"].iloc[
+                        int(np.argmax(np.abs(recs[0]["current_A"].to_numpy()) > 0.1))
+                    ]
+                    - recs[0]["time_s"].iloc[0]
+                ),
+            }
         return {"validation": rows}
 
     return _cached(f"panasonic_validation_{_slug(chosen)}", force, compute)
@@ -542,6 +565,9 @@ def _pan_markdown(pan: dict[str, Any]) -> list[str]:
                 f"{1e3 * b['max_abs']:.0f}",
                 f"{1e3 * b['mean_abs']:.1f}",
                 "yes" if a["nrmse"] <= b["nrmse"] else "no",
+                f"{row['initial_rest_s'] / 60:.0f}",
+                _pct(row["lmn_from_first_load"]["nrmse"]),
+                _pct(row["ecm2rc_from_first_load"]["nrmse"]),
             ]
         )
     header = [
@@ -553,6 +579,9 @@ def _pan_markdown(pan: dict[str, Any]) -> list[str]:
         "ECM max mV",
         "ECM mean mV",
         "LMN ≤ ECM",
+        "initial rest min",
+        "LMN % from first load",
+        "ECM % from first load",
     ]
     lines += [markdown_table(header, rows), ""]
     lines += [f"![measured vs LMN vs ecm2rc](img/{Path(pan['figure']).name})", ""]
