@@ -267,17 +267,37 @@ def small_feedback_free_model() -> LmnCellModel:
 
 
 @pytest.mark.slow
-def test_gradient_of_a_feedback_free_model_matches_central_differences():
+@pytest.mark.parametrize("prior", [0.0, 1e-2])
+def test_gradient_of_a_feedback_free_model_matches_central_differences(prior):
     model = small_feedback_free_model()
     u = _design(seed=4)
-    _, grad = log_det_and_gradient(model, u, 0.2)
+    _, grad = log_det_and_gradient(model, u, 0.2, prior_information=prior)
     h = 1e-4
     samples = np.arange(0, u.size, 7)
     fd = np.empty(samples.size)
     for n, r in enumerate(samples):
         d = np.zeros(u.size)
         d[r] = h
-        plus = log_det_and_gradient(model, u + d, 0.2, gradient=False)[0]
-        minus = log_det_and_gradient(model, u - d, 0.2, gradient=False)[0]
+        plus = log_det_and_gradient(model, u + d, 0.2, gradient=False, prior_information=prior)[0]
+        minus = log_det_and_gradient(model, u - d, 0.2, gradient=False, prior_information=prior)[0]
         fd[n] = (plus - minus) / (2 * h)
     assert np.max(np.abs(grad[samples] - fd)) / np.max(np.abs(fd)) < 1e-5
+
+
+def test_a_weak_prior_makes_a_short_sequence_designable():
+    # a big cell: the SoC hardly moves in 200 samples, so each local model's SoC term and bias
+    # are inseparable and the plain FIM is singular; the prior I + I_prior is regular, and it
+    # changes log det by no more than the prior's own share in the informed directions
+    model = small_feedback_free_model()
+    model.capacity_Ah_ = 50.0
+    u = _design(seed=5)
+    plain, _ = log_det_and_gradient(model, u, 0.5, gradient=False)
+    assert plain == float("-inf")
+    value, grad = log_det_and_gradient(model, u, 0.5, prior_information=1e-4)
+    assert np.isfinite(value) and grad is not None and np.all(np.isfinite(grad))
+    design = DOptimalDesign(max_iter=5, seed=1).fit(
+        model, np.full(u.size, -10.0), np.full(u.size, 10.0), 0.5
+    )
+    assert design.log_det_ >= design.initial_log_det_
+    with pytest.raises(ValueError, match="prior_information"):
+        log_det_and_gradient(model, u, 0.5, prior_information=-1.0)

@@ -193,12 +193,17 @@ def log_det_and_gradient(
     noise_std_V: float = 1e-3,
     gradient: bool = True,
     active: np.ndarray | None = None,
+    prior_information: float = 0.0,
 ) -> tuple[float, np.ndarray | None]:
     """``J_D = log det I`` and ``dJ_D/dI(r)`` for every sample (1/A), by reverse accumulation.
 
     ``active`` (indices of local models) restricts the FIM to the parameters of those models:
     a design that never visits a partition carries no information on its parameters, and the
-    full FIM would be singular. Returns ``(-inf, None)`` when the (restricted) FIM is singular.
+    full FIM would be singular. ``prior_information`` (``1/σ_ϑ²`` per normalised parameter)
+    adds a weak prior, ``I + I_prior``: Bayesian D-optimality (Chaloner and Verdinelli, 1995),
+    for parameters a short sequence cannot separate (a local model's SoC term and bias while
+    the SoC hardly moves); 0 (default): the plain FIM. Returns ``(-inf, None)`` when the
+    (restricted) information matrix is singular.
     """
     net = model.network_
     sens = sensitivities(model, current_A, soc_start, temperature_degC, hysteresis_start, y_init_V)
@@ -211,7 +216,14 @@ def log_det_and_gradient(
         raise ValueError(f"active: expected indices of local models 0..{n_models - 1}, got {keep}")
     columns = (keep[:, None] * p + np.arange(p)[None, :]).reshape(-1)
     psi = sens.psi[:, columns]
-    q, r = np.linalg.qr(psi)
+    if prior_information < 0.0:
+        raise ValueError(f"prior_information: expected >= 0, got {prior_information}")
+    if prior_information > 0.0:  # I + I_prior = [Ψ; σ√I_prior·1]ᵀ[Ψ; σ√I_prior·1] / σ²
+        prior_rows = sigma * np.sqrt(prior_information) * np.eye(psi.shape[1])
+        q, r = np.linalg.qr(np.vstack([psi, prior_rows]))
+        q = q[: psi.shape[0]]  # Ψ = Q_top R: dJ/dΨ = 2 Ψ (RᵀR)⁻¹ = 2 Q_top R⁻ᵀ
+    else:
+        q, r = np.linalg.qr(psi)
     diag = np.abs(np.diag(r))
     if diag.size < psi.shape[1] or not np.all(diag > 1e-12 * max(diag.max(), 1e-300)):
         return float("-inf"), None

@@ -45,6 +45,12 @@ class DOptimalDesign:
         projection of eq. 2.23 is then onto the bounds intersected with ``Σ I(k) = 0``
         (:func:`project_charge_neutral`), an option beyond the dissertation that keeps each
         sequence at its SoC level.
+    prior_information
+        ``1/σ_ϑ²`` of a weak prior on every normalised parameter (Bayesian D-optimality,
+        :func:`~nrmm.battery.doe.fisher.log_det_and_gradient`): without it, a sequence too short
+        to move the SoC leaves each local model's SoC term and bias inseparable and the FIM
+        singular. The default, ``σ_ϑ = 100`` (parameters are O(1) in normalised units), changes
+        ``J_D`` only in directions the data do not inform; 0: the plain FIM of eq. 2.12.
 
     Attributes
     ----------
@@ -63,7 +69,9 @@ class DOptimalDesign:
         seed: int = 0,
         min_validity: float = 1e-3,
         charge_neutral: bool = False,
+        prior_information: float = 1e-4,
     ) -> None:
+        self.prior_information = prior_information
         self.charge_neutral = charge_neutral
         self.min_validity = min_validity
         self.max_iter = max_iter
@@ -121,6 +129,7 @@ class DOptimalDesign:
                 self.noise_std_V,
                 gradient=grad,
                 active=active,
+                prior_information=self.prior_information,
             )
 
         value, g = evaluate(u, True)
