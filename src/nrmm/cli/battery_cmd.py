@@ -182,6 +182,15 @@ def load_records(
     return records, dt_s, notes
 
 
+def _chosen_refinement(history: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The refinement step the model keeps (the lowest held-out error), with the step count."""
+    if not history:
+        return None
+    checked = [h for h in history if h.get("check_rmse_V") is not None]
+    chosen = min(checked, key=lambda h: h["check_rmse_V"]) if checked else history[-1]
+    return {**chosen, "accepted_steps": len(history) - 1}
+
+
 @command
 def run_identify(args: argparse.Namespace) -> int:
     """Fit and save a model; return the exit status."""
@@ -222,13 +231,14 @@ def run_identify(args: argparse.Namespace) -> int:
                 else (args.stability_bound if args.stability_bound is not None else "auto"),
                 refine_iterations=args.refine_iterations,
             ).fit(records)
-            train_rmse = model.history_[-1]["free_run_rmse_V"]
+            chosen = _chosen_refinement(model.refinement_)
+            train_rmse = chosen["train_rmse_V"] if chosen else model.history_[-1]["free_run_rmse_V"]
             summary = {
                 "n_local_models": model.network_.n_local_models,
                 "relaxation_time_constant_s": model.relaxation_time_constant_s_,
                 "one_step_rmse_V": model.history_[-1]["one_step_rmse_V"],
                 "stability_bound": model.stability_bound_,
-                "refinement": model.refinement_[-1] if model.refinement_ else None,
+                "refinement": chosen,
             }
         path = write_model(model, out, [w for n in notes for w in n["warnings"]])
     except (ValueError, TypeError) as exc:
