@@ -17,6 +17,7 @@ from typing import Any
 
 from nrmm.cli.errors import CliError
 from nrmm.cli.outputs import OutputFolder, file_digest
+from nrmm.cli.repetitions import RepetitionStore
 
 __all__ = [
     "MAX_CONFIG_BYTES",
@@ -25,6 +26,7 @@ __all__ = [
     "check_load",
     "open_run_folder",
     "read_cycle",
+    "read_fault_plan",
     "read_powertrain_config",
     "warn_stall",
     "write_run",
@@ -84,6 +86,9 @@ def open_run_folder(args: argparse.Namespace) -> RunFolder:
     if args.config is not None:
         inputs.append(args.config)
         configuration["config_sha256"] = file_digest(args.config)
+    if getattr(args, "faults", None) is not None:
+        inputs.append(args.faults)
+        configuration["faults_sha256"] = file_digest(args.faults)
     return RunFolder(args.out, "simulate", configuration, inputs, overwrite=args.overwrite)
 
 
@@ -194,16 +199,31 @@ def check_load(cycle: Any, config: Any, strategy: str, source: str, accept: bool
     return enforce(findings, accept)
 
 
-def write_run(folder: OutputFolder, result: Any, summary: dict[str, Any]) -> None:
-    """Write the run's three files atomically, then mark the folder finished."""
-    from nrmm.signals.io import atomic_write_csv, atomic_write_parquet, atomic_write_text
+def write_run(
+    folder: OutputFolder, result: Any, summary: dict[str, Any], store: RepetitionStore
+) -> None:
+    """Write the run's three files atomically (the results table assembled from the finished
+    repetitions in ``store``), mark the folder finished, then drop the repetition files."""
+    from nrmm.signals.io import atomic_write_csv, atomic_write_text
 
-    atomic_write_parquet(result.table, folder.path / "results.parquet")
+    store.assemble(int(summary["n_repetitions"]), folder.path / "results.parquet")
     atomic_write_csv(result.per_repetition, folder.path / "per_repetition.csv")
     clean = {k: _finite_or_none(v) for k, v in summary.items()}
     text = json.dumps(clean, indent=2, sort_keys=True, default=_json_default) + "\n"
     atomic_write_text(text, folder.path / "summary.json")
     folder.finish(stalled=bool(summary.get("stalled")))
+    store.remove()
+
+
+def read_fault_plan(path: str | None) -> Any:
+    """The ``[faults]`` table of ``--faults`` (None without the option)."""
+    if path is None:
+        return None
+    from nrmm.simulation.faults import load_fault_plan
+
+    if not Path(path).is_file():
+        raise CliError(f"--faults {path}", "no such file", "expected a TOML file with [faults]")
+    return load_fault_plan(path)
 
 
 def warn_stall(summary: dict[str, Any]) -> None:

@@ -7,11 +7,14 @@ import sys
 from typing import Any
 
 from nrmm.cli.common import command, emit, fail
+from nrmm.cli.errors import EXIT_INTERRUPTED
+from nrmm.cli.repetitions import RepetitionStore
 from nrmm.cli.run_outputs import (
     add_output_options,
     check_load,
     open_run_folder,
     read_cycle,
+    read_fault_plan,
     read_powertrain_config,
     warn_stall,
     write_run,
@@ -32,7 +35,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         description=(
             "Run the 10 ms closed loop on a reference cycle of Table 5.2 or a duty-cycle file "
             "(CSV/Parquet: time_s, load_power_W, accelerator[, driving_speed_m_s]). Writes "
-            "results.parquet (one row per step), per_repetition.csv and summary.json to --out."
+            "results.parquet (one row per step), per_repetition.csv and summary.json to --out. "
+            "Each finished repetition is written as it finishes; an interrupted run keeps them "
+            "and the same command resumes after them."
         ),
     )
     parser.add_argument(
@@ -81,6 +86,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="dp: the run whose speed trajectory the DP keeps (default ecms)",
     )
     parser.add_argument("--dp-step", type=float, default=0.5, help="dp: DP time step in s")
+    parser.add_argument(
+        "--faults",
+        default=None,
+        help="a TOML file whose [faults] table is a seeded fault plan to inject (QP failures, "
+        "bad or frozen observations, forecast failures, ISG derating; nrmm.simulation.faults)",
+    )
     parser.add_argument("--out", required=True, help="output folder")
     add_output_options(parser)
     parser.add_argument(
@@ -189,26 +200,47 @@ def run_simulate(args: argparse.Namespace) -> int:
         return 0
     try:
         config = read_powertrain_config(args.config)
+        faults = read_fault_plan(getattr(args, "faults", None))
         cycle = _load_cycle(args.cycle, args.resample)
         warnings = check_load(cycle, config, args.strategy, args.cycle, args.accept_implausible)
         plant, strategy = _plant_and_strategy(args, config, cycle)
         dp_info = _dp_info(args, strategy) if args.strategy == "dp" else {}
         progress = len(cycle) * args.repeat > _PROGRESS_STEPS
+        store = RepetitionStore(folder.path)
+        if not folder.resumed:  # a replaced run's repetitions are not this run's
+            store.remove()
+        finished = store.finished(args.repeat)
         with folder:
-            result = simulate(
-                cycle,
-                strategy,
-                plant,
-                n_repeats=args.repeat,
-                progress=progress,
-                soot_transient_gain=args.soot_k_tr,
-            )
+            try:
+                result = simulate(
+                    cycle,
+                    strategy,
+                    plant,
+                    n_repeats=args.repeat,
+                    progress=progress,
+                    soot_transient_gain=args.soot_k_tr,
+                    faults=faults,
+                    on_repetition=store.write,
+                    finished=finished,
+                    keep_table=False,
+                )
+            except KeyboardInterrupt:
+                kept = len(store.finished(args.repeat))
+                if not kept:  # nothing finished: the folder goes (main reports the interrupt)
+                    raise
+                return fail(
+                    f"interrupted; {kept} of {args.repeat} repetitions are kept in {folder.path}/ "
+                    "(the same command resumes after them)",
+                    args.json,
+                    EXIT_INTERRUPTED,
+                )
             summary = dict(result.summary)
             summary["cycle"] = args.cycle
             summary["n_repeats"] = args.repeat
+            summary["resumed_repetitions"] = len(finished)
             summary.update(dp_info)
             summary["input_warnings"] = warnings
-            write_run(folder, result, summary)
+            write_run(folder, result, summary, store)
     except (ValueError, TypeError) as exc:
         return fail(str(exc), args.json)
     out = folder.path
@@ -228,6 +260,13 @@ def run_simulate(args: argparse.Namespace) -> int:
             f"p99 {s['controller_step_ms_p99']:.3f} ms, max {s['controller_step_ms_max']:.3f} ms "
             f"(slave MPC p50 {s['slave_step_ms_p50']:.3f} ms, {s['qp_backend']}); "
             f"fallback moves {s['fallback_count']}; SoC change {s['total_delta_soc']:+.4f}"
+        )
+    if s.get("fault_steps") or s.get("time_at_limit_s"):
+        text += (
+            f"\nfaults injected in {s['fault_steps']} steps; fallbacks: shifted plan "
+            f"{s['fallback_steps_shifted_plan']}, rule {s['fallback_steps_rule']}, safe torque "
+            f"{s['fallback_steps_safe_torque']} steps; at a limit {s['time_at_limit_s']:.2f} s "
+            f"(battery power beyond the pack's {s['time_battery_power_limited_s']:.2f} s)"
         )
     if "master_step_ms_p50" in s:
         text += (

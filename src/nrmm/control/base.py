@@ -28,7 +28,21 @@ if TYPE_CHECKING:
     from nrmm.powertrain.pack import PackState
     from nrmm.powertrain.parameters import PowertrainConfig
 
-__all__ = ["CycleInput", "HybridPlant", "Observation", "Pack", "Plant", "Strategy"]
+__all__ = [
+    "CycleInput",
+    "HybridPlant",
+    "Observation",
+    "Pack",
+    "Plant",
+    "RunConfigurationError",
+    "Strategy",
+]
+
+
+class RunConfigurationError(ValueError):
+    """A strategy finds during a run that the run cannot be what it was built for (e.g. a
+    replayed plan shorter than the cycle). Unlike a controller fault, which the closed loop's
+    guard absorbs with a fallback, this stops the run."""
 
 
 class CycleInput(NamedTuple):

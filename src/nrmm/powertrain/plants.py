@@ -14,6 +14,14 @@ Order of one step k (all of it from the values at k, as eq. 4.8-4.10):
 4. the pack (SoC, temperature) and the ISG temperature advance with the step's current and loss;
 5. a speed below the engine's stall speed stalls the machine: it stays at rest from then on and the
    state says ``stalled`` (the runner reports it; nothing is hidden or clipped away).
+
+A battery power request the pack cannot meet is flagged in the state after the step
+(``battery_power_limited``): a discharge beyond the maximum power ``V_0²/(4R)`` of the pack's
+``V_0``/``R`` source (the pack then delivers that maximum), or a charge whose terminal voltage
+exceeds the pack's voltage limit, i.e. beyond ``V_max (V_max − V_0) / R``.
+
+The hybrid plant's ``isg_limit_factor`` (0..1, default 1) scales the ISG torque limit of one step:
+an inverter derating, as fault injection uses it.
 """
 
 from __future__ import annotations
@@ -42,6 +50,7 @@ class PlantState(NamedTuple):
     isg_degC: float
     voltage_V: float
     stalled: bool
+    battery_power_limited: bool = False  # the step that led here asked the pack for too much
 
 
 def _check_dt(dt_s: float, expected: float) -> float:
@@ -96,8 +105,10 @@ class ConventionalPlant:
         torque_ice_set_Nm: float,
         torque_isg_set_Nm: float,
         load_power_W: float,
+        isg_limit_factor: float = 1.0,
     ) -> tuple[PlantState, float, float, float, float]:
-        """One step: ``(state, current_A, voltage_V, applied T_ice_set, applied T_isg_set)``."""
+        """One step: ``(state, current_A, voltage_V, applied T_ice_set, applied T_isg_set)``
+        (``isg_limit_factor`` is accepted for a uniform signature; there is no ISG)."""
         if torque_isg_set_Nm != 0.0:
             raise ValueError(
                 f"torque_isg_set_Nm: the conventional machine has no ISG, got {torque_isg_set_Nm!r}"
@@ -150,6 +161,7 @@ class ParallelHybridPlant:
         self._a_isg = self.isg.lag_coefficient(self.dt_s)
         self._k_shaft = self.dt_s / self.shaft.inertia_kg_m2
         self._stall = self.config.engine.stall_speed_rad_s
+        self._voltage_max = self.config.battery.voltage_max_V
 
     def initial_state(self, speed_rad_s: float) -> PlantState:
         """Running at ``speed_rad_s``, torques zero, the pack at its initial state."""
@@ -171,20 +183,22 @@ class ParallelHybridPlant:
         torque_ice_set_Nm: float,
         torque_isg_set_Nm: float,
         load_power_W: float,
+        isg_limit_factor: float = 1.0,
     ) -> tuple[PlantState, float, float, float, float]:
         """One step: ``(state, current_A, voltage_V, applied T_ice_set, applied T_isg_set)``."""
         if state.stalled:
-            return state, 0.0, state.voltage_V, 0.0, 0.0
+            return state._replace(battery_power_limited=False), 0.0, state.voltage_V, 0.0, 0.0
         w = state.speed_rad_s
         t_min, t_max = self.engine.torque_limits_scalar(w)
         ti_set = t_min if torque_ice_set_Nm < t_min else min(torque_ice_set_Nm, t_max)
-        g_max = self.isg.max_torque_scalar(w, state.voltage_V)
+        g_max = self.isg.max_torque_scalar(w, state.voltage_V) * isg_limit_factor
         tg_set = -g_max if torque_isg_set_Nm < -g_max else min(torque_isg_set_Nm, g_max)
         t_ice, t_isg = state.torque_ice_Nm, state.torque_isg_Nm
         pack_state = PackState(state.soc, state.battery_degC)
         p_el = self.isg.electrical_power_scalar(w, t_isg)
-        current, _feasible = self.pack.current_for_power_A(pack_state, p_el)
+        current, feasible = self.pack.current_for_power_A(pack_state, p_el)
         voltage = self.pack.voltage_V(pack_state, current)
+        limited = not feasible or (current > 0.0 and voltage > self._voltage_max)
         w_next = w + self._k_shaft * (t_ice + t_isg - load_power_W / w)  # eq. 4.4
         a, b = self._a_ice, self._a_isg
         ti_next = a * t_ice + (1.0 - a) * ti_set  # eq. 4.5
@@ -194,7 +208,7 @@ class ParallelHybridPlant:
         isg_deg = self.isg.temperature_step(state.isg_degC, loss, self.dt_s)
         new = PlantState(
             w_next, ti_next, tg_next, pack_next.soc, pack_next.temperature_degC, isg_deg, voltage,
-            False,
+            False, limited,
         )  # fmt: skip
         if w_next < self._stall:
             new = _stalled_state(new)

@@ -8,6 +8,10 @@
 * ``CycleInput``: one duty-cycle row (s, W, accelerator 0-1, m/s)
 * ``ConventionalStrategy``: the engine's ECU speed governor (the conventional baseline)
 * ``repeat_cycle``: a cycle n times back to back, time continuing (s)
+* ``FaultPlan``, ``FaultEpisodes``, ``load_fault_plan``: a seeded plan of faults to inject into
+  the loop (``simulate(..., faults=plan)``); every step is guarded, flagged and counted
+* ``RepetitionRecord``: a finished repetition, handed to ``on_repetition`` as it finishes and
+  taken back as ``finished`` to resume a run
 
 Build hybrid strategies by name with :func:`nrmm.control.make_strategy`:
 
@@ -25,15 +29,21 @@ True
 
 from nrmm.control.base import CycleInput, Observation, Strategy
 from nrmm.control.strategies.conventional import ConventionalStrategy
+from nrmm.simulation.faults import FaultEpisodes, FaultPlan, default_fault_plan, load_fault_plan
 from nrmm.simulation.results import SimulationResult
-from nrmm.simulation.runner import repeat_cycle, simulate
+from nrmm.simulation.runner import RepetitionRecord, repeat_cycle, simulate
 
 __all__ = [
     "ConventionalStrategy",
     "CycleInput",
+    "FaultEpisodes",
+    "FaultPlan",
     "Observation",
+    "RepetitionRecord",
     "SimulationResult",
     "Strategy",
+    "default_fault_plan",
+    "load_fault_plan",
     "repeat_cycle",
     "simulate",
 ]

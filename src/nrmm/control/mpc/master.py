@@ -393,7 +393,7 @@ def master_step(
         return _fallback(ctx, plan_prev, load_W, meas, "non-finite measurement or forecast")
     try:
         return _outer_loop(ctx, solver, plan_prev, meas, load_W, current_offset_A)
-    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+    except (ValueError, ArithmeticError, RuntimeError, np.linalg.LinAlgError) as exc:
         return _fallback(ctx, plan_prev, load_W, meas, f"{type(exc).__name__}: {exc}")
 
 
@@ -488,6 +488,7 @@ class MasterMpc:
         self.step_cpu_s_: list[float] = []
         self.statuses_: list[MasterStatus] = []
         self.fallback_count_ = 0
+        self.forecast_failed_ = False
 
     def _update_offset(self, meas: MasterMeasurement) -> None:
         """δI: low-passed measured minus fitted mean current over the last interval."""
@@ -507,12 +508,14 @@ class MasterMpc:
         if self.plan_ is not None:
             self._update_offset(meas)
         ctx = self.context
+        self.forecast_failed_ = False
         try:
             load = forecast_means(
                 forecaster, ctx.offsets_s, ctx.steps_s, self.params.forecast_points
             )
-        except (ValueError, ArithmeticError):  # a broken forecaster: fallback, see master_step
+        except (ValueError, ArithmeticError, RuntimeError):  # a broken forecaster: fallback
             load = np.full(ctx.steps_s.shape, np.nan)
+            self.forecast_failed_ = True
         plan, status = master_step(ctx, self.solver, self.plan_, meas, load, self.current_offset_A_)
         self.plan_ = plan
         self.statuses_.append(status)

@@ -291,6 +291,8 @@ def slave_step(
         result = solver.solve()
     except ValueError as exc:  # non-finite measurement or demand: never stop the loop
         result = QpResult(np.full(q.shape, np.nan), f"failed (bad QP data: {exc})")
+    except (RuntimeError, ArithmeticError) as exc:  # a solver that raises: the same fallback
+        result = QpResult(np.full(q.shape, np.nan), f"failed ({type(exc).__name__}: {exc})")
     if result.ok:
         du, plan, slack = result.x[:2], result.x[:-1], float(result.x[-1])
         status, fallback = "solved", False

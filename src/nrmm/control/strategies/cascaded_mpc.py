@@ -12,6 +12,14 @@ Per 10 ms sample the strategy
    the engine, as ``hybrid-rule``), and ``ω_dmd`` to the speed window (eq. 4.24);
 4. runs the slave MPC (optionally with the Bayesian load prediction, whose predicted peak raises
    ``ω_dmd`` to the operating-line speed of that peak, as ``hybrid-rule``).
+
+Faults: a forecaster that tells its age (an attribute ``last_update_time_s``, in s) and has not
+been updated for more than ``forecast_stale_after_s`` is *stale*; the master then plans on a
+persistence forecast of the measured load instead. A forecast that raises, a failed master QP or a
+non-finite measurement make the master use its previous plan shifted by one step
+(:func:`nrmm.control.mpc.master.master_step`). :meth:`HybridMpcStrategy.step_flags` reports these
+(``FORECAST_STALE``, ``FORECAST_FAILED``, ``MASTER_FALLBACK``) for every sample the master's
+decision holds, besides the slave's own fallback.
 """
 
 from __future__ import annotations
@@ -23,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from nrmm.control.base import CycleInput, HybridPlant, Observation
+from nrmm.control.flags import StepFlag
 from nrmm.control.forecast.base import LoadForecaster, PersistenceForecaster
 from nrmm.control.mpc.constraints import SlaveLimits, clip_split
 from nrmm.control.mpc.master import MasterMeasurement, MasterMpc, MasterMpcParameters
@@ -59,11 +68,15 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         Short-term prediction for the slave; ``None``: persistence.
     master_solver, slave_solver : QpSolver, optional
         Ready QP solver objects (fault injection in tests).
+    forecast_stale_after_s : float
+        Age (s) beyond which a forecaster that tells its age is stale (default 0.5 s, two
+        master steps).
     """
 
     forecaster: LoadForecaster = field(default_factory=PersistenceForecaster)
     master: MasterMpcParameters | None = None
     master_solver: QpSolver | None = None
+    forecast_stale_after_s: float = 0.5
     name: str = "hybrid-mpc"
 
     def _start(self, plant: HybridPlant, first: CycleInput) -> float:
@@ -79,6 +92,8 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         self.sums_ = np.zeros(4)  # speed, T_isg, V, I over the master interval
         self.count_ = 0
         self.master_demand_ = (w0, max(first.load_power_W, 0.0) / w0)
+        self.persistence_ = PersistenceForecaster()  # the stale forecaster's stand-in
+        self.master_flags_ = 0
         return w0
 
     def _master(self, obs: Observation, limits: SlaveLimits) -> None:
@@ -91,13 +106,22 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
             obs.soc, obs.voltage_V, obs.battery_degC, obs.speed_rad_s, obs.torque_ice_Nm,
             obs.load_power_W, limits.speed_min_rad_s, *(float(v) for v in mean),
         )  # fmt: skip
-        plan = self.master_.step(meas, self.forecaster)
+        age_s = obs.time_s - getattr(self.forecaster, "last_update_time_s", obs.time_s)
+        stale = age_s > self.forecast_stale_after_s
+        plan = self.master_.step(meas, self.persistence_ if stale else self.forecaster)
         self.master_demand_ = (float(plan.speed_rad_s[0]), float(plan.torque_ice_Nm[0]))
         self.sums_[:] = 0.0
         self.count_ = 0
+        flags = StepFlag.FORECAST_STALE if stale else 0
+        if self.master_.forecast_failed_:
+            flags |= StepFlag.FORECAST_FAILED
+        if self.master_.statuses_[-1].fallback:
+            flags |= StepFlag.MASTER_FALLBACK
+        self.master_flags_ = int(flags)
 
     def _observe(self, obs: Observation) -> None:
         self.forecaster.update(obs.time_s, obs.load_power_W)
+        self.persistence_.update(obs.time_s, obs.load_power_W)
 
     def _speed_guess_rad_s(self, obs: Observation) -> float:
         return self.master_demand_[0]
@@ -114,6 +138,10 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         if predicted_load_W is not None:
             w_dmd = max(w_dmd, self.master_.context.line.speed(float(predicted_load_W.max())))
         return split_demands(w_dmd, t_ice_dmd, obs.load_power_W, limits)
+
+    def step_flags(self) -> int:
+        """The slave's fallback of this sample and the master's flags of its interval."""
+        return int(self.flags_) | self.master_flags_
 
     def controller_stats(self) -> dict[str, Any]:
         """Step-time statistics (ms) of controller, slave and master; fallbacks; iterations."""

@@ -89,7 +89,7 @@ import numpy as np
 import pandas as pd
 from scipy.ndimage import minimum_filter1d
 
-from nrmm.control.base import CycleInput, HybridPlant, Observation
+from nrmm.control.base import CycleInput, HybridPlant, Observation, RunConfigurationError
 from nrmm.control.mpc.constraints import SlaveLimits
 from nrmm.control.strategies.ecms import pack_v0_r
 from nrmm.control.strategies.slave_driven import SlaveDrivenStrategy
@@ -583,7 +583,7 @@ class DpReplayStrategy(SlaveDrivenStrategy):
         k = self.k_
         p = self.solution.problem
         if k >= len(p.speed_rad_s):
-            raise ValueError(
+            raise RunConfigurationError(
                 f"cycle: the DP solution covers {len(p.speed_rad_s)} samples, the run is longer"
             )
         self.k_ += 1

@@ -12,7 +12,8 @@ Each 10 ms sample :class:`SlaveDrivenStrategy`
    taken at the subclass's speed guess (:meth:`SlaveDrivenStrategy._speed_guess_rad_s`);
 5. asks the subclass for the slave's demands ``(ω_dmd, T_ice,dmd, T_isg,dmd)``
    (:meth:`SlaveDrivenStrategy._demands`);
-6. runs the slave MPC (eq. 4.45) with ``ΔZ_LP`` when predicting, and times the whole step.
+6. runs the slave MPC (eq. 4.45) with ``ΔZ_LP`` when predicting, and times the whole step;
+   :meth:`SlaveDrivenStrategy.step_flags` says whether the slave used its shifted plan.
 
 :meth:`SlaveDrivenStrategy.controller_stats` reports the step times (ms) of the controller and
 of the slave alone, the slave's fallback moves and the QP backend.
@@ -30,6 +31,7 @@ import numpy as np
 
 from nrmm.control.base import CycleInput, HybridPlant, Observation, Plant, Strategy
 from nrmm.control.base import require_hybrid_plant as _require_hybrid_plant
+from nrmm.control.flags import StepFlag
 from nrmm.control.forecast.bayesian import BayesianLoadPredictor, incremental_trajectory
 from nrmm.control.mpc.constraints import (
     LimitComponents,
@@ -89,6 +91,7 @@ class SlaveDrivenStrategy(Strategy):
         self.step_times_s_: list[float] = []
         self.stalled_steps_ = 0
         self.demands_: list[tuple[float, float, float]] = []
+        self.flags_ = 0
         w0 = self._start(hybrid, first)
         self.mpc_.reset(np.array([w0, 0.0, 0.0]), first.load_power_W / w0)
         return w0
@@ -148,6 +151,7 @@ class SlaveDrivenStrategy(Strategy):
     def step(self, obs: Observation) -> tuple[float, float]:
         """Set-points for this 10 ms sample (zero once the machine has stalled)."""
         start = time.perf_counter()
+        self.flags_ = 0
         w = obs.speed_rad_s
         if not (math.isfinite(w) and w > self.stall_speed_rad_s_):
             self.stalled_steps_ += 1
@@ -166,8 +170,16 @@ class SlaveDrivenStrategy(Strategy):
             dz = incremental_trajectory(z_lp, obs.load_power_W)[:-1] / w  # ΔZ_LP in N·m
         x_d = np.array([w, obs.torque_ice_Nm, obs.torque_isg_Nm])
         u = self.mpc_.step(x_d, obs.load_power_W / w, dz, demand, limits)
+        status = self.mpc_.last_status_
+        if status is not None and status.fallback:
+            self.flags_ |= StepFlag.SLAVE_FALLBACK
         self.step_times_s_.append(time.perf_counter() - start)
         return float(u[0]), float(u[1])
+
+    def step_flags(self) -> int:
+        """The :class:`nrmm.control.flags.StepFlag` bits of the last step (the slave's shifted
+        plan; subclasses add their own)."""
+        return int(self.flags_)
 
     def controller_stats(self) -> dict[str, Any]:
         """Step times (ms) of the controller and of the slave alone, fallbacks, QP backend, and
