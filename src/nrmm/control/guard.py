@@ -27,8 +27,9 @@
    forecast);
 3. **falls back** when the strategy raises or returns a non-finite set-point: to the rule, the
    machine's ECU speed governor with the ISG idle (:class:`ConventionalStrategy`, taken over
-   bumplessly from the last engine set-point), and when that cannot give a finite set-point
-   either (e.g. no accelerator signal), to a *safe torque*: the engine carries the load torque
+   bumplessly: its integrator starts so that its output equals the last engine set-point), and
+   when that cannot give a finite set-point either (e.g. no accelerator signal), to a *safe
+   torque*: the engine carries the load torque
    within its limits, the ISG idle.
 
 4. **compensates a limit it was not told of**: when the plant applied less ISG torque than asked
@@ -246,10 +247,12 @@ class GuardedController:
         """The governor's engine torque, or None when it cannot give a finite one."""
         if self.rule_ is None:
             return None
-        if self.level_ < 2:  # bumpless transfer: the integrator starts at the last set-point
-            self.rule_.integral_ = self.last_ice_set_Nm_
+        rule = self.rule_
+        if self.level_ < 2:  # bumpless transfer: PI output = the last set-point at this error
+            error = rule.speed_demand_rad_s(obs.accelerator) - obs.speed_rad_s
+            rule.integral_ = self.last_ice_set_Nm_ - rule.params_.kp_Nm_s_rad * error
         try:
-            t_ice, _ = self.rule_.step(obs)
+            t_ice, _ = rule.step(obs)
         except Exception:  # the fault boundary
             return None
         return float(t_ice) if math.isfinite(t_ice) else None
