@@ -31,17 +31,26 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python tools/run_scripts.py benchmarks 'bench_*.py'
 
+# Hours of machine operation in one process with faults injected: resident memory flat, step
+# time in the first and last hour, fault and fallback counts (results/bench/soak.json). Not part
+# of `make bench` or `make test`; SOAK_HOURS=1 make soak for a shorter run.
+SOAK_HOURS ?= 8
+.PHONY: soak
+soak: $(STAMP)
+	$(BIN)/python benchmarks/soak.py --hours $(SOAK_HOURS)
+
 # Experiments in dependency order; each stage is cached by its configuration and the code
 # version (experiments/_cache.py), so a rerun resumes and recomputes only what went stale.
 # exp-ocv, exp-soc and exp-doe use the cell models of exp-lmn.
 EXPERIMENTS := exp-conventional exp-master exp-baselines exp-slave exp-cycle-detection \
-	exp-lab exp-lmn exp-ocv exp-soc exp-doe
+	exp-lab exp-lmn exp-ocv exp-soc exp-doe exp-reliability
 .PHONY: docs readme $(EXPERIMENTS)
 
 experiments: $(EXPERIMENTS)
 	$(MAKE) readme
 
-exp-conventional exp-master exp-baselines exp-slave exp-cycle-detection exp-lab exp-lmn: $(STAMP)
+exp-conventional exp-master exp-baselines exp-slave exp-cycle-detection exp-lab exp-lmn \
+	exp-reliability: $(STAMP)
 	$(BIN)/python experiments/$(subst -,_,$@).py
 
 exp-ocv exp-soc exp-doe: exp-lmn

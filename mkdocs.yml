@@ -71,9 +71,11 @@ nav:
       - Baselines (ECMS, DP): baselines.md
       - Cycle detection: cycle-detection.md
       - Studies at scale (Dask): studies.md
+      - Faults in the loop: faults.md
       - Command line: cli.md
   - Results:
       - results/index.md
+      - Reliability: results/reliability.md
   - API reference:
       - api/index.md
       - nrmm.signals: api/signals.md
