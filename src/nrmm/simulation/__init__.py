@@ -9,7 +9,8 @@
 * ``ConventionalStrategy``: the engine's ECU speed governor (the conventional baseline)
 * ``repeat_cycle``: a cycle n times back to back, time continuing (s)
 * ``FaultPlan``, ``FaultEpisodes``, ``load_fault_plan``: a seeded plan of faults to inject into
-  the loop (``simulate(..., faults=plan)``); every step is guarded, flagged and counted
+  the loop (``simulate(..., faults=plan)``); every step is guarded, flagged and counted;
+  ``default_fault_plan``: every kind a few times an hour (the soak's plan)
 * ``RepetitionRecord``: a finished repetition, handed to ``on_repetition`` as it finishes and
   taken back as ``finished`` to resume a run
 
