@@ -12,8 +12,10 @@ grow with the length of the run.
 
 Reported (printed, and written to ``results/bench/soak.json``):
 
-* resident memory (RSS) after the first segment and at the end, and their difference against the
-  margin (``--rss-margin-mb``, default 50 MB): the run passes when the end is within it;
+* resident memory (RSS) at the start, after the first segment (the warmed-up process: numba,
+  the QP workspaces, the first time series) and at the end; the growth from after the first
+  segment to the end against the margin (``--rss-margin-mb``, default 50 MB): the run passes
+  when it stays within it;
 * controller step time p50/p99 (ms, wall clock, the strategy's own timing of each 10 ms step)
   in the first and in the last hour of operation;
 * fault, flag and fallback counts over the run, segments that stalled, steps with a non-finite
@@ -88,6 +90,7 @@ def run_soak(hours: float, segment_min: float, seed: int, out: Path) -> dict[str
     """The soak (module docstring); returns the report."""
     out.mkdir(parents=True, exist_ok=True)
     plant = ParallelHybridPlant()
+    rss_start = _rss_mb()  # before any closed loop (libraries and plant maps loaded)
     segment_s = segment_min * 60.0
     n_segments = max(1, round(hours * 3600.0 / segment_s))
     per_hour = max(1, round(3600.0 / segment_s))
@@ -139,6 +142,7 @@ def run_soak(hours: float, segment_min: float, seed: int, out: Path) -> dict[str
         "segment_min": segment_min,
         "seed": seed,
         "strategies": list(STRATEGIES),
+        "rss_start_MB": rss_start,
         "rss_after_first_segment_MB": rss[0],
         "rss_end_MB": rss[-1],
         "rss_max_MB": max(rss),

@@ -218,6 +218,11 @@ def markdown(payload: dict[str, object], soak: dict[str, object] | None) -> str:
                 f"{soak['hours']:.2f} h ({soak['segments']} segments of "
                 f"{soak['segment_min']:.0f} min, hybrid-mpc and ecms alternating)",
             ],
+            *(
+                [["resident memory at the start", f"{soak['rss_start_MB']:.0f} MB"]]
+                if "rss_start_MB" in soak
+                else []
+            ),
             [
                 "resident memory after the first segment",
                 f"{soak['rss_after_first_segment_MB']:.0f} MB",
