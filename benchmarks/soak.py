@@ -17,7 +17,8 @@ Reported (printed, and written to ``results/bench/soak.json``):
   segment to the end against the margin (``--rss-margin-mb``, default 50 MB): the run passes
   when it stays within it;
 * controller step time p50/p99 (ms, wall clock, the strategy's own timing of each 10 ms step)
-  in the first and in the last hour of operation;
+  in the first and in the last hour of operation (the same hour in a run of one hour), and the
+  p99 of every segment;
 * fault, flag and fallback counts over the run, segments that stalled, steps with a non-finite
   set-point at the plant (must be 0);
 * SoC-estimate drift: reported as absent; the runner has no BMS estimator in the loop (the
@@ -99,6 +100,7 @@ def run_soak(hours: float, segment_min: float, seed: int, out: Path) -> dict[str
     first_hour: list[tuple[str, np.ndarray]] = []
     last_hour: list[tuple[str, np.ndarray]] = []
     rss: list[float] = []
+    p99_per_segment: list[float] = []
     stalled, start = 0, time.perf_counter()
     state: Any = None
     try:
@@ -122,6 +124,7 @@ def run_soak(hours: float, segment_min: float, seed: int, out: Path) -> dict[str
             state = None if s["stalled"] else ends[-1].end_state  # the shift goes on
             writer.write(result.table.assign(segment=i, strategy=name))
             times = (name, np.asarray(strategy.step_times_s_))
+            p99_per_segment.append(float(np.percentile(times[1], 99) * 1e3))
             if i < per_hour:
                 first_hour.append(times)
             last_hour = [*last_hour[-(per_hour - 1) :], times] if per_hour > 1 else [times]
@@ -149,6 +152,7 @@ def run_soak(hours: float, segment_min: float, seed: int, out: Path) -> dict[str
         "rss_per_segment_MB": rss,
         "controller_step_ms_first_hour": _by_strategy(first_hour),
         "controller_step_ms_last_hour": _by_strategy(last_hour),
+        "controller_step_ms_p99_per_segment": p99_per_segment,
         "counts": counts,
         "stalled_segments": stalled,
         "soc_estimate_drift": "absent: no BMS estimator in the runner's loop",

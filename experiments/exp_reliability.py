@@ -246,6 +246,16 @@ def markdown(payload: dict[str, object], soak: dict[str, object] | None) -> str:
                     ]
                 )
         rows += [
+            *(
+                [
+                    [
+                        "controller step p99 per segment (ms)",
+                        ", ".join(f"{v:.1f}" for v in soak["controller_step_ms_p99_per_segment"]),
+                    ]
+                ]
+                if "controller_step_ms_p99_per_segment" in soak
+                else []
+            ),
             ["steps with a fault injected", counts["fault_steps"]],
             [
                 "fallback steps: shifted plan / rule / safe torque",
