@@ -136,7 +136,6 @@ class GuardedController:
             first.time_s, w0, 0.0, 0.0, load0, first.accelerator, first.driving_speed_m_s,
             soc0, v0, 0.0, b0, g0,
         )  # fmt: skip
-        self.previous_good_: Observation | None = None
         self.repeats_ = {name: _Repeats() for name in ("speed", "load", "soc")}
         self.last_ice_set_Nm_ = 0.0
         self.level_ = 0
@@ -182,7 +181,7 @@ class GuardedController:
         if self.has_battery_:
             values["soc"], flags = self._check_soc(obs, values["current_A"], flags)
         clean = Observation(**values)
-        self.previous_good_, self.good_ = good, clean
+        self.good_ = clean
         return clean, flags
 
     def _check_load(self, obs: Observation, speed: float, flags: int) -> tuple[float, int]:
