@@ -171,7 +171,10 @@ def markdown(payload: dict[str, object], soak: dict[str, object] | None) -> str:
         "(`nrmm.simulation.default_fault_plan`). *Flagged*: steps of an episode (or of the "
         "master interval after it) whose flags answer that kind; *fallback*: such steps run on a "
         "fallback (shifted MPC plan, persistence forecast, rule, safe torque, or the engine "
-        "taking over a derated ISG's torque); *NaN at plant*: steps whose applied set-point was "
+        "taking over a derated ISG's torque; for an observation fault, the value replaced by "
+        "the shaft model, the shaft balance or the coulomb count); a master decision holds for "
+        "25 steps, so a failed master step is answered in up to 25 steps after a one-step "
+        "fault. *NaN at plant*: steps whose applied set-point was "
         "not finite. Forecast faults have no effect on `ecms` (it has no forecaster), and a "
         "frozen value that happens to agree with the physics is not flagged.",
         "",
@@ -185,7 +188,10 @@ def markdown(payload: dict[str, object], soak: dict[str, object] | None) -> str:
                     kind,
                     r["injected_steps"],
                     r["flagged_steps"],
-                    r["fallback_steps"],
+                    # an observation fault's answer is the replaced value itself
+                    f"{r['flagged_steps']} (value replaced)"
+                    if kind.startswith("observation")
+                    else r["fallback_steps"],
                     r["nan_at_plant"],
                     "yes" if r["stalled"] else "no",
                     f"{r['fuel_g']:.1f}",
