@@ -70,6 +70,7 @@ def test_charge_beyond_the_voltage_limit_is_flagged(plant):
     assert above.battery_power_limited and current > 0 and voltage > v_max
 
 
+@pytest.mark.slow  # builds the default plant's maps
 def test_the_default_pack_is_not_flagged_in_normal_operation():
     plant = ParallelHybridPlant()
     state, *_ = _step_with_isg_power(plant, 60e3)
