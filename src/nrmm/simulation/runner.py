@@ -29,7 +29,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -43,6 +43,9 @@ from nrmm.powertrain.plants import ConventionalPlant, ParallelHybridPlant, Plant
 from nrmm.simulation.faults import FaultPlan
 from nrmm.simulation.injection import FaultInjector
 from nrmm.simulation.results import SimulationResult, combine_repetitions, summarize
+
+if TYPE_CHECKING:
+    from nrmm.simulation.bms import OnboardBms
 
 __all__ = ["RepetitionRecord", "repeat_cycle", "simulate"]
 
@@ -103,12 +106,14 @@ class _Loop:
         guard: GuardedController,
         plant: ConventionalPlant | ParallelHybridPlant,
         injector: FaultInjector | None,
+        bms: OnboardBms | None = None,
     ) -> None:
         self.times = table["time_s"].to_numpy().tolist()
         self.load = table["load_power_W"].to_numpy().tolist()
         self.acc = _column(table, "accelerator")
         self.vel = _column(table, "driving_speed_m_s")
         self.guard, self.plant, self.injector = guard, plant, injector
+        self.bms = bms
 
     def observation(self, k: int, state: PlantState, current_A: float) -> Observation:
         w, t_ice, t_isg, soc, b_deg, g_deg, v = state[:7]
@@ -116,6 +121,8 @@ class _Loop:
             self.times[k], w, t_ice, t_isg, self.load[k], self.acc[k], self.vel[k], soc, v,
             current_A, b_deg, g_deg,
         )  # fmt: skip
+        if self.bms is not None:  # the EMS sees what the BMS measures and estimates
+            obs = self.bms.observe(obs)
         return self.injector.observe(k, obs) if self.injector is not None else obs
 
     def run(
@@ -184,6 +191,7 @@ def simulate(
     finished: Sequence[RepetitionRecord] = (),
     keep_table: bool = True,
     initial_state: PlantState | None = None,
+    bms: OnboardBms | None = None,
 ) -> SimulationResult:
     """Run ``strategy`` on ``plant`` over a duty cycle (repeated ``n_repeats`` times).
 
@@ -211,6 +219,11 @@ def simulate(
         Keep the time series in the result (``False``: ``result.table`` is empty).
     initial_state : PlantState, optional
         Start the plant here instead of at rest at the strategy's initial speed.
+    bms : OnboardBms, optional
+        An onboard BMS (:func:`nrmm.simulation.bms.make_bms`): the strategy then sees its SoC
+        estimate and measured signals instead of the plant's truth (faults act on what it
+        delivers); the tables gain the estimate and the readings, the summary the estimation
+        error. Default: the true SoC.
 
     Returns
     -------
@@ -232,11 +245,14 @@ def simulate(
     first = CycleInput(*(float(table[c].iloc[0]) if c in table else math.nan for c in names))
     w0 = guard.reset(plant, first)
     state = initial_state if initial_state is not None else plant.initial_state(w0)
+    if bms is not None:
+        bms.reset(state.soc)
     injector = None
     if faults is not None and not faults.empty:
         injector = FaultInjector(faults, faults.schedule(len(table), dt))
         injector.attach(strategy)
-    loop = _Loop(table, guard, plant, injector)
+    loop = _Loop(table, guard, plant, injector, bms)
+    true_soc: list[np.ndarray] = []
     current, previous_torque = 0.0, None
     first_soc = last_soc = math.nan
     parts: list[pd.DataFrame] = []
@@ -252,6 +268,9 @@ def simulate(
             steps, end, end_current = loop.run(lo, hi, state, current)
             part = _repetition_table(steps, table.iloc[lo:hi], plant, previous_torque,
                                      soot_transient_gain)  # fmt: skip
+            if bms is not None:
+                for name, values in bms.columns().items():
+                    part[name] = values[lo:hi]
             summary = summarize(part, dt, plant.config)
             summary["repetition"] = r
             record = RepetitionRecord(r, part, summary, end, end_current)
@@ -262,6 +281,8 @@ def simulate(
         first_soc = float(record.table["soc"].iloc[0]) if r == 0 else first_soc
         last_soc = float(record.table["soc"].iloc[-1])
         rows.append(record.summary)
+        if bms is not None:
+            true_soc.append(record.table["soc"].to_numpy())
         if keep_table:
             parts.append(record.table)
         bar.update(hi - lo)
@@ -271,6 +292,8 @@ def simulate(
     summary = combine_repetitions(per)
     summary["strategy"] = getattr(strategy, "name", type(strategy).__name__)
     summary["total_delta_soc"] = last_soc - first_soc if plant.has_battery else math.nan
+    if bms is not None:
+        summary.update(bms.error_summary(np.concatenate(true_soc)))
     summary["wall_clock_s"] = wall
     summary["realtime_factor"] = len(table) * dt / wall if wall > 0 else math.inf
     summary["fault_plan"] = faults.to_mapping() if faults is not None else None
