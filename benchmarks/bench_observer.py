@@ -1,16 +1,18 @@
-"""Benchmark: fuzzy SoC observer step. Target: <= 25 µs per step for M = 30, so a 1 h,
-100 Hz record (360 000 samples) is estimated in <= 10 s.
+"""Benchmark: the fuzzy SoC observer's streaming ``step()``. Target: <= 25 µs per step for
+M = 30, so a 1 h, 100 Hz record (360 000 samples) is estimated in <= 10 s.
 
-The model is the Panasonic 18650PF LMN of ``experiments/exp_lmn.py`` (M = 30, n = 5, inputs
-SoC/current/relaxation; ``results/experiments/lmn/panasonic_lmn.json``) when present, else a
-Γ5-shaped network with M = 30 fitted here on a synthetic cell. Input: ``--samples`` of a seeded
-random current profile with the model's own free-run voltage plus 2 mV noise, from a wrong
-initial SoC.
+The model is the Panasonic 18650PF preset LMN of ``experiments/exp_soc.py`` (M = 30, no output
+feedback, inputs SoC / current / current low-passed at 3, 30, 300 s;
+``results/experiments/soc/panasonic_lmn_final.json``) when present, else one with the preset's
+structure fitted here on a synthetic cell. Input: ``--samples`` of a seeded random current
+profile with the model's own free-run voltage plus 2 mV noise, from a wrong initial SoC.
 
-* ``estimate``: the whole :meth:`FuzzySocObserver.estimate` per sample (features, the
-  precomputed data terms and the loop);
-* ``step``: :func:`observer_step` alone, on precomputed terms;
-* ``ekf``: the EKF baseline per sample (``panasonic_ecm2rc.json`` when present), for scale.
+* ``step``: :meth:`FuzzySocObserver.step` called from Python once per sample, as a BMS loop
+  would (the features, the filter step and the ``SocEstimate`` it returns);
+* ``estimate``: :meth:`FuzzySocObserver.estimate` per sample (the same compiled step looped
+  over the table);
+* ``ekf``: the EKF baseline's ``step`` per sample (``panasonic_ecm2rc_final.json`` when present),
+  for scale.
 
 CPU seconds of this process (``time.process_time``; BLAS single-threaded), best of
 ``--repeats``; wall seconds beside. Prints a table, writes ``results/bench/observer.json``.
@@ -31,10 +33,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 import pandas as pd
 
-from nrmm.battery.estimation.fuzzy import FuzzySocObserver, observer_step
+from nrmm.battery.estimation.base import estimate_by_steps
+from nrmm.battery.estimation.fuzzy import FuzzySocObserver, ProcessNoise
 
 TARGET_US = 25.0
-MODEL_DIR = Path("results/experiments/lmn")
+MODEL_DIR = Path("results/experiments/soc")
 
 
 def _best(fn, repeats: int) -> tuple[float, float]:
@@ -49,17 +52,17 @@ def _best(fn, repeats: int) -> tuple[float, float]:
 def _model():
     from nrmm.battery.models.io import load_model
 
-    path = MODEL_DIR / "panasonic_lmn.json"
+    path = MODEL_DIR / "panasonic_lmn_final.json"
     if path.exists():
         return load_model(path), str(path)
     from nrmm.battery.models.cell import LmnCellModel
-    from nrmm.battery.models.structures import GAMMA5, PartitionTerm
+    from nrmm.battery.models.structures import PANASONIC_18650PF, PartitionTerm
 
-    structure = GAMMA5.with_changes(
-        name="bench", partitions=(PartitionTerm("soc_counted", 0.6),), n_local_models=30
+    structure = PANASONIC_18650PF.with_changes(
+        name="bench", partitions=(PartitionTerm("soc_counted", 0.6),)
     )
     table = _table(None, 60000, 0.1, seed=5, capacity_Ah=2.9)
-    return LmnCellModel(structure, relaxation_time_constant_s=30.0).fit(table), "synthetic"
+    return LmnCellModel(structure, refine_iterations=0).fit(table), "synthetic"
 
 
 def _table(model, n: int, dt_s: float, seed: int, capacity_Ah: float) -> pd.DataFrame:
@@ -88,50 +91,35 @@ def main() -> int:
     args = parser.parse_args()
     model, source = _model()
     table = _table(model, args.samples, model.network_.dt_s, seed=1, capacity_Ah=model.capacity_Ah_)
-    observer = FuzzySocObserver(model)
-    n_steps = args.samples - model.network_.max_lag
+    observer = FuzzySocObserver(model, ProcessNoise(soc=1e-10), 1e-4)
+    observer.estimate(
+        table.iloc[:100], soc_init=0.2
+    )  # compile (cached on disk after the first run)
     cpu_est, wall_est = _best(lambda: observer.estimate(table, soc_init=0.2), args.repeats)
-
-    d = observer.design
-    net, lag = model.network_, model.network_.max_lag
-    frame = model.features(table)
-    n_loop = min(20000, n_steps)
-    x_u = net.exogenous_regressors(frame)[:n_loop]
-    z = net.partition_matrix(frame)[lag : lag + n_loop]
-    delta = np.diff(frame["soc_counted"].to_numpy(), prepend=0.0)[lag : lag + n_loop]
-    log_terms, blend_terms = observer.step_terms(x_u, delta, z)
-    y_norm = net.normalise("voltage_V", table["voltage_V"].to_numpy())
-    x0 = np.r_[y_norm[lag - 1 :: -1][: d.n_output], np.full(d.soc_lags, 0.2)]
-    y, d_k = y_norm[lag : lag + n_loop].tolist(), delta.tolist()
-
-    def loop() -> None:  # the loop of FuzzySocObserver.estimate, on real data terms
-        x = x0
-        for j in range(n_loop):
-            x, _ = observer_step(
-                d, x, y[j], d_k[j], log_terms[j], blend_terms[j], x[d.soc_index] + d_k[j]
-            )
-
-    cpu_step, wall_step = _best(loop, args.repeats)
+    n_step = min(50_000, args.samples)
+    short = table.iloc[:n_step]
+    cpu_step, wall_step = _best(lambda: estimate_by_steps(observer, short, 0.2), args.repeats)
     rows = {
-        "estimate": (1e6 * cpu_est / n_steps, 1e6 * wall_est / n_steps),
-        "step": (1e6 * cpu_step / n_loop, 1e6 * wall_step / n_loop),
+        "step": (1e6 * cpu_step / n_step, 1e6 * wall_step / n_step),
+        "estimate": (1e6 * cpu_est / args.samples, 1e6 * wall_est / args.samples),
     }
-    ekf_path = MODEL_DIR / "panasonic_ecm2rc.json"
+    ekf_path = MODEL_DIR / "panasonic_ecm2rc_final.json"
     if ekf_path.exists():
         from nrmm.battery.estimation.ekf import EkfSocEstimator
         from nrmm.battery.models.io import load_model
 
         ekf = EkfSocEstimator(load_model(ekf_path))
-        short = table.iloc[:20000]
-        cpu_ekf, wall_ekf = _best(lambda: ekf.estimate(short, soc_init=0.2), 1)
-        rows["ekf"] = (1e6 * cpu_ekf / len(short), 1e6 * wall_ekf / len(short))
+        few = table.iloc[:20000]
+        cpu_ekf, wall_ekf = _best(lambda: ekf.estimate(few, soc_init=0.2), 1)
+        rows["ekf step"] = (1e6 * cpu_ekf / len(few), 1e6 * wall_ekf / len(few))
+    d = observer.design
     print(f"fuzzy observer, M = {model.network_.n_local_models}, n_x = {d.n_x} ({source})")
     print(f"{'what':10s} {'CPU µs/step':>12s} {'wall µs/step':>13s} {'target':>8s}")
     for name, (cpu, wall) in rows.items():
-        target = f"{TARGET_US:.0f}" if name != "ekf" else "-"
+        target = f"{TARGET_US:.0f}" if name == "step" else "-"
         print(f"{name:10s} {cpu:12.2f} {wall:13.2f} {target:>8s}")
-    hour = rows["estimate"][0] * 360_000 / 1e6
-    print(f"1 h at 100 Hz (360 000 samples): {hour:.1f} CPU s (target 10 s)")
+    hour = rows["step"][0] * 360_000 / 1e6
+    print(f"1 h at 100 Hz (360 000 samples) by step(): {hour:.1f} CPU s (target 10 s)")
     out = Path("results/bench/observer.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -143,7 +131,7 @@ def main() -> int:
         "us_per_step_cpu": {k: v[0] for k, v in rows.items()},
         "us_per_step_wall": {k: v[1] for k, v in rows.items()},
         "one_hour_100hz_cpu_s": hour,
-        "meets_target": bool(rows["estimate"][0] <= TARGET_US),
+        "meets_target": bool(rows["step"][0] <= TARGET_US),
         "machine": platform.platform(),
         "python": platform.python_version(),
     }

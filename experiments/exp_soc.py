@@ -50,9 +50,11 @@ from typing import Any
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded BLAS only spins
 
+import _soc_panasonic as pan
 import numpy as np
 from _cache import cached_json, commits_of
 from _results import write_results_page
+from _soc_models import model_paths
 
 from nrmm.battery.estimation.runs import estimate_records, make_estimator, soc_errors
 from nrmm.battery.models.cell import prepare_records
@@ -76,9 +78,9 @@ COMMAND = "python experiments/exp_soc.py"
 # The model files each stage reads (from exp_lmn.py and from this script's ``lab`` stage): their
 # contents are part of the stage's cache key, so a retrained model recomputes what used it.
 STAGE_INPUTS: dict[str, tuple[Path, ...]] = {
-    "panasonic": (MODELS / "panasonic_lmn.json", MODELS / "panasonic_ecm2rc.json"),
-    "convergence": (MODELS / "panasonic_lmn.json", MODELS / "panasonic_ecm2rc.json"),
-    "q": (MODELS / "panasonic_lmn.json",),
+    "pan-tuning": (),  # its own model files: panasonic_model_inputs() below
+    "pan-validation": (),
+    "pan-robustness": (),
     "lab": (MODELS / "lab_tau.json",),
     "thermal": (MODELS / "panasonic_lmn.json", OUT / "lab_gamma5.json"),
     "module": (MODELS / "lab_gamma5.json", OUT / "lab_gamma5.json"),
@@ -87,12 +89,21 @@ STAGE_INPUTS: dict[str, tuple[Path, ...]] = {
 }
 
 
+def pan_settings() -> dict[str, Any]:
+    """What the Panasonic stages compute with, beyond the model files (their cache key)."""
+    return {"fuzzy_q": pan.FUZZY_Q, "fuzzy_p": pan.FUZZY_P, "ekf_q_soc": pan.EKF_Q_SOC,
+            "starts": pan.STARTS, "faults": pan.FAULTS, "wrong_init": pan.WRONG_INIT}  # fmt: skip
+
+
 def _file_hash(path: Path) -> str | None:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.exists() else None
 
 
 def _cached(name: str, force: bool, compute) -> dict[str, Any]:
-    config = {"stage": name, "inputs": {str(p): _file_hash(p) for p in STAGE_INPUTS[name]}}
+    inputs = STAGE_INPUTS[name] + (tuple(model_paths()) if name.startswith("pan-") else ())
+    config = {"stage": name, "inputs": {str(p): _file_hash(p) for p in inputs}}
+    if name.startswith("pan-"):
+        config["settings"] = pan_settings()
     return cached_json(OUT, name, force, compute, config)
 
 
@@ -129,58 +140,6 @@ def _run(
         "soc_reference": frame["soc_reference"].to_numpy(float)[::step].tolist(),
     }
     return errors, trace
-
-
-def stage_panasonic() -> dict[str, Any]:
-    lmn, ecm = _models()
-    cases = []
-    for temp in ("25degC", "10degC", "0degC"):
-        for name in ("HWFTa" if temp == "25degC" else "HWFET", "NN"):
-            records = _records(temp, name, lmn.capacity_Ah_)
-            true_init = float(records[0]["soc"].iloc[0])
-            i_max = max(float(np.abs(r["current_A"]).max()) for r in records)
-            offset = 0.01 * i_max
-            fuzzy, t_fuzzy = _run(lmn, "fuzzy", records, WRONG_INIT)
-            ekf, t_ekf = _run(ecm, "ekf", records, WRONG_INIT)
-            coulomb, t_cc = _run(lmn, "coulomb", records, true_init, current_offset_A=offset)
-            cases.append(
-                {
-                    "temperature": temp,
-                    "cycle": name,
-                    "true_initial_soc": true_init,
-                    "current_offset_A": offset,
-                    "fuzzy": fuzzy,
-                    "ekf": ekf,
-                    "coulomb_offset": coulomb,
-                    "traces": {"fuzzy": t_fuzzy, "ekf": t_ekf, "coulomb +1 %": t_cc},
-                }
-            )
-            summary = [fuzzy["rmse_after_entry"], ekf["rmse_after_entry"], coulomb["rmse"]]
-            print(f"{temp} {name}: fuzzy / ekf / coulomb {summary}", flush=True)
-    return {"wrong_initial_soc": WRONG_INIT, "capacity_Ah": lmn.capacity_Ah_, "cases": cases}
-
-
-def stage_convergence() -> dict[str, Any]:
-    lmn, ecm = _models()
-    records = _records("25degC", "NN", lmn.capacity_Ah_)
-    runs = []
-    for init in (0.0, 2.0):
-        for method, model in (("fuzzy", lmn), ("ekf", ecm)):
-            errors, trace = _run(model, method, records, init, column="soc_internal")
-            runs.append({"initial_soc": init, "method": method, **errors, "trace": trace})
-            print(f"init {init} {method}: {errors['convergence_time_s']} s", flush=True)
-    return {"file": "25degC NN", "runs": runs}
-
-
-def stage_q() -> dict[str, Any]:
-    lmn, _ = _models()
-    records = _records("25degC", "NN", lmn.capacity_Ah_)
-    runs = []
-    for q in (0.01, 0.1, 1.0, 10.0):
-        errors, trace = _run(lmn, "fuzzy", records, WRONG_INIT, process_noise=q)
-        runs.append({"q": q, "r": 25000.0, **errors, "trace": trace})
-        print(f"Q {q}: rmse after entry {errors['rmse_after_entry']:.4f}", flush=True)
-    return {"file": "25degC NN", "runs": runs}
 
 
 def stage_lab() -> dict[str, Any]:
@@ -470,99 +429,6 @@ def report(results: dict[str, dict[str, Any]]) -> str:
     from nrmm.reporting.soc_plots import plot_soc_runs
 
     lines: list[str] = []
-    if "panasonic" in results:
-        pan = results["panasonic"]
-        lines += [
-            "### Panasonic 18650PF: SoC estimation on unseen drive cycles",
-            "",
-            f"`{COMMAND} --stage panasonic`. Fuzzy observer (Q = 1, R = 25000) and EKF start at "
-            f"SoC {100 * pan['wrong_initial_soc']:.0f} % (true: 100 %); coulomb counting starts "
-            "right with a +1 % full-scale current offset. Errors in % SoC: RMSE over the run, "
-            "RMSE / max after the first entry into the 2 % band, time to enter and stay.",
-            "",
-            "| T | cycle | method | RMSE | first in 2 % / s | RMSE after | max after "
-            "| stays in 2 % from / s | CPU s |",
-            "|---|---|---|---|---|---|---|---|---|",
-        ]
-        for case in pan["cases"]:
-            for key, label in (("fuzzy", "fuzzy"), ("ekf", "EKF"), ("coulomb_offset", "CC +1 %")):
-                e = case[key]
-                lines.append(
-                    f"| {case['temperature']} | {case['cycle']} | {label} | {_pct(e['rmse'])} | "
-                    f"{_seconds(e['first_entry_time_s'])} | {_pct(e['rmse_after_entry'])} | "
-                    f"{_pct(e['max_abs_after_entry'])} | {_seconds(e['convergence_time_s'])} | "
-                    f"{e['cpu_s']:.1f} |"
-                )
-        lines.append("")
-        panels = [
-            {
-                "title": f"Panasonic {c['temperature']} {c['cycle']}",
-                "time_s": c["traces"]["fuzzy"]["time_s"],
-                "soc_reference": c["traces"]["fuzzy"]["soc_reference"],
-                "estimates": {k: v["soc"] for k, v in c["traces"].items()},
-            }
-            for c in pan["cases"]
-            if c["temperature"] in ("25degC", "0degC") and c["cycle"] == "NN"
-        ]
-        plot_soc_runs(panels, OUT / "soc_panasonic.png")
-        lines += ["![SoC, Panasonic NN at 25 and 0 °C](img/soc_panasonic.png)", ""]
-    if "convergence" in results:
-        conv = results["convergence"]
-        lines += [
-            "### Convergence from SoC_init 0 % and 200 % (Fig. 3.21/3.23 analog)",
-            "",
-            f"`{COMMAND} --stage convergence`, Panasonic NN at 25 °C (true start 100 %); errors "
-            "of the internal state (the bounded output is trivially right at a 200 % start).",
-            "",
-            "| SoC_init | method | first in 2 % / s | stays in 2 % from / s | RMSE after entry |",
-            "|---|---|---|---|---|",
-        ]
-        for r in conv["runs"]:
-            lines.append(
-                f"| {100 * r['initial_soc']:.0f} % | {r['method']} | "
-                f"{_seconds(r['first_entry_time_s'])} | {_seconds(r['convergence_time_s'])} | "
-                f"{_pct(r['rmse_after_entry'])} |"
-            )
-        lines.append("")
-        panels = []
-        for init in (0.0, 2.0):
-            runs = [r for r in conv["runs"] if r["initial_soc"] == init]
-            panels.append(
-                {
-                    "title": f"NN 25 °C from SoC_init {100 * init:.0f} % (internal state shown)",
-                    "time_s": runs[0]["trace"]["time_s"],
-                    "soc_reference": runs[0]["trace"]["soc_reference"],
-                    "estimates": {r["method"]: r["trace"]["soc_internal"] for r in runs},
-                }
-            )
-        plot_soc_runs(panels, OUT / "soc_convergence.png")
-        lines += ["![convergence](img/soc_convergence.png)", ""]
-    if "q" in results:
-        qr = results["q"]
-        lines += [
-            "### Fuzzy observer: process noise Q (Fig. 3.20 analog)",
-            "",
-            f"`{COMMAND} --stage q`, Panasonic NN at 25 °C from 50 %, R = 25000.",
-            "",
-            "| Q | first in 2 % / s | RMSE after entry | max after entry |",
-            "|---|---|---|---|",
-        ]
-        for r in qr["runs"]:
-            lines.append(
-                f"| {r['q']:g} | {_seconds(r['first_entry_time_s'])} | "
-                f"{_pct(r['rmse_after_entry'])} | {_pct(r['max_abs_after_entry'])} |"
-            )
-        lines.append("")
-        panels = [
-            {
-                "title": "fuzzy observer, NN 25 °C, Q sweep",
-                "time_s": qr["runs"][0]["trace"]["time_s"],
-                "soc_reference": qr["runs"][0]["trace"]["soc_reference"],
-                "estimates": {f"Q = {r['q']:g}": r["trace"]["soc"] for r in qr["runs"]},
-            }
-        ]
-        plot_soc_runs(panels, OUT / "soc_q.png")
-        lines += ["![Q sweep](img/soc_q.png)", ""]
     if "lab" in results:
         lab = results["lab"]
         lines += [
@@ -783,9 +649,9 @@ def main() -> int:
     parser.add_argument(
         "--stage",
         choices=(
-            "panasonic",
-            "convergence",
-            "q",
+            "pan-tuning",
+            "pan-validation",
+            "pan-robustness",
             "lab",
             "module",
             "thermal",
@@ -798,9 +664,9 @@ def main() -> int:
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
     stages = {
-        "panasonic": stage_panasonic,
-        "convergence": stage_convergence,
-        "q": stage_q,
+        "pan-tuning": pan.stage_tuning,
+        "pan-validation": lambda: pan.stage_validation(results["pan-tuning"]),
+        "pan-robustness": lambda: pan.stage_robustness(results["pan-tuning"]),
         "lab": stage_lab,
         "module": stage_module,
         "thermal": stage_thermal,
@@ -808,11 +674,14 @@ def main() -> int:
         "lab-temps": stage_lab_temps,
     }
     chosen = list(stages) if args.stage == "all" else [args.stage]
-    results = {}
+    results: dict[str, dict[str, Any]] = {}
+    if any(c in chosen for c in ("pan-validation", "pan-robustness")):
+        results["pan-tuning"] = _cached("pan-tuning", False, pan.stage_tuning)
     for name in stages:
         if name in chosen or (OUT / f"{name}.json").exists():
             results[name] = _cached(name, args.force and name in chosen, stages[name])
-    text = report({k: v for k, v in results.items() if k not in ("module-soc", "lab-temps")})
+    text = "\n".join(pan.report(results, COMMAND, OUT)) + "\n"
+    text += report({k: v for k, v in results.items() if k not in ("module-soc", "lab-temps")})
     text += "\n\n" + report_extra(results)
     figures = [p for p in OUT.glob("soc_*.png") if f"img/{p.name}" in text]
     page = write_results_page(

@@ -105,7 +105,7 @@ def test_local_matrices_have_the_companion_structure(model):
     np.testing.assert_array_equal(d.A[:, 0, :n], model.network_.theta[:, :n])  # eq. 2.36
     np.testing.assert_array_equal(d.A[:, 1:n, : n - 1], np.broadcast_to(np.eye(n - 1), (6, 1, 1)))
     assert np.all(d.A[:, n, n] == 1.0) and np.all(d.B[:, n, -1] == 1.0)  # integrator
-    np.testing.assert_array_equal(d.C, np.r_[1.0, np.zeros(n)])  # eq. 2.41
+    np.testing.assert_array_equal(d.C, np.broadcast_to(np.r_[1.0, np.zeros(n)], (6, n + 1)))
 
 
 @pytest.mark.parametrize("q", [0.01, 1.0])
@@ -113,10 +113,10 @@ def test_each_gain_solves_its_dare_and_the_error_dynamics_is_stable(model, q):
     d = design_observer(model, process_noise=q, measurement_noise=25000.0)
     assert d.undetectable == ()
     eye = np.eye(d.n_x)
-    for A, K, P in zip(d.A, d.K, d.P, strict=True):
-        C, R = d.C, d.R
+    for A, K, P, C, Q in zip(d.A, d.K, d.P, d.C, d.Q, strict=True):
+        R = d.R
         gain = C @ P @ C + R
-        residual = A @ P @ A.T - P - np.outer(A @ P @ C, C @ P @ A.T) / gain + d.Q  # eq. 2.46
+        residual = A @ P @ A.T - P - np.outer(A @ P @ C, C @ P @ A.T) / gain + Q  # eq. 2.46
         assert np.abs(residual).max() <= 1e-9 * max(1.0, np.abs(P).max())
         np.testing.assert_allclose(K, A @ P @ C / gain, rtol=1e-12)  # eq. 2.45
         assert np.all(np.linalg.eigvalsh(0.5 * (P + P.T)) > 0.0)

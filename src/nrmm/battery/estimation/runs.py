@@ -17,9 +17,10 @@ import pandas as pd
 
 from nrmm.battery.estimation.coulomb import CoulombCounter
 
-__all__ = ["METHODS", "estimate_records", "make_estimator", "soc_errors"]
+__all__ = ["ENTRY_LIMIT_S", "METHODS", "estimate_records", "make_estimator", "soc_errors"]
 
 METHODS = ("fuzzy", "ekf", "coulomb")
+ENTRY_LIMIT_S = 300.0  # the estimate must first enter the band within this time
 
 
 def make_estimator(model: Any, method: str, **options: Any) -> Any:
@@ -66,8 +67,10 @@ def estimate_records(
 
 def soc_errors(frame: pd.DataFrame, band: float = 0.02, column: str = "soc") -> dict[str, Any]:
     """RMSE and max error: whole run; after convergence (entering ``band`` to stay); after the
-    first entry into ``band``. ``column``: ``soc`` (the bounded output) or ``soc_internal``
-    (the observer's state: what a start outside [0, 1] has to converge from)."""
+    first entry into ``band`` (``rmse_after_entry``, the one metric the SoC results use, with
+    ``first_entry_time_s``; ``entered_in_time``: within :data:`ENTRY_LIMIT_S`). ``column``:
+    ``soc`` (the bounded output) or ``soc_internal`` (the observer's state: what a start
+    outside [0, 1] has to converge from)."""
     if "soc_reference" not in frame.columns:
         raise ValueError("soc_errors: expected a 'soc_reference' column (a reference SoC)")
     if column not in ("soc", "soc_internal"):
@@ -95,6 +98,7 @@ def soc_errors(frame: pd.DataFrame, band: float = 0.02, column: str = "soc") -> 
         "first_entry_time_s": None if entry is None else float(t[entry] - t[0]),
         "rmse_after_entry": float(np.sqrt(np.mean(after_entry**2))) if after_entry.size else None,
         "max_abs_after_entry": float(np.abs(after_entry).max()) if after_entry.size else None,
+        "entered_in_time": entry is not None and float(t[entry] - t[0]) <= ENTRY_LIMIT_S,
         "final_error": float(err[-1]),
         "band": band,
         "column": column,

@@ -1,0 +1,387 @@
+"""SoC estimation on the Panasonic 18650PF: the fuzzy observer on the preset LMN against the EKF
+on ``ecm2rc`` (stages of ``experiments/exp_soc.py``).
+
+* ``pan-tuning``: models fitted on Cycle_1..3 of 0/10/25 °C (:mod:`_soc_models`); the fuzzy
+  observer's process noise (SoC variance ``q`` per sample, slope exponent ``p``) and the EKF's
+  SoC process noise are chosen by the mean ``rmse_after_entry`` on those same cycles from
+  50 %; the chosen settings are checked on the held-out Cycle_4 (never on a validation file).
+* ``pan-validation``: models fitted on Cycle_1..4; HWFET (HWFTa at 25 °C) and NN at each
+  temperature from 50 %, 0 % and 100 % (the true start is the full charge); the ablation of the
+  blending (every local model gets the mean gain) and the dissertation's tuning (Q = I,
+  R = 25000).
+* ``pan-robustness``: the same files from 50 % with sensor faults: current offset ±1 % of full
+  scale (the file's largest current), gain ±1 %, 10 mV Gaussian voltage noise, 1 % of the
+  samples dropped at random, the voltage stuck for 30 s in the middle of the longest record.
+
+The metric everywhere: ``rmse_after_entry`` of :func:`nrmm.battery.estimation.runs.soc_errors`,
+the RMSE after the first entry into the 2 % band, which must happen within 300 s
+(``entered_in_time``). The reference SoC is coulomb-counted from the full charge at the start
+of each file (capacity 2.794 Ah).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from _soc_models import CHECK_CYCLE, PAN_TEMPS, TUNING_CYCLES, pan_records, panasonic_model
+
+from nrmm.battery.estimation.ekf import EkfSocEstimator
+from nrmm.battery.estimation.fuzzy import (
+    FuzzySocObserver,
+    ProcessNoise,
+    measurement_noise_from_volts,
+)
+from nrmm.battery.estimation.runs import estimate_records, soc_errors
+
+WRONG_INIT = 0.5
+STARTS = (0.5, 0.0, 1.0)
+FUZZY_Q = (1e-11, 1e-10, 1e-9, 1e-8)
+FUZZY_P = (0.0, 2.0)
+EKF_Q_SOC = (1e-10,)  # the baseline as it is: the default of EkfSocEstimator
+EKF_DEFAULT = (1e-10, 1e-4, 1e-4)
+TRACE_POINTS = 1500
+FAULTS = (
+    "none",
+    "offset +1 %",
+    "offset -1 %",
+    "gain +1 %",
+    "gain -1 %",
+    "noise 10 mV",
+    "drop 1 %",
+    "stuck 30 s",
+)
+
+
+def validation_files() -> list[tuple[str, str]]:
+    return [(t, n) for t in PAN_TEMPS for n in ("HWFTa" if t == "25degC" else "HWFET", "NN")]
+
+
+def voltage_sigma_V(model, records) -> float:
+    """The free-run RMSE of ``model`` over ``records``: the observer's measurement noise."""
+    warm = model.warmup_samples
+    err = np.concatenate(
+        [(model.simulate(r) - r["voltage_V"].to_numpy(float))[warm:] for r in records]
+    )
+    return float(np.sqrt(np.mean(err**2)))
+
+
+def fuzzy(model, sigma_v: float, q: float, p: float, blending: str = "validity"):
+    r = measurement_noise_from_volts(model, sigma_v)
+    noise = ProcessNoise(soc=q, slope_exponent=p)
+    return FuzzySocObserver(model, noise, r, gain_blending=blending, initial_soc_sd=0.3)
+
+
+def ekf(model, q_soc: float):
+    return EkfSocEstimator(model, process_noise=(q_soc, *EKF_DEFAULT[1:]))
+
+
+def run(estimator, records, soc_init: float, trace: bool = False, column: str = "soc"):
+    c0 = time.process_time()
+    frame = estimate_records(estimator, records, soc_init)
+    cpu = time.process_time() - c0
+    errors = {**soc_errors(frame, column=column), "cpu_s": cpu, "n_samples": len(frame)}
+    internal = frame["soc_internal"].to_numpy(float)
+    errors["finite"] = bool(np.isfinite(internal).all() and np.isfinite(frame["soc"]).all())
+    if not trace:
+        return errors, None
+    step = max(1, len(frame) // TRACE_POINTS)
+    t = frame["time_s"].to_numpy(float)
+    return errors, {
+        "time_s": (t - t[0])[::step].tolist(),
+        "soc": frame["soc"].to_numpy(float)[::step].tolist(),
+        "soc_reference": frame["soc_reference"].to_numpy(float)[::step].tolist(),
+    }
+
+
+def _score(runs: list[dict[str, Any]]) -> float:
+    """Mean ``rmse_after_entry``; infinite when a file never enters within 300 s."""
+    if any(not r["entered_in_time"] for r in runs):
+        return float("inf")
+    return float(np.mean([r["rmse_after_entry"] for r in runs]))
+
+
+def stage_tuning() -> dict[str, Any]:
+    lmn, ecm = panasonic_model("lmn", "tuning"), panasonic_model("ecm2rc", "tuning")
+    files = {(t, c): pan_records(t, c) for t in PAN_TEMPS for c in TUNING_CYCLES}
+    sigma_v = voltage_sigma_V(lmn, [r for recs in files.values() for r in recs])
+    grid = []
+    for q in FUZZY_Q:
+        for p in FUZZY_P:
+            runs = [run(fuzzy(lmn, sigma_v, q, p), recs, WRONG_INIT)[0] for recs in files.values()]
+            grid.append({"q": q, "p": p, "score": _score(runs), "runs": _brief(files, runs)})
+            print(f"fuzzy q {q:g} p {p:g}: {grid[-1]['score']:.4f}", flush=True)
+    ekf_grid = []
+    for q_soc in EKF_Q_SOC:
+        runs = [run(ekf(ecm, q_soc), recs, WRONG_INIT)[0] for recs in files.values()]
+        ekf_grid.append({"q_soc": q_soc, "score": _score(runs), "runs": _brief(files, runs)})
+        print(f"ekf q {q_soc:g}: {ekf_grid[-1]['score']:.4f}", flush=True)
+    best = min(grid, key=lambda g: g["score"])
+    best_ekf = min(ekf_grid, key=lambda g: g["score"])
+    check = {}
+    for temp in PAN_TEMPS:
+        recs = pan_records(temp, CHECK_CYCLE)
+        check[temp] = {
+            "fuzzy": run(fuzzy(lmn, sigma_v, best["q"], best["p"]), recs, WRONG_INIT)[0],
+            "fuzzy_mean_gain": run(
+                fuzzy(lmn, sigma_v, best["q"], best["p"], "mean"), recs, WRONG_INIT
+            )[0],
+            "ekf": run(ekf(ecm, best_ekf["q_soc"]), recs, WRONG_INIT)[0],
+        }
+    return {
+        "sigma_v_V": sigma_v,
+        "grid": grid,
+        "ekf_grid": ekf_grid,
+        "chosen": {"q": best["q"], "p": best["p"], "ekf_q_soc": best_ekf["q_soc"]},
+        "check": check,
+    }
+
+
+def _brief(files, runs) -> list[dict[str, Any]]:
+    keys = ("rmse_after_entry", "first_entry_time_s", "entered_in_time", "rmse")
+    return [
+        {"file": f"{t} {c}", **{k: r[k] for k in keys}}
+        for (t, c), r in zip(files, runs, strict=True)
+    ]
+
+
+def gain_spread(model, sigma_v: float, q: float, p: float) -> dict[str, Any]:
+    """Local SoC gains and OCV slopes of the chosen observer and of ``Q = q·I``-like noise."""
+    chosen = fuzzy(model, sigma_v, q, p).design
+    uniform = fuzzy(model, sigma_v, q, 0.0).design
+    return {
+        "slopes": chosen.slopes.tolist(),
+        "k_soc": chosen.K[:, chosen.soc_index].tolist(),
+        "k_soc_uniform": uniform.K[:, uniform.soc_index].tolist(),
+        "slope_gain_correlation": float(
+            np.corrcoef(np.abs(chosen.slopes), np.abs(chosen.K[:, chosen.soc_index]))[0, 1]
+        ),
+    }
+
+
+def stage_validation(tuning: dict[str, Any]) -> dict[str, Any]:
+    lmn, ecm = panasonic_model("lmn", "final"), panasonic_model("ecm2rc", "final")
+    chosen, sigma_v = tuning["chosen"], tuning["sigma_v_V"]
+    q, p = chosen["q"], chosen["p"]
+    cases = []
+    for temp, name in validation_files():
+        recs = pan_records(temp, name)
+        case: dict[str, Any] = {"temperature": temp, "cycle": name, "starts": {}}
+        for start in STARTS:
+            trace = start == WRONG_INIT
+            f_err, f_tr = run(fuzzy(lmn, sigma_v, q, p), recs, start, trace)
+            e_err, e_tr = run(ekf(ecm, chosen["ekf_q_soc"]), recs, start, trace)
+            case["starts"][f"{start:g}"] = {"fuzzy": f_err, "ekf": e_err}
+            if trace:
+                case["traces"] = {"fuzzy": f_tr, "EKF": e_tr}
+        case["fuzzy_mean_gain"] = run(fuzzy(lmn, sigma_v, q, p, "mean"), recs, WRONG_INIT)[0]
+        dissertation = FuzzySocObserver(lmn, 1.0, 25000.0)
+        case["fuzzy_dissertation_q"] = run(dissertation, recs, WRONG_INIT)[0]
+        cases.append(case)
+        s50 = case["starts"]["0.5"]
+        print(
+            f"{temp} {name}: fuzzy {s50['fuzzy']['rmse_after_entry']} "
+            f"ekf {s50['ekf']['rmse_after_entry']}",
+            flush=True,
+        )
+    return {"chosen": chosen, "sigma_v_V": sigma_v, "cases": cases,
+            "gains": gain_spread(lmn, sigma_v, q, p)}  # fmt: skip
+
+
+def faulty(records, fault: str, seed: int):
+    """The records with one sensor fault applied to the measured signals (the reference SoC
+    column stays the clean one)."""
+    rng = np.random.default_rng(seed)
+    full_scale = max(float(np.abs(r["current_A"]).max()) for r in records)
+    longest = max(range(len(records)), key=lambda n: len(records[n]))
+    out = []
+    for n, record in enumerate(records):
+        r = record.copy()
+        r.attrs = dict(record.attrs)
+        if fault.startswith("offset"):
+            r["current_A"] += (0.01 if "+" in fault else -0.01) * full_scale
+        elif fault.startswith("gain"):
+            r["current_A"] *= 1.01 if "+" in fault else 0.99
+        elif fault == "noise 10 mV":
+            r["voltage_V"] += rng.normal(0.0, 0.01, len(r))
+        elif fault == "drop 1 %":
+            keep = rng.uniform(size=len(r)) >= 0.01
+            keep[0] = True
+            r = r.loc[keep].reset_index(drop=True)
+            r.attrs = dict(record.attrs)
+        elif fault == "stuck 30 s" and n == longest:
+            start = len(r) // 2
+            stop = start + 300
+            r.loc[start:stop, "voltage_V"] = float(r["voltage_V"].iloc[start])
+        out.append(r)
+    return out
+
+
+def stage_robustness(tuning: dict[str, Any]) -> dict[str, Any]:
+    lmn = panasonic_model("lmn", "final")
+    chosen, sigma_v = tuning["chosen"], tuning["sigma_v_V"]
+    rows = []
+    for n_file, (temp, name) in enumerate(validation_files()):
+        recs = pan_records(temp, name)
+        for n_fault, fault in enumerate(FAULTS):
+            damaged = faulty(recs, fault, seed=100 * n_file + n_fault)
+            f_err = run(fuzzy(lmn, sigma_v, chosen["q"], chosen["p"]), damaged, WRONG_INIT)[0]
+            rows.append({"file": f"{temp} {name}", "fault": fault, "fuzzy": f_err})
+            print(f"{temp} {name} {fault}: {f_err['rmse_after_entry']}", flush=True)
+    return {"rows": rows}
+
+
+# -- the results page -------------------------------------------------------------------------
+def _pct(value: float | None) -> str:
+    return "-" if value is None else f"{100.0 * value:.2f}"
+
+
+def _seconds(value: float | None) -> str:
+    return "never" if value is None else f"{value:.0f}"
+
+
+def _verdict(ok: bool) -> str:
+    return "yes" if ok else "**no**"
+
+
+def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list[str]:
+    """Markdown of the three Panasonic stages (those present) and the figure they refer to."""
+    from _results import markdown_table
+
+    from nrmm.reporting.soc_plots import plot_soc_runs
+
+    lines: list[str] = []
+    tun = results.get("pan-tuning")
+    if tun:
+        ch = tun["chosen"]
+        lines += [
+            "### Panasonic 18650PF: tuning on training data",
+            "",
+            f"`{command} --stage pan-tuning`. Models fitted on Cycle_1..3 at 0/10/25 °C; every "
+            "setting scored by the mean RMSE after the first entry into the 2 % band over those "
+            "nine files, from SoC 50 % (a file not entering within 300 s disqualifies it). "
+            f"R from the model's free-run voltage RMSE on them, {1e3 * tun['sigma_v_V']:.1f} mV. "
+            f"Chosen: fuzzy q = {ch['q']:g} per sample, slope exponent p = {ch['p']:g}; "
+            f"EKF SoC process noise {ch['ekf_q_soc']:g}. Errors in % SoC.",
+            "",
+        ]
+        rows = [[f"{g['q']:g}", f"{g['p']:g}", _pct(g["score"]) if np.isfinite(g["score"])
+                 else "not entered"] for g in tun["grid"]]  # fmt: skip
+        rows += [[f"EKF {g['q_soc']:g}", "", _pct(g["score"]) if np.isfinite(g["score"])
+                  else "not entered"] for g in tun["ekf_grid"]]  # fmt: skip
+        lines += [markdown_table(["q", "p", "mean RMSE after entry, Cycle_1..3"], rows), ""]
+        rows = []
+        for temp, c in tun["check"].items():
+            rows.append([f"{temp} Cycle_4", _pct(c["fuzzy"]["rmse_after_entry"]),
+                         _pct(c["fuzzy_mean_gain"]["rmse_after_entry"]),
+                         _pct(c["ekf"]["rmse_after_entry"])])  # fmt: skip
+        lines += [
+            "Held-out training cycle (the tuning models have not seen it):",
+            "",
+            markdown_table(["file", "fuzzy", "fuzzy, mean gain", "EKF"], rows),
+            "",
+        ]
+    val = results.get("pan-validation")
+    if val:
+        lines += _validation_lines(val, command)
+        panels = []
+        for c in val["cases"]:
+            if (c["temperature"], c["cycle"]) == ("0degC", "NN"):
+                tr = c["traces"]
+                panels.append({
+                    "title": f"Panasonic {c['temperature']} {c['cycle']} from SoC 50 %",
+                    "time_s": tr["fuzzy"]["time_s"], "soc_reference": tr["fuzzy"]["soc_reference"],
+                    "estimates": {k: v["soc"] for k, v in tr.items()},
+                })  # fmt: skip
+        if panels:
+            plot_soc_runs(panels, figure_dir / "soc_panasonic.png")
+            lines += ["![SoC, Panasonic NN at 0 °C](img/soc_panasonic.png)", ""]
+    rob = results.get("pan-robustness")
+    if rob:
+        lines += _robustness_lines(rob, command)
+    return lines
+
+
+def _target_met(f: dict[str, Any], e: dict[str, Any]) -> bool:
+    """Fuzzy entered within 300 s, its RMSE after entry ≤ 1 % and ≤ the EKF's."""
+    rmse, rmse_ekf = f["rmse_after_entry"], e["rmse_after_entry"]
+    if not f["entered_in_time"] or rmse is None or rmse > 0.01:
+        return False
+    return rmse_ekf is None or rmse <= rmse_ekf
+
+
+def _validation_lines(val: dict[str, Any], command: str) -> list[str]:
+    from _results import markdown_table
+
+    rows, ablation, worse = [], [], 0
+    for c in val["cases"]:
+        label = f"{c['temperature']} {c['cycle']}"
+        for start, pair in c["starts"].items():
+            f, e = pair["fuzzy"], pair["ekf"]
+            ok = _target_met(f, e)
+            worse += not ok
+            rows.append([
+                label, f"{100 * float(start):.0f} %", _seconds(f["first_entry_time_s"]),
+                _pct(f["rmse_after_entry"]), _pct(f["max_abs_after_entry"]),
+                _seconds(e["first_entry_time_s"]), _pct(e["rmse_after_entry"]),
+                _pct(e["max_abs_after_entry"]), _verdict(ok),
+            ])  # fmt: skip
+        ablation.append([
+            label, _pct(c["starts"]["0.5"]["fuzzy"]["rmse_after_entry"]),
+            _pct(c["fuzzy_mean_gain"]["rmse_after_entry"]),
+            _pct(c["fuzzy_dissertation_q"]["rmse_after_entry"]),
+            _seconds(c["fuzzy_dissertation_q"]["first_entry_time_s"]),
+        ])  # fmt: skip
+    g = val["gains"]
+    k, k_u, b = np.abs(g["k_soc"]), np.abs(g["k_soc_uniform"]), np.abs(g["slopes"])
+    header = ["file", "start", "fuzzy entry / s", "fuzzy RMSE", "fuzzy max", "EKF entry / s",
+              "EKF RMSE", "EKF max", "target met"]  # fmt: skip
+    ablation_header = ["file", "blended local gains", "mean gain",
+                       "Q = I, R = 25000 (dissertation)", "its entry / s"]  # fmt: skip
+    return [
+        "### Panasonic 18650PF: validation files",
+        "",
+        f"`{command} --stage pan-validation`. Models fitted on Cycle_1..4; fuzzy observer on "
+        "the `panasonic18650pf` LMN with the tuned process noise, EKF on `ecm2rc`. Entry: first "
+        "time within 2 % (s); RMSE / max after entry in % SoC. Target: fuzzy entered within "
+        f"300 s, RMSE after entry ≤ the EKF's and ≤ 1 %: missed in {worse} of {len(rows)} runs.",
+        "",
+        markdown_table(header, rows),
+        "",
+        "**The blending earns its keep?** The local SoC gains of the chosen observer range "
+        f"{k.min():.3g} .. {k.max():.3g} (per normalised volt) where the local OCV slopes range "
+        f"{b.min():.3g} .. {b.max():.3g} (correlation of |gain| and |slope| "
+        f"{g['slope_gain_correlation']:.2f}); with the slope exponent 0 they would range "
+        f"{k_u.min():.3g} .. {k_u.max():.3g}. Ablation from 50 %, RMSE after entry in % SoC:",
+        "",
+        markdown_table(ablation_header, ablation),
+        "",
+    ]
+
+
+def _robustness_lines(rob: dict[str, Any], command: str) -> list[str]:
+    from _results import markdown_table
+
+    header = ["file", "fault", "fuzzy entry / s", "fuzzy RMSE", "fuzzy max", "finite",
+              "target met"]  # fmt: skip
+    rows, failed = [], 0
+    for r in rob["rows"]:
+        f = r["fuzzy"]
+        ok = f["finite"] and f["rmse_after_entry"] is not None and f["rmse_after_entry"] <= 0.02
+        failed += not ok
+        rows.append([r["file"], r["fault"], _seconds(f["first_entry_time_s"]),
+                     _pct(f["rmse_after_entry"]), _pct(f["max_abs_after_entry"]),
+                     "yes" if f["finite"] else "**NaN**",
+                     _verdict(ok)])  # fmt: skip
+    return [
+        "### Panasonic 18650PF: sensor faults",
+        "",
+        f"`{command} --stage pan-robustness`. The validation files from 50 %, one fault at a "
+        "time on the measured signals (offsets of the file's largest current; the stuck "
+        "voltage in the middle of the longest record). Target: RMSE after entry ≤ 2 % and never "
+        f"a NaN: missed in {failed} of {len(rows)} runs. Errors in % SoC.",
+        "",
+        markdown_table(header, rows),
+        "",
+    ]

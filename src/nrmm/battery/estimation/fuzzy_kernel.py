@@ -1,0 +1,225 @@
+r"""The per-sample arithmetic of the fuzzy SoC observer, compiled (numba).
+
+One call of :func:`observer_sample` takes one measured sample ``(I, V, T, Δt)``, updates the
+network's input features recursively (the SoC, the current lags, the low-passed currents
+``i_τ(k) = α i_τ(k-1) + (1-α) I(k)``, the relaxation input's three stages, the hysteresis
+state, the held temperature), and runs the filter step of eq. 2.42-2.44:
+
+.. math::
+    x^*(k) = \bar A\, \hat x(k-1) + B\,Δ(k),\qquad
+    \hat y(k) = \sum_i \Phi_i\,(a_i \hat x(k-1) + b_i u_{aug}(k)),\qquad
+    \hat x(k) = x^*(k) + \bar K\,(y(k) - \hat y(k)),\quad \bar K = \sum_i \Phi_i K_i
+
+(for ``n ≥ 1`` the first entry of ``x*`` is ``ŷ``). The validities are formed from the
+partition point of the sample (``validity_at = prior``: with the a-priori SoC
+``ŝ(k-1) + Δ(k)``) or of the previous sample (``previous``). The covariance of the estimation
+error of this fixed-gain filter is propagated alongside (Joseph form, valid for any gain):
+
+.. math::
+    P^- = \bar A P \bar A^T + \bar Q,\qquad
+    P = (I - \bar K \bar C) P^- (I - \bar K \bar C)^T + R\, \bar K \bar K^T
+
+with the validity-blended ``Q_i`` and ``C_i``; its SoC entry gives the estimate's standard
+deviation. **Start-up** (option): while that SoC variance exceeds the blended steady-state
+variance of the local filters ``Σ Φ_i P_i[s, s]`` (after a reset to an uncertain guess), the
+gain is the one of the propagated covariance, ``K = P⁻ C̄ᵀ / (C̄ P⁻ C̄ᵀ + R)``, instead of the
+local steady-state gains: the fixed gains, designed for the steady state, would take minutes
+to correct a 50 % error. Compiled because a Python loop of these few hundred flops costs tens of
+microseconds per sample, and a BMS runs it every sample; the batch run
+(:func:`observer_run`) loops over the *same* function, so batch and streaming agree exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "KIND_CURRENT",
+    "KIND_HYST",
+    "KIND_LOWPASS",
+    "KIND_RELAX",
+    "KIND_TEMPERATURE",
+    "observer_run",
+    "observer_sample",
+]
+
+KIND_CURRENT, KIND_LOWPASS, KIND_RELAX, KIND_HYST, KIND_TEMPERATURE = range(5)
+
+# entries of the float configuration vector ``cfg``
+CFG_CAPACITY_AS, CFG_ETA, CFG_DT, CFG_V_LOW, CFG_V_SPAN, CFG_V_MIN, CFG_V_MAX = range(7)
+CFG_SOC_LOW, CFG_SOC_SPAN, CFG_R = range(7, 10)
+# entries of the integer configuration vector ``icfg``
+ICFG_N_OUTPUT, ICFG_SOC_INDEX, ICFG_MAX_LAG, ICFG_PREVIOUS, ICFG_STARTUP = range(5)
+# entries of the scalar state ``scal``
+SCAL_SEEN, SCAL_V_HAT, SCAL_SOC_SD = range(3)
+
+FLAG_SOC_OUTSIDE, FLAG_VOLTAGE_IMPLAUSIBLE, FLAG_CURRENT_MISSING, FLAG_TIME_IRREGULAR = 1, 2, 4, 8
+
+
+@njit(cache=True, nogil=True)
+def _update_features(
+    hist, filt, sig_kind, sig_param, sig_low, sig_span, current, temperature, dt, dt_model, irr
+):
+    """Shift the normalised signal history one sample and add this sample's values."""
+    n_sig, width = hist.shape
+    for s in range(n_sig):
+        for j in range(width - 1, 0, -1):
+            hist[s, j] = hist[s, j - 1]
+        kind = sig_kind[s]
+        if kind == KIND_CURRENT:
+            value = current
+        elif kind == KIND_LOWPASS:
+            step = dt if irr else dt_model
+            alpha = math.exp(-step / sig_param[s])
+            filt[s, 0] = alpha * filt[s, 0] + (1.0 - alpha) * current
+            value = filt[s, 0]
+        elif kind == KIND_RELAX:
+            a = math.exp(-dt_model / (sig_param[s] / 3.0))
+            increment = current - filt[s, 3]
+            filt[s, 3] = current
+            filt[s, 0] = a * filt[s, 0] + (1.0 - a) * increment
+            filt[s, 1] = a * filt[s, 1] + (1.0 - a) * filt[s, 0]
+            filt[s, 2] = a * filt[s, 2] + (1.0 - a) * filt[s, 1]
+            value = filt[s, 2] * (sig_param[s] / dt_model)
+        elif kind == KIND_HYST:
+            if abs(current) > sig_param[s]:
+                filt[s, 0] = 1.0 if current > 0.0 else -1.0
+            value = filt[s, 0]
+        else:  # temperature, held while missing
+            if math.isfinite(temperature):
+                filt[s, 0] = temperature
+            value = filt[s, 0]
+        hist[s, 0] = (value - sig_low[s]) / sig_span[s]
+
+
+@njit(cache=True, nogil=True)
+def observer_sample(
+    x, P, hist, filt, scal,
+    a_row, b_row, K, C, Q, p_steady, shared, centers, inv_sigma2, part_sig,
+    sig_kind, sig_param, sig_low, sig_span, reg_sig, reg_lag, cfg, icfg,
+    current, voltage, temperature, dt, correct,
+):  # fmt: skip
+    """One sample; updates the state arrays in place, returns ``(soc, soc_sd, v_hat, flags)``.
+
+    ``soc`` is the internal (unbounded) SoC; ``v_hat`` the a-priori voltage in V.
+    """
+    n_x = x.size
+    n = icfg[ICFG_N_OUTPUT]
+    s_idx = icfg[ICFG_SOC_INDEX]
+    seen = int(scal[SCAL_SEEN])
+    flags = 0
+    if seen > 0 and not dt > 0.0:  # a repeated sample: hold the estimate
+        return x[s_idx], scal[SCAL_SOC_SD], scal[SCAL_V_HAT], FLAG_TIME_IRREGULAR
+    dt_model = cfg[CFG_DT]
+    irregular = seen > 0 and dt > 1.5 * dt_model
+    if irregular:
+        flags |= FLAG_TIME_IRREGULAR
+    if not math.isfinite(current):
+        flags |= FLAG_CURRENT_MISSING
+        current = 0.0
+    plausible = math.isfinite(voltage) and cfg[CFG_V_MIN] <= voltage and voltage <= cfg[CFG_V_MAX]
+    if not plausible:
+        flags |= FLAG_VOLTAGE_IMPLAUSIBLE
+    delta = 0.0
+    if seen > 0:
+        eta = cfg[CFG_ETA] if current > 0.0 else 1.0
+        delta = dt / cfg[CFG_CAPACITY_AS] * eta * current  # eq. 2.33
+    _update_features(
+        hist, filt, sig_kind, sig_param, sig_low, sig_span, current, temperature, dt, dt_model,
+        irregular,
+    )  # fmt: skip
+    y_meas = (voltage - cfg[CFG_V_LOW]) / cfg[CFG_V_SPAN] if plausible else 0.0
+    x_prior = shared @ x
+    x_prior[s_idx] += delta
+    m_models = a_row.shape[0]
+    if seen < icfg[ICFG_MAX_LAG]:  # initial condition: the measured voltages, no correction
+        if n >= 1:
+            x_prior[0] = y_meas if plausible else x[0]
+        P[:, :] = shared @ P @ shared.T + Q[0]
+        v_hat = voltage if plausible else scal[SCAL_V_HAT]
+        return _finish(x, P, x_prior, scal, seen, s_idx, v_hat, flags)
+    # validities (eq. 2.4-2.5) at the partition point of this sample or the previous one
+    lag = icfg[ICFG_PREVIOUS]
+    soc_v = x[s_idx] if lag == 1 else x[s_idx] + delta
+    z_soc = (soc_v - cfg[CFG_SOC_LOW]) / cfg[CFG_SOC_SPAN]
+    n_dims = part_sig.size
+    log_mu = np.zeros(m_models)
+    for d in range(n_dims):
+        z = z_soc if part_sig[d] < 0 else hist[part_sig[d], lag]
+        for i in range(m_models):
+            r = z - centers[i, d]
+            log_mu[i] -= 0.5 * inv_sigma2[i, d] * r * r
+    phi = np.exp(log_mu - log_mu.max())
+    phi /= phi.sum()
+    # u_aug (eq. 2.38): the exogenous regressors, the constant 1, Δ
+    n_reg = reg_sig.size
+    u = np.empty(n_reg + 2)
+    for r in range(n_reg):
+        u[r] = hist[reg_sig[r], reg_lag[r]]
+    u[n_reg] = 1.0
+    u[n_reg + 1] = delta
+    local = a_row @ x + b_row @ u  # each local model's one-step output
+    y_hat = phi @ local  # eq. 2.43-2.44
+    k_bar = phi @ K
+    c_bar = phi @ C
+    q_bar = np.zeros((n_x, n_x))
+    for i in range(m_models):
+        q_bar += phi[i] * Q[i]
+    a_bar = shared.copy()
+    if n >= 1:
+        a_bar[0, :] = phi @ a_row
+        x_prior[0] = y_hat
+    if not math.isfinite(y_hat):  # never NaN: keep the state, count the charge
+        x_prior = x.copy()
+        x_prior[s_idx] += delta
+        return _finish(x, P, x_prior, scal, seen, s_idx, scal[SCAL_V_HAT], flags)
+    p_prior = a_bar @ P @ a_bar.T + q_bar
+    v_hat = y_hat * cfg[CFG_V_SPAN] + cfg[CFG_V_LOW]
+    if icfg[ICFG_STARTUP] == 1 and p_prior[s_idx, s_idx] > phi @ p_steady:
+        # start-up: the SoC is still more uncertain than in the steady state of the local
+        # filters, so their gains would be too small; the gain of the propagated covariance
+        k_bar = p_prior @ c_bar / (c_bar @ p_prior @ c_bar + cfg[CFG_R])
+    if correct and plausible:
+        x_post = x_prior + k_bar * (y_meas - y_hat)  # eq. 2.42
+        if math.isfinite(x_post.sum()):
+            x_prior = x_post
+            gain = np.eye(n_x) - np.outer(k_bar, c_bar)
+            p_prior = gain @ p_prior @ gain.T + cfg[CFG_R] * np.outer(k_bar, k_bar)
+    P[:, :] = 0.5 * (p_prior + p_prior.T)
+    return _finish(x, P, x_prior, scal, seen, s_idx, v_hat, flags)
+
+
+@njit(cache=True, nogil=True)
+def _finish(x, P, x_new, scal, seen, s_idx, v_hat, flags):
+    x[:] = x_new
+    soc = x[s_idx]
+    if soc < 0.0 or soc > 1.0:
+        flags |= FLAG_SOC_OUTSIDE
+    soc_sd = math.sqrt(max(P[s_idx, s_idx], 0.0))
+    scal[SCAL_SEEN] = seen + 1
+    scal[SCAL_V_HAT] = v_hat
+    scal[SCAL_SOC_SD] = soc_sd
+    return soc, soc_sd, v_hat, flags
+
+
+@njit(cache=True, nogil=True)
+def observer_run(
+    x, P, hist, filt, scal,
+    a_row, b_row, K, C, Q, p_steady, shared, centers, inv_sigma2, part_sig,
+    sig_kind, sig_param, sig_low, sig_span, reg_sig, reg_lag, cfg, icfg,
+    current, voltage, temperature, dt, correct, out, flags,
+):  # fmt: skip
+    """:func:`observer_sample` for every row; ``out`` (N, 3): SoC, its SD, ``v_hat``."""
+    for k in range(current.size):
+        soc, sd, v_hat, f = observer_sample(
+            x, P, hist, filt, scal, a_row, b_row, K, C, Q, p_steady, shared, centers, inv_sigma2,
+            part_sig, sig_kind, sig_param, sig_low, sig_span, reg_sig, reg_lag, cfg, icfg,
+            current[k], voltage[k], temperature[k], dt[k], correct,
+        )  # fmt: skip
+        out[k, 0] = soc
+        out[k, 1] = sd
+        out[k, 2] = v_hat
+        flags[k] = f
