@@ -1,22 +1,17 @@
-"""Experiment: SoC estimation on the real Panasonic 18650PF cell.
+"""Experiment: SoC estimation on the real Panasonic 18650PF cell, the virtual cell and module.
 
-Models: the Panasonic LMN (M = 30, SoC/current/relaxation inputs) and the ``ecm2rc`` baseline
-of ``experiments/exp_lmn.py --stage panasonic`` (trained on Cycle_1..4 at 0/10/25 °C;
-``results/experiments/lmn/panasonic_{lmn,ecm2rc}.json``: run that stage first). Reference SoC:
-coulomb-counted from the full charge at the start of each file with the capacity the LMN
-experiment measured. The validation files are not in the training set.
+Panasonic models: this experiment's own (``experiments/_soc_models.py``): the
+``panasonic18650pf`` LMN preset and the ``ecm2rc`` baseline, fitted once on Cycle_1..3 (to tune
+the observers on) and once on Cycle_1..4 (to estimate the validation files with), at
+0/10/25 °C. Reference SoC: coulomb-counted from the full charge at the start of each file. The
+validation files (HWFET/HWFTa, NN) are never used for fitting or tuning.
 
 Stages (each cached as JSON under ``results/experiments/soc/``, keyed by the stage, the model files
-it reads and the code version; ``--force`` recomputes):
+it reads, its settings and the code version; ``--force`` recomputes):
 
-* ``panasonic``: HWFET (``HWFTa`` at 25 °C) and NN at 25, 10, 0 °C. Fuzzy observer (Q = 1,
-  R = 25000, section 3.7.1) and EKF from a wrong initial SoC of 50 %; coulomb counting from the
-  right start with a current offset of 1 % of the file's largest current (a full-scale sensor
-  error). RMSE and max error over the run, after the first entry into the 2 % band, and after
-  convergence (entering the band to stay).
-* ``convergence``: NN at 25 °C from SoC_init 0 % and 200 % (Fig. 3.21/3.23 analog): time to
-  enter and stay within 2 %, fuzzy and EKF.
-* ``q``: the fuzzy observer on NN at 25 °C for Q = 0.01 .. 10 (Fig. 3.20 analog), from 50 %.
+* ``pan-tuning``, ``pan-validation``, ``pan-robustness``: the fuzzy observer against the EKF,
+  tuned on training cycles, on the validation files from 50/0/100 %, and under sensor faults
+  (``experiments/_soc_panasonic.py``). Plot ``soc_panasonic.png``.
 * ``module``: Table 3.4 analog: Σ1..Σ4 on the lab cell's Γ5 for the virtual 192S2P module
   (two representative-cell classes to keep lab time modest), trained on steps at three current
   levels, validated on the first 15 min of the module SoC validation signal.
@@ -33,9 +28,9 @@ it reads and the code version; ``--force`` recomputes):
   Writes ``soc_extra.md`` and ``soc_lab_temps.png``.
 
 Writes ``results/experiments/soc/*.json``, the results page ``docs/results/soc.md`` and plots
-``soc_panasonic.png``, ``soc_convergence.png``, ``soc_q.png``, ``soc_lab.png``.
-Run: ``python experiments/exp_soc.py [--stage panasonic|convergence|q|lab|module|thermal|
-module-soc|lab-temps|all] [--force]``.
+``soc_panasonic.png``, ``soc_lab.png``.
+Run: ``python experiments/exp_soc.py [--stage pan-tuning|pan-validation|pan-robustness|lab|
+module|thermal|module-soc|lab-temps|all] [--force]``.
 """
 
 from __future__ import annotations
