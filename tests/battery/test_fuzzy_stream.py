@@ -188,6 +188,7 @@ def test_a_repeated_sample_holds_and_a_nan_current_counts_nothing(flat_model, ch
     assert idle.flags & FLAG_CURRENT_MISSING and idle.flags & FLAG_VOLTAGE_IMPLAUSIBLE
 
 
+@pytest.mark.slow
 def test_bad_options_are_refused_by_name(flat_model):
     with pytest.raises(ValueError, match="gain_blending"):
         design_observer(flat_model, gain_blending="max")
