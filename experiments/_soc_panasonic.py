@@ -189,6 +189,19 @@ def stage_validation(tuning: dict[str, Any]) -> dict[str, Any]:
             "gains": gain_spread(lmn, sigma_v, q, p)}  # fmt: skip
 
 
+def stage_voltage() -> dict[str, Any]:
+    """Free-run voltage RMSE of the final models on the validation files: what each observer's
+    correction compares the measurement with."""
+    lmn, ecm = panasonic_model("lmn", "final"), panasonic_model("ecm2rc", "final")
+    rows = []
+    for temp, name in validation_files():
+        recs = pan_records(temp, name)
+        rows.append({"file": f"{temp} {name}", "lmn_rmse_V": voltage_sigma_V(lmn, recs),
+                     "ecm_rmse_V": voltage_sigma_V(ecm, recs)})  # fmt: skip
+        print(rows[-1], flush=True)
+    return {"rows": rows}
+
+
 def faulty(records, fault: str, seed: int):
     """The records with one sensor fault applied to the measured signals (the reference SoC
     column stays the clean one)."""
@@ -297,6 +310,17 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
         if panels:
             plot_soc_runs(panels, figure_dir / "soc_panasonic.png")
             lines += ["![SoC, Panasonic NN at 0 °C](img/soc_panasonic.png)", ""]
+    volt = results.get("pan-voltage")
+    if volt:
+        rows = [[r["file"], f"{1e3 * r['lmn_rmse_V']:.1f}", f"{1e3 * r['ecm_rmse_V']:.1f}"]
+                for r in volt["rows"]]  # fmt: skip
+        lines += [
+            f"Free-run voltage RMSE of the two models on these files (`{command} --stage "
+            "pan-voltage`), mV:",
+            "",
+            markdown_table(["file", "LMN panasonic18650pf", "ecm2rc"], rows),
+            "",
+        ]
     rob = results.get("pan-robustness")
     if rob:
         lines += _robustness_lines(rob, command)

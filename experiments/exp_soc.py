@@ -76,6 +76,7 @@ STAGE_INPUTS: dict[str, tuple[Path, ...]] = {
     "pan-tuning": (),  # its own model files: panasonic_model_inputs() below
     "pan-validation": (),
     "pan-robustness": (),
+    "pan-voltage": (),
     "lab": (MODELS / "lab_tau.json",),
     "thermal": (MODELS / "panasonic_lmn.json", OUT / "lab_gamma5.json"),
     "module": (MODELS / "lab_gamma5.json", OUT / "lab_gamma5.json"),
@@ -647,6 +648,7 @@ def main() -> int:
             "pan-tuning",
             "pan-validation",
             "pan-robustness",
+            "pan-voltage",
             "lab",
             "module",
             "thermal",
@@ -662,6 +664,7 @@ def main() -> int:
         "pan-tuning": pan.stage_tuning,
         "pan-validation": lambda: pan.stage_validation(results["pan-tuning"]),
         "pan-robustness": lambda: pan.stage_robustness(results["pan-tuning"]),
+        "pan-voltage": pan.stage_voltage,
         "lab": stage_lab,
         "module": stage_module,
         "thermal": stage_thermal,

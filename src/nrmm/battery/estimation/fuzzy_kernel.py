@@ -96,6 +96,39 @@ def _update_features(
 
 
 @njit(cache=True, nogil=True)
+def _matvec(A, x):
+    """``A @ x`` as plain loops: the matrices here are tiny, a BLAS call costs more."""
+    out = np.zeros(A.shape[0])
+    for r in range(A.shape[0]):
+        acc = 0.0
+        for c in range(A.shape[1]):
+            acc += A[r, c] * x[c]
+        out[r] = acc
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _sandwich(A, P, Q):
+    """``A P Aᵀ + Q`` as plain loops."""
+    n = A.shape[0]
+    AP = np.zeros((n, n))
+    for r in range(n):
+        for c in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += A[r, j] * P[j, c]
+            AP[r, c] = acc
+    out = Q.copy()
+    for r in range(n):
+        for c in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += AP[r, j] * A[c, j]
+            out[r, c] += acc
+    return out
+
+
+@njit(cache=True, nogil=True)
 def observer_sample(
     x, P, hist, filt, scal,
     a_row, b_row, K, C, Q, p_steady, shared, centers, inv_sigma2, part_sig,
@@ -132,13 +165,13 @@ def observer_sample(
         irregular,
     )  # fmt: skip
     y_meas = (voltage - cfg[CFG_V_LOW]) / cfg[CFG_V_SPAN] if plausible else 0.0
-    x_prior = shared @ x
+    x_prior = _matvec(shared, x)
     x_prior[s_idx] += delta
     m_models = a_row.shape[0]
     if seen < icfg[ICFG_MAX_LAG]:  # initial condition: the measured voltages, no correction
         if n >= 1:
             x_prior[0] = y_meas if plausible else x[0]
-        P[:, :] = shared @ P @ shared.T + Q[0]
+        P[:, :] = _sandwich(shared, P, Q[0])
         v_hat = voltage if plausible else scal[SCAL_V_HAT]
         return _finish(x, P, x_prior, scal, seen, s_idx, v_hat, flags)
     # validities (eq. 2.4-2.5) at the partition point of this sample or the previous one
@@ -161,33 +194,49 @@ def observer_sample(
         u[r] = hist[reg_sig[r], reg_lag[r]]
     u[n_reg] = 1.0
     u[n_reg + 1] = delta
-    local = a_row @ x + b_row @ u  # each local model's one-step output
-    y_hat = phi @ local  # eq. 2.43-2.44
-    k_bar = phi @ K
-    c_bar = phi @ C
+    local = _matvec(a_row, x) + _matvec(b_row, u)  # each local model's one-step output
+    y_hat = p_ss = 0.0
+    k_bar, c_bar, a_blend = np.zeros(n_x), np.zeros(n_x), np.zeros(n_x)
     q_bar = np.zeros((n_x, n_x))
     for i in range(m_models):
-        q_bar += phi[i] * Q[i]
+        w = phi[i]
+        y_hat += w * local[i]  # eq. 2.43-2.44
+        p_ss += w * p_steady[i]
+        for r in range(n_x):
+            k_bar[r] += w * K[i, r]
+            c_bar[r] += w * C[i, r]
+            a_blend[r] += w * a_row[i, r]
+            for c in range(n_x):
+                q_bar[r, c] += w * Q[i, r, c]
     a_bar = shared.copy()
     if n >= 1:
-        a_bar[0, :] = phi @ a_row
+        a_bar[0, :] = a_blend
         x_prior[0] = y_hat
     if not math.isfinite(y_hat):  # never NaN: keep the state, count the charge
         x_prior = x.copy()
         x_prior[s_idx] += delta
         return _finish(x, P, x_prior, scal, seen, s_idx, scal[SCAL_V_HAT], flags)
-    p_prior = a_bar @ P @ a_bar.T + q_bar
+    p_prior = _sandwich(a_bar, P, q_bar)
     v_hat = y_hat * cfg[CFG_V_SPAN] + cfg[CFG_V_LOW]
-    if icfg[ICFG_STARTUP] == 1 and p_prior[s_idx, s_idx] > phi @ p_steady:
+    if icfg[ICFG_STARTUP] == 1 and p_prior[s_idx, s_idx] > p_ss:
         # start-up: the SoC is still more uncertain than in the steady state of the local
         # filters, so their gains would be too small; the gain of the propagated covariance
-        k_bar = p_prior @ c_bar / (c_bar @ p_prior @ c_bar + cfg[CFG_R])
+        pc = _matvec(p_prior, c_bar)
+        cpc = 0.0
+        for r in range(n_x):
+            cpc += c_bar[r] * pc[r]
+        k_bar = pc / (cpc + cfg[CFG_R])
     if correct and plausible:
         x_post = x_prior + k_bar * (y_meas - y_hat)  # eq. 2.42
         if math.isfinite(x_post.sum()):
             x_prior = x_post
-            gain = np.eye(n_x) - np.outer(k_bar, c_bar)
-            p_prior = gain @ p_prior @ gain.T + cfg[CFG_R] * np.outer(k_bar, k_bar)
+            gain = np.empty((n_x, n_x))
+            noise = np.empty((n_x, n_x))
+            for r in range(n_x):
+                for c in range(n_x):
+                    gain[r, c] = (1.0 if r == c else 0.0) - k_bar[r] * c_bar[c]
+                    noise[r, c] = cfg[CFG_R] * k_bar[r] * k_bar[c]
+            p_prior = _sandwich(gain, p_prior, noise)
     P[:, :] = 0.5 * (p_prior + p_prior.T)
     return _finish(x, P, x_prior, scal, seen, s_idx, v_hat, flags)
 
