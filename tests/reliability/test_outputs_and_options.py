@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import stat
 import subprocess
@@ -586,7 +587,14 @@ def test_ctrl_c_on_a_running_simulation(tmp_path):
     _, err = proc.communicate(timeout=60)
     # 130 from nrmm; -SIGINT if Python re-raises the signal at exit (the shell shows 130 too)
     assert proc.returncode in (130, -signal.SIGINT), err
-    lines = [ln for ln in err.replace("\r", "\n").splitlines() if ln.startswith("nrmm")]
-    assert lines == ["nrmm: interrupted; finished outputs are kept, unfinished ones discarded"]
+    # the progress bar may hold the line: look for the one message anywhere on stderr
+    messages = re.findall(r"nrmm: interrupted[^\r\n]*", err)
+    assert len(messages) == 1, err
     assert "Traceback" not in err
-    assert not out.exists()
+    if "repetitions are kept" in messages[0]:  # finished repetitions stay, to resume after
+        assert sorted((out / "repetitions").glob("rep-*.parquet"))
+    else:  # nothing finished: the folder goes
+        assert messages[0] == (
+            "nrmm: interrupted; finished outputs are kept, unfinished ones discarded"
+        )
+        assert not out.exists()
