@@ -57,15 +57,13 @@ def test_an_estimator_without_an_online_energy_manager_is_refused(tmp_path, shor
     assert "--soc-source ekf" in capsys.readouterr().err
 
 
-def test_fuzzy_in_the_loop_is_refused_before_the_run(tmp_path, short_cycle, capsys):
-    from nrmm.battery.estimation.fuzzy import FuzzySocObserver
-
-    if callable(getattr(FuzzySocObserver, "step", None)):
-        pytest.skip("the fuzzy observer has a sample-by-sample step")
+def test_fuzzy_in_the_loop_without_a_model_file_is_refused_before_the_run(
+    tmp_path, short_cycle, capsys
+):
     out = tmp_path / "r"
     argv = ["simulate", "--cycle", str(short_cycle), "--strategy", "hybrid-rule"]
     assert run([*argv, "--soc-source", "fuzzy", "--out", str(out)]) == 2
-    assert "fuzzy" in capsys.readouterr().err
+    assert "bms.model_file" in capsys.readouterr().err
     assert not (out / "results.parquet").exists()
 
 

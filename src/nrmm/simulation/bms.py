@@ -24,7 +24,7 @@ Estimators (``soc_source`` of the machine file's ``[bms]`` or ``nrmm simulate --
   cell tables** (:func:`ecm_from_cell_tables`: OCV(SoC) and R(SoC, ϑ) as the series resistance
   ``R_0``, no RC branches), which is then the controllers' and the plant's model too;
 * ``coulomb``: :class:`~nrmm.battery.estimation.coulomb.CoulombCounter` (eq. 2.33);
-* ``fuzzy``: the fuzzy observer on an LMN model file, once it can be stepped sample by sample.
+* ``fuzzy``: the fuzzy observer on an LMN model file of the pack's cell (at the loop's rate).
 """
 
 from __future__ import annotations
@@ -155,11 +155,6 @@ def make_estimator(
     if bms.soc_source == "fuzzy":
         from nrmm.battery.estimation.fuzzy import FuzzySocObserver
 
-        if not callable(getattr(FuzzySocObserver, "step", None)):
-            raise ValueError(
-                "soc_source 'fuzzy': the fuzzy observer cannot be stepped sample by sample in "
-                "this version of nrmm yet; use 'ekf' or 'coulomb'"
-            )
         if not bms.model_file or not cell_level:
             raise ValueError(
                 "soc_source 'fuzzy': expected bms.model_file (an LMN cell model file) and "
