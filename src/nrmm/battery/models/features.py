@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike
 __all__ = [
     "DEFAULT_COULOMBIC_EFFICIENCY",
     "HYST_COLUMN",
+    "LOWPASS_PREFIX",
     "RELAX_COLUMN",
     "SOC_COLUMN",
     "add_features",
@@ -48,6 +49,7 @@ SOC_COLUMN = "soc_counted"
 RELAX_COLUMN = "relax_A"
 HYST_COLUMN = "hyst"
 DEFAULT_COULOMBIC_EFFICIENCY = 0.99  # η_cha of eq. 4.19
+LOWPASS_PREFIX = "current_lp_"  # columns of low-passed currents: current_lp_<τ>s
 
 
 def coulomb_count(
@@ -102,7 +104,7 @@ def relaxation_input(current_A: ArrayLike, dt_s: float, time_constant_s: float) 
 
 def lowpass_column(time_constant_s: float) -> str:
     """Column name of the current low-passed with ``time_constant_s``, e.g. ``current_lp_30s``."""
-    return f"current_lp_{float(time_constant_s):g}s"
+    return f"{LOWPASS_PREFIX}{float(time_constant_s):g}s"
 
 
 def lowpass_current(current_A: ArrayLike, dt_s: float, time_constant_s: float) -> np.ndarray:

@@ -35,7 +35,13 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN, lowpass_column
+from nrmm.battery.models.features import (
+    HYST_COLUMN,
+    LOWPASS_PREFIX,
+    RELAX_COLUMN,
+    SOC_COLUMN,
+    lowpass_column,
+)
 from nrmm.battery.models.lmn import InputTerm
 
 __all__ = [
@@ -52,7 +58,6 @@ __all__ = [
 ]
 
 CURRENT, TEMPERATURE = "current_A", "temperature_degC"
-LOWPASS_PREFIX = lowpass_column(1.0).split("1")[0]  # "current_lp_"
 
 
 @dataclass(frozen=True)
