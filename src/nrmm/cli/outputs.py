@@ -178,8 +178,8 @@ class OutputFolder:
     ) -> None:
         if kind is None or not self._created:
             return
-        leftovers = [p for p in self.path.iterdir() if p.name != MARKER]
-        if not leftovers:  # nothing finished: leave no folder behind
+        leftovers = [p for p in self.path.rglob("*") if p.is_file() and p.name != MARKER]
+        if not leftovers:  # nothing finished (at most empty sub-folders): leave no folder
             shutil.rmtree(self.path, ignore_errors=True)
 
     def _mark(self, complete: bool, **metadata: Any) -> None:
