@@ -25,6 +25,11 @@ def assert_master_times_consistent(summary: dict) -> None:
     m50, m99, mmax = (s[f"master_step_ms_{q}"] for q in ("p50", "p99", "max"))
     u50, u99, umax = (s[f"master_cpu_ms_{q}"] for q in ("p50", "p99", "max"))
     assert 0.0 < m50 <= m99 <= mmax <= s["controller_step_ms_max"]
-    tolerance_ms = 1e-3  # clock read-out granularity
-    assert u50 <= m50 + tolerance_ms and u99 <= m99 + tolerance_ms and umax <= mmax + tolerance_ms
+    # Two clock sources (the thread's CPU clock, the monotonic wall clock) tick apart by their
+    # read-out granularity and, on a virtual machine, by the CPU clock's accounting; a CPU time
+    # well above wall time (a mis-measured or mis-converted time) still fails.
+    def at_most(cpu_ms: float, wall_ms: float) -> bool:
+        return cpu_ms <= 1.02 * wall_ms + 0.05
+
+    assert at_most(u50, m50) and at_most(u99, m99) and at_most(umax, mmax)
     assert s["master_steps"] / 2 * m50 / 1e3 <= s["wall_clock_s"]

@@ -504,7 +504,8 @@ class MasterMpc:
 
     def step(self, meas: MasterMeasurement, forecaster: Any) -> MasterPlan:
         """One master step with the load forecast of ``forecaster`` (a LoadForecaster)."""
-        start, cpu = time.perf_counter(), time.thread_time()
+        start = time.perf_counter()
+        cpu = time.thread_time()  # read inside the wall-clock interval, so cpu <= wall
         if self.plan_ is not None:
             self._update_offset(meas)
         ctx = self.context
@@ -520,6 +521,7 @@ class MasterMpc:
         self.plan_ = plan
         self.statuses_.append(status)
         self.fallback_count_ += status.fallback
+        cpu_s = time.thread_time() - cpu
         self.step_times_s_.append(time.perf_counter() - start)
-        self.step_cpu_s_.append(time.thread_time() - cpu)
+        self.step_cpu_s_.append(cpu_s)
         return plan
