@@ -12,6 +12,7 @@ charging), ``voltage_V`` (V) and ``temperature_degC`` (°C), optionally ``ambien
 * ``resample_uniform``: onto a uniform grid of ``dt_s`` (s), current averaged per interval
 * ``select_segment``: rows with ``start_s <= time_s < stop_s`` (s)
 * ``split_at_gaps``: contiguous records at time steps above ``max_gap_s`` (s)
+* ``trim_rests``: pieces of a record with its long rests shortened (a pulse test's rests)
 * ``error_metrics``: MSE (V²), NRMSE (1), max and mean absolute error (V) of a model
 * ``nrmse``: normalised root-mean-square error (dimensionless)
 * ``read_panasonic_mat``: a Panasonic 18650PF ``.mat`` record -> table
@@ -31,7 +32,7 @@ from nrmm.signals.panasonic import c20_capacity_Ah, read_panasonic_mat
 from nrmm.signals.resample import resample_uniform, select_segment
 from nrmm.signals.schema import OPTIONAL_COLUMNS, REQUIRED_COLUMNS, validate_measurement
 from nrmm.signals.summary import summarize
-from nrmm.signals.timing import split_at_gaps
+from nrmm.signals.timing import split_at_gaps, trim_rests
 
 __all__ = [
     "OPTIONAL_COLUMNS",
@@ -45,6 +46,7 @@ __all__ = [
     "select_segment",
     "split_at_gaps",
     "summarize",
+    "trim_rests",
     "validate_measurement",
     "write_parquet",
 ]
