@@ -125,3 +125,14 @@ def test_bad_input_fails_with_a_message(files, tmp_path, capsys):
         )
         == 2
     )
+
+
+@pytest.mark.slow
+def test_identify_refuses_a_negative_rest_keep(files, capsys):
+    root, train, _ = files
+    args = ["battery", "identify", "--structure", "gamma5", "--data", str(train)]
+    args += ["--out", str(root / "never.json"), "--rest-keep", "-5", "--json"]
+    assert main(args) != 0
+    summary = _last_json(capsys)
+    assert not summary["ok"] and "--rest-keep" in summary["error"]
+    assert not (root / "never.json").exists()

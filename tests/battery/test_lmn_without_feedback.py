@@ -8,9 +8,10 @@ state and its free run have analytic answers.
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 
-from nrmm.battery.models.cell import LmnCellModel
+from nrmm.battery.models.cell import LmnCellModel, trim_training_rests
 from nrmm.battery.models.features import lowpass_column, lowpass_current
 from nrmm.battery.models.interpret import steady_state
 from nrmm.battery.models.io import load_model, save_model
@@ -105,3 +106,50 @@ def test_panasonic_preset_is_a_network_without_feedback():
     assert all(p.splittable for p in preset.partitions)
     round_trip = LmnStructure.from_dict(preset.to_dict())
     assert round_trip == preset
+
+
+def _pulse_test(rest_s=1200.0, pulses=(-5.0, 3.0, -8.0, 6.0, -2.0, 4.0)):
+    """The conftest cell under 10 s pulses, each followed by ``rest_s`` of rest."""
+    steps = [np.zeros(100)]
+    for level in pulses:
+        steps += [np.full(100, level), np.zeros(int(rest_s / DT))]
+    i = np.concatenate(steps)
+    soc = 0.5 + np.r_[0.0, np.cumsum(i[1:])] * DT / 3600.0 / 2.0
+    alpha = np.exp(-DT / 5.0)
+    v_rc = np.zeros(i.size)
+    for k in range(1, i.size):
+        v_rc[k] = alpha * v_rc[k - 1] + 0.01 * (1 - alpha) * i[k]
+    table = pd.DataFrame(
+        {
+            "time_s": np.arange(i.size) * DT,
+            "current_A": i,
+            "voltage_V": ocv(soc) + 0.025 * i + v_rc,
+            "temperature_degC": 25.0,
+            "soc": soc,
+        }
+    )
+    table.attrs["capacity_Ah"] = 2.0
+    return table
+
+
+def test_trimmed_rests_keep_the_hysteresis_state_and_the_soc():
+    table = _pulse_test()
+    table.attrs["hysteresis_start"] = -1.0
+    pieces = trim_training_rests([table], rest_keep_s=300.0)
+    assert len(pieces) == 7  # a piece per pulse, then the final rest's last 10 s
+    # the state before each piece is the sign of the last pulse before it
+    assert [p.attrs["hysteresis_start"] for p in pieces] == [-1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0]
+    assert sum(len(p) for p in pieces) < 0.3 * len(table)
+
+
+@pytest.mark.slow
+def test_a_fit_on_trimmed_rests_still_recovers_the_circuit():
+    """The cut rests carry no state (5 s RC, 1200 s rests): the trimmed pulse test still holds
+    the circuit exactly, so the free run on the whole, untrimmed test is exact."""
+    table = _pulse_test()
+    model = LmnCellModel(
+        LOCAL_ECM, refine_iterations=0, regularization=0.0, coulombic_efficiency=1.0
+    ).fit([table, synthetic_cell(duration_s=600.0, seed=3)])
+    assert model.training_["n_records"] == 8
+    y = table["voltage_V"].to_numpy()
+    np.testing.assert_allclose(model.simulate(table)[1:], y[1:], atol=1e-6)

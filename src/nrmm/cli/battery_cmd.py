@@ -101,6 +101,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="LMN: most output-error refinement iterations after LOLIMOT (0: none; default 20)",
     )
     ident.add_argument(
+        "--rest-keep",
+        type=float,
+        default=300.0,
+        dest="rest_keep_s",
+        help="LMN: a training rest longer than this keeps its first SECONDS and last 10 s "
+        "(a pulse test's 20 min rests; default 300; 0: keep every rest whole)",
+        metavar="SECONDS",
+    )
+    ident.add_argument(
         "--current-delay",
         type=int,
         default=None,
@@ -219,6 +228,8 @@ def run_identify(args: argparse.Namespace) -> int:
                     "--current-delay applies to ecm2rc only (an LMN structure sets its dead times)",
                     args.json,
                 )
+            if not args.rest_keep_s >= 0.0:
+                return fail(f"--rest-keep: expected seconds >= 0, got {args.rest_keep_s}", args.json)
             model = LmnCellModel(
                 args.structure,
                 dt_s=dt_s,
@@ -230,6 +241,7 @@ def run_identify(args: argparse.Namespace) -> int:
                 if args.no_stability_bound
                 else (args.stability_bound if args.stability_bound is not None else "auto"),
                 refine_iterations=args.refine_iterations,
+                rest_keep_s=args.rest_keep_s if args.rest_keep_s > 0.0 else None,
             ).fit(records)
             chosen = _chosen_refinement(model.refinement_)
             train_rmse = chosen["train_rmse_V"] if chosen else model.history_[-1]["free_run_rmse_V"]

@@ -70,6 +70,11 @@ class LmnCellModel:
     hessian_stride
         The refinement's Gauss-Newton matrix from every ``hessian_stride``-th sample
         (:class:`~nrmm.battery.models.refine.OutputErrorRefinement`).
+    rest_keep_s
+        Rests longer than this in a training table keep their first ``rest_keep_s`` and last
+        10 s (:func:`trim_training_rests`): a pulse test (HPPC, 20 min rests after 10 s
+        pulses) then adds its relaxations and rested voltages without outweighing the drive
+        cycles 100 to 1. ``None``: every rest whole.
     """
 
     kind = "lmn"
@@ -88,6 +93,7 @@ class LmnCellModel:
         refine_iterations: int = 20,
         holdout_every: int = 5,
         hessian_stride: int = 4,
+        rest_keep_s: float | None = 300.0,
     ) -> None:
         self.structure = structure
         self.dt_s = dt_s
@@ -101,6 +107,7 @@ class LmnCellModel:
         self.refine_iterations = refine_iterations
         self.holdout_every = holdout_every
         self.hessian_stride = hessian_stride
+        self.rest_keep_s = rest_keep_s
 
     def fit(
         self,
@@ -113,6 +120,9 @@ class LmnCellModel:
         ``holdout_every``-th of ``tables`` (LOLIMOT still uses them all).
         """
         tables = _as_list(tables)
+        n_given = len(tables)
+        if self.rest_keep_s is not None:
+            tables = trim_training_rests(tables, self.rest_keep_s)
         structure = get_structure(self.structure)
         if self.n_local_models is not None:
             structure = structure.with_changes(n_local_models=int(self.n_local_models))
@@ -169,7 +179,9 @@ class LmnCellModel:
         self.history_ = lolimot.history_
         self.splits_ = lolimot.splits_
         self.training_ = {
-            "n_tables": len(tables),
+            "n_tables": n_given,
+            "n_records": len(tables),
+            "rest_keep_s": self.rest_keep_s,
             "n_samples": lolimot.n_samples_,
             "sources": sorted({str(t.attrs.get("source", "<table>")) for t in tables}),
         }
@@ -299,6 +311,33 @@ def prepare_records(
             f"{min_samples} samples at dt_s = {dt_s:g} s"
         )
     return records
+
+
+def trim_training_rests(
+    tables: Sequence[pd.DataFrame], rest_keep_s: float, zero_current_A: float = 0.05
+) -> list[pd.DataFrame]:
+    """Training records with every rest longer than ``rest_keep_s + 10`` s shortened.
+
+    Each table is cut by :func:`nrmm.signals.trim_rests` (a rest keeps its first
+    ``rest_keep_s`` and last 10 s); each piece's ``attrs["hysteresis_start"]`` is the
+    hysteresis state at its first sample (it persists through the removed rest).
+    """
+    from nrmm.signals import trim_rests
+
+    out: list[pd.DataFrame] = []
+    for table in tables:
+        pieces = trim_rests(table, keep_after_s=rest_keep_s, zero_current_A=zero_current_A)
+        if len(pieces) == 1:
+            out.append(table)
+            continue
+        start = float(table.attrs.get("hysteresis_start", -1.0))
+        hyst = hysteresis_state(table["current_A"].to_numpy(float), 0.1, start)
+        t = table["time_s"].to_numpy(float)
+        for piece in pieces:
+            first = int(np.searchsorted(t, piece["time_s"].iloc[0]))
+            piece.attrs["hysteresis_start"] = float(hyst[first - 1]) if first > 0 else start
+            out.append(piece)
+    return out
 
 
 def record_soc_start(table: pd.DataFrame) -> float:

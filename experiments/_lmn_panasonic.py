@@ -1,0 +1,462 @@
+"""The Panasonic 18650PF stage of ``exp_lmn.py``: the preset LMN against ``ecm2rc`` on a real cell.
+
+Training data: the drive cycles Cycle_1..4 at 25, 10, 0 °C (0.1 s) and each temperature's HPPC
+pulse test (10 s discharge pulses at 0.5-6C between 20 min rests, at 13-14 SoC levels). The
+drive cycles never rest longer than 30 s; the pulse tests bring the rested voltage at every SoC
+and temperature and the relaxation after a pulse. Their rests are shortened for the fit
+(``LmnCellModel(rest_keep_s=300)``, the default), so that the pulse tests add 0.5 M samples to
+the drive cycles' 1.1 M rather than 5 M of rest.
+
+Choice of settings on a split of the training data only: train on Cycle_1..3 and the HPPC
+levels of even index, check on Cycle_4 and the HPPC levels of odd index (whole, untrimmed),
+never on a validation file. The chosen model and both ECM baselines are then trained on
+everything and validated on HWFET (HWFTa at 25 °C) and NN at each temperature.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from _cache import cached_json
+from _results import markdown_table
+
+from nrmm.battery.models.cell import LmnCellModel, prepare_records, trim_training_rests
+from nrmm.battery.models.ecm import Ecm2RcModel
+from nrmm.battery.models.features import HYST_COLUMN, SOC_COLUMN
+from nrmm.battery.models.interpret import lookup_tables
+from nrmm.battery.models.io import load_model, save_model
+from nrmm.battery.models.structures import PANASONIC_18650PF, PartitionTerm
+from nrmm.signals import c20_capacity_Ah, error_metrics, read_measurement
+
+OUT = Path("results/experiments/lmn")
+PANASONIC = Path(__file__).resolve().parents[2] / "shared" / "data" / "cells" / "panasonic-18650pf"
+PAN_DT = 0.1
+PAN_TEMPS = ("25degC", "10degC", "0degC")
+PAN_DEFAULT = "preset"  # the candidate the parts "lmn" uses without a selection run
+PAN_FIGURE_FILE = ("0degC", "NN")
+REST_KEEP_S = 300.0  # LmnCellModel's default; the ECM baseline with pulses gets the same pieces
+SPLIT_TRAIN, SPLIT_CHECK, FINAL = ("Cycle_1", "Cycle_2", "Cycle_3"), "Cycle_4", 4
+
+
+def cached(name: str, force: bool, compute) -> dict[str, Any]:
+    return cached_json(OUT, name, force, compute)
+
+
+def errors(model, records) -> dict[str, float]:
+    warm = model.warmup_samples
+    y = np.concatenate([r["voltage_V"].to_numpy(float)[warm:] for r in records])
+    y_hat = np.concatenate([model.simulate(r)[warm:] for r in records])
+    return error_metrics(y, y_hat)
+
+
+def _errors_from_first_load(model, records) -> dict[str, float]:
+    """Errors from the first sample under load on: without the rest a record may start with
+    (the validation files at 0 and 10 °C begin with 1-2 h at full charge while the cell cools
+    from room temperature, a regime no training file contains)."""
+    ys, y_hats = [], []
+    for r in records:
+        start = max(model.warmup_samples, int(np.argmax(np.abs(r["current_A"].to_numpy()) > 0.1)))
+        ys.append(r["voltage_V"].to_numpy(float)[start:])
+        y_hats.append(model.simulate(r)[start:])
+    return error_metrics(np.concatenate(ys), np.concatenate(y_hats))
+
+
+# -- data ------------------------------------------------------------------------------------
+def _pan_file(temp: str, name: str) -> Path:
+    hits = sorted(PANASONIC.glob(f"{temp}/*/*{temp}_{name}_*.mat"))
+    if len(hits) != 1:
+        raise FileNotFoundError(f"Panasonic file {temp} {name}: found {hits}")
+    return hits[0]
+
+
+def _hppc_file(temp: str) -> Path:
+    (path,) = sorted(PANASONIC.glob(f"{temp}/5*/*HPPC*.mat"))
+    return path
+
+
+def pan_records(path: Path, capacity_Ah: float) -> list:
+    table = read_measurement(path, capacity_Ah=capacity_Ah)
+    return prepare_records(table, PAN_DT, max_gap_s=120.0)
+
+
+def _hppc_levels(temp: str, cap: float, parity: int | None) -> list:
+    """The HPPC records (one per SoC level, split at the unlogged hour between levels) of even
+    (``parity`` 0) or odd (1) index, or all (``None``)."""
+    records = pan_records(_hppc_file(temp), cap)
+    return [r for k, r in enumerate(records) if parity is None or k % 2 == parity]
+
+
+def _training(cycles: tuple[str, ...], pulses: int | bool | None, cap: float) -> list:
+    """Drive cycles ``cycles`` at every temperature, plus HPPC levels of parity ``pulses``
+    (``None``: all levels; ``False``: none)."""
+    out = [r for t in PAN_TEMPS for n in cycles for r in pan_records(_pan_file(t, n), cap)]
+    if pulses is not False:
+        out += [r for t in PAN_TEMPS for r in _hppc_levels(t, cap, pulses)]
+    return out
+
+
+def _check_sets(cap: float) -> dict[str, list]:
+    sets = {f"{t} {SPLIT_CHECK}": pan_records(_pan_file(t, SPLIT_CHECK), cap) for t in PAN_TEMPS}
+    sets |= {f"{t} HPPC odd": _hppc_levels(t, cap, 1) for t in PAN_TEMPS}
+    return sets
+
+
+# -- candidates ------------------------------------------------------------------------------
+def _pan_candidates() -> dict[str, tuple[Any, dict[str, Any], bool]]:
+    """Structures and fit settings compared on the training split
+    (name: (structure, LmnCellModel keyword arguments, trained with the pulse tests)).
+
+    The first is the default of `nrmm battery identify`; the others vary one of its choices."""
+    preset = PANASONIC_18650PF
+    soc, temp = preset.partitions
+    return {
+        "preset": (preset, {}, True),
+        "preset, drive cycles only": (preset, {}, False),
+        "preset, rests kept 900 s": (preset, {"rest_keep_s": 900.0}, True),
+        "preset, k_σ 0.6": (
+            preset.with_changes(
+                partitions=(PartitionTerm(SOC_COLUMN, 0.6), PartitionTerm(temp.column, 0.6))
+            ),
+            {},
+            True,
+        ),
+        "preset + hysteresis": (
+            preset.with_changes(
+                partitions=(soc, temp, PartitionTerm(HYST_COLUMN, 0.05, (0.0,), 1, False))
+            ),
+            {},
+            True,
+        ),
+        "preset, chamber-temperature cuts": (
+            preset.with_changes(
+                partitions=(soc, PartitionTerm(temp.column, soc.k_sigma, (5.0, 17.5), 1, False))
+            ),
+            {},
+            True,
+        ),
+    }
+
+
+def _pan_info(force: bool) -> dict[str, Any]:
+    from nrmm.battery.models.features import estimate_relaxation_time_constant
+
+    def capacity() -> dict[str, Any]:
+        c20 = read_measurement(
+            PANASONIC
+            / "25degC"
+            / "C20 OCV and 1C discharge tests_start_of_tests"
+            / "05-08-17_13.26 C20 OCV Test_C20_25dC.mat"
+        )
+        taus = {
+            temp: estimate_relaxation_time_constant(
+                read_measurement(_hppc_file(temp)), min_rest_s=60.0
+            )["time_constant_s"]
+            for temp in PAN_TEMPS
+        }
+        return {
+            "c20": c20_capacity_Ah(c20),
+            "hppc_tau_s": taus,
+            "tau_s": float(np.median(list(taus.values()))),
+        }
+
+    return cached("panasonic_capacity", force, capacity)
+
+
+def _lmn(structure, cap: float, tau: float, **settings) -> LmnCellModel:
+    return LmnCellModel(
+        structure, dt_s=PAN_DT, capacity_Ah=cap, relaxation_time_constant_s=tau, **settings
+    )
+
+
+def _ecm(cap: float) -> Ecm2RcModel:
+    """The ecm2rc baseline (current dead time 1, nodes 0/10/25 °C)."""
+    return Ecm2RcModel(
+        dt_s=PAN_DT, capacity_Ah=cap, current_delay=1, temperature_nodes=(0.0, 10.0, 25.0)
+    )
+
+
+def _scored(model, checks: dict[str, list]) -> dict[str, Any]:
+    held = {name: errors(model, recs) for name, recs in checks.items()}
+    return {"held_out": held, "mean_nrmse": float(np.mean([e["nrmse"] for e in held.values()]))}
+
+
+def _pan_selection(force: bool, cap: float, tau: float) -> dict[str, Any]:
+    """Every candidate trained on the split's training part and scored on its check part.
+
+    Each is cached on its own (``panasonic_split_<name>.json``)."""
+
+    def candidate(name: str, structure: Any, settings: dict[str, Any], pulses: bool) -> dict:
+        train = _training(SPLIT_TRAIN, 0 if pulses else False, cap)
+        model = _lmn(structure, cap, tau, **settings).fit(train)
+        out = _scored(model, _check_sets(cap))
+        out |= {
+            "fit_cpu_s": model.fit_cpu_s_,
+            "refinement": model.refinement_,
+            "n_train_samples": int(model.training_["n_samples"]),
+        }
+        print(f"  {name}: held-out mean NRMSE {100 * out['mean_nrmse']:.2f} %", flush=True)
+        return out
+
+    def ecm(pulses: bool) -> dict[str, Any]:
+        train = _training(SPLIT_TRAIN, 0 if pulses else False, cap)
+        return _scored(_ecm(cap).fit(trim_training_rests(train, REST_KEEP_S)), _check_sets(cap))
+
+    candidates = {
+        name: cached(
+            f"panasonic_split_{_slug(name)}",
+            force,
+            lambda n=name, s=structure, k=settings, p=pulses: candidate(n, s, k, p),
+        )
+        for name, (structure, settings, pulses) in _pan_candidates().items()
+    }
+    baselines = {
+        "ecm2rc": cached("panasonic_split_ecm2rc", force, lambda: ecm(False)),
+        "ecm2rc + pulse tests": cached("panasonic_split_ecm2rc-pulses", force, lambda: ecm(True)),
+    }
+    return {"candidates": candidates, "baselines": baselines}
+
+
+def _choose(candidates: dict[str, Any], tie_pct: float = 0.05) -> str:
+    """The candidate with the lowest mean held-out NRMSE; the default (first) candidate stays
+    unless another beats it by more than ``tie_pct`` %-points (smaller differences are within
+    the spread between the check files)."""
+    default = next(iter(candidates))
+    best = min(candidates, key=lambda k: candidates[k]["mean_nrmse"])
+    gain = 100 * (candidates[default]["mean_nrmse"] - candidates[best]["mean_nrmse"])
+    return best if gain > tie_pct else default
+
+
+def _all_cycles() -> tuple[str, ...]:
+    return tuple(f"Cycle_{k}" for k in range(1, FINAL + 1))
+
+
+def _pan_final(force: bool, cap: float, tau: float, chosen: str) -> dict[str, Any]:
+    def compute() -> dict[str, Any]:
+        structure, settings, pulses = _pan_candidates()[chosen]
+        train = _training(_all_cycles(), None if pulses else False, cap)
+        c0 = time.process_time()
+        lmn = _lmn(structure, cap, tau, **settings).fit(train)
+        fit_cpu = time.process_time() - c0
+        save_model(lmn, OUT / "panasonic_lmn.json")
+        return {
+            "chosen": chosen,
+            "pulse_tests": pulses,
+            "n_train_samples": int(lmn.training_["n_samples"]),
+            "fit_cpu_s": fit_cpu,
+            "fit_cpu_parts_s": lmn.fit_cpu_s_,
+            "refinement": lmn.refinement_,
+        }
+
+    return cached(f"panasonic_final_lmn_{_slug(chosen)}", force, compute)
+
+
+ECM_FILES = {
+    "ecm2rc": "panasonic_ecm2rc.json",
+    "ecm2rc + pulse tests": "panasonic_ecm2rc_pulses.json",
+}
+
+
+def _pan_ecm(force: bool, cap: float) -> dict[str, Any]:
+    """Both baselines on all training data: ``ecm2rc`` on the drive cycles (the baseline the
+    targets name), ``ecm2rc + pulse tests`` on the LMN's training data."""
+
+    def compute(pulses: bool) -> dict[str, Any]:
+        train = _training(_all_cycles(), None if pulses else False, cap)
+        ecm = _ecm(cap).fit(trim_training_rests(train, REST_KEEP_S))
+        name = "ecm2rc + pulse tests" if pulses else "ecm2rc"
+        save_model(ecm, OUT / ECM_FILES[name])
+        return {"ecm_fit": ecm.fit_info_}
+
+    return {
+        "ecm2rc": cached("panasonic_final_ecm", force, lambda: compute(False)),
+        "ecm2rc + pulse tests": cached("panasonic_final_ecm_pulses", force, lambda: compute(True)),
+    }
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "-" for c in name.lower()).strip("-")
+
+
+def _pan_validation_files() -> list[tuple[str, str]]:
+    return [(t, n) for t in PAN_TEMPS for n in ("HWFTa" if t == "25degC" else "HWFET", "NN")]
+
+
+def _pan_validation(force: bool, cap: float, chosen: str) -> dict[str, Any]:
+    def compute() -> dict[str, Any]:
+        models = {"lmn": load_model(OUT / "panasonic_lmn.json")}
+        models |= {name: load_model(OUT / path) for name, path in ECM_FILES.items()}
+        rows = {}
+        for temp, name in _pan_validation_files():
+            recs = pan_records(_pan_file(temp, name), cap)
+            i0 = recs[0]["current_A"].to_numpy()
+            t0 = recs[0]["time_s"].to_numpy()
+            rows[f"{temp} {name}"] = {
+                **{m: errors(model, recs) for m, model in models.items()},
+                **{
+                    f"{m}_from_first_load": _errors_from_first_load(model, recs)
+                    for m, model in models.items()
+                },
+                "initial_rest_s": float(t0[int(np.argmax(np.abs(i0) > 0.1))] - t0[0]),
+            }
+        return {"validation": rows}
+
+    return cached(f"panasonic_validation_{_slug(chosen)}", force, compute)
+
+
+def _pan_figure(cap: float, temp: str, name: str) -> Path:
+    from matplotlib.figure import Figure
+
+    lmn = load_model(OUT / "panasonic_lmn.json")
+    ecm = load_model(OUT / ECM_FILES["ecm2rc"])
+    recs = pan_records(_pan_file(temp, name), cap)
+    fig = Figure(figsize=(10, 5.5), layout="constrained")
+    ax_v, ax_e = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
+    for rec in recs:
+        t = rec["time_s"].to_numpy(float) / 3600.0
+        y = rec["voltage_V"].to_numpy(float)
+        y_l, y_e = lmn.simulate(rec), ecm.simulate(rec)
+        step = max(1, t.size // 20000)
+        ax_v.plot(t[::step], y[::step], lw=0.6, color="k", label="measured")
+        ax_v.plot(t[::step], y_l[::step], lw=0.6, color="C0", label="LMN (free run)")
+        ax_v.plot(t[::step], y_e[::step], lw=0.6, color="C1", label="ecm2rc (free run)")
+        ax_e.plot(t[::step], 1e3 * (y_l - y)[::step], lw=0.5, color="C0", label="LMN")
+        ax_e.plot(t[::step], 1e3 * (y_e - y)[::step], lw=0.5, color="C1", label="ecm2rc")
+    ax_v.set_ylabel("voltage / V")
+    ax_v.set_title(f"Panasonic 18650PF, {temp} {name} (validation file)")
+    ax_v.legend(loc="lower left", fontsize=8)
+    ax_e.set_ylabel("error / mV")
+    ax_e.set_xlabel("time / h")
+    ax_e.legend(loc="lower left", fontsize=8)
+    path = OUT / f"panasonic_{temp}_{name}.png"
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def _pan_lookup(force: bool, chosen: str) -> dict[str, Any]:
+    def compute() -> dict[str, Any]:
+        from nrmm.reporting.battery_plots import plot_lookup_tables
+
+        lmn = load_model(OUT / "panasonic_lmn.json")
+        ecm = load_model(OUT / ECM_FILES["ecm2rc"])
+        tables = lookup_tables(
+            lmn, soc_grid=np.arange(0.1, 0.951, 0.1), temperature_grid_degC=(0.0, 10.0, 25.0)
+        )
+        plot_lookup_tables(tables, OUT / "panasonic_lookup.png")
+        return {
+            "lmn": tables,
+            "ecm_soc_grid": ecm.soc_grid_.tolist(),
+            "ecm_temperature_grid_degC": ecm.temperature_grid_.tolist(),
+            "ecm_dc_resistance_ohm": (ecm.r0_ohm_ + ecm.r1_ohm_ + ecm.r2_ohm_).tolist(),
+            "ecm_ocv_V": ecm.ocv_V_.tolist(),
+        }
+
+    return cached(f"panasonic_lookup_{_slug(chosen)}", force, compute)
+
+
+def stage_panasonic(force: bool, part: str = "all") -> dict[str, Any] | None:
+    info = _pan_info(force)
+    cap, tau = info["c20"]["capacity_Ah"], info["tau_s"]
+    sel, chosen = None, PAN_DEFAULT
+    if part in ("all", "selection"):
+        sel = _pan_selection(force, cap, tau)
+        chosen = _choose(sel["candidates"])
+    if part == "selection":
+        return None
+    if part in ("all", "lmn"):
+        fin = _pan_final(force, cap, tau, chosen)
+    if part in ("all", "ecm"):
+        ecm = _pan_ecm(force, cap)
+    if part != "all":
+        return None
+    return {
+        "info": info,
+        "selection": sel,
+        "final": {**fin, "ecm": ecm, **_pan_validation(force, cap, chosen), "capacity_Ah": cap},
+        "lookup": _pan_lookup(force, chosen),
+        "figure": str(_pan_figure(cap, *PAN_FIGURE_FILE)),
+    }
+
+
+# -- report ----------------------------------------------------------------------------------
+def _pct(x: float) -> str:
+    return f"{100 * x:.2f}"
+
+
+def _split_table(sel: dict[str, Any]) -> str:
+    checks = list(next(iter(sel["candidates"].values()))["held_out"])
+    rows = []
+    for name, c in [*sel["candidates"].items(), *sel["baselines"].items()]:
+        rows.append(
+            [name, *(_pct(c["held_out"][k]["nrmse"]) for k in checks), _pct(c["mean_nrmse"])]
+        )
+    header = ["candidate", *(k.replace("degC", " °C") for k in checks), "mean"]
+    return markdown_table(header, rows)
+
+
+def _validation_table(f: dict[str, Any]) -> str:
+    rows = []
+    for name, row in f["validation"].items():
+        a, b, c = row["lmn"], row["ecm2rc"], row["ecm2rc + pulse tests"]
+        rows.append(
+            [
+                name,
+                _pct(a["nrmse"]),
+                f"{1e3 * a['max_abs']:.0f}",
+                _pct(b["nrmse"]),
+                f"{1e3 * b['max_abs']:.0f}",
+                _pct(c["nrmse"]),
+                "yes" if a["nrmse"] <= b["nrmse"] else "no",
+                f"{row['initial_rest_s'] / 60:.0f}",
+                _pct(row["lmn_from_first_load"]["nrmse"]),
+                _pct(row["ecm2rc_from_first_load"]["nrmse"]),
+            ]
+        )
+    header = [
+        "file",
+        "LMN NRMSE %",
+        "LMN max mV",
+        "ecm2rc NRMSE %",
+        "ecm2rc max mV",
+        "ecm2rc + pulse tests NRMSE %",
+        "LMN ≤ ecm2rc",
+        "initial rest min",
+        "LMN % from first load",
+        "ecm2rc % from first load",
+    ]
+    return markdown_table(header, rows)
+
+
+def panasonic_markdown(pan: dict[str, Any]) -> list[str]:
+    f = pan["final"]
+    worst = max(row["lmn"]["nrmse"] for row in f["validation"].values())
+    wins = sum(row["lmn"]["nrmse"] <= row["ecm2rc"]["nrmse"] for row in f["validation"].values())
+    return [
+        "## Panasonic 18650PF: choice on a split of the training data",
+        "",
+        f"Capacity {f['capacity_Ah']:.3f} Ah (C/20). Trained on Cycle_1..3 and the HPPC pulse "
+        "tests' SoC levels of even index at 25/10/0 °C (rests shortened to their first "
+        f"{REST_KEEP_S:.0f} s and last 10 s), checked on Cycle_4 and the HPPC levels of odd "
+        "index (whole rests): free-run NRMSE %, never on a validation file. The baselines get "
+        "the same split (`ecm2rc`: drive cycles only, as the targets' baseline).",
+        "",
+        _split_table(pan["selection"]),
+        "",
+        f"## Panasonic 18650PF: {f['chosen']} (M = 30) vs ecm2rc on the validation files",
+        "",
+        f"Trained on Cycle_1..4{' and all HPPC levels' if f['pulse_tests'] else ''} "
+        f"({f['n_train_samples']} samples after shortening the rests); LMN fit "
+        f"{f['fit_cpu_s']:.0f} CPU s (LOLIMOT {f['fit_cpu_parts_s']['lolimot']:.0f} s, "
+        f"refinement {f['fit_cpu_parts_s']['refinement']:.0f} s, "
+        f"{len(f['refinement']) - 1} accepted iterations). No output feedback: stable by "
+        "construction. Free-run errors over every sample after the initial condition. "
+        f"LMN ≤ ecm2rc on {wins} of {len(f['validation'])} files; worst LMN file "
+        f"{_pct(worst)} % (target ≤ 2.00 %).",
+        "",
+        _validation_table(f),
+        "",
+        f"![measured vs LMN vs ecm2rc](img/{Path(pan['figure']).name})",
+        "",
+    ]
