@@ -229,7 +229,9 @@ def run_identify(args: argparse.Namespace) -> int:
                     args.json,
                 )
             if not args.rest_keep_s >= 0.0:
-                return fail(f"--rest-keep: expected seconds >= 0, got {args.rest_keep_s}", args.json)
+                return fail(
+                    f"--rest-keep: expected seconds >= 0, got {args.rest_keep_s}", args.json
+                )
             model = LmnCellModel(
                 args.structure,
                 dt_s=dt_s,
