@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from nrmm.battery.models.recursion import factor_log_memberships, lmn_free_run
+from nrmm.battery.models.recursion import lmn_free_run
 from nrmm.battery.models.validity import centers_and_sigmas, memberships, validity
 
 __all__ = ["InputTerm", "LocalModelNetwork", "check_sampling"]
@@ -245,12 +245,14 @@ class LocalModelNetwork:
             for j in range(term.delay, term.delay + term.order + 1):
                 term_column.append(columns.index(term.column))
                 term_lag.append(j)
-        log_factor, factor_index = self._log_factors(self.partition_matrix(frame))
+        centers, inv_sigmas, dim_start, factor_index = self._membership_factors()
         y = np.zeros(len(frame))
         y[:lag] = self.normalise(OUTPUT_COLUMN, y_init)
         lmn_free_run(
-            np.exp(log_factor),
-            log_factor,
+            np.ascontiguousarray(self.partition_matrix(frame), float),
+            centers,
+            inv_sigmas,
+            dim_start,
             factor_index,
             np.ascontiguousarray(self.theta),
             inputs,
@@ -261,9 +263,10 @@ class LocalModelNetwork:
         )
         return self.denormalise_output(y)
 
-    def _log_factors(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Distinct per-dimension log-membership factors (N, U), each dimension's block shifted
-        by its maximum, and each model's factor column per dimension (M, φ); eq. 2.5."""
+    def _membership_factors(self) -> tuple[np.ndarray, ...]:
+        """The distinct per-dimension Gaussian factors of eq. 2.5: centres (U,), inverse widths
+        (U,), each dimension's first factor (φ + 1,), and each model's factor per dimension
+        (M, φ)."""
         centers, sigmas = centers_and_sigmas(self.lower, self.upper, self.k_sigma)
         index = np.empty(centers.shape, np.int64)
         pair_c, pair_s, starts = [], [], [0]
@@ -275,13 +278,7 @@ class LocalModelNetwork:
             pair_c += pairs[:, 0].tolist()
             pair_s += pairs[:, 1].tolist()
             starts.append(starts[-1] + len(pairs))
-        log_factor = factor_log_memberships(
-            np.ascontiguousarray(z, float),
-            np.array(pair_c),
-            1.0 / np.array(pair_s),
-            np.array(starts, np.int64),
-        )
-        return log_factor, index
+        return np.array(pair_c), 1.0 / np.array(pair_s), np.array(starts, np.int64), index
 
     def predict(
         self, frame: pd.DataFrame, outputs: np.ndarray | None = None, steps_ahead: int = 1

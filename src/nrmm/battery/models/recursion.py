@@ -36,7 +36,6 @@ from numba import njit
 _NEGLIGIBLE = 1e-18  # local models below this fraction of the largest membership are skipped
 
 __all__ = [
-    "factor_log_memberships",
     "lmn_free_run",
     "sensitivity_block",
     "solve_ltv_recursion",
@@ -182,30 +181,12 @@ def sensitivity_block(
             carry[j, :] = out[n_rows - 1 - j, :]
 
 
-@njit(cache=True, nogil=True)
-def factor_log_memberships(
-    z: np.ndarray, centers: np.ndarray, inv_sigmas: np.ndarray, dim_start: np.ndarray
-) -> np.ndarray:
-    """``-½ ((z_d − c_u) / σ_u)²`` for every sample and distinct factor ``u`` (N, U), each
-    dimension's block ``dim_start[d] : dim_start[d+1]`` shifted by its row maximum."""
-    n_samples, n_dims = z.shape
-    out = np.empty((n_samples, centers.size))
-    for k in range(n_samples):
-        for d in range(n_dims):
-            best = -np.inf
-            for u in range(dim_start[d], dim_start[d + 1]):
-                r = (z[k, d] - centers[u]) * inv_sigmas[u]
-                out[k, u] = -0.5 * r * r
-                best = max(best, out[k, u])
-            for u in range(dim_start[d], dim_start[d + 1]):
-                out[k, u] -= best
-    return out
-
-
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract", "nsz", "arcp"})
 def lmn_free_run(
-    factor: np.ndarray,
-    log_factor: np.ndarray,
+    z: np.ndarray,
+    centers: np.ndarray,
+    inv_sigmas: np.ndarray,
+    dim_start: np.ndarray,
     factor_index: np.ndarray,
     theta: np.ndarray,
     inputs: np.ndarray,
@@ -218,16 +199,16 @@ def lmn_free_run(
 
     The Gaussian memberships factor over the partition dimensions,
     ``μ_i(k) = Π_d g_d(k; c_id, σ_id)``, and the partitions share few distinct ``(c, σ)`` per
-    dimension, so the caller evaluates each distinct factor once per sample (vectorised):
-    ``log_factor`` (N, U), each dimension's block shifted by its maximum (a common factor of all
-    ``μ_i``: ``Φ`` is unchanged), and ``factor = exp(log_factor)``. ``factor_index[i, d]`` is the
-    column of model ``i``'s factor in dimension ``d``. A sample whose memberships all underflow
-    is recomputed from the log factors, shifted by their overall maximum. Local models whose
-    membership is below 1e-18 of the largest are left out of the sum (far below rounding).
+    dimension: ``centers``, ``inv_sigmas`` (U,) list them, dimension ``d`` owning
+    ``dim_start[d] : dim_start[d+1]``, and ``factor_index[i, d]`` is model ``i``'s factor in
+    dimension ``d``. Each sample evaluates its U factors once, each dimension's block shifted
+    by its maximum (a common factor of all ``μ_i``: ``Φ`` is unchanged). A sample whose
+    memberships all underflow is recomputed in the log domain, shifted by the overall maximum.
+    Local models whose membership is below 1e-18 of the largest are left out of the sum.
 
-    ``inputs`` (N, q) are the normalised input columns; regressor column ``n + l`` is
-    ``inputs[k − term_lag[l], term_column[l]]`` (``term_column[l] < 0``: the bias 1).
-    ``y[:lag]`` holds the initial outputs.
+    ``z`` (N, φ) are the normalised partition variables, ``inputs`` (N, q) the normalised input
+    columns; regressor column ``n + l`` is ``inputs[k − term_lag[l], term_column[l]]``
+    (``term_column[l] < 0``: the bias 1). ``y[:lag]`` holds the initial outputs.
     """
     n_samples = y.size
     n_models, p = theta.shape
@@ -235,7 +216,18 @@ def lmn_free_run(
     n_out = p - term_column.size
     phi = np.empty(p)
     mu = np.empty(n_models)
+    log_f = np.empty(centers.size)
+    factor = np.empty(centers.size)
     for k in range(lag, n_samples):
+        for d in range(n_dims):
+            best = -np.inf
+            for u in range(dim_start[d], dim_start[d + 1]):
+                r = (z[k, d] - centers[u]) * inv_sigmas[u]
+                log_f[u] = -0.5 * r * r
+                best = max(best, log_f[u])
+            for u in range(dim_start[d], dim_start[d + 1]):
+                log_f[u] -= best
+                factor[u] = np.exp(log_f[u])
         for j in range(n_out):
             phi[j] = y[k - 1 - j]
         for l_ in range(term_column.size):
@@ -246,7 +238,7 @@ def lmn_free_run(
         for i in range(n_models):
             w = 1.0
             for d in range(n_dims):
-                w *= factor[k, factor_index[i, d]]
+                w *= factor[factor_index[i, d]]
             mu[i] = w
             total += w
             largest = max(largest, w)
@@ -255,10 +247,11 @@ def lmn_free_run(
             for i in range(n_models):
                 acc = 0.0
                 for d in range(n_dims):
-                    acc += log_factor[k, factor_index[i, d]]
+                    acc += log_f[factor_index[i, d]]
                 mu[i] = acc
                 best = max(best, acc)
             total = 0.0
+            largest = 1.0
             for i in range(n_models):
                 mu[i] = np.exp(mu[i] - best)
                 total += mu[i]
