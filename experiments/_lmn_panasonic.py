@@ -3,9 +3,8 @@
 Training data: the drive cycles Cycle_1..4 at 25, 10, 0 °C (0.1 s) and each temperature's HPPC
 pulse test (10 s discharge pulses at 0.5-6C between 20 min rests, at 13-14 SoC levels). The
 drive cycles never rest longer than 30 s; the pulse tests bring the rested voltage at every SoC
-and temperature and the relaxation after a pulse. Their rests are shortened for the fit
-(``LmnCellModel(rest_keep_s=300)``, the default), so that the pulse tests add 0.5 M samples to
-the drive cycles' 1.1 M rather than 5 M of rest.
+and temperature and the relaxation after a pulse. Their 20 min rests are cut to 900 s for the fit
+(``LmnCellModel(rest_keep_s=900)``, the default; the split measures 300 s and whole rests too).
 
 Choice of settings on a split of the training data only: train on Cycle_1..3 and the HPPC
 levels of even index, check on Cycle_4 and the HPPC levels of odd index (whole, untrimmed),
@@ -37,7 +36,7 @@ PAN_DT = 0.1
 PAN_TEMPS = ("25degC", "10degC", "0degC")
 PAN_DEFAULT = "preset"  # the candidate the parts "lmn" uses without a selection run
 PAN_FIGURE_FILE = ("0degC", "NN")
-REST_KEEP_S = 300.0  # LmnCellModel's default; the ECM baseline with pulses gets the same pieces
+REST_KEEP_S = 900.0  # LmnCellModel's default; the ECM baseline with pulses gets the same pieces
 SPLIT_TRAIN, SPLIT_CHECK, FINAL = ("Cycle_1", "Cycle_2", "Cycle_3"), "Cycle_4", 4
 
 
@@ -115,7 +114,8 @@ def _pan_candidates() -> dict[str, tuple[Any, dict[str, Any], bool]]:
     return {
         "preset": (preset, {}, True),
         "preset, drive cycles only": (preset, {}, False),
-        "preset, rests kept 900 s": (preset, {"rest_keep_s": 900.0}, True),
+        "preset, rests kept 300 s": (preset, {"rest_keep_s": 300.0}, True),
+        "preset, rests whole": (preset, {"rest_keep_s": None}, True),
         "preset, k_σ 0.6": (
             preset.with_changes(
                 partitions=(PartitionTerm(SOC_COLUMN, 0.6), PartitionTerm(temp.column, 0.6))
@@ -144,12 +144,7 @@ def _pan_info(force: bool) -> dict[str, Any]:
     from nrmm.battery.models.features import estimate_relaxation_time_constant
 
     def capacity() -> dict[str, Any]:
-        c20 = read_measurement(
-            PANASONIC
-            / "25degC"
-            / "C20 OCV and 1C discharge tests_start_of_tests"
-            / "05-08-17_13.26 C20 OCV Test_C20_25dC.mat"
-        )
+        c20 = read_measurement(PANASONIC.joinpath(*C20_FILE))
         taus = {
             temp: estimate_relaxation_time_constant(
                 read_measurement(_hppc_file(temp)), min_rest_s=60.0
@@ -335,18 +330,58 @@ def _pan_figure(cap: float, temp: str, name: str) -> Path:
     return path
 
 
+C20_FILE = (
+    "25degC",
+    "C20 OCV and 1C discharge tests_start_of_tests",
+    "05-08-17_13.26 C20 OCV Test_C20_25dC.mat",
+)
+OCV_SOC = np.round(np.arange(0.1, 0.91, 0.1), 2)
+
+
+def _c20_branches(table) -> dict[str, list[float]]:
+    """The C/20 discharge and charge voltage at ``OCV_SOC``, SoC counted from full with the
+    offset-corrected current (:func:`nrmm.signals.c20_capacity_Ah`). Their mean cancels the
+    IR drop at C/20 and the mean hysteresis: the cell's OCV, measured independently of any
+    model (a test dated after the 25 and 10 °C drive cycles)."""
+    c20 = c20_capacity_Ah(table)
+    t, i = table["time_s"].to_numpy(float), table["current_A"].to_numpy(float)
+    v = table["voltage_V"].to_numpy(float)
+    charge = np.cumsum((i - c20["offset_A"]) * np.diff(t, prepend=t[0])) / 3600.0
+    dis, ch = i < -0.05, i > 0.05
+    soc = 1.0 + (charge - charge[np.argmax(dis)]) / c20["capacity_Ah"]
+    v_dis = np.interp(OCV_SOC, soc[dis][::-1], v[dis][::-1])
+    v_ch = np.interp(OCV_SOC, soc[ch], v[ch])
+    return {"discharge_V": v_dis.tolist(), "charge_V": v_ch.tolist()}
+
+
+def _ocv_check(lmn_v0_25: np.ndarray, ecm) -> dict[str, Any]:
+    table = read_measurement(PANASONIC.joinpath(*C20_FILE))
+    branches = _c20_branches(table)
+    mean = 0.5 * (np.array(branches["discharge_V"]) + np.array(branches["charge_V"]))
+    rows = [list(map(float, ecm.soc_grid_)), ecm.ocv_V_[:, list(ecm.temperature_grid_).index(25.0)]]
+    ecm_ocv = np.interp(OCV_SOC, *rows)
+    return {
+        "soc": OCV_SOC.tolist(),
+        **branches,
+        "mean_V": mean.tolist(),
+        "lmn_v0_V": lmn_v0_25.tolist(),
+        "ecm_ocv_V": ecm_ocv.tolist(),
+        "lmn_mean_abs_mV": float(1e3 * np.mean(np.abs(lmn_v0_25 - mean))),
+        "ecm_mean_abs_mV": float(1e3 * np.mean(np.abs(ecm_ocv - mean))),
+    }
+
+
 def _pan_lookup(force: bool, chosen: str) -> dict[str, Any]:
     def compute() -> dict[str, Any]:
         from nrmm.reporting.battery_plots import plot_lookup_tables
 
         lmn = load_model(OUT / "panasonic_lmn.json")
         ecm = load_model(OUT / ECM_FILES["ecm2rc"])
-        tables = lookup_tables(
-            lmn, soc_grid=np.arange(0.1, 0.951, 0.1), temperature_grid_degC=(0.0, 10.0, 25.0)
-        )
+        tables = lookup_tables(lmn, soc_grid=OCV_SOC, temperature_grid_degC=(0.0, 10.0, 25.0))
         plot_lookup_tables(tables, OUT / "panasonic_lookup.png")
         return {
             "lmn": tables,
+            "ocv_check": _ocv_check(np.asarray(tables["v0_V"])[:, 2], ecm),
             "ecm_soc_grid": ecm.soc_grid_.tolist(),
             "ecm_temperature_grid_degC": ecm.temperature_grid_.tolist(),
             "ecm_dc_resistance_ohm": (ecm.r0_ohm_ + ecm.r1_ohm_ + ecm.r2_ohm_).tolist(),
@@ -458,5 +493,27 @@ def panasonic_markdown(pan: dict[str, Any]) -> list[str]:
         _validation_table(f),
         "",
         f"![measured vs LMN vs ecm2rc](img/{Path(pan['figure']).name})",
+        "",
+        *_ocv_markdown(pan["lookup"]["ocv_check"]),
+    ]
+
+
+def _ocv_markdown(ocv: dict[str, Any]) -> list[str]:
+    rows = [
+        [f"{s:.1f}", *(f"{ocv[k][n]:.4f}" for k in ("discharge_V", "charge_V", "mean_V"))]
+        + [f"{1e3 * (ocv[k][n] - ocv['mean_V'][n]):+.1f}" for k in ("lmn_v0_V", "ecm_ocv_V")]
+        for n, s in enumerate(ocv["soc"])
+    ]
+    header = ["SoC", "C/20 discharge V", "C/20 charge V", "mean V", "LMN V0 − mean mV",
+              "ecm2rc OCV − mean mV"]  # fmt: skip
+    return [
+        "## Panasonic 18650PF: the OCV the models hold against the C/20 test (25 °C)",
+        "",
+        "The LMN's V0 (its steady state at zero current, `interpret.lookup_tables`) and the "
+        "ecm2rc's OCV table at 25 °C against the mean of the C/20 discharge and charge branches "
+        f"(SoC from the offset-corrected charge). Mean absolute error over SoC 0.1-0.9: LMN "
+        f"{ocv['lmn_mean_abs_mV']:.1f} mV, ecm2rc {ocv['ecm_mean_abs_mV']:.1f} mV.",
+        "",
+        markdown_table(header, rows),
         "",
     ]

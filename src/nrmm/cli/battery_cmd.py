@@ -103,10 +103,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     ident.add_argument(
         "--rest-keep",
         type=float,
-        default=300.0,
+        default=900.0,
         dest="rest_keep_s",
         help="LMN: a training rest longer than this keeps its first SECONDS and last 10 s "
-        "(a pulse test's 20 min rests; default 300; 0: keep every rest whole)",
+        "(default 900; 0: keep every rest whole)",
         metavar="SECONDS",
     )
     ident.add_argument(

@@ -72,9 +72,11 @@ class LmnCellModel:
         (:class:`~nrmm.battery.models.refine.OutputErrorRefinement`).
     rest_keep_s
         Rests longer than this in a training table keep their first ``rest_keep_s`` and last
-        10 s (:func:`trim_training_rests`): a pulse test (HPPC, 20 min rests after 10 s
-        pulses) then adds its relaxations and rested voltages without outweighing the drive
-        cycles 100 to 1. ``None``: every rest whole.
+        10 s (:func:`trim_training_rests`): an overnight or hour-long rest then costs fit time
+        in proportion to what it adds (the relaxation, then the rested voltage). Default
+        900 s: on the Panasonic training split, pulse tests with their 20 min rests cut to
+        900 s fit as well as whole (held-out NRMSE 1.11 % vs 1.12 %), cut to 300 s worse
+        (1.18 %). ``None``: every rest whole.
     """
 
     kind = "lmn"
@@ -93,7 +95,7 @@ class LmnCellModel:
         refine_iterations: int = 20,
         holdout_every: int = 5,
         hessian_stride: int = 4,
-        rest_keep_s: float | None = 300.0,
+        rest_keep_s: float | None = 900.0,
     ) -> None:
         self.structure = structure
         self.dt_s = dt_s
