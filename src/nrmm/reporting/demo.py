@@ -1,125 +1,135 @@
 """``nrmm demo``: the main job end to end on the shipped defaults, as a report folder.
 
-1. The virtual lab: the capacity check of the 4.4 Ah LFP cell (cached after the first run) and
-   two minutes of the SoC validation signal at 25 °C through the procedure of section 3.1.1.
-2. The machine: the conventional wheel loader on reference cycle 1, operating points on the
-   BSFC map and its fuel and emissions.
+1. The virtual lab: the capacity check of the 4.4 Ah LFP cell, a training run (random
+   excitation) and a validation run (the SoC validation signal) at 25 °C through the
+   procedure of section 3.1.1 (:mod:`nrmm.reporting.demo_cell`).
+2. Cell models identified from the training run (an LMN with few local models and the
+   ``ecm2rc`` baseline), run free on the validation run: measured vs model and the NRMSE.
+3. SoC estimation on the validation run from a wrong start: the fuzzy observer on the LMN, the
+   EKF on the ``ecm2rc``; true vs estimated SoC, RMSE after the first entry into the 2 % band.
+4. The machine on reference cycle 1: conventional, ``hybrid-rule``, ``hybrid-mpc``, ECMS (the
+   hybrids with the BMS in the loop) and the DP's offline optimum, replayed; a Table 5.3-style
+   comparison, time series and the engine's operating points
+   (:mod:`nrmm.reporting.demo_machine`).
 
-Everything lands in one folder: PNG figures, the measurement table, ``summary.json`` and an
-``index.html`` that shows them together.
+Everything lands in one folder: PNG figures, the validation measurement table,
+``summary.json`` and an ``index.html`` that shows them together
+(:mod:`nrmm.reporting.demo_html`). Progress lines go to standard error. The lab runs, the
+capacity check and the fitted cell models are cached (``$NRMM_CACHE``), so a second run is
+faster.
 """
 
 from __future__ import annotations
 
-import html
 import json
+import math
 import os
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
+from nrmm.signals.io import atomic_write_text
+
 __all__ = ["run_demo_report"]
+
+_DESCRIPTION = (
+    "The virtual LFP cell on the bench, cell models identified from one bench run and "
+    "validated on another, SoC estimation on that run, and the wheel loader with five energy "
+    "managers on a reference cycle, on the shipped defaults."
+)
 
 
 def run_demo_report(
-    out: str | os.PathLike[str], lab_seconds: float = 120.0, config: Any = None
+    out: str | os.PathLike[str],
+    train_seconds: float = 600.0,
+    validation_seconds: float = 900.0,
+    config: Any = None,
+    *,
+    cycle: str = "reference-1",
+    n_repeats: int = 3,
+    dp_step_s: float = 1.0,
+    cycle_seconds: float | None = None,
+    progress: bool = True,
 ) -> dict[str, Any]:
     """Run the demo into the folder ``out``; return its summary (also written as JSON).
 
-    ``config`` is the machine (a :class:`~nrmm.powertrain.PowertrainConfig`, e.g. from a
-    machine file); default the shipped wheel loader.
+    Parameters
+    ----------
+    out : path
+        The report folder (created).
+    train_seconds, validation_seconds : float
+        Seconds of the training run (random excitation) and the validation run (SoC
+        validation signal) on the bench.
+    config : PowertrainConfig, optional
+        The machine (e.g. from a machine file); default the shipped wheel loader.
+    cycle : str
+        The reference cycle of the machine part.
+    n_repeats : int
+        Passes of the cycle back to back (the cycle detection of ``hybrid-mpc`` needs two).
+    dp_step_s : float
+        The DP's time step in s (coarse: the demo's optimum takes seconds).
+    cycle_seconds : float, optional
+        Cut the cycle to its first seconds (shortened runs for tests).
+    progress : bool
+        Progress lines on standard error.
     """
+    from nrmm.reporting.demo_cell import run_cell_part
+    from nrmm.reporting.demo_html import demo_html
+    from nrmm.reporting.demo_machine import run_machine_part
+
+    for name, value in (
+        ("train_seconds", train_seconds),
+        ("validation_seconds", validation_seconds),
+    ):
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: expected a number of seconds > 0, got {value!r}")
+    if not (isinstance(n_repeats, int) and n_repeats >= 1):
+        raise ValueError(f"n_repeats: expected an integer >= 1, got {n_repeats!r}")
+
+    def say(text: str) -> None:
+        if progress:
+            print(f"demo: {text}", file=sys.stderr, flush=True)
+
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
-    lab = _lab_part(folder, lab_seconds)
-    machine = _machine_part(folder, config)
-    summary = {"report": str(folder / "index.html"), "lab": lab, "machine": machine}
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    (folder / "index.html").write_text(_html(summary))
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    cell = run_cell_part(folder, float(train_seconds), float(validation_seconds), say)
+    timings["cell"] = time.perf_counter() - start
+    start = time.perf_counter()
+    machine = run_machine_part(
+        folder, config, cycle, n_repeats, dp_step_s, say, cycle_seconds=cycle_seconds
+    )
+    timings["machine"] = time.perf_counter() - start
+    summary = {
+        "report": str(folder / "index.html"),
+        "description": _DESCRIPTION,
+        "cell": cell,
+        "machine": machine,
+        "timings_s": timings,
+    }
+    summary = _plain(summary)  # exactly what summary.json holds
+    atomic_write_text(
+        json.dumps(summary, indent=2, sort_keys=True, allow_nan=False) + "\n",
+        folder / "summary.json",
+    )
+    atomic_write_text(demo_html(summary), folder / "index.html")
+    say(f"report written to {folder / 'index.html'}")
     return summary
 
 
-def _lab_part(folder: Path, seconds: float) -> dict[str, Any]:
-    from nrmm.lab import run_signal
-    from nrmm.reporting.lab_plots import plot_measurement
-    from nrmm.signals import summarize
-    from nrmm.signals.io import write_parquet
+def _plain(value: Any) -> Any:
+    """``value`` with numpy scalars and arrays as plain numbers and lists, tuples as lists and
+    non-finite floats as ``None`` (JSON has no NaN)."""
+    import numpy as np
 
-    table = run_signal("soc-validation", temperature_degC=25.0, duration_s=seconds, progress=True)
-    write_parquet(table, folder / "lab_soc_validation.parquet")
-    plot_measurement(
-        table,
-        folder / "lab_soc_validation.png",
-        title="Virtual 4.4 Ah LFP cell: SoC validation signal at 25 °C",
-    )
-    summary = summarize(table)
-    return {
-        "signal": "soc-validation",
-        "duration_s": summary["duration_s"],
-        "capacity_Ah": table.attrs["capacity_Ah"],
-        "voltage_range_V": summary["ranges"]["voltage_V"],
-        "current_range_A": summary["ranges"]["current_A"],
-        "soc_span": summary["soc_span"],
-        "temperature_rise_K": table.attrs["temperature_rise_K"],
-        "figure": "lab_soc_validation.png",
-    }
-
-
-def _machine_part(folder: Path, config: Any = None) -> dict[str, Any]:
-    from nrmm.cycles import reference_cycle
-    from nrmm.powertrain import ConventionalPlant
-    from nrmm.reporting.plant_plots import plot_bsfc_operating_points
-    from nrmm.simulation import ConventionalStrategy, simulate
-
-    plant = ConventionalPlant(config)
-    result = simulate(reference_cycle("reference-1"), ConventionalStrategy(), plant)
-    plot_bsfc_operating_points(
-        plant.engine, {"conventional, reference-1": result.table}, folder / "machine_bsfc.png"
-    )
-    keys = (
-        "fuel_g",
-        "fuel_l",
-        "co_g",
-        "hc_g",
-        "nox_g",
-        "soot_g",
-        "mean_speed_rpm",
-        "mean_load_power_W",
-        "stalled",
-        "realtime_factor",
-    )
-    return {
-        "cycle": "reference-1",
-        "strategy": "conventional",
-        **{k: result.summary[k] for k in keys if k in result.summary},
-        "figure": "machine_bsfc.png",
-    }
-
-
-def _html(summary: dict[str, Any]) -> str:
-    def rows(part: dict[str, Any]) -> str:
-        return "\n".join(
-            f"<tr><td>{html.escape(k)}</td><td>{html.escape(_fmt(v))}</td></tr>"
-            for k, v in part.items()
-            if k != "figure"
-        )
-
-    lab, machine = summary["lab"], summary["machine"]
-    return f"""<!doctype html>
-<html><head><meta charset="utf-8"><title>nrmm demo</title>
-<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}
-td{{padding:2px 12px}} img{{max-width:100%}}</style></head><body>
-<h1>nrmm demo</h1>
-<h2>Virtual LFP cell on the test bench</h2>
-<img src="{lab["figure"]}" alt="lab measurement"><table>{rows(lab)}</table>
-<h2>Conventional wheel loader on reference cycle 1</h2>
-<img src="{machine["figure"]}" alt="BSFC operating points"><table>{rows(machine)}</table>
-</body></html>
-"""
-
-
-def _fmt(value: Any) -> str:
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    if isinstance(value, list):
-        return " .. ".join(_fmt(v) for v in value)
-    return str(value)
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | np.ndarray):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
