@@ -13,7 +13,15 @@ __all__ = ["add_parser"]
 
 def add_parser(subparsers: Any) -> None:
     """Register ``nrmm demo``."""
-    demo = subparsers.add_parser("demo", help="run the main job on shipped defaults")
+    demo = subparsers.add_parser(
+        "demo",
+        help="run the main job on shipped defaults",
+        description="The virtual cell on the bench, cell models identified from one bench run "
+        "and validated on another, SoC estimation on it, and the wheel loader on reference "
+        "cycle 1 with conventional, hybrid-rule, hybrid-mpc, ECMS and the DP's optimum (the "
+        "hybrids with the BMS in the loop); one HTML report. About 2 minutes from an empty "
+        "cache; the lab runs and cell models are cached for the next run.",
+    )
     demo.add_argument("--out", default="results/demo", help="report folder (default results/demo)")
     demo.add_argument(
         "--machine",
@@ -27,7 +35,9 @@ def add_parser(subparsers: Any) -> None:
         action="store_true",
         help="write into an existing folder nrmm did not mark as a demo (default: refuse)",
     )
-    demo.add_argument("--json", action="store_true", help="print one JSON object last")
+    demo.add_argument(
+        "--json", action="store_true", help="print the summary as one JSON object last"
+    )
     demo.set_defaults(func=run_demo)
 
 

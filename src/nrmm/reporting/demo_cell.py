@@ -132,7 +132,7 @@ def _models_and_tuning(train: pd.DataFrame) -> tuple[dict[str, Any], dict[str, A
     from nrmm.battery.models.cell import LmnCellModel
     from nrmm.battery.models.ecm import Ecm2RcModel
 
-    models = {
+    models: dict[str, Any] = {
         "lmn": LmnCellModel(_structure()).fit(train),
         "ecm2rc": Ecm2RcModel(temperature_nodes=[25.0]).fit(train),
     }
