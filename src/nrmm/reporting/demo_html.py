@@ -84,6 +84,13 @@ def _pct(value: Any, signed: bool = False, decimals: int = 2) -> str:
     return f"{100 * value:{'+' if signed else ''}.{decimals}f}"
 
 
+def _with_change(row: dict[str, Any], key: str, decimals: int) -> str:
+    """``value (change %)``; a stalled run has no change against the baseline."""
+    change = row[f"{key}_change"]
+    text = "stalled" if row["stalled"] else "–"
+    return f"{row[key]:.{decimals}f} ({text if change is None else _pct(change, True, 1)})"
+
+
 def _bench(bench: dict[str, Any]) -> str:
     rows = [
         [
@@ -167,9 +174,9 @@ def _estimation(estimation: dict[str, Any]) -> str:
 
 def _machine(machine: dict[str, Any]) -> str:
     header = [
-        "strategy", "SoC seen", "fuel g", "fuel at ΔSoC = 0 g", "Δ fuel corr. %", "CO g",
-        "Δ CO %", "HC g", "Δ HC %", "NOx g", "Δ NOx %", "soot g", "Δ soot %",
-        "mean speed rpm", "EEC %", "ΔSoC %", "SoC est. RMSE %", "stalled",
+        "strategy", "SoC seen", "fuel g", "fuel at ΔSoC = 0 g", "Δ fuel at ΔSoC = 0 %",
+        "CO g (Δ %)", "HC g (Δ %)", "NOx g (Δ %)", "soot g (Δ %)", "mean speed rpm", "EEC %",
+        "ΔSoC %", "SoC est. RMSE %", "stalled",
     ]  # fmt: skip
     rows, classes = [], []
     for r in machine["rows"]:
@@ -177,10 +184,8 @@ def _machine(machine: dict[str, Any]) -> str:
             [
                 r["strategy"], r["soc_source"], f"{r['fuel_g']:.2f}",
                 f"{r['fuel_corrected_g']:.2f}", _pct(r["fuel_corrected_g_change"], True),
-                f"{r['co_g']:.3f}", _pct(r["co_g_change"], True),
-                f"{r['hc_g']:.3f}", _pct(r["hc_g_change"], True),
-                f"{r['nox_g']:.3f}", _pct(r["nox_g_change"], True),
-                f"{r['soot_g']:.4f}", _pct(r["soot_g_change"], True),
+                _with_change(r, "co_g", 3), _with_change(r, "hc_g", 3),
+                _with_change(r, "nox_g", 2), _with_change(r, "soot_g", 4),
                 f"{r['mean_speed_rpm']:.0f}", _pct(r["eec_share"], decimals=1),
                 _pct(r["delta_soc"], True, 3), _pct(r["soc_estimation_rmse"]),
                 "yes" if r["stalled"] else "no",
