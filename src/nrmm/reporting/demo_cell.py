@@ -31,6 +31,7 @@ __all__ = ["LMN_LOCAL_MODELS", "SOC_START_ERROR", "run_cell_part"]
 
 SOC_START_ERROR = -0.2  # the estimators start 20 %-points below the true SoC
 LMN_LOCAL_MODELS = 5
+_ECM_TEMPERATURE_NODES_DEGC = (25.0,)  # the chamber's; self-heating spans only 2-3 K
 _BAND = 0.02
 # candidate tunings, chosen on the training run: fuzzy (Q, R) in the LMN's normalised units
 # (Q = 1, R = 25000: section 3.7.1), "volts": R from the model's training voltage RMSE;
@@ -117,8 +118,8 @@ def _models_and_tuning(train: pd.DataFrame) -> tuple[dict[str, Any], dict[str, A
         {
             "demo": "cell-models",
             "train": train.attrs.get("cache_key"),
-            "structure": _structure().name,
-            "local_models": LMN_LOCAL_MODELS,
+            "structure": _structure().to_dict(),
+            "ecm_temperature_nodes_degC": _ECM_TEMPERATURE_NODES_DEGC,
             "start_error": SOC_START_ERROR,
             "fuzzy": _FUZZY_CANDIDATES,
             "ekf": _EKF_CANDIDATES,
@@ -134,7 +135,7 @@ def _models_and_tuning(train: pd.DataFrame) -> tuple[dict[str, Any], dict[str, A
 
     models: dict[str, Any] = {
         "lmn": LmnCellModel(_structure()).fit(train),
-        "ecm2rc": Ecm2RcModel(temperature_nodes=[25.0]).fit(train),
+        "ecm2rc": Ecm2RcModel(temperature_nodes=list(_ECM_TEMPERATURE_NODES_DEGC)).fit(train),
     }
     tuning = _choose_tunings(models, train)
     for name, path in paths.items():
