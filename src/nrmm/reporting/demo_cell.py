@@ -52,8 +52,11 @@ def run_cell_part(
 ) -> dict[str, Any]:
     """Run the cell part into ``folder``; return its summary (figures as file names)."""
     from nrmm.lab import run_signal
+    from nrmm.lab.runs import cached_capacity_check
     from nrmm.signals.io import write_parquet
 
+    say("bench: capacity check of the virtual cell (cached after the first run) ...")
+    cached_capacity_check()
     say(f"bench: random excitation, {train_seconds:g} s at 25 °C (training) ...")
     train = run_signal("random", 25.0, seed=105, duration_s=train_seconds, progress=True)
     say(f"bench: SoC validation signal, {validation_seconds:g} s at 25 °C ...")
