@@ -587,8 +587,8 @@ def test_ctrl_c_on_a_running_simulation(tmp_path):
     _, err = proc.communicate(timeout=60)
     # 130 from nrmm; -SIGINT if Python re-raises the signal at exit (the shell shows 130 too)
     assert proc.returncode in (130, -signal.SIGINT), err
-    # the progress bar may hold the line: look for the one message anywhere on stderr
-    messages = re.findall(r"nrmm: interrupted[^\r\n]*", err)
+    # one message, at the start of a line: the progress bar ended (cleared) its line first
+    messages = re.findall(r"(?:^|[\r\n])(nrmm: interrupted[^\r\n]*)", err)
     assert len(messages) == 1, err
     assert "Traceback" not in err
     if "repetitions are kept" in messages[0]:  # finished repetitions stay, to resume after

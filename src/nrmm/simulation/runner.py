@@ -259,34 +259,36 @@ def simulate(
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(table), disable=not progress, file=sys.stderr, unit="step",
                mininterval=0.5, leave=False)  # fmt: skip
-    for r in range(n_repeats):
-        lo, hi = r * n_cycle, (r + 1) * n_cycle
-        if r < len(finished):
-            record = finished[r]
-            loop.replay(lo, record, state.voltage_V, current)
-        else:
-            steps, end, end_current = loop.run(lo, hi, state, current)
-            part = _repetition_table(steps, table.iloc[lo:hi], plant, previous_torque,
-                                     soot_transient_gain)  # fmt: skip
+    try:  # the bar ends its line before anything else is printed (an interrupt's message)
+        for r in range(n_repeats):
+            lo, hi = r * n_cycle, (r + 1) * n_cycle
+            if r < len(finished):
+                record = finished[r]
+                loop.replay(lo, record, state.voltage_V, current)
+            else:
+                steps, end, end_current = loop.run(lo, hi, state, current)
+                part = _repetition_table(steps, table.iloc[lo:hi], plant, previous_torque,
+                                         soot_transient_gain)  # fmt: skip
+                if bms is not None:
+                    for name, values in bms.columns().items():
+                        part[name] = values[lo:hi]
+                summary = summarize(part, dt, plant.config)
+                summary["repetition"] = r
+                record = RepetitionRecord(r, part, summary, end, end_current)
+                if on_repetition is not None:
+                    on_repetition(record)
+            state, current = record.end_state, record.end_current_A
+            previous_torque = float(record.table["torque_ice_Nm"].iloc[-1])
+            first_soc = float(record.table["soc"].iloc[0]) if r == 0 else first_soc
+            last_soc = float(record.table["soc"].iloc[-1])
+            rows.append(record.summary)
             if bms is not None:
-                for name, values in bms.columns().items():
-                    part[name] = values[lo:hi]
-            summary = summarize(part, dt, plant.config)
-            summary["repetition"] = r
-            record = RepetitionRecord(r, part, summary, end, end_current)
-            if on_repetition is not None:
-                on_repetition(record)
-        state, current = record.end_state, record.end_current_A
-        previous_torque = float(record.table["torque_ice_Nm"].iloc[-1])
-        first_soc = float(record.table["soc"].iloc[0]) if r == 0 else first_soc
-        last_soc = float(record.table["soc"].iloc[-1])
-        rows.append(record.summary)
-        if bms is not None:
-            true_soc.append(record.table["soc"].to_numpy())
-        if keep_table:
-            parts.append(record.table)
-        bar.update(hi - lo)
-    bar.close()
+                true_soc.append(record.table["soc"].to_numpy())
+            if keep_table:
+                parts.append(record.table)
+            bar.update(hi - lo)
+    finally:
+        bar.close()
     wall = time.perf_counter() - start
     per = pd.DataFrame(rows)
     summary = combine_repetitions(per)
