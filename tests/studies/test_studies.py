@@ -192,3 +192,66 @@ def test_the_offline_optimum_emission_weights_are_study_parameters():
     plant = ParallelHybridPlant(load_powertrain_config())
     with pytest.raises(ValueError, match="not both"):
         make_strategy("dp", plant=plant, grid=DpGrid(), nox_weight=1.0)
+
+
+def _dies_once(run, markers):
+    """A task whose first attempt at every ecms run kills its worker process outright."""
+    import os as _os
+
+    marker = markers / f"{run.run_id}.died"
+    if run.strategy == "ecms" and not marker.exists():
+        marker.touch()
+        _os._exit(1)
+    return {"run_id": run.run_id, "strategy": run.strategy, "error": ""}
+
+
+def _always_dies(run):
+    import os as _os
+
+    if run.strategy == "ecms":
+        _os._exit(1)
+    return {"run_id": run.run_id, "strategy": run.strategy, "error": ""}
+
+
+@pytest.fixture
+def workers_unpickle_this_module():
+    """Dask's worker processes get the test's task functions by value (they cannot import the
+    test module)."""
+    import sys
+
+    import cloudpickle
+
+    module = sys.modules[__name__]
+    cloudpickle.register_pickle_by_value(module)
+    yield
+    cloudpickle.unregister_pickle_by_value(module)
+
+
+@pytest.mark.slow
+def test_a_killed_worker_costs_only_a_retry(tmp_path, workers_unpickle_this_module):
+    import functools
+
+    spec = parse_study(TINY, "tiny")
+    markers = tmp_path / "markers"
+    markers.mkdir()
+    task = functools.partial(_dies_once, markers=markers)
+    outcome = run_study(spec, tmp_path / "out", n_workers=2, progress=False, task=task)
+    ecms = {r.run_id for r in spec.runs() if r.strategy == "ecms"}
+    assert {p.stem.removesuffix(".died") for p in markers.iterdir()} == ecms  # each one died
+    assert (outcome.done, outcome.failed) == (len(spec.runs()), 0)  # ... and was run again
+    assert set(read_rows(tmp_path / "out")) == {r.run_id for r in spec.runs()}
+
+
+@pytest.mark.slow
+def test_a_run_that_always_kills_its_worker_is_recorded_and_the_study_goes_on(
+    tmp_path, workers_unpickle_this_module
+):
+    spec = parse_study(TINY, "tiny")
+    outcome = run_study(spec, tmp_path, n_workers=2, progress=False, task=_always_dies)
+    n_ecms = sum(r.strategy == "ecms" for r in spec.runs())
+    assert (outcome.done, outcome.failed) == (len(spec.runs()) - n_ecms, n_ecms)
+    table = pd.read_parquet(outcome.table_path)
+    failed = table[table["error"] != ""]
+    assert set(failed["strategy"]) == {"ecms"}
+    assert failed["error"].str.startswith("KilledWorker").all()
+    assert failed.filter(like="param:").notna().all().all()  # the parameters stay readable

@@ -9,7 +9,10 @@ machines; every worker needs ``nrmm`` installed and the study's cycle files at t
 The output folder holds ``rows/RUN_ID.json`` (one per finished run, written atomically), the
 table ``results.parquet`` (rewritten atomically from the rows after every finished run) and
 ``study.json`` (the study's runs). A rerun skips every run whose row exists; an interrupt
-(Ctrl-C, a killed worker) loses only the runs in progress.
+(Ctrl-C) loses only the runs in progress. A worker that dies (killed, out of memory) is
+restarted by its nanny and its run is tried again on a live worker; a run that takes its
+worker down every time it is tried (``distributed.scheduler.allowed-failures``, default 3
+retries) is recorded as failed with ``KilledWorker`` as its error, and the study goes on.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from typing import Any
 
 import pandas as pd
 
-from nrmm.studies.runner import run_one
+from nrmm.studies.runner import row_header, run_one
 from nrmm.studies.spec import RunSpec, StudySpec
 
 __all__ = ["StudyOutcome", "read_rows", "run_study"]
@@ -142,11 +145,20 @@ class _Executor:
         if self.client is None:
             yield from (task(run) for run in runs)
             return
-        from distributed import as_completed
+        from distributed import KilledWorker, as_completed
 
-        futures = [self.client.submit(task, r, key=f"nrmm-run-{r.run_id}") for r in runs]
+        by_key = {f"nrmm-run-{r.run_id}": r for r in runs}
+        futures = [self.client.submit(task, r, key=key) for key, r in by_key.items()]
         for future in as_completed(futures):
-            yield future.result()
+            try:
+                yield future.result()
+            except KilledWorker as exc:  # the run took its worker down each time it was tried
+                yield _failed_row(by_key[future.key], f"KilledWorker: {exc}")
+
+
+def _failed_row(run: RunSpec, error: str) -> dict[str, Any]:
+    """The row of a run that ended without a result of its own (its worker died)."""
+    return {**row_header(run), "error": error}
 
 
 def _progress(total: int, enabled: bool) -> Any:

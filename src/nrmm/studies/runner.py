@@ -46,10 +46,9 @@ def soc_corrected_fuel_g(fuel_g: float, delta_soc: float, soc_value_g: float) ->
     return fuel_g - soc_value_g * delta_soc
 
 
-def run_one(run: RunSpec) -> dict[str, Any]:
-    """Simulate ``run``; its summary row (with ``error`` set instead of raising)."""
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    row: dict[str, Any] = {
+def row_header(run: RunSpec) -> dict[str, Any]:
+    """The columns of ``run``'s row that describe it (id, cycle, strategy, parameters)."""
+    return {
         "run_id": run.run_id,
         "cycle": run.cycle.label,
         "strategy": run.strategy,
@@ -57,6 +56,12 @@ def run_one(run: RunSpec) -> dict[str, Any]:
         "code_version": code_version(),
         **{f"param:{k}": _plain(v) for k, v in run.parameters.items()},
     }
+
+
+def run_one(run: RunSpec) -> dict[str, Any]:
+    """Simulate ``run``; its summary row (with ``error`` set instead of raising)."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    row = row_header(run)
     wall, cpu = time.perf_counter(), time.process_time()
     try:
         row.update(_simulate(run))
