@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from nrmm.control.base import CycleInput, Observation, Strategy
@@ -231,6 +232,28 @@ def simulate(
     """
     if not isinstance(strategy, Strategy):
         raise TypeError(f"strategy: expected a Strategy, got {type(strategy).__name__}")
+    with threadpool_limits(limits=1, user_api="blas"):  # module docstring: BLAS threads
+        return _simulate(
+            cycle, strategy, plant, n_repeats, progress, soot_transient_gain, faults,
+            on_repetition, finished, keep_table, initial_state, bms,
+        )  # fmt: skip
+
+
+def _simulate(
+    cycle: pd.DataFrame,
+    strategy: Strategy,
+    plant: ConventionalPlant | ParallelHybridPlant | None,
+    n_repeats: int,
+    progress: bool,
+    soot_transient_gain: float | None,
+    faults: FaultPlan | None,
+    on_repetition: Callable[[RepetitionRecord], None] | None,
+    finished: Sequence[RepetitionRecord],
+    keep_table: bool,
+    initial_state: PlantState | None,
+    bms: OnboardBms | None,
+) -> SimulationResult:
+    """The body of :func:`simulate`, under its BLAS thread limit."""
     plant = plant if plant is not None else ConventionalPlant()
     dt = plant.dt_s
     table = validate_duty_cycle(cycle, source="cycle", dt_s=dt)
