@@ -25,6 +25,7 @@ def assert_master_times_consistent(summary: dict) -> None:
     m50, m99, mmax = (s[f"master_step_ms_{q}"] for q in ("p50", "p99", "max"))
     u50, u99, umax = (s[f"master_cpu_ms_{q}"] for q in ("p50", "p99", "max"))
     assert 0.0 < m50 <= m99 <= mmax <= s["controller_step_ms_max"]
+
     # Two clock sources (the thread's CPU clock, the monotonic wall clock) tick apart by their
     # read-out granularity and, on a virtual machine, by the CPU clock's accounting; a CPU time
     # well above wall time (a mis-measured or mis-converted time) still fails.

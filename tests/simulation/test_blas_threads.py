@@ -25,7 +25,12 @@ class _ThreadProbe(ConventionalStrategy):
         return super().step(obs)
 
 
-def test_blas_limited_to_one_thread_inside_the_loop_and_restored_after():
+@pytest.fixture(scope="module")
+def plant():
+    return ConventionalPlant()
+
+
+def test_blas_limited_to_one_thread_inside_the_loop_and_restored_after(plant):
     if not _blas_threads():
         pytest.skip("no BLAS library visible to threadpoolctl")
     n = 50
@@ -37,7 +42,7 @@ def test_blas_limited_to_one_thread_inside_the_loop_and_restored_after():
         outside = _blas_threads()
         if max(outside) < 2:
             pytest.skip("this BLAS cannot run two threads here")
-        simulate(cycle, probe, ConventionalPlant())
+        simulate(cycle, probe, plant)
         after = _blas_threads()
     assert len(probe.seen) == n
     assert all(counts and max(counts) == 1 for counts in probe.seen)

@@ -108,6 +108,19 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--q-m", type=float, default=None, help="hybrid-mpc: master SoC weight Q_m (Table 5.1)"
     )
     parser.add_argument(
+        "--master-cost",
+        default=None,
+        choices=("tracking", "economic"),
+        help="hybrid-mpc: the master's cost, tracking (eq. 4.50) or economic (fuel + value of "
+        "charge; docs/cascaded-mpc.md); default: the machine file's controller.master_cost",
+    )
+    parser.add_argument(
+        "--charge-value-g",
+        type=float,
+        default=None,
+        help="hybrid-mpc economic: λ, g fuel per unit SoC (default: the machine file's, 1175)",
+    )
+    parser.add_argument(
         "--ecms-s0",
         type=float,
         default=None,
@@ -189,6 +202,10 @@ def _strategy_params(
         params.update(forecaster=args.forecast, cycle=cycle, config=config)
         if args.q_m is not None:
             params["q_m"] = args.q_m
+        if args.master_cost is not None:
+            params["cost"] = args.master_cost
+        if args.charge_value_g is not None:
+            params["charge_value_g"] = args.charge_value_g
     return params
 
 

@@ -330,6 +330,9 @@ class ControllerParameters:
     torque_gradient_max_Nm_s: float = 1000.0
     ecms_s0: float = 2.3
     ecms_kp: float = 20.0
+    master_cost: str = "tracking"
+    master_charge_value_g: float = 1175.0
+    master_terminal_weight_g: float = 5.0
 
     def __post_init__(self) -> None:
         _positive(
@@ -340,6 +343,15 @@ class ControllerParameters:
             q_slave=self.q_slave,
             torque_gradient_max_Nm_s=self.torque_gradient_max_Nm_s,
         )
+        if self.master_cost not in ("tracking", "economic"):
+            raise ValueError(
+                "controller.master_cost: expected 'tracking' or 'economic', "
+                f"got {self.master_cost!r}"
+            )
+        for name in ("master_charge_value_g", "master_terminal_weight_g"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"controller.{name}: expected a finite number >= 0, got {value!r}")
         for name in ("horizon_master", "horizon_slave"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):

@@ -35,6 +35,15 @@ Every ``t_s,m = 0.25 s`` the master turns the SoC demand and the forecast load t
    The plan returned is the last iterate with the speeds its QP used, so that its torques meet
    that QP's constraints (recomputing ω_OOL of the final power would move them).
 
+**Cost.** ``cost="tracking"`` is eq. 4.50 above. ``cost="economic"`` replaces it by fuel, the
+value of the charge drawn and a soft terminal SoC term (:mod:`nrmm.control.mpc.master_economic`);
+constraints, SoC model and loops stay. With it, ``T_ice(k)`` of eq. 4.58 is the previous plan's
+ICE power now (over ``ω_dmd(k)``) rather than the measured one: the strategy then holds the
+plan's *ISG* torque and lets the engine take the rest of the actual load
+(:mod:`nrmm.control.strategies.cascaded_mpc`), so the measured engine power follows the load,
+not the plan, and restarting the plan from it would make the plan's first step a ramp that the
+ISG carries.
+
 A failed solve (or a non-finite measurement) never raises: the previous plan shifted by one
 master step is returned (or, without one, the forecast load on the operating line) and the
 status says ``fallback``.
@@ -49,6 +58,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from nrmm.control.mpc.master_economic import EconomicCostModel, economic_cost_terms
 from nrmm.control.mpc.master_model import (
     SOC_PERCENT,
     MasterLinearization,
@@ -59,6 +69,7 @@ from nrmm.control.mpc.master_model import (
     master_terminal_weight,
     prediction_steps,
 )
+from nrmm.control.mpc.master_parameters import MASTER_COSTS, MasterMpcParameters
 from nrmm.control.mpc.qp import QpSolver, make_qp_solver
 from nrmm.powertrain.current_fit import CurrentSurfaceFit
 from nrmm.powertrain.operating_line import OperatingLine
@@ -70,6 +81,7 @@ if TYPE_CHECKING:
     from nrmm.powertrain.isg import Isg
 
 __all__ = [
+    "MASTER_COSTS",
     "MasterMeasurement",
     "MasterMpc",
     "MasterMpcParameters",
@@ -77,74 +89,6 @@ __all__ = [
     "MasterStatus",
     "master_step",
 ]
-
-
-@dataclass(frozen=True)
-class MasterMpcParameters:
-    """Tuning of the master (Table 5.1 defaults) and of its iteration loops."""
-
-    dt_s: float = 0.25  # t_s,m
-    n_p: int = 100  # N_p
-    n_c: int = 100  # N_c
-    horizon_s: float = 250.0  # instants cover cycles up to 250 s (section 4.3.5)
-    q_m: float = 10.0  # Table 5.1: 0.1 or 10
-    r_m: float = 0.01  # Table 5.1
-    soc_target: float = 0.5  # SoC_dmd
-    ice_rate_max_Nm_s: float = 500.0  # phlegmatisation base rate (section 5.2.3)
-    ice_rate_min_Nm_s: float = -5000.0  # as the slave (assumption)
-    power_min_W: float = 0.0  # P_ice,min of eq. 4.59 (assumption: no planned motoring)
-    inner_tolerance_V: float = 0.1  # δ
-    inner_iterations: int = 10  # n_iter,inner (section 5.1)
-    outer_tolerance_W: float = 1000.0  # γ (assumption)
-    outer_iterations: int = 3  # n_iter,outer (section 5.1)
-    slack_linear: float = 1e4  # ρ_1 per % SoC beyond the limits
-    slack_quadratic: float = 1e2  # ρ_2
-    forecast_points: int = 8  # forecast samples averaged per prediction step
-    offset_filter: float = 0.2  # low-pass gain of the current offset δI per master step
-    offset_max_A: float = 50.0
-    ool_fuel_tolerance: float = 0.02
-    ool_power_step_W: float = 2500.0
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.n_p, int) and isinstance(self.n_c, int) and 1 <= self.n_c):
-            raise ValueError(f"master: expected integers n_p, n_c, got {self.n_p!r}, {self.n_c!r}")
-        if not (2 <= self.n_p and self.n_c <= self.n_p):
-            raise ValueError(
-                f"master: expected 1 <= n_c <= n_p, n_p >= 2, got n_p={self.n_p}, n_c={self.n_c}"
-            )
-        for name in ("dt_s", "horizon_s", "q_m", "r_m", "inner_tolerance_V", "outer_tolerance_W"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"master.{name}: expected a number > 0, got {value!r}")
-        if not 0.0 < self.soc_target < 1.0:
-            raise ValueError(f"master.soc_target: expected 0 < value < 1, got {self.soc_target!r}")
-        if not (self.ice_rate_min_Nm_s < 0 < self.ice_rate_max_Nm_s):
-            raise ValueError(
-                "master: expected ice_rate_min_Nm_s < 0 < ice_rate_max_Nm_s, got "
-                f"{self.ice_rate_min_Nm_s!r}, {self.ice_rate_max_Nm_s!r}"
-            )
-        for name in ("inner_iterations", "outer_iterations", "forecast_points"):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"master.{name}: expected an integer >= 1, got {value!r}")
-        if not 0.0 < self.offset_filter <= 1.0:
-            raise ValueError(
-                f"master.offset_filter: expected 0 < value <= 1, got {self.offset_filter!r}"
-            )
-
-    @classmethod
-    def from_config(cls, config: PowertrainConfig, **overrides: Any) -> MasterMpcParameters:
-        """Table 5.1 tuning from the ``[controller]`` section (Q_m: the larger of the two)."""
-        c = config.controller
-        kwargs: dict[str, Any] = {
-            "dt_s": c.dt_master_s,
-            "n_p": c.horizon_master,
-            "n_c": c.horizon_master,
-            "q_m": max(c.q_master),
-            "r_m": c.r_master,
-        }
-        kwargs.update(overrides)
-        return cls(**kwargs)
 
 
 class MasterMeasurement(NamedTuple):
@@ -202,6 +146,7 @@ class MasterContext:
     line: OperatingLine
     steps_s: np.ndarray
     offsets_s: np.ndarray
+    economic: EconomicCostModel | None = None  # the fits of the economic cost
 
     @classmethod
     def build(cls, params: MasterMpcParameters, plant: HybridPlant) -> MasterContext:
@@ -212,7 +157,7 @@ class MasterContext:
             plant.engine,
             s.speed_min_rad_s,
             s.speed_max_rad_s,
-            params.ool_fuel_tolerance,
+            params.line_fuel_tolerance,
             params.ool_power_step_W,
         )
         b = c.battery
@@ -226,7 +171,14 @@ class MasterContext:
         ).fit(plant.isg)
         steps = prediction_steps(params.dt_s, params.n_p, params.horizon_s)
         offsets = np.concatenate([[0.0], np.cumsum(steps)[:-1]])
-        return cls(params, c, plant.engine, plant.isg, plant.pack, fit, line, steps, offsets)
+        economic = (
+            EconomicCostModel.from_plant(plant, params.soc_target, params.charge_fit_fraction)
+            if params.cost == "economic"
+            else None
+        )
+        return cls(
+            params, c, plant.engine, plant.isg, plant.pack, fit, line, steps, offsets, economic
+        )
 
 
 def forecast_means(forecaster: Any, offsets_s: np.ndarray, steps_s: np.ndarray, n: int) -> Any:
@@ -320,11 +272,18 @@ def build_master_qp(
     Phi_u, Phi_z = master_prediction_matrices(b, n_c)  # eq. 4.55-4.56
     dz = np.diff(z, prepend=load_torque_prev_Nm)  # ΔZ_CD (eq. 4.77 form)
     f = free_response(soc0, lin, load_torque_prev_Nm, torque_ice_prev_Nm) + Phi_z @ dz  # 4.52
-    A_ls, b_ls = cost_least_squares(p, steps, b, f, Phi_u)
     H = np.zeros((n_c + 1, n_c + 1))
-    H[:n_c, :n_c] = 2.0 * (A_ls.T @ A_ls + p.r_m * np.eye(n_c))
+    if ctx.economic is not None:  # fuel + value of charge (nrmm.control.mpc.master_economic)
+        H[:n_c, :n_c], q_u = economic_cost_terms(
+            ctx.economic, p, lin.speed_rad_s, lin.voltage_V, steps, z, torque_ice_prev_Nm, f,
+            Phi_u,
+        )  # fmt: skip
+    else:  # eq. 4.50
+        A_ls, b_ls = cost_least_squares(p, steps, b, f, Phi_u)
+        H[:n_c, :n_c] = 2.0 * (A_ls.T @ A_ls + p.r_m * np.eye(n_c))
+        q_u = -2.0 * A_ls.T @ b_ls
     H[n_c, n_c] = 2.0 * p.slack_quadratic
-    q = np.concatenate([-2.0 * A_ls.T @ b_ls, [p.slack_linear]])
+    q = np.concatenate([q_u, [p.slack_linear]])
     rate_lo, rate_hi = p.ice_rate_min_Nm_s * steps[:n_c], p.ice_rate_max_Nm_s * steps[:n_c]
     lb = np.concatenate([rate_lo, [0.0]])
     ub = np.concatenate([rate_hi, [np.inf]])
@@ -416,12 +375,17 @@ def _outer_loop(
         if plan_prev is not None
         else np.clip(load_W, p.power_min_W, p_max)
     )
+    # T_ice(k) of eq. 4.58: measured; with the economic cost the plan's own ICE power now
+    # (module docstring of nrmm.control.mpc.master_economic: the ISG follows the plan)
+    p_ice_plan_W = p_ice_now
+    if ctx.economic is not None and plan_prev is not None:
+        p_ice_plan_W = float(power[0])
     inner_total, inner_ok, dp, qp_it = 0, True, math.inf, 0
     converged, outer = False, 0
     for outer in range(1, p.outer_iterations + 1):  # noqa: B007 (reported)
         w = _speed(ctx, power, meas.speed_min_rad_s)
         z = load_W / w
-        u_prev = p_ice_now / w[0]  # T_ice(k) of eq. 4.58 at the demanded speed (same power)
+        u_prev = p_ice_plan_W / w[0]  # T_ice(k) of eq. 4.58 at the demanded speed (same power)
         lin = linearize(
             ctx.fit, table, bat.capacity_Ah, eta, meas.soc, meas.voltage_V, w,
             z - power / w, ctx.steps_s, current_offset_A, p.inner_tolerance_V,

@@ -9,7 +9,14 @@ Per 10 ms sample the strategy
    and holds its first demands ``ω_dmd``, ``T_ice,dmd`` until the next master step;
 3. splits the torque by eq. 4.13 at the *current* load, ``T_isg,dmd = P_load/ω_dmd − T_ice,dmd``,
    clipped to the ISG window of the structured constraints (what the ISG cannot take goes back to
-   the engine, as ``hybrid-rule``), and ``ω_dmd`` to the speed window (eq. 4.24);
+   the engine, as ``hybrid-rule``), and ``ω_dmd`` to the speed window (eq. 4.24). With the
+   economic master cost (:mod:`nrmm.control.mpc.master_economic`) the decision held is the
+   *ISG's* planned torque ``T_isg,plan = Z_CD(0)/ω_dmd − T_ice,dmd``: the ICE is asked for
+   ``P_load/ω_dmd − T_isg,plan`` (at least ``P_ice,min/ω_dmd``) and the ISG for what the ICE
+   cannot reach this sample (as ECMS), so the load's deviation from the forecast goes to the
+   engine, whose marginal fuel is flat in torque, and not through the battery, whose losses are
+   convex; the master restarts each plan from its previous one
+   (:mod:`nrmm.control.mpc.master`);
 4. runs the slave MPC (optionally with the Bayesian load prediction, whose predicted peak raises
    ``ω_dmd`` to the operating-line speed of that peak, as ``hybrid-rule``).
 
@@ -92,6 +99,9 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         self.sums_ = np.zeros(4)  # speed, T_isg, V, I over the master interval
         self.count_ = 0
         self.master_demand_ = (w0, max(first.load_power_W, 0.0) / w0)
+        self.isg_plan_Nm_ = 0.0  # the master's ISG torque for its first step (N·m)
+        self.ice_min_W_ = params.power_min_W
+        self.hold_isg_ = params.cost == "economic"
         self.persistence_ = PersistenceForecaster()  # the stale forecaster's stand-in
         self.master_flags_ = 0
         return w0
@@ -109,7 +119,9 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         age_s = obs.time_s - getattr(self.forecaster, "last_update_time_s", obs.time_s)
         stale = age_s > self.forecast_stale_after_s
         plan = self.master_.step(meas, self.persistence_ if stale else self.forecaster)
-        self.master_demand_ = (float(plan.speed_rad_s[0]), float(plan.torque_ice_Nm[0]))
+        w0 = float(plan.speed_rad_s[0])
+        self.master_demand_ = (w0, float(plan.torque_ice_Nm[0]))
+        self.isg_plan_Nm_ = float(plan.load_power_W[0]) / w0 - self.master_demand_[1]
         self.sums_[:] = 0.0
         self.count_ = 0
         flags = StepFlag.FORECAST_STALE if stale else 0
@@ -137,6 +149,11 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         w_dmd, t_ice_dmd = self.master_demand_
         if predicted_load_W is not None:
             w_dmd = max(w_dmd, self.master_.context.line.speed(float(predicted_load_W.max())))
+        if self.hold_isg_:  # economic: the ISG holds its plan, the ICE takes the rest
+            w = min(max(w_dmd, limits.speed_min_rad_s), limits.speed_max_rad_s)  # eq. 4.24
+            t_dmd = obs.load_power_W / w
+            t_ice = max(t_dmd - self.isg_plan_Nm_, self.ice_min_W_ / w)  # no planned motoring
+            return w, *self._split_demands(t_ice, t_dmd, limits)
         return split_demands(w_dmd, t_ice_dmd, obs.load_power_W, limits)
 
     def step_flags(self) -> int:
