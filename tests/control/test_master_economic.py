@@ -161,16 +161,16 @@ def test_terminal_weight_holds_soc_and_the_plan_charges_more_the_more_charge_is_
      ("move_weight_g", 0.0), ("charge_fit_fraction", 1.5), ("ool_fuel_tolerance", -0.1)],
 )  # fmt: skip
 def test_bad_tuning_is_refused_naming_the_parameter(field, value):
-    with pytest.raises(ValueError, match=f"master.{field}"):
+    with pytest.raises(ValueError, match=rf"master\.{field}"):
         MasterMpcParameters(**{field: value})
 
 
 def test_machine_file_keys_choose_the_cost():
-    config = PowertrainConfig(controller=ControllerParameters(master_cost="economic",
-                                                              master_charge_value_g=900.0))  # fmt: skip
+    controller = ControllerParameters(master_cost="economic", master_charge_value_g=900.0)
+    config = PowertrainConfig(controller=controller)
     params = MasterMpcParameters.from_config(config)
     assert params.cost == "economic" and params.charge_value_g == 900.0
     assert params.line_fuel_tolerance == 0.005
     assert MasterMpcParameters().line_fuel_tolerance == 0.02
-    with pytest.raises(ValueError, match="controller.master_cost"):
+    with pytest.raises(ValueError, match=r"controller\.master_cost"):
         ControllerParameters(master_cost="cheap")

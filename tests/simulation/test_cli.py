@@ -78,3 +78,19 @@ def test_simulate_hybrid_mpc_runs_the_master_every_quarter_second(tmp_path, caps
     assert payload["master_steps"] == -(-3848 // 25)
     assert payload["master_fallback_count"] == 0
     assert abs(payload["delta_soc"]) < 0.02  # the master holds SoC_dmd over a cycle
+
+
+def test_simulate_refuses_a_bad_master_cost(tmp_path, capsys):
+    argv = ["simulate", "--cycle", "reference-1", "--strategy", "hybrid-mpc"]
+    with pytest.raises(SystemExit) as exc:
+        run([*argv, "--master-cost", "cheapest", "--out", str(tmp_path / "a")])
+    assert exc.value.code == 2
+    assert "--master-cost" in capsys.readouterr().err
+
+
+def test_simulate_refuses_a_negative_charge_value(tmp_path, capsys):
+    argv = ["simulate", "--cycle", "reference-1", "--strategy", "hybrid-mpc"]
+    code = run([*argv, "--master-cost", "economic", "--charge-value-g", "-5", "--json",
+                "--out", str(tmp_path / "b")])  # fmt: skip
+    assert code == 2
+    assert "master.charge_value_g" in json.loads(capsys.readouterr().out.strip())["error"]
