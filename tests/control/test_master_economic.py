@@ -174,3 +174,23 @@ def test_machine_file_keys_choose_the_cost():
     assert MasterMpcParameters().line_fuel_tolerance == 0.02
     with pytest.raises(ValueError, match=r"controller\.master_cost"):
         ControllerParameters(master_cost="cheap")
+
+
+@pytest.mark.slow
+def test_economic_master_in_closed_loop_holds_charge_and_cycles_less_energy(plant):
+    """On a generated y cycle the economic master runs without stall or fallback, keeps the
+    charge (|ΔSoC| < 1 %) and sends a smaller share of the energy through the ISG than the
+    tracking master on the same cycle."""
+    from nrmm.control import make_strategy
+    from nrmm.cycles import generate_cycle
+    from nrmm.simulation import simulate
+
+    cycle = generate_cycle("y", 40.0, seed=7)
+    out = {}
+    for cost in ("tracking", "economic"):
+        strategy = make_strategy("hybrid-mpc", forecaster="persistence", cost=cost)
+        out[cost] = simulate(cycle, strategy, plant).summary
+    econ = out["economic"]
+    assert not econ["stalled"] and econ["master_fallback_count"] == 0
+    assert abs(econ["total_delta_soc"]) < 0.01
+    assert econ["eec_share"] < out["tracking"]["eec_share"]
