@@ -46,7 +46,9 @@ FIELDS = (
 def _case(cycle, forecaster: str, q_m: float, repeats: int) -> dict:
     best: dict | None = None
     for _ in range(repeats):
-        strategy = make_strategy("hybrid-mpc", forecaster=forecaster, cycle=cycle, q_m=q_m)
+        strategy = make_strategy(
+            "hybrid-mpc", forecaster=forecaster, cycle=cycle, q_m=q_m, cost="tracking"
+        )
         s = simulate(cycle, strategy, ParallelHybridPlant()).summary
         row = {k: s[k] for k in FIELDS}
         if best is None or row["master_cpu_ms_p50"] < best["master_cpu_ms_p50"]:

@@ -10,9 +10,10 @@ Parts (cached in ``results/experiments/engine.json``; rerun with ``--force``):
 1. **lp-threshold**: the load predictor's ``min_confidence`` chosen on a split of its training
    session (``operating_session(3600 s, seed=1)``: first 2400 s fitted, last 1200 s scored):
    RMSE at peak onsets (P(k+h) − P(k) > 40 kW) per threshold, persistence for reference.
-2. **reference**: conventional, ``hybrid-rule``, ECMS and ``hybrid-mpc`` (cycle detection, Q_m of
-   Table 5.1) on the four reference cycles, ``--repeat`` repetitions: mean speed, fuel,
-   SoC-corrected fuel (λ = 1175 g per unit SoC, the DP's marginal value of charge), NOx, soot.
+2. **reference**: conventional, ``hybrid-rule``, ECMS and ``hybrid-mpc`` (cycle detection, the
+   machine file's master tuning and cost) on the four reference cycles, ``--repeat``
+   repetitions: mean speed, fuel, SoC-corrected fuel (λ = 1175 g per unit SoC, the DP's
+   marginal value of charge), NOx, soot.
 3. **lp** (Fig. 5.3 analog on whole cycles): ``hybrid-rule`` and ``hybrid-mpc`` with and without
    the Bayesian load prediction (trained on ``operating_session(3600 s, seed=1)``, as the CLI) on
    the reference cycles and on generated v, y and load-carry cycles (``generate_cycle``, 90 s,

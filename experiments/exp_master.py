@@ -12,7 +12,9 @@ back (default 3) on the shipped plant:
   (``nrmm.control.forecast.cycle_detection.CycleDetector``, default parameters): it needs about two
   cycles before it detects one, so with few repetitions it runs on its fallback (the mean load);
 
-for ``Q_m`` in ``--q`` (default 10 and 0.1, Table 5.1). No short-term load prediction anywhere.
+for ``Q_m`` in ``--q`` (default 10 and 0.1, Table 5.1), with the dissertation's tracking cost
+(eq. 4.50; the economic cost is compared in ``exp_economic.py``). No short-term load prediction
+anywhere.
 
 **SoC correction.** A hybrid run that ends with less charge than it started with has borrowed
 energy. The stored energy ``ΔE = ΔSoC · Q_c · V_0(SoC_dmd)`` is converted to fuel at the run's
@@ -63,7 +65,7 @@ def _strategy(name: str, cycle):
     if name in ("conventional", "hybrid-rule"):
         return make_strategy(name)
     _, kind, q = name.split()  # "hybrid-mpc <forecaster> <Q_m>"
-    return make_strategy("hybrid-mpc", forecaster=kind, cycle=cycle, q_m=float(q))
+    return make_strategy("hybrid-mpc", forecaster=kind, cycle=cycle, q_m=float(q), cost="tracking")
 
 
 def run(number: int, name: str, n_repeats: int) -> dict:

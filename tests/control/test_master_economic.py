@@ -171,7 +171,9 @@ def test_machine_file_keys_choose_the_cost():
     params = MasterMpcParameters.from_config(config)
     assert params.cost == "economic" and params.charge_value_g == 900.0
     assert params.line_fuel_tolerance == 0.005
-    assert MasterMpcParameters().line_fuel_tolerance == 0.02
+    assert MasterMpcParameters(cost="tracking").line_fuel_tolerance == 0.02
+    tracking = ControllerParameters(master_cost="tracking")
+    assert MasterMpcParameters.from_config(PowertrainConfig(controller=tracking)).cost == "tracking"
     with pytest.raises(ValueError, match=r"controller\.master_cost"):
         ControllerParameters(master_cost="cheap")
 

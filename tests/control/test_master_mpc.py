@@ -44,7 +44,7 @@ def plant():
 
 @pytest.fixture(scope="module")
 def ctx(plant):
-    return MasterContext.build(MasterMpcParameters(), plant)
+    return MasterContext.build(MasterMpcParameters(cost="tracking"), plant)  # eq. 4.50
 
 
 def _meas(soc=0.45, load_W=80e3, torque_ice=400.0, speed=140.0):
@@ -268,7 +268,7 @@ def test_closed_loop_regulates_soc_to_demand_on_constant_load():
     cfg = PowertrainConfig()
     cfg = dataclasses.replace(cfg, battery=dataclasses.replace(cfg.battery, initial_soc=0.45))
     plant = ParallelHybridPlant(cfg)
-    strategy = HybridMpcStrategy()
+    strategy = HybridMpcStrategy(master=MasterMpcParameters(cost="tracking"))  # eq. 4.50
     assert isinstance(strategy, Strategy)
     result = simulate(_constant_cycle(30.0, 80e3), strategy, plant)
     soc = result.table["soc"].to_numpy()
@@ -285,8 +285,8 @@ def test_known_cycle_forecast_prepares_for_a_coming_load_step(plant):
     t = np.arange(0.0, 60.0, 0.01)
     load = np.where(t < 30.0, 30e3, 170e3)
     cycle = pd.DataFrame({"time_s": t, "load_power_W": load})
-    m_known = MasterMpc(MasterMpcParameters(q_m=0.1), plant)
-    m_pers = MasterMpc(MasterMpcParameters(q_m=0.1), plant)
+    m_known = MasterMpc(MasterMpcParameters(q_m=0.1, cost="tracking"), plant)
+    m_pers = MasterMpc(MasterMpcParameters(q_m=0.1, cost="tracking"), plant)
     known, pers = KnownCycleForecaster(cycle), PersistenceForecaster()
     for f in (known, pers):
         f.update(10.0, 30e3)

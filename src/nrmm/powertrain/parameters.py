@@ -330,7 +330,7 @@ class ControllerParameters:
     torque_gradient_max_Nm_s: float = 1000.0
     ecms_s0: float = 2.3
     ecms_kp: float = 20.0
-    master_cost: str = "tracking"
+    master_cost: str = "economic"
     master_charge_value_g: float = 1175.0
     master_terminal_weight_g: float = 5.0
 

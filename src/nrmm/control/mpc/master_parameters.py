@@ -43,7 +43,7 @@ class MasterMpcParameters:
     offset_max_A: float = 50.0
     ool_fuel_tolerance: float | None = None  # operating line; None: 0.02 tracking, 0.005 economic
     ool_power_step_W: float = 2500.0
-    cost: str = "tracking"  # "tracking": eq. 4.50; "economic": fuel + value of charge
+    cost: str = "economic"  # "economic": fuel + value of charge; "tracking": eq. 4.50
     charge_value_g: float = 1175.0  # economic: λ, g fuel per unit SoC (the DP's)
     terminal_weight_g: float = 5.0  # economic: Q_T, g per (% SoC)² at the horizon's end
     move_weight_g: float = 1e-6  # economic: R_e, g per (N·m)² of ICE torque move

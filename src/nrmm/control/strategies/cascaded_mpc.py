@@ -121,7 +121,9 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         plan = self.master_.step(meas, self.persistence_ if stale else self.forecaster)
         w0 = float(plan.speed_rad_s[0])
         self.master_demand_ = (w0, float(plan.torque_ice_Nm[0]))
-        self.isg_plan_Nm_ = float(plan.load_power_W[0]) / w0 - self.master_demand_[1]
+        load_W = float(plan.load_power_W[0])  # Z_CD(0); a failed forecast: the measured load
+        load_W = load_W if math.isfinite(load_W) else obs.load_power_W
+        self.isg_plan_Nm_ = load_W / w0 - self.master_demand_[1]
         self.sums_[:] = 0.0
         self.count_ = 0
         flags = StepFlag.FORECAST_STALE if stale else 0
