@@ -46,6 +46,7 @@ from nrmm.battery.estimation.fuzzy_kernel import (
     KIND_LOWPASS,
     KIND_RELAX,
     KIND_TEMPERATURE,
+    SCAL_HANDED_OVER,
     observer_run,
     observer_sample,
 )
@@ -78,9 +79,16 @@ class FuzzySocObserver:
         The hysteresis state before the first sample (``estimate`` takes a table's
         ``attrs["hysteresis_start"]`` instead when it states one).
     startup_gain
-        While the propagated SoC variance exceeds the local filters' steady state, correct with
-        the gain of the propagated covariance (:mod:`~nrmm.battery.estimation.fuzzy_kernel`);
+        Until the propagated SoC variance has fallen to ``handover_ratio`` times the local
+        filters' steady state, correct with the gain of the propagated covariance
+        (:mod:`~nrmm.battery.estimation.fuzzy_kernel`), then with the blended local gains;
         ``False``: the local steady-state gains from the first sample (the dissertation).
+    handover_ratio
+        The hand-over margin (≥ 1): the propagated variance approaches the steady state from
+        above and reaches it only asymptotically, so ``1`` would never hand over.
+    soc_margin
+        The corrected SoC state is bounded to [-soc_margin, 1 + soc_margin] (fraction), the
+        output states to the plausible voltage range (``voltage_margin``).
     """
 
     def __init__(
@@ -94,9 +102,15 @@ class FuzzySocObserver:
         initial_soc_sd: float = 0.3,
         hysteresis_start: float = -1.0,
         startup_gain: bool = True,
+        handover_ratio: float = 2.0,
+        soc_margin: float = 0.02,
     ) -> None:
         if not initial_soc_sd > 0.0:
             raise ValueError(f"initial_soc_sd: expected > 0, got {initial_soc_sd}")
+        if not handover_ratio >= 1.0:
+            raise ValueError(f"handover_ratio: expected >= 1, got {handover_ratio}")
+        if not soc_margin >= 0.0:
+            raise ValueError(f"soc_margin: expected >= 0 (SoC fraction), got {soc_margin}")
         if hysteresis_start not in (-1.0, 1.0):
             raise ValueError(f"hysteresis_start: expected +1 or -1, got {hysteresis_start}")
         self.model = model
@@ -107,6 +121,8 @@ class FuzzySocObserver:
         self.initial_soc_sd = float(initial_soc_sd)
         self.hysteresis_start = float(hysteresis_start)
         self.startup_gain = bool(startup_gain)
+        self.handover_ratio = float(handover_ratio)
+        self.soc_margin = float(soc_margin)
         self._signals = _signal_bank(model)
         self._args = self._kernel_arguments()
         self.reset(0.5)
@@ -130,7 +146,7 @@ class FuzzySocObserver:
                 filt[s, 0] = hyst
             elif kind == KIND_TEMPERATURE:
                 filt[s, 0] = bank.low[s] + 0.5 * bank.span[s]  # until one is measured
-        scal = np.array([0.0, float(np.mean(self._v_range)), self.initial_soc_sd])
+        scal = np.array([0.0, float(np.mean(self._v_range)), self.initial_soc_sd, 0.0])
         self._state = (x, np.diag(p_diag), hist, filt, scal)
 
     def step(
@@ -184,6 +200,12 @@ class FuzzySocObserver:
             soc_sd=out[:, 1],
         )
 
+    @property
+    def handed_over(self) -> bool:
+        """Whether the start-up gain has handed over to the blended local gains since the
+        last :meth:`reset` (always ``True`` without ``startup_gain``)."""
+        return not self.startup_gain or bool(self._state[4][SCAL_HANDED_OVER])
+
     # -- helpers ---------------------------------------------------------------------------
     @property
     def _v_range(self) -> tuple[float, float]:
@@ -196,6 +218,7 @@ class FuzzySocObserver:
         cfg = np.array([
             3600.0 * self.model.capacity_Ah_, float(self.model.coulombic_efficiency), net.dt_s,
             low, high - low, low - margin, high + margin, d.soc_low, d.soc_span, d.R,
+            self.soc_margin, self.handover_ratio, -self.voltage_margin, 1.0 + self.voltage_margin,
         ])  # fmt: skip
         previous = int(d.validity_at == "previous")
         icfg = np.array(

@@ -20,12 +20,18 @@ error of this fixed-gain filter is propagated alongside (Joseph form, valid for 
     P = (I - \bar K \bar C) P^- (I - \bar K \bar C)^T + R\, \bar K \bar K^T
 
 with the validity-blended ``Q_i`` and ``C_i``; its SoC entry gives the estimate's standard
-deviation. **Start-up** (option): while that SoC variance exceeds the blended steady-state
-variance of the local filters ``Σ Φ_i P_i[s, s]`` (after a reset to an uncertain guess), the
-gain is the one of the propagated covariance, ``K = P⁻ C̄ᵀ / (C̄ P⁻ C̄ᵀ + R)``, instead of the
-local steady-state gains: the fixed gains, designed for the steady state, would take minutes
-to correct a 50 % error. Compiled because a Python loop of these few hundred flops costs tens of
-microseconds per sample, and a BMS runs it every sample; the batch run
+deviation. **Start-up** (option): after a reset to an uncertain guess the gain is the one of
+the propagated covariance, ``K = P⁻ C̄ᵀ / (C̄ P⁻ C̄ᵀ + R)``, instead of the local steady-state
+gains (designed for the steady state, they would take minutes to correct a 50 % error), until
+the SoC variance ``P⁻[s, s]`` has fallen to ``h`` times the blended steady-state variance of the
+local filters ``Σ Φ_i P_i[s, s]`` (the hand-over ratio ``h > 1``: with the optimal gain the
+variance approaches the steady state from above and reaches it only asymptotically); from then
+on (latched until the next reset) the blended local gains. **Bounds**: a corrected state is
+projected onto the box ``[-m, 1 + m]`` for the SoC entries and the plausible normalised voltage
+range for the output entries (estimate projection; the covariance is not changed).
+
+Compiled because a Python loop of these few hundred flops costs tens of microseconds per
+sample, and a BMS runs it every sample; the batch run
 (:func:`observer_run`) loops over the *same* function, so batch and streaming agree exactly.
 """
 
@@ -42,6 +48,7 @@ __all__ = [
     "KIND_LOWPASS",
     "KIND_RELAX",
     "KIND_TEMPERATURE",
+    "SCAL_HANDED_OVER",
     "observer_run",
     "observer_sample",
 ]
@@ -50,11 +57,11 @@ KIND_CURRENT, KIND_LOWPASS, KIND_RELAX, KIND_HYST, KIND_TEMPERATURE = range(5)
 
 # entries of the float configuration vector ``cfg``
 CFG_CAPACITY_AS, CFG_ETA, CFG_DT, CFG_V_LOW, CFG_V_SPAN, CFG_V_MIN, CFG_V_MAX = range(7)
-CFG_SOC_LOW, CFG_SOC_SPAN, CFG_R = range(7, 10)
+CFG_SOC_LOW, CFG_SOC_SPAN, CFG_R, CFG_SOC_MARGIN, CFG_HANDOVER, CFG_Y_MIN, CFG_Y_MAX = range(7, 14)
 # entries of the integer configuration vector ``icfg``
 ICFG_N_OUTPUT, ICFG_SOC_INDEX, ICFG_MAX_LAG, ICFG_PREVIOUS, ICFG_STARTUP = range(5)
 # entries of the scalar state ``scal``
-SCAL_SEEN, SCAL_V_HAT, SCAL_SOC_SD = range(3)
+SCAL_SEEN, SCAL_V_HAT, SCAL_SOC_SD, SCAL_HANDED_OVER = range(4)
 
 FLAG_SOC_OUTSIDE, FLAG_VOLTAGE_IMPLAUSIBLE, FLAG_CURRENT_MISSING, FLAG_TIME_IRREGULAR = 1, 2, 4, 8
 
@@ -218,14 +225,17 @@ def observer_sample(
         return _finish(x, P, x_prior, scal, seen, s_idx, scal[SCAL_V_HAT], flags)
     p_prior = _sandwich(a_bar, P, q_bar)
     v_hat = y_hat * cfg[CFG_V_SPAN] + cfg[CFG_V_LOW]
-    if icfg[ICFG_STARTUP] == 1 and p_prior[s_idx, s_idx] > p_ss:
-        # start-up: the SoC is still more uncertain than in the steady state of the local
-        # filters, so their gains would be too small; the gain of the propagated covariance
-        pc = _matvec(p_prior, c_bar)
-        cpc = 0.0
-        for r in range(n_x):
-            cpc += c_bar[r] * pc[r]
-        k_bar = pc / (cpc + cfg[CFG_R])
+    if icfg[ICFG_STARTUP] == 1 and scal[SCAL_HANDED_OVER] == 0.0:
+        if p_prior[s_idx, s_idx] <= cfg[CFG_HANDOVER] * p_ss:
+            scal[SCAL_HANDED_OVER] = 1.0  # converged: the local gains from here on
+        else:
+            # start-up: the SoC is still more uncertain than in the steady state of the local
+            # filters, so their gains would be too small; the gain of the propagated covariance
+            pc = _matvec(p_prior, c_bar)
+            cpc = 0.0
+            for r in range(n_x):
+                cpc += c_bar[r] * pc[r]
+            k_bar = pc / (cpc + cfg[CFG_R])
     if correct and plausible:
         x_post = x_prior + k_bar * (y_meas - y_hat)  # eq. 2.42
         if math.isfinite(x_post.sum()):
@@ -237,8 +247,23 @@ def observer_sample(
                     gain[r, c] = (1.0 if r == c else 0.0) - k_bar[r] * c_bar[c]
                     noise[r, c] = cfg[CFG_R] * k_bar[r] * k_bar[c]
             p_prior = _sandwich(gain, p_prior, noise)
+    if correct:
+        _project(x_prior, n, cfg)
     P[:, :] = 0.5 * (p_prior + p_prior.T)
     return _finish(x, P, x_prior, scal, seen, s_idx, v_hat, flags)
+
+
+@njit(cache=True, nogil=True)
+def _project(x, n, cfg):
+    """Bound the state in place: the outputs to the plausible voltage range, the SoC entries
+    to [-margin, 1 + margin] (the estimate projection of constrained Kalman filtering)."""
+    for r in range(x.size):
+        low, high = (
+            (cfg[CFG_Y_MIN], cfg[CFG_Y_MAX])
+            if r < n
+            else (-cfg[CFG_SOC_MARGIN], 1.0 + cfg[CFG_SOC_MARGIN])
+        )
+        x[r] = min(max(x[r], low), high)
 
 
 @njit(cache=True, nogil=True)
