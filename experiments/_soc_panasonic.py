@@ -2,9 +2,12 @@
 on ``ecm2rc`` (stages of ``experiments/exp_soc.py``).
 
 * ``pan-tuning``: models fitted on Cycle_1..3 of 0/10/25 °C (:mod:`_soc_models`); the fuzzy
-  observer's process noise (SoC variance ``q`` per sample, slope exponent ``p``) and the EKF's
-  SoC process noise are chosen by the mean ``rmse_after_entry`` on those same cycles from
-  50 %; the chosen settings are checked on the held-out Cycle_4 (never on a validation file).
+  observer's process noise (SoC variance ``q`` per sample, slope exponent ``p``) and hand-over
+  ratio ``h`` are chosen on those same cycles from 50 %: the smallest mean ``rmse_after_entry``
+  over the clean files and the files under a current offset of ±1 % of full scale (a small
+  ``q`` leans on coulomb counting, which an offset drifts), among the settings that stay within
+  the robustness bound (2 %) on every faulted file; the chosen settings are checked on the
+  held-out Cycle_4 (never on a validation file). The EKF keeps its default SoC process noise.
 * ``pan-validation``: models fitted on Cycle_1..4; HWFET (HWFTa at 25 °C) and NN at each
   temperature from 50 %, 0 % and 100 % (the true start is the full charge); the ablation of the
   blending (every local model gets the mean gain) and the dissertation's tuning (Q = I,
@@ -21,6 +24,7 @@ of each file (capacity 2.794 Ah).
 
 from __future__ import annotations
 
+import itertools
 import time
 from typing import Any
 
@@ -37,8 +41,13 @@ from nrmm.battery.estimation.runs import estimate_records, soc_errors
 
 WRONG_INIT = 0.5
 STARTS = (0.5, 0.0, 1.0)
-FUZZY_Q = (1e-11, 1e-10, 1e-9, 1e-8)
-FUZZY_P = (0.0, 2.0)
+FUZZY_Q = (1e-12, 3e-12, 1e-11, 3e-11)
+FUZZY_P = (0.0, 1.0, 2.0)
+HANDOVER = (1.5, 2.0, 4.0)
+TUNING_FAULTS = ("offset +1 %", "offset -1 %")
+SOC_MARGIN = 0.02  # the box of the internal SoC: [-margin, 1 + margin]
+ROBUST_LIMIT = 0.02  # RMSE after entry under a sensor fault, SoC fraction
+TARGET = 0.01  # RMSE after entry on a validation file, SoC fraction
 EKF_Q_SOC = (1e-10,)  # the baseline as it is: the default of EkfSocEstimator
 EKF_DEFAULT = (1e-10, 1e-4, 1e-4)
 TRACE_POINTS = 1500
@@ -67,10 +76,14 @@ def voltage_sigma_V(model, records) -> float:
     return float(np.sqrt(np.mean(err**2)))
 
 
-def fuzzy(model, sigma_v: float, q: float, p: float, blending: str = "validity"):
+def fuzzy(model, sigma_v: float, chosen: dict[str, float], blending: str = "validity"):
+    """The fuzzy observer with R from ``sigma_v`` (V) and ``chosen`` ``q``, ``p``, ``h``."""
     r = measurement_noise_from_volts(model, sigma_v)
-    noise = ProcessNoise(soc=q, slope_exponent=p)
-    return FuzzySocObserver(model, noise, r, gain_blending=blending, initial_soc_sd=0.3)
+    noise = ProcessNoise(soc=chosen["q"], slope_exponent=chosen["p"])
+    return FuzzySocObserver(
+        model, noise, r, gain_blending=blending, initial_soc_sd=0.3, handover_ratio=chosen["h"],
+        soc_margin=SOC_MARGIN,
+    )  # fmt: skip
 
 
 def ekf(model, q_soc: float):
@@ -84,6 +97,7 @@ def run(estimator, records, soc_init: float, trace: bool = False, column: str = 
     errors = {**soc_errors(frame, column=column), "cpu_s": cpu, "n_samples": len(frame)}
     internal = frame["soc_internal"].to_numpy(float)
     errors["finite"] = bool(np.isfinite(internal).all() and np.isfinite(frame["soc"]).all())
+    errors["max_soc_internal"] = float(np.max(internal))
     if not trace:
         return errors, None
     step = max(1, len(frame) // TRACE_POINTS)
@@ -102,38 +116,66 @@ def _score(runs: list[dict[str, Any]]) -> float:
     return float(np.mean([r["rmse_after_entry"] for r in runs]))
 
 
+def _fault_runs(observer, files) -> list[dict[str, Any]]:
+    """The errors on every file under each of :data:`TUNING_FAULTS`."""
+    return [
+        run(observer, faulty(recs, fault, seed=n), WRONG_INIT)[0]
+        for fault in TUNING_FAULTS
+        for n, recs in enumerate(files.values())
+    ]
+
+
+def _worst(runs: list[dict[str, Any]]) -> float:
+    """The largest ``rmse_after_entry``; infinite when a file does not enter in time."""
+    ok = all(r["entered_in_time"] and r["rmse_after_entry"] is not None for r in runs)
+    return max(r["rmse_after_entry"] for r in runs) if ok else float("inf")
+
+
+def _choose(grid: list[dict[str, Any]]) -> dict[str, Any]:
+    """The best score over the clean and faulted files among the settings within
+    :data:`ROBUST_LIMIT` on every faulted file; without one, the best worst case."""
+    robust = [g for g in grid if g["worst_fault"] <= ROBUST_LIMIT]
+    if robust:
+        return min(robust, key=lambda g: g["score_with_faults"])
+    return min(grid, key=lambda g: g["worst_fault"])
+
+
 def stage_tuning() -> dict[str, Any]:
     lmn, ecm = panasonic_model("lmn", "tuning"), panasonic_model("ecm2rc", "tuning")
     files = {(t, c): pan_records(t, c) for t in PAN_TEMPS for c in TUNING_CYCLES}
     sigma_v = voltage_sigma_V(lmn, [r for recs in files.values() for r in recs])
     grid = []
-    for q in FUZZY_Q:
-        for p in FUZZY_P:
-            runs = [run(fuzzy(lmn, sigma_v, q, p), recs, WRONG_INIT)[0] for recs in files.values()]
-            grid.append({"q": q, "p": p, "score": _score(runs), "runs": _brief(files, runs)})
-            print(f"fuzzy q {q:g} p {p:g}: {grid[-1]['score']:.4f}", flush=True)
+    for q, p, h in itertools.product(FUZZY_Q, FUZZY_P, HANDOVER):
+        setting = {"q": q, "p": p, "h": h}
+        observer = fuzzy(lmn, sigma_v, setting)
+        runs = [run(observer, recs, WRONG_INIT)[0] for recs in files.values()]
+        faulted = _fault_runs(observer, files)
+        grid.append({**setting, "score": _score(runs), "score_with_faults": _score(runs + faulted),
+                     "worst_fault": _worst(faulted), "runs": _brief(files, runs)})  # fmt: skip
+        g = grid[-1]
+        print(f"fuzzy {setting}: {g['score']:.4f}, with the offsets "
+              f"{g['score_with_faults']:.4f}, worst {g['worst_fault']:.4f}")  # fmt: skip
     ekf_grid = []
     for q_soc in EKF_Q_SOC:
         runs = [run(ekf(ecm, q_soc), recs, WRONG_INIT)[0] for recs in files.values()]
         ekf_grid.append({"q_soc": q_soc, "score": _score(runs), "runs": _brief(files, runs)})
         print(f"ekf q {q_soc:g}: {ekf_grid[-1]['score']:.4f}", flush=True)
-    best = min(grid, key=lambda g: g["score"])
+    best = _choose(grid)
+    chosen = {"q": best["q"], "p": best["p"], "h": best["h"]}
     best_ekf = min(ekf_grid, key=lambda g: g["score"])
     check = {}
     for temp in PAN_TEMPS:
         recs = pan_records(temp, CHECK_CYCLE)
         check[temp] = {
-            "fuzzy": run(fuzzy(lmn, sigma_v, best["q"], best["p"]), recs, WRONG_INIT)[0],
-            "fuzzy_mean_gain": run(
-                fuzzy(lmn, sigma_v, best["q"], best["p"], "mean"), recs, WRONG_INIT
-            )[0],
+            "fuzzy": run(fuzzy(lmn, sigma_v, chosen), recs, WRONG_INIT)[0],
+            "fuzzy_mean_gain": run(fuzzy(lmn, sigma_v, chosen, "mean"), recs, WRONG_INIT)[0],
             "ekf": run(ekf(ecm, best_ekf["q_soc"]), recs, WRONG_INIT)[0],
         }
     return {
         "sigma_v_V": sigma_v,
         "grid": grid,
         "ekf_grid": ekf_grid,
-        "chosen": {"q": best["q"], "p": best["p"], "ekf_q_soc": best_ekf["q_soc"]},
+        "chosen": {**chosen, "ekf_q_soc": best_ekf["q_soc"]},
         "check": check,
     }
 
@@ -146,10 +188,10 @@ def _brief(files, runs) -> list[dict[str, Any]]:
     ]
 
 
-def gain_spread(model, sigma_v: float, q: float, p: float) -> dict[str, Any]:
+def gain_spread(model, sigma_v: float, setting: dict[str, float]) -> dict[str, Any]:
     """Local SoC gains and OCV slopes of the chosen observer and of ``Q = q·I``-like noise."""
-    chosen = fuzzy(model, sigma_v, q, p).design
-    uniform = fuzzy(model, sigma_v, q, 0.0).design
+    chosen = fuzzy(model, sigma_v, setting).design
+    uniform = fuzzy(model, sigma_v, {**setting, "p": 0.0}).design
     return {
         "slopes": chosen.slopes.tolist(),
         "k_soc": chosen.K[:, chosen.soc_index].tolist(),
@@ -163,19 +205,18 @@ def gain_spread(model, sigma_v: float, q: float, p: float) -> dict[str, Any]:
 def stage_validation(tuning: dict[str, Any]) -> dict[str, Any]:
     lmn, ecm = panasonic_model("lmn", "final"), panasonic_model("ecm2rc", "final")
     chosen, sigma_v = tuning["chosen"], tuning["sigma_v_V"]
-    q, p = chosen["q"], chosen["p"]
     cases = []
     for temp, name in validation_files():
         recs = pan_records(temp, name)
         case: dict[str, Any] = {"temperature": temp, "cycle": name, "starts": {}}
         for start in STARTS:
             trace = start == WRONG_INIT
-            f_err, f_tr = run(fuzzy(lmn, sigma_v, q, p), recs, start, trace)
+            f_err, f_tr = run(fuzzy(lmn, sigma_v, chosen), recs, start, trace)
             e_err, e_tr = run(ekf(ecm, chosen["ekf_q_soc"]), recs, start, trace)
             case["starts"][f"{start:g}"] = {"fuzzy": f_err, "ekf": e_err}
             if trace:
                 case["traces"] = {"fuzzy": f_tr, "EKF": e_tr}
-        case["fuzzy_mean_gain"] = run(fuzzy(lmn, sigma_v, q, p, "mean"), recs, WRONG_INIT)[0]
+        case["fuzzy_mean_gain"] = run(fuzzy(lmn, sigma_v, chosen, "mean"), recs, WRONG_INIT)[0]
         dissertation = FuzzySocObserver(lmn, 1.0, 25000.0)
         case["fuzzy_dissertation_q"] = run(dissertation, recs, WRONG_INIT)[0]
         cases.append(case)
@@ -186,7 +227,7 @@ def stage_validation(tuning: dict[str, Any]) -> dict[str, Any]:
             flush=True,
         )
     return {"chosen": chosen, "sigma_v_V": sigma_v, "cases": cases,
-            "gains": gain_spread(lmn, sigma_v, q, p)}  # fmt: skip
+            "gains": gain_spread(lmn, sigma_v, chosen)}  # fmt: skip
 
 
 def stage_voltage() -> dict[str, Any]:
@@ -239,7 +280,7 @@ def stage_robustness(tuning: dict[str, Any]) -> dict[str, Any]:
         recs = pan_records(temp, name)
         for n_fault, fault in enumerate(FAULTS):
             damaged = faulty(recs, fault, seed=100 * n_file + n_fault)
-            f_err = run(fuzzy(lmn, sigma_v, chosen["q"], chosen["p"]), damaged, WRONG_INIT)[0]
+            f_err = run(fuzzy(lmn, sigma_v, chosen), damaged, WRONG_INIT)[0]
             rows.append({"file": f"{temp} {name}", "fault": fault, "fuzzy": f_err})
             print(f"{temp} {name} {fault}: {f_err['rmse_after_entry']}", flush=True)
     return {"rows": rows}
@@ -252,6 +293,10 @@ def _pct(value: float | None) -> str:
 
 def _seconds(value: float | None) -> str:
     return "never" if value is None else f"{value:.0f}"
+
+
+def _score_text(value: float) -> str:
+    return _pct(value) if np.isfinite(value) else "not entered"
 
 
 def _verdict(ok: bool) -> str:
@@ -275,15 +320,22 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
             "setting scored by the mean RMSE after the first entry into the 2 % band over those "
             "nine files, from SoC 50 % (a file not entering within 300 s disqualifies it). "
             f"R from the model's free-run voltage RMSE on them, {1e3 * tun['sigma_v_V']:.1f} mV. "
-            f"Chosen: fuzzy q = {ch['q']:g} per sample, slope exponent p = {ch['p']:g}; "
-            f"EKF SoC process noise {ch['ekf_q_soc']:g}. Errors in % SoC.",
+            "The same files with a current offset of ±1 % of full scale: a setting is admissible "
+            f"when its RMSE after entry stays ≤ {100 * ROBUST_LIMIT:.0f} % on each; the chosen one "
+            "has the smallest mean over the clean and the offset files. "
+            f"Chosen: fuzzy q = {ch['q']:g} per sample, slope exponent p = {ch['p']:g}, "
+            f"hand-over ratio h = {ch['h']:g}; EKF SoC process noise {ch['ekf_q_soc']:g}. "
+            "Errors in % SoC.",
             "",
         ]
-        rows = [[f"{g['q']:g}", f"{g['p']:g}", _pct(g["score"]) if np.isfinite(g["score"])
-                 else "not entered"] for g in tun["grid"]]  # fmt: skip
-        rows += [[f"EKF {g['q_soc']:g}", "", _pct(g["score"]) if np.isfinite(g["score"])
-                  else "not entered"] for g in tun["ekf_grid"]]  # fmt: skip
-        lines += [markdown_table(["q", "p", "mean RMSE after entry, Cycle_1..3"], rows), ""]
+        rows = [[f"{g['q']:g}", f"{g['p']:g}", f"{g['h']:g}", _score_text(g["score"]),
+                 _score_text(g["score_with_faults"]), _score_text(g["worst_fault"])]
+                for g in tun["grid"]]  # fmt: skip
+        rows += [[f"EKF {g['q_soc']:g}", "", "", _score_text(g["score"]), "", ""]
+                 for g in tun["ekf_grid"]]  # fmt: skip
+        header = ["q", "p", "h", "mean RMSE after entry, Cycle_1..3", "mean with ±1 % offset",
+                  "worst with ±1 % offset"]  # fmt: skip
+        lines += [markdown_table(header, rows), ""]
         rows = []
         for temp, c in tun["check"].items():
             rows.append([f"{temp} Cycle_4", _pct(c["fuzzy"]["rmse_after_entry"]),
@@ -324,13 +376,72 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
     rob = results.get("pan-robustness")
     if rob:
         lines += _robustness_lines(rob, command)
+    if val or rob:
+        lines += _falls_short_lines(val, rob)
     return lines
+
+
+def _falls_short_lines(val: dict[str, Any] | None, rob: dict[str, Any] | None) -> list[str]:
+    """The page's "what falls short" of the Panasonic stages, from their results."""
+    bullets = []
+    if val:
+        missed, over, worse, internal = [], 0, 0, []
+        for c in val["cases"]:
+            for start, pair in c["starts"].items():
+                f, e = pair["fuzzy"], pair["ekf"]
+                internal.append(f.get("max_soc_internal", float("nan")))
+                if _target_met(f, e):
+                    continue
+                missed.append(f"{c['temperature']} {c['cycle']} from {100 * float(start):.0f} %")
+                rmse = f["rmse_after_entry"]
+                over += rmse is None or rmse > TARGET
+                worse += rmse is None or (e["rmse_after_entry"] is not None
+                                          and rmse > e["rmse_after_entry"])  # fmt: skip
+        n_runs = sum(len(c["starts"]) for c in val["cases"])
+        if missed:
+            bullets.append(
+                f"- **Validation target missed in {len(missed)} of {n_runs} runs** "
+                f"({'; '.join(missed)}): above {100 * TARGET:.0f} % in {over}, above the EKF in "
+                f"{worse}. The observer is the LMN's free run corrected, so the LMN's voltage "
+                "error on these files (`pan-voltage`) is its limit."
+            )
+        else:
+            bullets.append(f"- The validation target is met in all {n_runs} runs.")
+        diffs = [abs(c["starts"]["0.5"]["fuzzy"]["rmse_after_entry"]
+                     - c["fuzzy_mean_gain"]["rmse_after_entry"]) for c in val["cases"]]  # fmt: skip
+        better = sum(c["starts"]["0.5"]["fuzzy"]["rmse_after_entry"]
+                     < c["fuzzy_mean_gain"]["rmse_after_entry"] for c in val["cases"])  # fmt: skip
+        bullets.append(
+            f"- The blended local gains against their mean: better on {better} of "
+            f"{len(diffs)} files, RMSE after entry apart by {100 * max(diffs):.2f} % SoC at most."
+        )
+        bullets.append(
+            f"- The internal SoC reached {100 * max(internal):.1f} % at most on these runs (its "
+            f"box ends at {100 * (1 + SOC_MARGIN):.0f} %): at rest at full charge the LMN's rest "
+            "voltage lies below the measured one, so the correction pushes the state against "
+            "the bound."
+        )
+    if rob:
+        failed = [f"{r['file']} {r['fault']}" for r in rob["rows"] if not _robust(r["fuzzy"])]
+        nan = sum(not r["fuzzy"]["finite"] for r in rob["rows"])
+        text = "; ".join(failed) if failed else "none"
+        bullets.append(
+            f"- Under the sensor faults {len(failed)} of {len(rob['rows'])} runs exceed "
+            f"{100 * ROBUST_LIMIT:.0f} % ({text}); {nan} produced a NaN."
+        )
+    return ["### What falls short on the Panasonic cell", "", *bullets, ""]
+
+
+def _robust(f: dict[str, Any]) -> bool:
+    """Never NaN, entered, RMSE after entry ≤ :data:`ROBUST_LIMIT`."""
+    rmse = f["rmse_after_entry"]
+    return bool(f["finite"] and f["entered_in_time"] and rmse is not None and rmse <= ROBUST_LIMIT)
 
 
 def _target_met(f: dict[str, Any], e: dict[str, Any]) -> bool:
     """Fuzzy entered within 300 s, its RMSE after entry ≤ 1 % and ≤ the EKF's."""
     rmse, rmse_ekf = f["rmse_after_entry"], e["rmse_after_entry"]
-    if not f["entered_in_time"] or rmse is None or rmse > 0.01:
+    if not f["entered_in_time"] or rmse is None or rmse > TARGET:
         return False
     return rmse_ekf is None or rmse <= rmse_ekf
 
@@ -392,7 +503,7 @@ def _robustness_lines(rob: dict[str, Any], command: str) -> list[str]:
     rows, failed = [], 0
     for r in rob["rows"]:
         f = r["fuzzy"]
-        ok = f["finite"] and f["rmse_after_entry"] is not None and f["rmse_after_entry"] <= 0.02
+        ok = _robust(f)
         failed += not ok
         rows.append([r["file"], r["fault"], _seconds(f["first_entry_time_s"]),
                      _pct(f["rmse_after_entry"]), _pct(f["max_abs_after_entry"]),

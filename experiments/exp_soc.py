@@ -88,8 +88,11 @@ STAGE_INPUTS: dict[str, tuple[Path, ...]] = {
 
 def pan_settings() -> dict[str, Any]:
     """What the Panasonic stages compute with, beyond the model files (their cache key)."""
-    return {"fuzzy_q": pan.FUZZY_Q, "fuzzy_p": pan.FUZZY_P, "ekf_q_soc": pan.EKF_Q_SOC,
-            "starts": pan.STARTS, "faults": pan.FAULTS, "wrong_init": pan.WRONG_INIT}  # fmt: skip
+    return {"fuzzy_q": pan.FUZZY_Q, "fuzzy_p": pan.FUZZY_P, "handover": pan.HANDOVER,
+            "tuning_faults": pan.TUNING_FAULTS, "robust_limit": pan.ROBUST_LIMIT,
+            "soc_margin": pan.SOC_MARGIN,
+            "ekf_q_soc": pan.EKF_Q_SOC, "starts": pan.STARTS, "faults": pan.FAULTS,
+            "wrong_init": pan.WRONG_INIT}  # fmt: skip
 
 
 def _file_hash(path: Path) -> str | None:
