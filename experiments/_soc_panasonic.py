@@ -44,6 +44,7 @@ STARTS = (0.5, 0.0, 1.0)
 FUZZY_Q = (1e-12, 3e-12, 1e-11, 3e-11)
 FUZZY_P = (0.0, 1.0, 2.0)
 HANDOVER = (1.5, 2.0, 4.0)
+ABLATION_P = 2.0  # the slope exponent of the blending ablation: local gains ∝ the local slope
 TUNING_FAULTS = ("offset +1 %", "offset -1 %")
 SOC_MARGIN = 0.02  # the box of the internal SoC: [-margin, 1 + margin]
 ROBUST_LIMIT = 0.02  # RMSE after entry under a sensor fault, SoC fraction
@@ -189,16 +190,16 @@ def _brief(files, runs) -> list[dict[str, Any]]:
 
 
 def gain_spread(model, sigma_v: float, setting: dict[str, float]) -> dict[str, Any]:
-    """Local SoC gains and OCV slopes of the chosen observer and of ``Q = q·I``-like noise."""
+    """Local SoC gains and OCV slopes of the chosen observer and with the slope exponent
+    :data:`ABLATION_P` (the correlation of the latter's |gain| with the |slope|)."""
     chosen = fuzzy(model, sigma_v, setting).design
-    uniform = fuzzy(model, sigma_v, {**setting, "p": 0.0}).design
+    sloped = fuzzy(model, sigma_v, {**setting, "p": ABLATION_P}).design
+    k_sloped = sloped.K[:, sloped.soc_index]
     return {
         "slopes": chosen.slopes.tolist(),
         "k_soc": chosen.K[:, chosen.soc_index].tolist(),
-        "k_soc_uniform": uniform.K[:, uniform.soc_index].tolist(),
-        "slope_gain_correlation": float(
-            np.corrcoef(np.abs(chosen.slopes), np.abs(chosen.K[:, chosen.soc_index]))[0, 1]
-        ),
+        "k_soc_sloped": k_sloped.tolist(),
+        "slope_gain_correlation": float(np.corrcoef(np.abs(sloped.slopes), np.abs(k_sloped))[0, 1]),
     }
 
 
@@ -217,6 +218,9 @@ def stage_validation(tuning: dict[str, Any]) -> dict[str, Any]:
             if trace:
                 case["traces"] = {"fuzzy": f_tr, "EKF": e_tr}
         case["fuzzy_mean_gain"] = run(fuzzy(lmn, sigma_v, chosen, "mean"), recs, WRONG_INIT)[0]
+        for blending in ("validity", "mean"):  # the blending where the local gains differ
+            sloped = fuzzy(lmn, sigma_v, {**chosen, "p": ABLATION_P}, blending)
+            case[f"fuzzy_sloped_{blending}"] = run(sloped, recs, WRONG_INIT)[0]
         dissertation = FuzzySocObserver(lmn, 1.0, 25000.0)
         case["fuzzy_dissertation_q"] = run(dissertation, recs, WRONG_INIT)[0]
         cases.append(case)
@@ -381,6 +385,21 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
     return lines
 
 
+def _ablation_pairs(val: dict[str, Any]) -> list[tuple[str, list[float], list[float]]]:
+    """RMSE after entry from 50 % with the blended and with the mean gains, per file."""
+
+    def rmse(c: dict[str, Any], key: str) -> float:
+        return (c["starts"]["0.5"]["fuzzy"] if key == "chosen" else c[key])["rmse_after_entry"]
+
+    cases = val["cases"]
+    return [
+        ("the chosen observer", [rmse(c, "chosen") for c in cases],
+         [rmse(c, "fuzzy_mean_gain") for c in cases]),
+        (f"p = {ABLATION_P:g}", [rmse(c, "fuzzy_sloped_validity") for c in cases],
+         [rmse(c, "fuzzy_sloped_mean") for c in cases]),
+    ]  # fmt: skip
+
+
 def _falls_short_lines(val: dict[str, Any] | None, rob: dict[str, Any] | None) -> list[str]:
     """The page's "what falls short" of the Panasonic stages, from their results."""
     bullets = []
@@ -407,14 +426,13 @@ def _falls_short_lines(val: dict[str, Any] | None, rob: dict[str, Any] | None) -
             )
         else:
             bullets.append(f"- The validation target is met in all {n_runs} runs.")
-        diffs = [abs(c["starts"]["0.5"]["fuzzy"]["rmse_after_entry"]
-                     - c["fuzzy_mean_gain"]["rmse_after_entry"]) for c in val["cases"]]  # fmt: skip
-        better = sum(c["starts"]["0.5"]["fuzzy"]["rmse_after_entry"]
-                     < c["fuzzy_mean_gain"]["rmse_after_entry"] for c in val["cases"])  # fmt: skip
-        bullets.append(
-            f"- The blended local gains against their mean: better on {better} of "
-            f"{len(diffs)} files, RMSE after entry apart by {100 * max(diffs):.2f} % SoC at most."
-        )
+        for what, blended, mean in _ablation_pairs(val):
+            apart = max(abs(a - b) for a, b in zip(blended, mean, strict=True))
+            better = sum(a < b for a, b in zip(blended, mean, strict=True))
+            bullets.append(
+                f"- The blended local gains against their mean ({what}): better on {better} of "
+                f"{len(mean)} files, RMSE after entry apart by {100 * apart:.2f} % SoC at most."
+            )
         bullets.append(
             f"- The internal SoC reached {100 * max(internal):.1f} % at most on these runs (its "
             f"box ends at {100 * (1 + SOC_MARGIN):.0f} %): at rest at full charge the LMN's rest "
@@ -465,14 +483,17 @@ def _validation_lines(val: dict[str, Any], command: str) -> list[str]:
         ablation.append([
             label, _pct(c["starts"]["0.5"]["fuzzy"]["rmse_after_entry"]),
             _pct(c["fuzzy_mean_gain"]["rmse_after_entry"]),
+            _pct(c["fuzzy_sloped_validity"]["rmse_after_entry"]),
+            _pct(c["fuzzy_sloped_mean"]["rmse_after_entry"]),
             _pct(c["fuzzy_dissertation_q"]["rmse_after_entry"]),
             _seconds(c["fuzzy_dissertation_q"]["first_entry_time_s"]),
         ])  # fmt: skip
     g = val["gains"]
-    k, k_u, b = np.abs(g["k_soc"]), np.abs(g["k_soc_uniform"]), np.abs(g["slopes"])
+    k, k_s, b = np.abs(g["k_soc"]), np.abs(g["k_soc_sloped"]), np.abs(g["slopes"])
     header = ["file", "start", "fuzzy entry / s", "fuzzy RMSE", "fuzzy max", "EKF entry / s",
               "EKF RMSE", "EKF max", "target met"]  # fmt: skip
     ablation_header = ["file", "blended local gains", "mean gain",
+                       f"p = {ABLATION_P:g}: blended", f"p = {ABLATION_P:g}: mean gain",
                        "Q = I, R = 25000 (dissertation)", "its entry / s"]  # fmt: skip
     return [
         "### Panasonic 18650PF: validation files",
@@ -484,11 +505,13 @@ def _validation_lines(val: dict[str, Any], command: str) -> list[str]:
         "",
         markdown_table(header, rows),
         "",
-        "**The blending earns its keep?** The local SoC gains of the chosen observer range "
-        f"{k.min():.3g} .. {k.max():.3g} (per normalised volt) where the local OCV slopes range "
-        f"{b.min():.3g} .. {b.max():.3g} (correlation of |gain| and |slope| "
-        f"{g['slope_gain_correlation']:.2f}); with the slope exponent 0 they would range "
-        f"{k_u.min():.3g} .. {k_u.max():.3g}. Ablation from 50 %, RMSE after entry in % SoC:",
+        "**The blending earns its keep?** The local OCV slopes range "
+        f"{b.min():.3g} .. {b.max():.3g} (normalised volt per SoC fraction); the local SoC "
+        f"gains of the chosen observer (p = {val['chosen']['p']:g}) {k.min():.3g} .. "
+        f"{k.max():.3g} (per normalised volt), with p = {ABLATION_P:g} {k_s.min():.3g} .. "
+        f"{k_s.max():.3g} (correlation of |gain| and |slope| {g['slope_gain_correlation']:.2f}). "
+        "Ablation from 50 %, RMSE after entry in % SoC, at the chosen q and h, and with "
+        f"p = {ABLATION_P:g}:",
         "",
         markdown_table(ablation_header, ablation),
         "",
