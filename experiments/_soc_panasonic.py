@@ -44,6 +44,7 @@ STARTS = (0.5, 0.0, 1.0)
 FUZZY_Q = (1e-12, 3e-12, 1e-11, 3e-11)
 FUZZY_P = (0.0, 1.0, 2.0)
 HANDOVER = (1.5, 2.0, 4.0)
+ITERATIONS = (1, 10)  # start-up measurement updates per sample, chosen from 0 % (a steep slope)
 ABLATION_P = 2.0  # the slope exponent of the blending ablation: local gains ∝ the local slope
 TUNING_FAULTS = ("offset +1 %", "offset -1 %")
 SOC_MARGIN = 0.02  # the box of the internal SoC: [-margin, 1 + margin]
@@ -83,7 +84,7 @@ def fuzzy(model, sigma_v: float, chosen: dict[str, float], blending: str = "vali
     noise = ProcessNoise(soc=chosen["q"], slope_exponent=chosen["p"])
     return FuzzySocObserver(
         model, noise, r, gain_blending=blending, initial_soc_sd=0.3, handover_ratio=chosen["h"],
-        soc_margin=SOC_MARGIN,
+        soc_margin=SOC_MARGIN, startup_iterations=int(chosen.get("iterations", max(ITERATIONS))),
     )  # fmt: skip
 
 
@@ -163,6 +164,13 @@ def stage_tuning() -> dict[str, Any]:
         print(f"ekf q {q_soc:g}: {ekf_grid[-1]['score']:.4f}", flush=True)
     best = _choose(grid)
     chosen = {"q": best["q"], "p": best["p"], "h": best["h"]}
+    from_empty = {}  # the start-up iterations: from 0 %, where the OCV is steepest
+    for iterations in ITERATIONS:
+        observer = fuzzy(lmn, sigma_v, {**chosen, "iterations": iterations})
+        runs = [run(observer, recs, 0.0)[0] for recs in files.values()]
+        from_empty[iterations] = {"score": _score(runs), "runs": _brief(files, runs)}
+        print(f"start-up iterations {iterations} from 0 %: {from_empty[iterations]['score']:.4f}")
+    chosen["iterations"] = min(ITERATIONS, key=lambda n: from_empty[n]["score"])
     best_ekf = min(ekf_grid, key=lambda g: g["score"])
     check = {}
     for temp in PAN_TEMPS:
@@ -177,6 +185,7 @@ def stage_tuning() -> dict[str, Any]:
         "grid": grid,
         "ekf_grid": ekf_grid,
         "chosen": {**chosen, "ekf_q_soc": best_ekf["q_soc"]},
+        "from_empty": {str(n): v for n, v in from_empty.items()},
         "check": check,
     }
 
@@ -328,7 +337,8 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
             f"when its RMSE after entry stays ≤ {100 * ROBUST_LIMIT:.0f} % on each; the chosen one "
             "has the smallest mean over the clean and the offset files. "
             f"Chosen: fuzzy q = {ch['q']:g} per sample, slope exponent p = {ch['p']:g}, "
-            f"hand-over ratio h = {ch['h']:g}; EKF SoC process noise {ch['ekf_q_soc']:g}. "
+            f"hand-over ratio h = {ch['h']:g}, {ch['iterations']} start-up updates per sample; "
+            f"EKF SoC process noise {ch['ekf_q_soc']:g}. "
             "Errors in % SoC.",
             "",
         ]
@@ -340,6 +350,18 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
         header = ["q", "p", "h", "mean RMSE after entry, Cycle_1..3", "mean with ±1 % offset",
                   "worst with ±1 % offset"]  # fmt: skip
         lines += [markdown_table(header, rows), ""]
+        rows = [[n, _score_text(v["score"]),
+                 str(sum(not r["entered_in_time"] for r in v["runs"]))]
+                for n, v in tun["from_empty"].items()]  # fmt: skip
+        lines += [
+            "Start-up measurement updates per sample at the chosen q, p, h, from SoC 0 % on "
+            f"Cycle_1..3 (the OCV is steepest there); chosen: {ch['iterations']}.",
+            "",
+            markdown_table(
+                ["updates", "mean RMSE after entry", "files not entered in 300 s"], rows
+            ),
+            "",
+        ]
         rows = []
         for temp, c in tun["check"].items():
             rows.append([f"{temp} Cycle_4", _pct(c["fuzzy"]["rmse_after_entry"]),

@@ -158,3 +158,29 @@ def test_bad_hand_over_and_margin_options_are_refused_by_name(curved_model):
         FuzzySocObserver(curved_model, handover_ratio=0.5)
     with pytest.raises(ValueError, match="soc_margin"):
         FuzzySocObserver(curved_model, soc_margin=-0.01)
+
+
+@pytest.mark.slow
+def test_the_iterated_start_up_update_inverts_the_curved_ocv_in_one_sample(curved_model):
+    """At rest with an almost exact measurement (small R, a wide prior) the first correction
+    should solve ``h(ŝ) = y``: the iterated update does (the next a-priori voltage is the
+    measured one), the plain linearised update at the wrong guess stops short."""
+    table = _rest(50, 0.0)
+    table["soc"] = 0.8
+    v_true = float(curved_model.simulate(table)[-1])
+    table["voltage_V"] = v_true
+    table = table.drop(columns="soc")
+    warm = curved_model.network_.max_lag
+    estimates = {}
+    for iterations in (1, 20):
+        observer = FuzzySocObserver(
+            curved_model, ProcessNoise(soc=1e-9), 1e-6, initial_soc_sd=1.0,
+            startup_iterations=iterations,
+        )  # fmt: skip
+        estimates[iterations] = observer.estimate(table, soc_init=0.1)
+    iterated, plain = estimates[20], estimates[1]
+    assert iterated.voltage_hat_V[warm + 1] == pytest.approx(v_true, abs=1e-3)
+    assert iterated.soc_internal[warm] == pytest.approx(0.8, abs=0.01)
+    assert abs(plain.soc_internal[warm] - 0.8) > 0.05
+    with pytest.raises(ValueError, match="startup_iterations"):
+        FuzzySocObserver(curved_model, startup_iterations=0)

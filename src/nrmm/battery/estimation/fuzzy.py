@@ -86,6 +86,11 @@ class FuzzySocObserver:
     handover_ratio
         The hand-over margin (≥ 1): the propagated variance approaches the steady state from
         above and reaches it only asymptotically, so ``1`` would never hand over.
+    startup_iterations
+        Measurement updates per sample during the start-up of a network without output
+        feedback (``n = 0``): each relinearises the output at the last estimate (the iterated
+        extended Kalman update), so a steep local OCV slope at a wrong guess does not stop the
+        first correction short while the covariance collapses; ``1``: the plain update.
     soc_margin
         The corrected SoC state is bounded to [-soc_margin, 1 + soc_margin] (fraction), the
         output states to the plausible voltage range (``voltage_margin``).
@@ -104,11 +109,16 @@ class FuzzySocObserver:
         startup_gain: bool = True,
         handover_ratio: float = 2.0,
         soc_margin: float = 0.02,
+        startup_iterations: int = 10,
     ) -> None:
         if not initial_soc_sd > 0.0:
             raise ValueError(f"initial_soc_sd: expected > 0, got {initial_soc_sd}")
         if not handover_ratio >= 1.0:
             raise ValueError(f"handover_ratio: expected >= 1, got {handover_ratio}")
+        if not (isinstance(startup_iterations, int) and startup_iterations >= 1):
+            raise ValueError(
+                f"startup_iterations: expected an integer >= 1, got {startup_iterations}"
+            )
         if not soc_margin >= 0.0:
             raise ValueError(f"soc_margin: expected >= 0 (SoC fraction), got {soc_margin}")
         if hysteresis_start not in (-1.0, 1.0):
@@ -123,6 +133,7 @@ class FuzzySocObserver:
         self.startup_gain = bool(startup_gain)
         self.handover_ratio = float(handover_ratio)
         self.soc_margin = float(soc_margin)
+        self.startup_iterations = int(startup_iterations)
         self._signals = _signal_bank(model)
         self._args = self._kernel_arguments()
         self.reset(0.5)
@@ -221,8 +232,10 @@ class FuzzySocObserver:
             self.soc_margin, self.handover_ratio, -self.voltage_margin, 1.0 + self.voltage_margin,
         ])  # fmt: skip
         previous = int(d.validity_at == "previous")
+        startup = int(self.startup_gain)
         icfg = np.array(
-            [d.n_output, d.soc_index, net.max_lag, previous, int(self.startup_gain)], np.int64
+            [d.n_output, d.soc_index, net.max_lag, previous, startup, self.startup_iterations],
+            np.int64,
         )
         return tuple(
             np.ascontiguousarray(a)

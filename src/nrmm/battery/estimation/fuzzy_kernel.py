@@ -26,7 +26,11 @@ gains (designed for the steady state, they would take minutes to correct a 50 % 
 the SoC variance ``P⁻[s, s]`` has fallen to ``h`` times the blended steady-state variance of the
 local filters ``Σ Φ_i P_i[s, s]`` (the hand-over ratio ``h > 1``: with the optimal gain the
 variance approaches the steady state from above and reaches it only asymptotically); from then
-on (latched until the next reset) the blended local gains. **Bounds**: a corrected state is
+on (latched until the next reset) the blended local gains. During the start-up of a network
+without output states the measurement update is iterated (Gauss-Newton, the iterated extended
+Kalman update, :func:`_iterated_update`): at a wrong guess where the local OCV is steep the
+linearised first correction stops short while the covariance collapses, and the estimate then
+crawls for an hour. **Bounds**: a corrected state is
 projected onto the box ``[-m, 1 + m]`` for the SoC entries and the plausible normalised voltage
 range for the output entries (estimate projection; the covariance is not changed).
 
@@ -59,7 +63,7 @@ KIND_CURRENT, KIND_LOWPASS, KIND_RELAX, KIND_HYST, KIND_TEMPERATURE = range(5)
 CFG_CAPACITY_AS, CFG_ETA, CFG_DT, CFG_V_LOW, CFG_V_SPAN, CFG_V_MIN, CFG_V_MAX = range(7)
 CFG_SOC_LOW, CFG_SOC_SPAN, CFG_R, CFG_SOC_MARGIN, CFG_HANDOVER, CFG_Y_MIN, CFG_Y_MAX = range(7, 14)
 # entries of the integer configuration vector ``icfg``
-ICFG_N_OUTPUT, ICFG_SOC_INDEX, ICFG_MAX_LAG, ICFG_PREVIOUS, ICFG_STARTUP = range(5)
+ICFG_N_OUTPUT, ICFG_SOC_INDEX, ICFG_MAX_LAG, ICFG_PREVIOUS, ICFG_STARTUP, ICFG_ITERATIONS = range(6)
 # entries of the scalar state ``scal``
 SCAL_SEEN, SCAL_V_HAT, SCAL_SOC_SD, SCAL_HANDED_OVER = range(4)
 
@@ -184,16 +188,7 @@ def observer_sample(
     # validities (eq. 2.4-2.5) at the partition point of this sample or the previous one
     lag = icfg[ICFG_PREVIOUS]
     soc_v = x[s_idx] if lag == 1 else x[s_idx] + delta
-    z_soc = (soc_v - cfg[CFG_SOC_LOW]) / cfg[CFG_SOC_SPAN]
-    n_dims = part_sig.size
-    log_mu = np.zeros(m_models)
-    for d in range(n_dims):
-        z = z_soc if part_sig[d] < 0 else hist[part_sig[d], lag]
-        for i in range(m_models):
-            r = z - centers[i, d]
-            log_mu[i] -= 0.5 * inv_sigma2[i, d] * r * r
-    phi = np.exp(log_mu - log_mu.max())
-    phi /= phi.sum()
+    phi = _validities(soc_v, hist, lag, part_sig, centers, inv_sigma2, cfg)
     # u_aug (eq. 2.38): the exogenous regressors, the constant 1, Δ
     n_reg = reg_sig.size
     u = np.empty(n_reg + 2)
@@ -225,10 +220,12 @@ def observer_sample(
         return _finish(x, P, x_prior, scal, seen, s_idx, scal[SCAL_V_HAT], flags)
     p_prior = _sandwich(a_bar, P, q_bar)
     v_hat = y_hat * cfg[CFG_V_SPAN] + cfg[CFG_V_LOW]
+    iterate = False
     if icfg[ICFG_STARTUP] == 1 and scal[SCAL_HANDED_OVER] == 0.0:
         if p_prior[s_idx, s_idx] <= cfg[CFG_HANDOVER] * p_ss:
             scal[SCAL_HANDED_OVER] = 1.0  # converged: the local gains from here on
         else:
+            iterate = n == 0 and icfg[ICFG_ITERATIONS] > 1
             # start-up: the SoC is still more uncertain than in the steady state of the local
             # filters, so their gains would be too small; the gain of the propagated covariance
             pc = _matvec(p_prior, c_bar)
@@ -237,7 +234,13 @@ def observer_sample(
                 cpc += c_bar[r] * pc[r]
             k_bar = pc / (cpc + cfg[CFG_R])
     if correct and plausible:
-        x_post = x_prior + k_bar * (y_meas - y_hat)  # eq. 2.42
+        if iterate:  # start-up without output states: relinearise at the estimate
+            x_post, k_bar, c_bar = _iterated_update(
+                x_prior, p_prior, y_meas, C, b_row, u, hist, lag, x[s_idx], part_sig, centers,
+                inv_sigma2, cfg, s_idx, icfg[ICFG_ITERATIONS],
+            )  # fmt: skip
+        else:
+            x_post = x_prior + k_bar * (y_meas - y_hat)  # eq. 2.42
         if math.isfinite(x_post.sum()):
             x_prior = x_post
             gain = np.empty((n_x, n_x))
@@ -251,6 +254,66 @@ def observer_sample(
         _project(x_prior, n, cfg)
     P[:, :] = 0.5 * (p_prior + p_prior.T)
     return _finish(x, P, x_prior, scal, seen, s_idx, v_hat, flags)
+
+
+@njit(cache=True, nogil=True)
+def _validities(soc, hist, lag, part_sig, centers, inv_sigma2, cfg):
+    """``Φ_i`` (eq. 2.4-2.5) at the partition point with the SoC ``soc`` (fraction) and the
+    other partition signals ``lag`` samples back."""
+    m_models = centers.shape[0]
+    z_soc = (soc - cfg[CFG_SOC_LOW]) / cfg[CFG_SOC_SPAN]
+    log_mu = np.zeros(m_models)
+    for d in range(part_sig.size):
+        z = z_soc if part_sig[d] < 0 else hist[part_sig[d], lag]
+        for i in range(m_models):
+            r = z - centers[i, d]
+            log_mu[i] -= 0.5 * inv_sigma2[i, d] * r * r
+    phi = np.exp(log_mu - log_mu.max())
+    return phi / phi.sum()
+
+
+@njit(cache=True, nogil=True)
+def _iterated_update(
+    x_prior, p_prior, y_meas, C, b_row, u, hist, lag, soc_previous, part_sig, centers,
+    inv_sigma2, cfg, s_idx, iterations,
+):  # fmt: skip
+    """The iterated (Gauss-Newton) measurement update of a network without output states:
+    ``x_{j+1} = x⁻ + K_j (y − h(x_j) − H_j (x⁻ − x_j))``, ``K_j = P⁻ H_jᵀ / (H_j P⁻ H_jᵀ + R)``
+    with ``h(x) = Σ Φ_i(x) (C_i x + D_i u)`` and ``H_j = Σ Φ_i(x_j) C_i`` at the iterate (the
+    first iterate is the plain update). Returns the estimate, the last gain and output row."""
+    n_x, m_models, n_u = x_prior.size, C.shape[0], b_row.shape[1]
+    exo = np.zeros(m_models)  # D_i u: every regressor but the SoC's
+    for i in range(m_models):
+        for c in range(n_u - 1):
+            exo[i] += b_row[i, c] * u[c]
+    x_j = x_prior.copy()
+    k, h = np.zeros(n_x), np.zeros(n_x)
+    for _ in range(iterations):
+        soc = soc_previous if lag == 1 else x_j[s_idx]
+        phi = _validities(soc, hist, lag, part_sig, centers, inv_sigma2, cfg)
+        y_j = 0.0
+        h[:] = 0.0
+        for i in range(m_models):
+            local = exo[i]
+            for r in range(n_x):
+                local += C[i, r] * x_j[r]
+                h[r] += phi[i] * C[i, r]
+            y_j += phi[i] * local
+        pc = _matvec(p_prior, h)
+        residual, s = y_meas - y_j, cfg[CFG_R]
+        for r in range(n_x):
+            s += h[r] * pc[r]
+            residual -= h[r] * (x_prior[r] - x_j[r])
+        k = pc / s
+        x_next = x_prior + k * residual
+        _project(x_next, 0, cfg)
+        step = 0.0
+        for r in range(n_x):
+            step = max(step, abs(x_next[r] - x_j[r]))
+        x_j = x_next
+        if step < 1e-12:
+            break
+    return x_j, k, h
 
 
 @njit(cache=True, nogil=True)
