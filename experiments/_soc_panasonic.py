@@ -49,6 +49,7 @@ ABLATION_P = 2.0  # the slope exponent of the blending ablation: local gains ∝
 TUNING_FAULTS = ("offset +1 %", "offset -1 %")
 SOC_MARGIN = 0.02  # the box of the internal SoC: [-margin, 1 + margin]
 ROBUST_LIMIT = 0.02  # RMSE after entry under a sensor fault, SoC fraction
+SAME = 1e-5  # RMSEs closer than this (SoC fraction) count as equal
 TARGET = 0.01  # RMSE after entry on a validation file, SoC fraction
 EKF_Q_SOC = (1e-10,)  # the baseline as it is: the default of EkfSocEstimator
 EKF_DEFAULT = (1e-10, 1e-4, 1e-4)
@@ -450,10 +451,13 @@ def _falls_short_lines(val: dict[str, Any] | None, rob: dict[str, Any] | None) -
             bullets.append(f"- The validation target is met in all {n_runs} runs.")
         for what, blended, mean in _ablation_pairs(val):
             apart = max(abs(a - b) for a, b in zip(blended, mean, strict=True))
-            better = sum(a < b for a, b in zip(blended, mean, strict=True))
+            better = sum(a < b - SAME for a, b in zip(blended, mean, strict=True))
             bullets.append(
-                f"- The blended local gains against their mean ({what}): better on {better} of "
-                f"{len(mean)} files, RMSE after entry apart by {100 * apart:.2f} % SoC at most."
+                f"- The blended local gains against their mean ({what}): the same RMSE after "
+                "entry on every file (the local gains are equal)."
+                if apart < SAME
+                else f"- The blended local gains against their mean ({what}): better on {better} "
+                f"of {len(mean)} files, RMSE after entry apart by {100 * apart:.2f} % SoC at most."
             )
         bullets.append(
             f"- The internal SoC reached {100 * max(internal):.1f} % at most on these runs (its "
