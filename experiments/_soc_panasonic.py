@@ -2,12 +2,13 @@
 on ``ecm2rc`` (stages of ``experiments/exp_soc.py``).
 
 * ``pan-tuning``: models fitted on Cycle_1..3 of 0/10/25 °C (:mod:`_soc_models`); the fuzzy
-  observer's process noise (SoC variance ``q`` per sample, slope exponent ``p``) and hand-over
-  ratio ``h`` are chosen on those same cycles from 50 %: the smallest mean ``rmse_after_entry``
-  over the clean files and the files under a current offset of ±1 % of full scale (a small
-  ``q`` leans on coulomb counting, which an offset drifts), among the settings that stay within
-  the robustness bound (2 %) on every faulted file; the chosen settings are checked on the
-  held-out Cycle_4 (never on a validation file). The EKF keeps its default SoC process noise.
+  observer's process noise (SoC variance ``q`` per sample, slope exponent ``p``), hand-over
+  ratio ``h`` and measurement noise (``r`` times the model's voltage error) are chosen on those
+  same cycles from 50 %: the smallest mean ``rmse_after_entry`` over the clean files and the
+  files under a current offset of ±1 % of full scale (a small ``q`` leans on coulomb counting,
+  which an offset drifts), among the settings that stay within the robustness bound (2 %) on
+  every faulted file; the start-up updates per sample from 0 %; the chosen settings are checked
+  on the held-out Cycle_4 (never on a validation file). The EKF keeps its default SoC process noise.
 * ``pan-validation``: models fitted on Cycle_1..4; HWFET (HWFTa at 25 °C) and NN at each
   temperature from 50 %, 0 % and 100 % (the true start is the full charge); the ablation of the
   blending (every local model gets the mean gain) and the dissertation's tuning (Q = I,
@@ -43,7 +44,8 @@ WRONG_INIT = 0.5
 STARTS = (0.5, 0.0, 1.0)
 FUZZY_Q = (1e-12, 3e-12, 1e-11, 3e-11)
 FUZZY_P = (0.0, 1.0, 2.0)
-HANDOVER = (1.5, 2.0, 4.0)
+HANDOVER = (2.0, 4.0)
+R_SCALE = (0.5, 1.0, 2.0)  # R from this multiple of the model's voltage error
 ITERATIONS = (1, 10)  # start-up measurement updates per sample, chosen from 0 % (a steep slope)
 ABLATION_P = 2.0  # the slope exponent of the blending ablation: local gains ∝ the local slope
 TUNING_FAULTS = ("offset +1 %", "offset -1 %")
@@ -80,8 +82,9 @@ def voltage_sigma_V(model, records) -> float:
 
 
 def fuzzy(model, sigma_v: float, chosen: dict[str, float], blending: str = "validity"):
-    """The fuzzy observer with R from ``sigma_v`` (V) and ``chosen`` ``q``, ``p``, ``h``."""
-    r = measurement_noise_from_volts(model, sigma_v)
+    """The fuzzy observer with R from ``sigma_v`` (V) times ``chosen["r_scale"]`` and the
+    ``chosen`` ``q``, ``p``, ``h`` (and ``iterations``)."""
+    r = measurement_noise_from_volts(model, sigma_v * chosen["r_scale"])
     noise = ProcessNoise(soc=chosen["q"], slope_exponent=chosen["p"])
     return FuzzySocObserver(
         model, noise, r, gain_blending=blending, initial_soc_sd=0.3, handover_ratio=chosen["h"],
@@ -148,8 +151,8 @@ def stage_tuning() -> dict[str, Any]:
     files = {(t, c): pan_records(t, c) for t in PAN_TEMPS for c in TUNING_CYCLES}
     sigma_v = voltage_sigma_V(lmn, [r for recs in files.values() for r in recs])
     grid = []
-    for q, p, h in itertools.product(FUZZY_Q, FUZZY_P, HANDOVER):
-        setting = {"q": q, "p": p, "h": h}
+    for q, p, h, r_scale in itertools.product(FUZZY_Q, FUZZY_P, HANDOVER, R_SCALE):
+        setting = {"q": q, "p": p, "h": h, "r_scale": r_scale}
         observer = fuzzy(lmn, sigma_v, setting)
         runs = [run(observer, recs, WRONG_INIT)[0] for recs in files.values()]
         faulted = _fault_runs(observer, files)
@@ -164,7 +167,7 @@ def stage_tuning() -> dict[str, Any]:
         ekf_grid.append({"q_soc": q_soc, "score": _score(runs), "runs": _brief(files, runs)})
         print(f"ekf q {q_soc:g}: {ekf_grid[-1]['score']:.4f}", flush=True)
     best = _choose(grid)
-    chosen = {"q": best["q"], "p": best["p"], "h": best["h"]}
+    chosen = {k: best[k] for k in ("q", "p", "h", "r_scale")}
     from_empty = {}  # the start-up iterations: from 0 %, where the OCV is steepest
     for iterations in ITERATIONS:
         observer = fuzzy(lmn, sigma_v, {**chosen, "iterations": iterations})
@@ -333,22 +336,25 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
             f"`{command} --stage pan-tuning`. Models fitted on Cycle_1..3 at 0/10/25 °C; every "
             "setting scored by the mean RMSE after the first entry into the 2 % band over those "
             "nine files, from SoC 50 % (a file not entering within 300 s disqualifies it). "
-            f"R from the model's free-run voltage RMSE on them, {1e3 * tun['sigma_v_V']:.1f} mV. "
+            "R from a multiple (r) of the model's free-run voltage RMSE on them, "
+            f"{1e3 * tun['sigma_v_V']:.1f} mV. "
             "The same files with a current offset of ±1 % of full scale: a setting is admissible "
             f"when its RMSE after entry stays ≤ {100 * ROBUST_LIMIT:.0f} % on each; the chosen one "
             "has the smallest mean over the clean and the offset files. "
             f"Chosen: fuzzy q = {ch['q']:g} per sample, slope exponent p = {ch['p']:g}, "
-            f"hand-over ratio h = {ch['h']:g}, {ch['iterations']} start-up updates per sample; "
+            f"hand-over ratio h = {ch['h']:g}, r = {ch['r_scale']:g}, {ch['iterations']} "
+            "start-up updates per sample; "
             f"EKF SoC process noise {ch['ekf_q_soc']:g}. "
             "Errors in % SoC.",
             "",
         ]
-        rows = [[f"{g['q']:g}", f"{g['p']:g}", f"{g['h']:g}", _score_text(g["score"]),
+        rows = [[f"{g['q']:g}", f"{g['p']:g}", f"{g['h']:g}", f"{g['r_scale']:g}",
+                 _score_text(g["score"]),
                  _score_text(g["score_with_faults"]), _score_text(g["worst_fault"])]
                 for g in tun["grid"]]  # fmt: skip
-        rows += [[f"EKF {g['q_soc']:g}", "", "", _score_text(g["score"]), "", ""]
+        rows += [[f"EKF {g['q_soc']:g}", "", "", "", _score_text(g["score"]), "", ""]
                  for g in tun["ekf_grid"]]  # fmt: skip
-        header = ["q", "p", "h", "mean RMSE after entry, Cycle_1..3", "mean with ±1 % offset",
+        header = ["q", "p", "h", "r", "mean RMSE after entry, Cycle_1..3", "mean with ±1 % offset",
                   "worst with ±1 % offset"]  # fmt: skip
         lines += [markdown_table(header, rows), ""]
         rows = [[n, _score_text(v["score"]),

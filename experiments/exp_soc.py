@@ -89,6 +89,7 @@ STAGE_INPUTS: dict[str, tuple[Path, ...]] = {
 def pan_settings() -> dict[str, Any]:
     """What the Panasonic stages compute with, beyond the model files (their cache key)."""
     return {"fuzzy_q": pan.FUZZY_Q, "fuzzy_p": pan.FUZZY_P, "handover": pan.HANDOVER,
+            "r_scale": pan.R_SCALE,
             "iterations": pan.ITERATIONS,
             "tuning_faults": pan.TUNING_FAULTS, "robust_limit": pan.ROBUST_LIMIT,
             "soc_margin": pan.SOC_MARGIN,
