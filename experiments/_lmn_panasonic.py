@@ -88,7 +88,7 @@ def _hppc_levels(temp: str, cap: float, parity: int | None) -> list:
     return [r for k, r in enumerate(records) if parity is None or k % 2 == parity]
 
 
-def _training(cycles: tuple[str, ...], pulses: int | bool | None, cap: float) -> list:
+def training_records(cycles: tuple[str, ...], pulses: int | bool | None, cap: float) -> list:
     """Drive cycles ``cycles`` at every temperature, plus HPPC levels of parity ``pulses``
     (``None``: all levels; ``False``: none)."""
     out = [r for t in PAN_TEMPS for n in cycles for r in pan_records(_pan_file(t, n), cap)]
@@ -184,7 +184,7 @@ def _pan_selection(force: bool, cap: float, tau: float) -> dict[str, Any]:
     Each is cached on its own (``panasonic_split_<name>.json``)."""
 
     def candidate(name: str, structure: Any, settings: dict[str, Any], pulses: bool) -> dict:
-        train = _training(SPLIT_TRAIN, 0 if pulses else False, cap)
+        train = training_records(SPLIT_TRAIN, 0 if pulses else False, cap)
         model = _lmn(structure, cap, tau, **settings).fit(train)
         out = _scored(model, _check_sets(cap))
         out |= {
@@ -196,7 +196,7 @@ def _pan_selection(force: bool, cap: float, tau: float) -> dict[str, Any]:
         return out
 
     def ecm(pulses: bool) -> dict[str, Any]:
-        train = _training(SPLIT_TRAIN, 0 if pulses else False, cap)
+        train = training_records(SPLIT_TRAIN, 0 if pulses else False, cap)
         return _scored(_ecm(cap).fit(trim_training_rests(train, REST_KEEP_S)), _check_sets(cap))
 
     candidates = {
@@ -231,7 +231,7 @@ def _all_cycles() -> tuple[str, ...]:
 def _pan_final(force: bool, cap: float, tau: float, chosen: str) -> dict[str, Any]:
     def compute() -> dict[str, Any]:
         structure, settings, pulses = _pan_candidates()[chosen]
-        train = _training(_all_cycles(), None if pulses else False, cap)
+        train = training_records(_all_cycles(), None if pulses else False, cap)
         c0 = time.process_time()
         lmn = _lmn(structure, cap, tau, **settings).fit(train)
         fit_cpu = time.process_time() - c0
@@ -259,7 +259,7 @@ def _pan_ecm(force: bool, cap: float) -> dict[str, Any]:
     targets name), ``ecm2rc + pulse tests`` on the LMN's training data."""
 
     def compute(pulses: bool) -> dict[str, Any]:
-        train = _training(_all_cycles(), None if pulses else False, cap)
+        train = training_records(_all_cycles(), None if pulses else False, cap)
         ecm = _ecm(cap).fit(trim_training_rests(train, REST_KEEP_S))
         name = "ecm2rc + pulse tests" if pulses else "ecm2rc"
         save_model(ecm, OUT / ECM_FILES[name])

@@ -1,12 +1,14 @@
 """The Panasonic cell models of the SoC experiment, fitted once and kept as model files.
 
 Two pairs of models (the ``panasonic18650pf`` LMN preset and the ``ecm2rc`` baseline, fitted as
-``experiments/exp_lmn.py`` does): one on Cycle_1..3 of 0/10/25 °C, on which the observers are
-*tuned* with Cycle_4 as the check; one on Cycle_1..4, which the validation files (HWFET/HWFTa,
-NN) are estimated with. The files live in ``results/experiments/soc/``; a file is reused while
-the configuration written next to it (``<name>.config.json``) is unchanged (not keyed on the
-library's code: the estimators change far more often than the cell models, and a model file is
-validated on load). Delete the files to refit.
+``experiments/exp_lmn.py`` does: the LMN with the HPPC pulse tests, the ECM on the drive cycles
+alone): one on Cycle_1..3 of 0/10/25 °C (and the HPPC levels of even index), on which the
+observers are *tuned* with Cycle_4 as the check; one on Cycle_1..4 (and every HPPC level),
+which the validation files (HWFET/HWFTa, NN) are estimated with. The files live in
+``results/experiments/soc/``; a file is reused while the configuration written next to it
+(``<name>.config.json``) is unchanged (not keyed on the library's code: the estimators change
+far more often than the cell models, and a model file is validated on load). Delete the files
+to refit.
 
 Run alone: ``python experiments/_soc_models.py`` (a few CPU minutes per LMN).
 """
@@ -53,16 +55,29 @@ def pan_load(names: tuple[str, ...]) -> list:
     return [r for t in PAN_TEMPS for n in names for r in pan_records(t, n)]
 
 
+def _pulse_levels(kind: str, cycles: tuple[str, ...]) -> str | None:
+    """The HPPC levels in the LMN's training data (as exp_lmn.py): even ones with the tuning
+    cycles, all with the final ones; none for the ECM."""
+    if kind != "lmn":
+        return None
+    return "all" if cycles == FINAL_CYCLES else "even"
+
+
 def _config(kind: str, cycles: tuple[str, ...]) -> dict[str, Any]:
     structure = PANASONIC_18650PF.to_dict() if kind == "lmn" else None
     return {"kind": kind, "cycles": list(cycles), "temperatures": list(PAN_TEMPS),
-            "capacity_Ah": CAPACITY_AH, "dt_s": PAN_DT, "structure": structure}  # fmt: skip
+            "capacity_Ah": CAPACITY_AH, "dt_s": PAN_DT, "structure": structure,
+            "pulse_tests": _pulse_levels(kind, cycles)}  # fmt: skip
 
 
 def _fit(kind: str, cycles: tuple[str, ...]):
-    train = pan_load(cycles)
     if kind == "lmn":
+        from _lmn_panasonic import training_records
+
+        levels = {"all": None, "even": 0}[_pulse_levels(kind, cycles) or "all"]
+        train = training_records(cycles, levels, CAPACITY_AH)
         return LmnCellModel(PANASONIC_18650PF, dt_s=PAN_DT, capacity_Ah=CAPACITY_AH).fit(train)
+    train = pan_load(cycles)
     return Ecm2RcModel(
         dt_s=PAN_DT, capacity_Ah=CAPACITY_AH, current_delay=1, temperature_nodes=(0.0, 10.0, 25.0)
     ).fit(train)
