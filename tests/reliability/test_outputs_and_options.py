@@ -578,6 +578,8 @@ def test_ctrl_c_on_a_running_simulation(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
         env=env,
+        # a suite started in the background inherits SIGINT ignored; nrmm must see Ctrl-C
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.time() + 60
     while not (out / ".nrmm-output.json").exists() and time.time() < deadline:
