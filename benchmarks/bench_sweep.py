@@ -3,7 +3,8 @@
 A study of 16 ``hybrid-mpc`` runs (4 seeds of a 30 s generated V-cycle x 4 values of Q_m) runs
 on a LocalCluster with 1 and then 2 single-threaded workers; throughput is runs per wall second.
 The per-task overhead is the study's wall time per run minus the runs' own wall time
-(``wall_s`` of each row), relative to a run: scheduling, serialisation and writing the row.
+(``wall_s`` of each row), relative to a run: scheduling, serialisation and writing the row;
+reported with and without the cluster's start-up (timed alone: start and stop, no runs).
 Targets: 2 workers >= 1.7x the throughput of 1 on this 2-core machine (needs an otherwise idle
 machine: the load average is printed), overhead <= 5 % of a run.
 
@@ -31,8 +32,28 @@ STUDY = {
 }
 
 
+def cluster_start_s(n_workers: int) -> float:
+    """Wall seconds to start and stop a local cluster as the study does (no runs)."""
+    from distributed import Client, LocalCluster
+
+    start = time.perf_counter()
+    with (
+        LocalCluster(
+            n_workers=n_workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        ) as cluster,
+        Client(cluster),
+    ):
+        pass  # fmt: skip
+    return time.perf_counter() - start
+
+
 def measure(n_workers: int) -> dict[str, float]:
     spec = parse_study(STUDY, "bench")
+    startup = cluster_start_s(n_workers)
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
         outcome = run_study(spec, out, n_workers=n_workers, progress=False)
@@ -44,9 +65,11 @@ def measure(n_workers: int) -> dict[str, float]:
         "workers": n_workers,
         "runs": len(rows),
         "wall_s": wall,
+        "cluster_start_s": startup,
         "runs_per_s": len(rows) / wall,
         "mean_run_s": run_wall / len(rows),
         "overhead_per_run": (wall * n_workers - run_wall) / run_wall,
+        "task_overhead_per_run": ((wall - startup) * n_workers - run_wall) / run_wall,
     }
 
 
@@ -64,7 +87,9 @@ def main() -> None:
         print(
             f"{r['workers']} worker(s): {r['runs']} runs in {r['wall_s']:.1f} s, "
             f"{r['runs_per_s']:.3f} runs/s, mean run {r['mean_run_s']:.2f} s, "
-            f"overhead {100 * r['overhead_per_run']:.1f} % of a run (incl. cluster start-up)"
+            f"overhead {100 * r['overhead_per_run']:.1f} % of a run with the cluster's "
+            f"start-up ({r['cluster_start_s']:.1f} s), {100 * r['task_overhead_per_run']:.1f} % "
+            "per task without it (target <= 5 %)"
         )
     print(f"speed-up 1 -> 2 workers: {result['speed_up']:.2f}x (target >= 1.7)")
     path = Path("results/bench/sweep.json")
