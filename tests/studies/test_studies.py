@@ -255,3 +255,79 @@ def test_a_run_that_always_kills_its_worker_is_recorded_and_the_study_goes_on(
     assert set(failed["strategy"]) == {"ecms"}
     assert failed["error"].str.startswith("KilledWorker").all()
     assert failed.filter(like="param:").notna().all().all()  # the parameters stay readable
+
+
+def _machine_file(folder, inertia):
+    """The shipped machine file with another shaft inertia (the rest, maps included, shipped)."""
+    from nrmm.powertrain.parameters import default_machine_text
+
+    text = default_machine_text()
+    lines = [
+        f"inertia_kg_m2 = {inertia}" if line.startswith("inertia_kg_m2") else line
+        for line in text.splitlines()
+    ]
+    assert lines != text.splitlines()  # the key is there to change
+    path = folder / f"loader-{inertia:g}.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_machines_multiply_the_runs_and_each_run_uses_its_own_file(tmp_path):
+    from nrmm.studies.spec import machine_mapping
+
+    a, b = _machine_file(tmp_path, 7.0), _machine_file(tmp_path, 13.0)
+    raw = {**TINY, "study": {**TINY["study"], "machines": [a.name, b.name]}}
+    spec = parse_study(raw, "m.toml", base=tmp_path)
+    runs = spec.runs()
+    assert len(runs) == 2 * len(parse_study(TINY, "tiny").runs())
+    inertia = {r.machine.label: set() for r in runs}
+    for r in runs:  # the grid's inertia overrides the file's, per run
+        inertia[r.machine.label].add(machine_mapping(r)["shaft"]["inertia_kg_m2"])
+    assert inertia == {a.name: {9.0, 11.0}, b.name: {9.0, 11.0}}
+    # without the grid each machine keeps its own value
+    plain = parse_study({**raw, "grid": {}}, "m.toml", base=tmp_path).runs()
+    assert {machine_mapping(r)["shaft"]["inertia_kg_m2"] for r in plain} == {7.0, 13.0}
+    # an edited machine file is a new configuration: its runs get new ids
+    before = {r.run_id for r in runs if r.machine.label == a.name}
+    _machine_file(tmp_path, 7.0).write_text(a.read_text() + "\n# edited\n")
+    after = {r.run_id for r in parse_study(raw, "m.toml", base=tmp_path).runs()
+             if r.machine.label == a.name}  # fmt: skip
+    assert before.isdisjoint(after)
+
+
+def test_the_shipped_machine_keeps_the_run_ids_it_had():
+    """Study folders written before machine files existed still resume: a run on the shipped
+    machine hashes exactly its cycle, strategy, parameters and repetitions."""
+    import hashlib
+    import json
+
+    for r in parse_study(TINY, "tiny").runs():
+        c = r.cycle
+        key = {"cycle": [c.kind, c.name, c.duration_s, c.seed, c.digest], "strategy": r.strategy,
+               "parameters": r.parameters, "repetitions": r.repetitions}  # fmt: skip
+        expected = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+        assert r.machine.path is None and r.run_id == expected
+
+
+@pytest.mark.parametrize(
+    ("machines", "message"),
+    [(["missing.toml"], "missing.toml: no such file"), ([], "non-empty list"),
+     ("one.toml", "non-empty list"), (["bad.toml"], "study.machines")],
+)  # fmt: skip
+def test_bad_machine_entries_are_refused_naming_them(tmp_path, machines, message):
+    (tmp_path / "bad.toml").write_text("[shaft]\ninertia_kg_m2 = -1.0\n")
+    raw = {**TINY, "study": {**TINY["study"], "machines": machines}}
+    with pytest.raises(ValueError, match=message):
+        parse_study(raw, "m.toml", base=tmp_path)
+
+
+@pytest.mark.slow
+def test_a_run_on_a_machine_file_simulates_that_machine(tmp_path):
+    light, heavy = _machine_file(tmp_path, 5.0), _machine_file(tmp_path, 20.0)
+    raw = {"study": {"strategies": ["conventional"], "machines": [light.name, heavy.name]},
+           "cycle": [{"type": "v", "duration_s": 4, "seeds": [3]}]}  # fmt: skip
+    spec = parse_study(raw, "m.toml", base=tmp_path)
+    rows = {r.machine.label: run_one(r) for r in spec.runs()}
+    assert rows[light.name]["error"] == "" and rows[heavy.name]["error"] == ""
+    assert rows[light.name]["machine"] == light.name
+    assert rows[light.name]["fuel_g"] != rows[heavy.name]["fuel_g"]  # the inertia acts

@@ -195,8 +195,8 @@ def _study_record(spec: StudySpec, runs: list[RunSpec]) -> dict[str, Any]:
         "parameter_paths": list(spec.parameter_paths),
         "soc_value_g": spec.soc_value_g,
         "runs": [
-            {"run_id": r.run_id, "cycle": r.cycle.label, "strategy": r.strategy,
-             "parameters": r.parameters}
+            {"run_id": r.run_id, "machine": r.machine.label, "cycle": r.cycle.label,
+             "strategy": r.strategy, "parameters": r.parameters}
             for r in runs
         ],
     }  # fmt: skip

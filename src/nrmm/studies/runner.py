@@ -50,6 +50,7 @@ def row_header(run: RunSpec) -> dict[str, Any]:
     """The columns of ``run``'s row that describe it (id, cycle, strategy, parameters)."""
     return {
         "run_id": run.run_id,
+        "machine": run.machine.label,
         "cycle": run.cycle.label,
         "strategy": run.strategy,
         "repetitions": run.repetitions,
@@ -83,7 +84,9 @@ def _simulate(run: RunSpec) -> dict[str, Any]:
     from nrmm.powertrain.parameters import config_from_mapping
     from nrmm.simulation import simulate
 
-    config = config_from_mapping(machine_mapping(run), f"run {run.run_id}")
+    config = config_from_mapping(
+        machine_mapping(run), f"run {run.run_id}", base_dir=run.machine.base_dir
+    )
     cycle = run.cycle.load()
     params = dict(run.strategy_parameters)
     if run.strategy == "conventional":

@@ -6,6 +6,8 @@
     strategies = ["hybrid-rule", "ecms"]
     repetitions = 1                  # cycle repetitions per run
     soc_value_g = 1175.0             # g of fuel per unit SoC for the SoC-corrected fuel
+    machines = ["loader.toml"]       # machine files (relative to the study file); default:
+                                     # the shipped wheel loader
 
     [[cycle]]
     reference = "reference-1"        # or: type = "v", duration_s = 60, seeds = [1, 2]
@@ -23,8 +25,9 @@
     [[point]]                        # explicit parameter sets, combined with the grid
     "isg.speed_scale" = 0.5
 
-A parameter is addressed by its path: ``section.key`` of the machine's powertrain file
-(``nrmm/config/wheel_loader.toml``, in that file's units), or ``strategy.NAME.PARAM``, a
+A parameter is addressed by its path: ``section.key`` of the machine file (the shipped one is
+``nrmm/config/wheel_loader.toml``; in that file's units), applied to every machine of the study,
+or ``strategy.NAME.PARAM``, a
 :func:`nrmm.control.make_strategy` parameter that applies to the runs of strategy ``NAME`` only.
 Everything is checked here, before any run starts; an error names the file and the path.
 """
@@ -42,7 +45,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CycleSpec", "RunSpec", "StudySpec", "load_study", "machine_mapping", "parse_study"]
+__all__ = [
+    "CycleSpec",
+    "MachineSpec",
+    "RunSpec",
+    "StudySpec",
+    "load_study",
+    "machine_mapping",
+    "parse_study",
+]
 
 CYCLE_TYPES = ("y", "v", "load-carry")
 DEFAULT_SOC_VALUE_G = 1175.0  # the DP's marginal value of charge on the reference cycles
@@ -77,14 +88,43 @@ class CycleSpec:
 
 
 @dataclass(frozen=True)
+class MachineSpec:
+    """The machine of a run: a machine file, or the shipped wheel loader (``path`` None)."""
+
+    path: str | None = None
+    digest: str | None = None  # the file's content hash: an edited file is a new configuration
+
+    @property
+    def label(self) -> str:
+        return Path(self.path).name if self.path else "wheel loader (shipped)"
+
+    @property
+    def base_dir(self) -> Path | None:
+        """The folder its map files are relative to."""
+        return Path(self.path).parent if self.path else None
+
+    def mapping(self) -> dict[str, Any]:
+        """The machine file as its TOML mapping."""
+        from nrmm.powertrain.parameters import default_config_mapping
+
+        if self.path is None:
+            return default_config_mapping()
+        return tomllib.loads(Path(self.path).read_text(encoding="utf-8"))
+
+
+SHIPPED_MACHINE = MachineSpec()
+
+
+@dataclass(frozen=True)
 class RunSpec:
-    """One run: a cycle, a strategy and the parameter values (by path)."""
+    """One run: a machine, a cycle, a strategy and the parameter values (by path)."""
 
     cycle: CycleSpec
     strategy: str
     parameters: dict[str, Any]
     repetitions: int
     soc_value_g: float
+    machine: MachineSpec = SHIPPED_MACHINE
 
     @property
     def machine_overrides(self) -> dict[str, dict[str, Any]]:
@@ -114,6 +154,8 @@ class RunSpec:
             "parameters": self.parameters,
             "repetitions": self.repetitions,
         }  # fmt: skip
+        if self.machine.path is not None:  # the shipped machine keeps the ids it always had
+            key["machine"] = [self.machine.path, self.machine.digest]
         text = json.dumps(key, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -129,20 +171,22 @@ class StudySpec:
     repetitions: int = 1
     soc_value_g: float = DEFAULT_SOC_VALUE_G
     parameter_paths: tuple[str, ...] = field(default=())
+    machines: tuple[MachineSpec, ...] = (SHIPPED_MACHINE,)
 
     def runs(self) -> list[RunSpec]:
-        """Every run: cycles x strategies x parameter sets (strategy parameters of other
-        strategies dropped, so a strategy that ignores a parameter runs once per value set)."""
+        """Every run: machines x cycles x strategies x parameter sets (strategy parameters of
+        other strategies dropped, so a strategy that ignores a parameter runs once per value
+        set)."""
         out: dict[str, RunSpec] = {}
-        for cycle, strategy, params in itertools.product(
-            self.cycles, self.strategies, self.parameter_sets
+        for machine, cycle, strategy, params in itertools.product(
+            self.machines, self.cycles, self.strategies, self.parameter_sets
         ):
             own = {
                 p: v
                 for p, v in params.items()
                 if not p.startswith("strategy.") or p.startswith(f"strategy.{strategy}.")
             }
-            run = RunSpec(cycle, strategy, own, self.repetitions, self.soc_value_g)
+            run = RunSpec(cycle, strategy, own, self.repetitions, self.soc_value_g, machine)
             out.setdefault(run.run_id, run)
         return list(out.values())
 
@@ -184,9 +228,10 @@ def parse_study(raw: dict[str, Any], source: str, base: Path | None = None) -> S
     soc_value = study.get("soc_value_g", DEFAULT_SOC_VALUE_G)
     if not isinstance(soc_value, int | float) or not math.isfinite(soc_value) or soc_value < 0:
         raise ValueError(f"{source}: study.soc_value_g: expected a finite number >= 0")
-    extra = sorted(set(study) - {"strategies", "repetitions", "soc_value_g", "name"})
+    extra = sorted(set(study) - {"strategies", "repetitions", "soc_value_g", "name", "machines"})
     if extra:
         raise ValueError(f"{source}: study: unknown key(s) {extra}")
+    machines = _machines(study.get("machines"), source, base or Path.cwd())
     cycles = _cycles(raw.get("cycle"), source, base or Path.cwd())
     sets = _parameter_sets(raw, source)
     paths = sorted({p for s in sets for p in s})
@@ -200,6 +245,7 @@ def parse_study(raw: dict[str, Any], source: str, base: Path | None = None) -> S
         repetitions=repetitions,
         soc_value_g=float(soc_value),
         parameter_paths=tuple(paths),
+        machines=tuple(machines),
     )
     for run in spec.runs():
         _check_machine(run, source)
@@ -211,6 +257,30 @@ def _table(value: Any, source: str, name: str) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise ValueError(f"{source}: {name}: expected a table")
     return value
+
+
+def _machines(value: Any, source: str, base: Path) -> list[MachineSpec]:
+    """``study.machines``: machine files, each read and checked (maps included) here."""
+    from nrmm.powertrain import load_powertrain_config
+
+    if value is None:
+        return [SHIPPED_MACHINE]
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+        raise ValueError(f"{source}: study.machines: expected a non-empty list of file names")
+    out = []
+    for name in value:
+        path = (base / name).resolve()
+        if not path.is_file():
+            raise ValueError(f"{source}: study.machines: {name}: no such file")
+        try:
+            load_powertrain_config(path)
+        except ValueError as exc:
+            raise ValueError(f"{source}: study.machines: {exc}") from None
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+        out.append(MachineSpec(str(path), digest))
+    if len({m.path for m in out}) < len(out):
+        raise ValueError(f"{source}: study.machines: a file is listed twice")
+    return out
 
 
 def _cycles(value: Any, source: str, base: Path) -> list[CycleSpec]:
@@ -321,7 +391,7 @@ def _check_path(path: str, strategies: tuple[str, ...], source: str) -> None:
 
 
 def machine_mapping(run: RunSpec) -> dict[str, Any]:
-    """The run's powertrain file as a mapping: the shipped one with the run's overrides.
+    """The run's machine file as a mapping, with the run's overrides.
 
     Sizing by ``battery.n_parallel`` (or ``battery.cell_capacity_Ah``) keeps the pack
     consistent: unless given too, ``capacity_Ah`` becomes ``n_parallel x cell_capacity_Ah``
@@ -329,8 +399,9 @@ def machine_mapping(run: RunSpec) -> dict[str, Any]:
     """
     from nrmm.powertrain.parameters import default_config_mapping
 
-    raw = default_config_mapping()
-    base = dict(raw["battery"])
+    raw = run.machine.mapping()
+    base = {**default_config_mapping()["battery"], **raw.get("battery", {})}  # its own pack
+    raw["battery"] = dict(base)
     for section, values in run.machine_overrides.items():
         raw.setdefault(section, {}).update(values)
     battery, given = raw["battery"], run.machine_overrides.get("battery", {})
@@ -350,6 +421,8 @@ def _check_machine(run: RunSpec, source: str) -> None:
 
     label = ", ".join(f"{k} = {v!r}" for k, v in run.parameters.items()) or "defaults"
     try:
-        config_from_mapping(machine_mapping(run), f"{source} ({label})")
+        config_from_mapping(
+            machine_mapping(run), f"{source} ({label})", base_dir=run.machine.base_dir
+        )
     except (TypeError, ValueError) as exc:
         raise ValueError(str(exc)) from exc
