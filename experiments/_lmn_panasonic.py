@@ -14,6 +14,7 @@ everything and validated on HWFET (HWFTa at 25 °C) and NN at each temperature.
 
 from __future__ import annotations
 
+import functools
 import time
 from pathlib import Path
 from typing import Any
@@ -51,16 +52,22 @@ def errors(model, records) -> dict[str, float]:
     return error_metrics(y, y_hat)
 
 
-def _errors_from_first_load(model, records) -> dict[str, float]:
-    """Errors from the first sample under load on: without the rest a record may start with
-    (the validation files at 0 and 10 °C begin with 1-2 h at full charge while the cell cools
-    from room temperature, a regime no training file contains)."""
-    ys, y_hats = [], []
+def _errors_whole_and_from_first_load(model, records) -> tuple[dict, dict]:
+    """Errors of one free run per record: over every sample after the initial condition, and
+    from the first sample under load on (without the rest a record may start with: the
+    validation files at 0 and 10 °C begin with 1-2 h at full charge while the cell cools from
+    room temperature, a regime no training file contains)."""
+    warm = model.warmup_samples
+    ys, y_hats, ys_load, y_hats_load = [], [], [], []
     for r in records:
-        start = max(model.warmup_samples, int(np.argmax(np.abs(r["current_A"].to_numpy()) > 0.1)))
-        ys.append(r["voltage_V"].to_numpy(float)[start:])
-        y_hats.append(model.simulate(r)[start:])
-    return error_metrics(np.concatenate(ys), np.concatenate(y_hats))
+        y, y_hat = r["voltage_V"].to_numpy(float), model.simulate(r)
+        start = max(warm, int(np.argmax(np.abs(r["current_A"].to_numpy()) > 0.1)))
+        ys.append(y[warm:])
+        y_hats.append(y_hat[warm:])
+        ys_load.append(y[start:])
+        y_hats_load.append(y_hat[start:])
+    whole = error_metrics(np.concatenate(ys), np.concatenate(y_hats))
+    return whole, error_metrics(np.concatenate(ys_load), np.concatenate(y_hats_load))
 
 
 # -- data ------------------------------------------------------------------------------------
@@ -97,6 +104,7 @@ def training_records(cycles: tuple[str, ...], pulses: int | bool | None, cap: fl
     return out
 
 
+@functools.cache  # read once, scored by every candidate (the records are only read)
 def _check_sets(cap: float) -> dict[str, list]:
     sets = {f"{t} {SPLIT_CHECK}": pan_records(_pan_file(t, SPLIT_CHECK), cap) for t in PAN_TEMPS}
     sets |= {f"{t} HPPC odd": _hppc_levels(t, cap, 1) for t in PAN_TEMPS}
@@ -288,14 +296,11 @@ def _pan_validation(force: bool, cap: float, chosen: str) -> dict[str, Any]:
             recs = pan_records(_pan_file(temp, name), cap)
             i0 = recs[0]["current_A"].to_numpy()
             t0 = recs[0]["time_s"].to_numpy()
-            rows[f"{temp} {name}"] = {
-                **{m: errors(model, recs) for m, model in models.items()},
-                **{
-                    f"{m}_from_first_load": _errors_from_first_load(model, recs)
-                    for m, model in models.items()
-                },
-                "initial_rest_s": float(t0[int(np.argmax(np.abs(i0) > 0.1))] - t0[0]),
-            }
+            row: dict[str, Any] = {}
+            for m, model in models.items():
+                row[m], row[f"{m}_from_first_load"] = _errors_whole_and_from_first_load(model, recs)
+            row["initial_rest_s"] = float(t0[int(np.argmax(np.abs(i0) > 0.1))] - t0[0])
+            rows[f"{temp} {name}"] = row
         return {"validation": rows}
 
     return cached(f"panasonic_validation_{_slug(chosen)}", force, compute)

@@ -31,8 +31,7 @@ def plant():
 
 
 def test_blas_limited_to_one_thread_inside_the_loop_and_restored_after(plant):
-    if not _blas_threads():
-        pytest.skip("no BLAS library visible to threadpoolctl")
+    assert _blas_threads(), "numpy's BLAS is not visible to threadpoolctl: the limit is unchecked"
     n = 50
     cycle = pd.DataFrame(
         {"time_s": np.arange(n) * 0.01, "load_power_W": np.full(n, 20e3), "accelerator": 0.5}
@@ -40,7 +39,7 @@ def test_blas_limited_to_one_thread_inside_the_loop_and_restored_after(plant):
     probe = _ThreadProbe()
     with threadpool_limits(limits=2, user_api="blas"):
         outside = _blas_threads()
-        if max(outside) < 2:
+        if max(outside) < 2:  # a one-core machine: nothing to limit, nothing to check
             pytest.skip("this BLAS cannot run two threads here")
         simulate(cycle, probe, plant)
         after = _blas_threads()
