@@ -1,4 +1,5 @@
-"""Benchmark: plant + conventional controller against real time (target >= 200x).
+"""Benchmark: plant + conventional controller against real time (target >= 200x), and the LMN
+pack's step against the plant's 10 ms step (target <= 500 µs, 5 % of it).
 
 Prints a table and writes ``results/bench/plant.json``. Run: ``python benchmarks/bench_plant.py``.
 Each figure is the best of ``--repeats`` runs (wall clock, one core).
@@ -17,9 +18,11 @@ import numpy as np
 from nrmm.control import make_strategy
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant
+from nrmm.powertrain.lmn_pack import LmnPack
 from nrmm.simulation import simulate
 
 TARGET = 200.0
+PACK_STEP_TARGET_US = 500.0  # the LMN pack's step: at most 5 % of the plant's 10 ms step
 
 
 class _Sharing:
@@ -67,6 +70,24 @@ def main() -> int:
     cycle = reference_cycle(3)
     wall = _best(lambda: simulate(cycle, _Sharing(), hybrid), args.repeats)
     rows.append({"case": "hybrid plant + rule, reference-3", "simulated_s": 189.84, "wall_s": wall})
+    lmn_pack = LmnPack(hybrid.config.battery, dt_s=hybrid.dt_s)
+    lmn_hybrid = ParallelHybridPlant(engine=conventional.engine, isg=hybrid.isg, pack=lmn_pack)
+    wall = _best(lambda: simulate(cycle, _Sharing(), lmn_hybrid), args.repeats)
+    rows.append(
+        {"case": "hybrid plant (LMN pack) + rule, ref-3", "simulated_s": 189.84, "wall_s": wall}
+    )
+    n_pack = 5000
+    power = (40e3 * np.sin(np.arange(n_pack) * 0.02)).tolist()
+
+    def lmn_pack_only():  # what the plant asks of its pack in one step
+        state = lmn_pack.initial_state()
+        for k in range(n_pack):
+            current, _ = lmn_pack.current_for_power_A(state, power[k])
+            lmn_pack.voltage_V(state, current)
+            state = lmn_pack.step(state, current, 0.01)
+
+    rows.append({"case": "LMN pack step only", "simulated_s": n_pack * 0.01,
+                 "wall_s": _best(lmn_pack_only, args.repeats)})  # fmt: skip
 
     # the plant step alone (no strategy, no post-processing)
     n = 20000
@@ -96,6 +117,10 @@ def main() -> int:
     worst = min(r["realtime_factor"] for r in closed_loop)
     print(f"worst conventional closed loop: {worst:.0f}x real time (target >= {TARGET:.0f}x): "
           f"{'met' if worst >= TARGET else 'NOT met'}")  # fmt: skip
+    pack_us = next(r["us_per_step"] for r in rows if r["case"] == "LMN pack step only")
+    pack_met = pack_us <= PACK_STEP_TARGET_US
+    print(f"LMN pack step: {pack_us:.0f} µs of the plant's 10 ms step (target <= "
+          f"{PACK_STEP_TARGET_US:.0f} µs): {'met' if pack_met else 'NOT met'}")  # fmt: skip
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -103,6 +128,8 @@ def main() -> int:
         "worst_conventional_realtime_factor": worst,
         "target_realtime_factor": TARGET,
         "met": worst >= TARGET,
+        "lmn_pack_step_us": pack_us,
+        "lmn_pack_step_target_us": PACK_STEP_TARGET_US,
         "python": platform.python_version(),
         "machine": platform.machine(),
         "repeats": args.repeats,

@@ -83,6 +83,16 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "shipped one. With an estimator the true-SoC run is made too, for the comparison",
     )
     parser.add_argument(
+        "--pack",
+        default=None,
+        choices=("ecm", "lmn"),
+        help="the plant's battery pack: ecm (series resistance on the cell tables; the "
+        "controllers use the same model) or lmn (cells of an identified LMN, the [battery] "
+        "cell_model_file or the shipped virtual-cell model; the controllers get the V0/R "
+        "tables extracted from it). Default: the machine file's [battery] pack_model, 'ecm' "
+        "in the shipped one",
+    )
+    parser.add_argument(
         "--soot-k-tr", type=float, default=None, help="soot transient gain k_tr (default 1)"
     )
     parser.add_argument(
@@ -227,6 +237,19 @@ def _plant_and_strategy(args: argparse.Namespace, config: Any, cycle: Any) -> tu
     return plant, make_strategy(args.strategy, **_strategy_params(args, config, cycle, plant))
 
 
+def _with_pack(args: argparse.Namespace, config: Any) -> Any:
+    """The configuration with ``--pack`` as its ``[battery] pack_model``."""
+    if args.pack is None or args.pack == config.battery.pack_model:
+        return config
+    from dataclasses import replace
+
+    try:
+        battery = replace(config.battery, pack_model=args.pack, cell_model_file="")
+        return replace(config, battery=battery)
+    except ValueError as err:
+        raise CliError(f"--pack {args.pack}", str(err)) from None
+
+
 def _soc_source(args: argparse.Namespace, config: Any) -> str:
     """The run's SoC source: the option, else the machine file's; only online hybrids have one."""
     source = args.soc_source or config.bms.soc_source
@@ -246,7 +269,7 @@ def _make_bms(config: Any, plant: Any, source: str) -> Any:
 
     if source == "true":
         return None
-    return make_bms(config.bms, config.battery, plant.pack.cell, config.dt_s, source)
+    return make_bms(config.bms, config.battery, plant.pack_model.cell, config.dt_s, source)
 
 
 def _dp_info(args: argparse.Namespace, strategy: Any) -> dict[str, Any]:
@@ -278,7 +301,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         )
         return 0
     try:
-        config = read_machine_file(args.machine)
+        config = _with_pack(args, read_machine_file(args.machine))
         soc_source = _soc_source(args, config)
         faults = read_fault_plan(getattr(args, "faults", None))
         cycle = _load_cycle(args.cycle, args.resample)
@@ -326,6 +349,7 @@ def run_simulate(args: argparse.Namespace) -> int:
                 )
             summary = dict(result.summary)
             summary["soc_source"] = soc_source
+            summary["pack_model"] = config.battery.pack_model
             if reference is not None:
                 from nrmm.simulation.soc_source_comparison import compare_soc_sources
 

@@ -133,7 +133,13 @@ class HybridPlant(Plant, Protocol):
 
     @property
     def pack(self) -> Pack:
-        """The battery pack model."""
+        """The plant's battery pack (the plant steps it; controllers do not read it)."""
+        ...
+
+    @property
+    def pack_model(self) -> Pack:
+        """The battery pack as the controllers know it (``V_0`` and ``V_0 + R I`` at any state):
+        the plant's own pack, or a simpler model of it (the LMN pack's extracted tables)."""
         ...
 
 

@@ -125,7 +125,7 @@ class GuardedController:
         except ValueError:  # no accelerator signal: no governor, the safe torque remains
             self.rule_ = None
         soc0 = v0 = b0 = g0 = math.nan
-        pack = getattr(plant, "pack", None)
+        pack = getattr(plant, "pack_model", None)  # the pack as the controllers know it
         if self.has_battery_ and pack is not None:
             state = pack.initial_state()
             soc0, b0 = state.soc, state.temperature_degC

@@ -252,7 +252,7 @@ def _dp(
 
         reference_run = simulate(cycle, reference, hybrid, n_repeats=n_repeats)
     problem = dp_problem_from_run(reference_run.table, hybrid)
-    solution = solve_dp(problem, hybrid, hybrid.pack.initial_state().soc, grid=grid)
+    solution = solve_dp(problem, hybrid, hybrid.pack_model.initial_state().soc, grid=grid)
     return DpReplayStrategy(
         solution=solution,
         soc_gain_W=soc_gain_W,

@@ -155,7 +155,7 @@ def parameter_values(config: LfpCellConfig, model: Any | None = None) -> Any:
     values = pybamm.ParameterValues("Prada2013")
     chen = pybamm.ParameterValues("Chen2020")
     missing = [k for k in model.get_parameter_info() if k not in values.keys()]
-    values.update({k: chen[k] for k in missing if k in chen.keys()}, check_already_exists=False)
+    _add_parameters(values, {k: chen[k] for k in missing if k in chen.keys()})
     area = config.capacity_Ah / PRADA2013_CAPACITY_AH * config.capacity_factor
     values["Electrode height [m]"] = values["Electrode height [m]"] * area
     values["Nominal cell capacity [A.h]"] = config.capacity_Ah * config.capacity_factor
@@ -166,9 +166,19 @@ def parameter_values(config: LfpCellConfig, model: Any | None = None) -> Any:
     values["Lower voltage cut-off [V]"] = config.lower_voltage_V - 0.1
     values["Upper voltage cut-off [V]"] = config.upper_voltage_V + 0.2
     values["Contact resistance [Ohm]"] = config.contact_resistance_ohm
-    values.update(_hysteresis_parameters(values, config), check_already_exists=False)
+    _add_parameters(values, _hysteresis_parameters(values, config))
     _set_thermal(values, config)
     return values
+
+
+def _add_parameters(values: Any, new: dict[str, Any]) -> None:
+    """``values.update(new)`` allowing new keys, across PyBaMM's two spellings of that."""
+    import inspect
+
+    if "check_already_exists" in inspect.signature(values.update).parameters:
+        values.update(new, check_already_exists=False)  # PyBaMM < 26
+    else:
+        values.update(new)  # PyBaMM >= 26 adds new keys by default (strict=False)
 
 
 def total_heat_capacity_J_K(values: Any) -> float:

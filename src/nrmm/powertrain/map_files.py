@@ -185,10 +185,17 @@ def _check_pack_voltage(config: Any, cell: Any) -> None:
 
 
 def cell_tables_of(battery: Any) -> Any:
-    """The pack's cell tables: from ``cell_ocv_file`` and ``cell_resistance_file``, or the
-    default LFP tables (:data:`nrmm.powertrain.pack.LFP_CELL_TABLES`) when both are empty."""
+    """The pack's cell tables as the controllers read them: from ``cell_ocv_file`` and
+    ``cell_resistance_file``, or the default LFP tables
+    (:data:`nrmm.powertrain.pack.LFP_CELL_TABLES`) when both are empty; with ``pack_model =
+    "lmn"`` the V0/R tables extracted from the cell model file
+    (:func:`nrmm.powertrain.lmn_pack.controller_tables`)."""
     from nrmm.powertrain.pack import LFP_CELL_TABLES, CellTables
 
+    if getattr(battery, "pack_model", "ecm") == "lmn":
+        from nrmm.powertrain.lmn_pack import cell_model_of, controller_tables
+
+        return controller_tables(cell_model_of(battery), ocv_temperature_degC=battery.initial_degC)
     ocv_ref, r_ref = battery.cell_ocv_file, battery.cell_resistance_file
     if not ocv_ref and not r_ref:
         return LFP_CELL_TABLES

@@ -27,8 +27,9 @@ The resistance does not depend on the current in the default (eq. 4.17 allows it
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -87,6 +88,69 @@ class CellTables:
             raise ValueError(f"CellTables.resistance_ohm: expected shape {shape}, got {r.shape}")
         if not np.all(r > 0):
             raise ValueError("CellTables.resistance_ohm: expected positive resistances")
+
+    @classmethod
+    def from_lookup(
+        cls,
+        lookup: Mapping[str, Any],
+        ocv_temperature_degC: float = 25.0,
+        source: str = "",
+        monotone_ocv: bool = False,
+    ) -> CellTables:
+        """The controllers' tables from a cell model's lookup tables (section 2.4).
+
+        ``lookup`` is what :func:`nrmm.battery.models.interpret.lookup_tables` returns: V0 and
+        R_int over SoC x temperature. The OCV table is V0 (the mean of both hysteresis
+        branches) at ``ocv_temperature_degC``, interpolated linearly between the lookup's
+        temperatures; the resistance table is the mean of the charge and discharge R_int on the
+        lookup's grid. A V0 that falls with SoC somewhere raises ValueError naming the nodes,
+        unless ``monotone_ocv``: then the OCV table is the closest non-decreasing one (isotonic
+        least squares) and ``source`` states the largest change. A non-positive R_int raises.
+        """
+        try:
+            soc = np.asarray(lookup["soc"], float)
+            temps = np.asarray(lookup["temperature_degC"], float)
+            v0 = np.asarray(lookup["v0_V"], float)
+            r = 0.5 * (
+                np.asarray(lookup["r_int_charge_ohm"], float)
+                + np.asarray(lookup["r_int_discharge_ohm"], float)
+            )
+        except KeyError as err:
+            raise ValueError(f"CellTables.from_lookup: the lookup lacks {err}") from None
+        if v0.shape != (soc.size, temps.size) or r.shape != v0.shape:
+            raise ValueError(
+                f"CellTables.from_lookup: expected tables of shape ({soc.size}, {temps.size}), "
+                f"got v0_V {v0.shape}, r_int {r.shape}"
+            )
+        if temps.size > 1:
+            order = np.argsort(temps)
+            ocv = np.array(
+                [np.interp(ocv_temperature_degC, temps[order], row[order]) for row in v0]
+            )
+        else:
+            ocv = v0[:, 0]
+        falling = np.flatnonzero(np.diff(ocv) < 0)
+        if falling.size and monotone_ocv:
+            from scipy.optimize import isotonic_regression
+
+            raw, ocv = ocv, isotonic_regression(ocv).x
+            change_mV = 1e3 * float(np.abs(ocv - raw).max())
+            source = f"{source}; V0 made non-decreasing in SoC (largest change {change_mV:.1f} mV)"
+        elif falling.size:
+            k = int(falling[0])
+            raise ValueError(
+                f"CellTables.from_lookup: v0_V falls with SoC between {soc[k]:g} and "
+                f"{soc[k + 1]:g} ({ocv[k]:.4f} -> {ocv[k + 1]:.4f} V at "
+                f"{ocv_temperature_degC:g} °C)"
+            )
+        return cls(
+            soc=tuple(float(v) for v in soc),
+            ocv_V=tuple(float(v) for v in ocv),
+            resistance_soc=tuple(float(v) for v in soc),
+            resistance_temperature_degC=tuple(float(v) for v in temps),
+            resistance_ohm=tuple(tuple(float(v) for v in row) for row in r),
+            source=source or "lookup tables of a cell model (V0, R_int; section 2.4)",
+        )
 
 
 def _default_resistance() -> tuple[tuple[float, ...], ...]:

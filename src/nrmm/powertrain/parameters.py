@@ -23,6 +23,7 @@ from nrmm.powertrain.bms_parameters import BmsParameters, bms_from_mapping
 
 __all__ = [
     "DEFAULT_MACHINE_FILE",
+    "PACK_MODELS",
     "BatteryParameters",
     "ControllerParameters",
     "EngineParameters",
@@ -38,6 +39,9 @@ __all__ = [
 ]
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+# the plant's pack: "ecm" the series-resistance EquivalentCircuitPack (controllers and plant share
+# its tables), "lmn" the LmnPack of an identified cell LMN (controllers get its extracted tables)
+PACK_MODELS = ("ecm", "lmn")
 DEFAULT_MACHINE_FILE = "wheel_loader.toml"  # in nrmm/config
 
 
@@ -232,13 +236,32 @@ class BatteryParameters:
     temperature_max_degC: float = 40.0
     cell_ocv_file: str = ""
     cell_resistance_file: str = ""
+    pack_model: str = "ecm"
+    cell_model_file: str = ""
 
     def __post_init__(self) -> None:
         _text(
             "battery",
             cell_ocv_file=self.cell_ocv_file,
             cell_resistance_file=self.cell_resistance_file,
+            pack_model=self.pack_model,
+            cell_model_file=self.cell_model_file,
         )
+        if self.pack_model not in PACK_MODELS:
+            raise ValueError(
+                f"battery.pack_model: expected one of {list(PACK_MODELS)}, got {self.pack_model!r}"
+            )
+        if self.pack_model == "lmn" and (self.cell_ocv_file or self.cell_resistance_file):
+            raise ValueError(
+                "battery.cell_ocv_file/cell_resistance_file: not used with pack_model = 'lmn' "
+                "(the controllers get the tables extracted from battery.cell_model_file); "
+                "expected both empty"
+            )
+        if self.pack_model == "ecm" and self.cell_model_file:
+            raise ValueError(
+                "battery.cell_model_file: used only with pack_model = 'lmn', got "
+                f"{self.cell_model_file!r} with pack_model = 'ecm'"
+            )
         for name in ("n_series", "n_parallel"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):

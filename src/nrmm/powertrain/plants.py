@@ -64,6 +64,16 @@ def _check_dt(dt_s: float, expected: float) -> float:
     return dt_s
 
 
+def _configured_pack(config: PowertrainConfig) -> BatteryPack:
+    """The pack ``config.battery.pack_model`` names."""
+    battery = config.battery
+    if battery.pack_model == "lmn":
+        from nrmm.powertrain.lmn_pack import LmnPack
+
+        return LmnPack(battery, dt_s=config.dt_s)
+    return EquivalentCircuitPack(battery, cell_tables_of(battery))
+
+
 def _stalled_state(state: PlantState) -> PlantState:
     return state._replace(speed_rad_s=0.0, torque_ice_Nm=0.0, torque_isg_Nm=0.0, stalled=True)
 
@@ -136,10 +146,16 @@ class ParallelHybridPlant:
     ----------
     config : PowertrainConfig, optional
     pack : BatteryPack, optional
-        Default: :class:`EquivalentCircuitPack` of the configuration's battery parameters and
-        cell tables (:func:`nrmm.powertrain.map_files.cell_tables_of`).
+        The plant's pack. Default by ``config.battery.pack_model``: ``"ecm"`` the
+        :class:`EquivalentCircuitPack` of the battery parameters and cell tables
+        (:func:`nrmm.powertrain.map_files.cell_tables_of`), ``"lmn"`` the
+        :class:`~nrmm.powertrain.lmn_pack.LmnPack` of ``battery.cell_model_file``.
     engine : Engine, optional
     isg : Isg, optional
+    pack_model : BatteryPack, optional
+        The pack as the onboard software (energy managers, BMS) knows it, read as ``V_0`` and
+        ``V_0 + R I`` at any state. Default: the pack's ``controller_pack`` where it has one
+        (the LMN pack's extracted tables), else the pack itself.
     """
 
     has_battery = True
@@ -150,18 +166,20 @@ class ParallelHybridPlant:
         pack: BatteryPack | None = None,
         engine: Engine | None = None,
         isg: Isg | None = None,
+        pack_model: BatteryPack | None = None,
     ) -> None:
         self.config = config if config is not None else PowertrainConfig()
         self.dt_s = _check_dt(self.config.dt_s, 0.0)
         self.engine = engine if engine is not None else Engine(self.config.engine)
         self.isg = isg if isg is not None else Isg(self.config.isg)
-        self.pack = (
-            pack
-            if pack is not None
-            else EquivalentCircuitPack(self.config.battery, cell_tables_of(self.config.battery))
-        )
+        self.pack = pack if pack is not None else _configured_pack(self.config)
         if not isinstance(self.pack, BatteryPack):
             raise TypeError(f"pack: expected a BatteryPack, got {type(self.pack).__name__}")
+        if pack_model is None:
+            pack_model = getattr(self.pack, "controller_pack", self.pack)
+        if not isinstance(pack_model, BatteryPack):
+            raise TypeError(f"pack_model: expected a BatteryPack, got {type(pack_model).__name__}")
+        self.pack_model = pack_model
         self.shaft = Shaft(self.config.shaft)
         self._a_ice = self.engine.lag_coefficient(self.dt_s)
         self._a_isg = self.isg.lag_coefficient(self.dt_s)

@@ -98,7 +98,7 @@ def run_machine_part(
 def _bms(config: Any, plant: Any) -> Any:
     from nrmm.simulation.bms import make_bms
 
-    return make_bms(config.bms, config.battery, plant.pack.cell, config.dt_s, "ekf")
+    return make_bms(config.bms, config.battery, plant.pack_model.cell, config.dt_s, "ekf")
 
 
 def comparison_rows(results: dict[str, Any], soc_value_g: float) -> list[dict[str, Any]]:

@@ -51,6 +51,7 @@ __all__ = [
     "GAMMA4",
     "GAMMA5",
     "PANASONIC_18650PF",
+    "PLANT_LFP",
     "STRUCTURES",
     "LmnStructure",
     "PartitionTerm",
@@ -262,11 +263,47 @@ PANASONIC_18650PF = LmnStructure(
     ),
 )
 
-STRUCTURES = {s.name: s for s in (GAMMA1, GAMMA2, GAMMA3, GAMMA4, GAMMA5, PANASONIC_18650PF)}
+# The plant's cell (nrmm.powertrain.lmn_pack): the Panasonic preset's local equivalent circuits
+# without its dead time. With no output feedback and every current term undelayed, a local
+# model is a continuous-time circuit sampled exactly (the low passes are the zero-order-hold
+# discretisation of a first-order lag, the SoC the exact integral of a held current), so the
+# network holds at any sampling interval; and the terminal voltage of a step is affine in that
+# step's current, which makes the current for a requested power a quadratic (the pack's
+# ``current_for_power_A``). The hysteresis halves (the virtual cell has one-state OCV
+# hysteresis): on a split of the training runs (fit at 15/25/35 °C, check 20/30 °C) they took
+# the free-run NRMSE from 4.57 % to 2.75 %; M = 30 (2.72 %), filters at 1/10/100/1000 s (2.76 %)
+# and Z without temperature (2.96 %) were no better.
+PLANT_LFP = LmnStructure(
+    "plantlfp",
+    inputs=(
+        InputTerm(SOC_COLUMN, 0),
+        InputTerm(CURRENT, 0),
+        *(InputTerm(lowpass_column(tau), 0) for tau in (3.0, 30.0, 300.0)),
+    ),
+    partitions=(
+        PartitionTerm(SOC_COLUMN, 0.4),
+        PartitionTerm(TEMPERATURE, 0.4),
+        _HYST,
+    ),
+    output_order=0,
+    n_local_models=20,
+    zero_current_A=0.1,
+    lowpass_time_constants_s=(3.0, 30.0, 300.0),
+    description=(
+        "plant cell preset: Z = [SoC, cell temperature (k_σ 0.4), hyst (charge/discharge "
+        "halves)], Q = [SoC, current, current low-passed at 3/30/300 s], all undelayed, no "
+        "output feedback"
+    ),
+)
+
+STRUCTURES = {
+    s.name: s for s in (GAMMA1, GAMMA2, GAMMA3, GAMMA4, GAMMA5, PANASONIC_18650PF, PLANT_LFP)
+}
 
 
 def get_structure(name: str | LmnStructure) -> LmnStructure:
-    """A named structure (``gamma1`` .. ``gamma5``, ``panasonic18650pf``) or the one given."""
+    """A named structure (``gamma1`` .. ``gamma5``, ``panasonic18650pf``, ``plantlfp``) or the
+    one given."""
     if isinstance(name, LmnStructure):
         return name
     if not isinstance(name, str):

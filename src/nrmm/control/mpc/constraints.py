@@ -225,7 +225,7 @@ class LimitComponents:
     def from_plant(cls, plant: HybridPlant, params: SlaveConstraintParameters) -> LimitComponents:
         """The components of a :class:`nrmm.powertrain.ParallelHybridPlant`."""
         c = plant.config
-        return cls(plant.engine, plant.isg, plant.pack, c.battery, c.shaft, params)
+        return cls(plant.engine, plant.isg, plant.pack_model, c.battery, c.shaft, params)
 
 
 @dataclass(frozen=True, slots=True)

@@ -177,7 +177,16 @@ class MasterContext:
             else None
         )
         return cls(
-            params, c, plant.engine, plant.isg, plant.pack, fit, line, steps, offsets, economic
+            params,
+            c,
+            plant.engine,
+            plant.isg,
+            plant.pack_model,
+            fit,
+            line,
+            steps,
+            offsets,
+            economic,
         )
 
 

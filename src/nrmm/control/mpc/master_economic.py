@@ -187,7 +187,9 @@ class EconomicCostModel:
         s = plant.config.shaft
         speeds = np.linspace(s.speed_min_rad_s, s.speed_max_rad_s, n_speeds)
         battery = plant.config.battery
-        charge, v_ref = charge_model(plant.isg, plant.pack, battery, speeds, soc, torque_fraction)
+        charge, v_ref = charge_model(
+            plant.isg, plant.pack_model, battery, speeds, soc, torque_fraction
+        )
         return cls(fuel_model(plant.engine, speeds), charge, v_ref)
 
 

@@ -227,14 +227,16 @@ def dp_problem_from_run(
             raise ValueError(f"table: expected column {column!r} of a results table")
     if bool(table["stalled"].any()):
         raise ValueError("table: the reference run stalled; the DP needs a running speed")
-    state = plant.pack.initial_state()
+    state = plant.pack_model.initial_state()
     degC = battery_degC
     if degC is None:
         run_deg = table["battery_degC"].to_numpy(float) if "battery_degC" in table else np.array([])
         degC = float(np.nanmean(run_deg)) if np.isfinite(run_deg).any() else state.temperature_degC
     volt = table["voltage_V"].to_numpy(float) if "voltage_V" in table else np.array([np.nan])
     voltage = (
-        float(np.nanmean(volt)) if np.isfinite(volt).any() else pack_v0_r(plant.pack, *state)[0]
+        float(np.nanmean(volt))
+        if np.isfinite(volt).any()
+        else pack_v0_r(plant.pack_model, *state)[0]
     )
     return DpProblem(
         dt_s=plant.dt_s,
@@ -459,7 +461,7 @@ def solve_dp(
     x0 = soc_start - grid.soc_half_width
     socs = x0 + h * np.arange(grid.n_soc)
     inside = (socs >= battery.soc_min - 1e-12) & (socs <= battery.soc_max + 1e-12)
-    vr = np.array([pack_v0_r(plant.pack, s, problem.battery_degC) for s in socs])
+    vr = np.array([pack_v0_r(plant.pack_model, s, problem.battery_degC) for s in socs])
     capacity = battery.capacity_Ah * 3600.0
     levels = torque_levels(plant, problem, grid.n_controls)
     down, up = _rate_band(grid, levels)
@@ -564,7 +566,7 @@ class DpReplayStrategy(SlaveDrivenStrategy):
             raise TypeError(f"solution: expected a DpSolution, got {type(sol).__name__}")
         if not (math.isfinite(self.soc_gain_W) and self.soc_gain_W >= 0):
             raise ValueError(f"soc_gain_W: expected a number >= 0, got {self.soc_gain_W!r}")
-        soc0 = plant.pack.initial_state().soc
+        soc0 = plant.pack_model.initial_state().soc
         if abs(soc0 - sol.soc[0]) > 1e-9:
             raise ValueError(
                 f"solution: solved from SoC {sol.soc[0]}, but the plant starts at {soc0}"

@@ -269,7 +269,7 @@ class EcmsStrategy(SlaveDrivenStrategy):
         self.filtered_load_W_ = float(first.load_power_W)
         p = self.ecms
         self.soc_target_ = (
-            p.soc_target if p.soc_target is not None else plant.pack.initial_state().soc
+            p.soc_target if p.soc_target is not None else plant.pack_model.initial_state().soc
         )
         self.integral_ = 0.0
         self.s_: list[float] = []
@@ -294,7 +294,7 @@ class EcmsStrategy(SlaveDrivenStrategy):
         )
         s = self.equivalence_factor(obs.soc)
         self.s_.append(s)
-        v0, r = pack_v0_r(plant.pack, obs.soc, obs.battery_degC)
+        v0, r = pack_v0_r(plant.pack_model, obs.soc, obs.battery_degC)
         t_dmd = obs.load_power_W / obs.speed_rad_s
         t_opt, _, _ = ecms_split(
             plant.engine, plant.isg, v0, r, obs.speed_rad_s, t_dmd,

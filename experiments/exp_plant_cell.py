@@ -1,0 +1,161 @@
+"""Experiment: the shipped plant cell model, an LMN identified on the virtual LFP cell.
+
+Stages (rerun with ``--force``):
+
+* ``lab``: the lab runs (cached by the lab itself under ``$NRMM_CACHE``): the random
+  excitation at 15, 20, 25, 30, 35 °C (1500 s each at 0.01 s, seeds 300..304) for training; a
+  random excitation at 27.5 °C (600 s, seed 399) and a short SoC validation at 25 °C (the load
+  cycle with a 2C offset walking 0.7 -> 0.4 -> 0.6) for the check.
+* ``fit``: the ``plant-lfp`` structure (:data:`nrmm.powertrain.lmn_pack.PLANT_CELL_STRUCTURE`:
+  no output feedback, undelayed current and its low-passed copies, so the network is valid at
+  any sampling interval) fitted by LOLIMOT on the training runs, resampled to 0.1 s; its
+  free-run error on the check runs at the plant's 0.01 s (the pack's own streaming step) and
+  the model file with its provenance written to ``src/nrmm/data/cells/``.
+
+Run: ``NRMM_CACHE=.cache/nrmm-lab python experiments/exp_plant_cell.py [--stage lab|fit|all]``.
+The lab runs take about 9 min CPU from an empty cache, the fit about a minute.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded BLAS only spins
+
+from typing import Any
+
+TRAIN_TEMPERATURES_DEGC = (15.0, 20.0, 25.0, 30.0, 35.0)
+TRAIN_DURATION_S = 1500.0
+TRAIN_SEED = 300
+STEP_TEMPERATURES_DEGC = (15.0, 25.0, 35.0)  # step profiles: rests between steps, SoC 0.9-0.1-0.9
+CHECK_RANDOM = {"temperature_degC": 27.5, "seed": 399, "duration_s": 600.0}
+CHECK_SOC = {
+    "temperature_degC": 25.0,
+    "seed": 0,
+    "signal_kwargs": {"soc_targets": (0.7, 0.4, 0.6), "offset_crate": 2.0},
+}
+
+
+def training_runs() -> list[Any]:
+    """The training measurement tables (one per temperature)."""
+    from nrmm.lab import run_signal
+
+    random = [
+        run_signal("random", temperature_degC=t, seed=TRAIN_SEED + k, duration_s=TRAIN_DURATION_S)
+        for k, t in enumerate(TRAIN_TEMPERATURES_DEGC)
+    ]
+    steps = [run_signal("step", temperature_degC=t, seed=0) for t in STEP_TEMPERATURES_DEGC]
+    return random + steps
+
+
+def check_runs() -> dict[str, Any]:
+    """The check measurement tables, by name."""
+    from nrmm.lab import run_signal
+
+    return {
+        "random 27.5 °C": run_signal("random", **CHECK_RANDOM),
+        "SoC validation 25 °C": run_signal("soc-validation", **CHECK_SOC),
+    }
+
+
+def stage_lab() -> None:
+    for table in training_runs():
+        print(f"  train: {len(table)} samples", flush=True)
+    for name, table in check_runs().items():
+        print(f"  check {name}: {len(table)} samples", flush=True)
+
+
+def stage_fit() -> dict[str, Any]:
+    """Fit, check at the plant's step, write the model file and its provenance sidecar."""
+    import json
+    import subprocess
+    import time
+
+    import numpy as np
+    from _results import ROOT
+
+    from nrmm.battery.models.cell import LmnCellModel
+    from nrmm.battery.models.io import save_model
+    from nrmm.battery.models.structures import PLANT_LFP
+    from nrmm.lab.runs import LAB_VERSION
+    from nrmm.signals import error_metrics
+
+    train = training_runs()
+    cpu = time.process_time()
+    model = LmnCellModel(PLANT_LFP, dt_s=0.01, refine_iterations=0).fit(train)
+    fit_cpu_s = time.process_time() - cpu
+    model.training_["sources"] = [
+        f"virtual LFP cell (nrmm.lab v{LAB_VERSION}), random excitation {t:g} °C, "
+        f"{TRAIN_DURATION_S:g} s, seed {TRAIN_SEED + k}"
+        for k, t in enumerate(TRAIN_TEMPERATURES_DEGC)
+    ]
+    checks = {}
+    for name, table in check_runs().items():
+        measured = table["voltage_V"].to_numpy(float)
+        checks[name] = {
+            k: float(v) for k, v in error_metrics(measured, streamed_voltage(model, table)).items()
+        }
+        print(f"  {name}: NRMSE {100 * checks[name]['nrmse']:.2f} %", flush=True)
+    target = ROOT / "src" / "nrmm" / "data" / "cells" / "lfp_virtual_cell_lmn.json"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    save_model(model, target)
+    commit = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True
+    ).stdout.strip()
+    provenance = {
+        "model_file": target.name,
+        "what": "LMN of the virtual LFP cell (PyBaMM Prada2013 made into cell B), structure "
+        "plantlfp, for the plant pack nrmm.powertrain.lmn_pack.LmnPack",
+        "command": "NRMM_CACHE=.cache/nrmm-lab python experiments/exp_plant_cell.py --stage all",
+        "commit": commit,
+        "training": model.training_["sources"],
+        "n_training_samples": int(sum(len(t) for t in train)),
+        "structure": PLANT_LFP.description,
+        "n_local_models": int(model.network_.n_local_models),
+        "refinement": "none (LOLIMOT only: without output feedback its least squares already "
+        "minimise the free-run error)",
+        "fit_cpu_s": round(fit_cpu_s, 1),
+        "check_free_run_at_0.01_s": checks,
+        "capacity_Ah": model.capacity_Ah_,
+        "soc_range": list(model.network_.scalers["soc_counted"]),
+        "temperature_range_degC": list(model.network_.scalers["temperature_degC"]),
+    }
+    sidecar = target.with_suffix(".provenance.json")
+    sidecar.write_text(json.dumps(provenance, indent=2, ensure_ascii=False) + "\n")
+    print(f"  wrote {target.relative_to(ROOT)} and {sidecar.name} (fit {fit_cpu_s:.0f} s CPU)")
+    return {"checks": checks, "mean_nrmse": float(np.mean([c["nrmse"] for c in checks.values()]))}
+
+
+def streamed_voltage(model: Any, table: Any) -> Any:
+    """The cell voltage of ``table``'s current stepped through the plant's streaming cell at the
+    table's own step (the cell's measured temperature as its input), as the pack steps it."""
+    import numpy as np
+
+    from nrmm.powertrain.lmn_cell_step import StreamingCell
+
+    cell_step = StreamingCell(model)
+    current = table["current_A"].to_numpy(float)
+    temperature = table["temperature_degC"].to_numpy(float)
+    dt_s = float(table["time_s"].iloc[1] - table["time_s"].iloc[0])
+    cell = cell_step.at_rest(float(table["soc"].iloc[0]), temperature[0])
+    out = np.empty(current.size)
+    for k in range(current.size):
+        cell = cell._replace(temperature_degC=float(temperature[k]))
+        cell, out[k] = cell_step.advance(cell, float(current[k]), dt_s, model.capacity_Ah_, 1.0)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--stage", choices=("lab", "fit", "all"), default="all")
+    parser.add_argument("--force", action="store_true")
+    args = parser.parse_args()
+    if args.stage in ("lab", "all"):
+        stage_lab()
+    if args.stage in ("fit", "all"):
+        stage_fit()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,245 @@
+r"""One cell of a feedback-free LMN, stepped sample by sample: the plant pack's cell voltage.
+
+A network without output feedback (``n = 0``) whose current terms are all undelayed, such as the
+``plantlfp`` structure (:data:`nrmm.battery.models.structures.PLANT_LFP`), is in physical units
+
+.. math::
+    V(k) = \sum_i \Phi_i(z(k)) \Big( c_i + b_i\,\mathrm{SoC}(k) + R_{0,i}\, I(k)
+        + \sum_\tau R_{\tau,i}\, I_\tau(k) \Big),
+    \qquad I_\tau(k) = \alpha_\tau I_\tau(k-1) + (1 - \alpha_\tau) I(k),
+    \quad \alpha_\tau = e^{-t_s/\tau}
+
+with ``z = [SoC, ϑ, hyst]`` (whichever of them the network partitions on). The low passes are
+the exact zero-order-hold discretisation of a first-order lag and the coulomb count the exact
+integral of a held current, so the model holds at any sampling interval ``t_s``, not only at
+the one it was identified at: the pack steps it at the plant's 0.01 s. Within a step the voltage
+is affine in the step's current at frozen validities, which the pack uses to solve for the
+current of a requested power.
+
+:class:`StreamingCell` holds the network's local models as physical coefficients (volts, V per
+unit SoC, ohms) and evaluates the validities of one operating point; :class:`CellDynamics` is
+the state one cell carries between steps (SoC, temperature, low-passed currents, hysteresis
+state). The open-circuit voltage ``V_0`` is the zero-current steady state (all low passes at
+zero), the mean of both hysteresis branches where the network has them, as
+:func:`nrmm.battery.models.interpret.steady_state` defines it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+from numba import njit
+
+from nrmm.battery.models.features import HYST_COLUMN, LOWPASS_PREFIX, SOC_COLUMN
+from nrmm.battery.models.lmn import OUTPUT_COLUMN
+from nrmm.battery.models.validity import centers_and_sigmas
+
+__all__ = ["CellDynamics", "StreamingCell"]
+
+CURRENT, TEMPERATURE = "current_A", "temperature_degC"
+_PARTITIONS = (SOC_COLUMN, TEMPERATURE, HYST_COLUMN)
+
+
+class CellDynamics(NamedTuple):
+    """What one cell carries from step to step."""
+
+    soc: float
+    temperature_degC: float
+    lowpass_A: tuple[float, ...]  # the low-passed currents I_τ, in the order of time_constants_s
+    hysteresis: float  # +1 after charge, -1 after discharge (held at |I| <= zero_current_A)
+
+
+class StreamingCell:
+    """The physical local models of a feedback-free LMN cell model (see the module notes).
+
+    Parameters
+    ----------
+    model
+        A fitted :class:`~nrmm.battery.models.cell.LmnCellModel` with ``output_order = 0``,
+        every input of order 0 and dead time 0, inputs among SoC, current and low-passed
+        currents, partitions among SoC, temperature and the hysteresis state.
+    """
+
+    def __init__(self, model: Any) -> None:
+        net = model.network_
+        if net.output_order != 0:
+            raise ValueError(
+                f"cell model: the plant pack needs a network without output feedback "
+                f"(output_order 0), got {net.output_order} (structure "
+                f"{model.structure_.name!r}; use e.g. 'plantlfp')"
+            )
+        bad = [t.column for t in net.inputs if t.order != 0 or t.delay != 0]
+        if bad:
+            raise ValueError(
+                f"cell model: the plant pack needs undelayed inputs of order 0, got {bad} "
+                "(a dead time ties the network to its sampling interval)"
+            )
+        unknown = [c for c in net.partition_columns if c not in _PARTITIONS]
+        if unknown:
+            raise ValueError(f"cell model: cannot step partition column(s) {unknown}")
+        self.capacity_Ah = float(model.capacity_Ah_)
+        self.coulombic_efficiency = float(model.coulombic_efficiency)
+        self.zero_current_A = float(model.structure_.zero_current_A)
+        self.source = str(model.training_.get("sources", "")) if model.training_ else ""
+        lowpass = [t.column for t in net.inputs if t.column.startswith(LOWPASS_PREFIX)]
+        self.time_constants_s = tuple(float(c[len(LOWPASS_PREFIX) : -1]) for c in lowpass)
+        self.coefficients = _physical_coefficients(net, lowpass)
+        self._partition_columns = net.partition_columns
+        self._scalers = [net.scalers[c] for c in net.partition_columns]
+        centers, sigmas = centers_and_sigmas(net.lower, net.upper, net.k_sigma)
+        self._centers = centers
+        self._inv_sigmas = 1.0 / sigmas
+        self._has_hysteresis = HYST_COLUMN in net.partition_columns
+        self._alpha: dict[float, np.ndarray] = {}
+        self._z = np.zeros(len(self._partition_columns))
+        self._memo: dict[tuple[float, float, float], np.ndarray] = {}
+
+    @property
+    def n_lowpass(self) -> int:
+        """Number of low-passed current inputs."""
+        return len(self.time_constants_s)
+
+    def alphas(self, dt_s: float) -> np.ndarray:
+        """``α_τ = exp(−t_s/τ)`` of each low pass at ``dt_s`` (cached)."""
+        alpha = self._alpha.get(dt_s)
+        if alpha is None:
+            if not dt_s > 0.0:
+                raise ValueError(f"dt_s: expected a positive step, got {dt_s!r}")
+            alpha = np.exp(-dt_s / np.asarray(self.time_constants_s, float))
+            self._alpha[dt_s] = alpha
+        return alpha
+
+    def at_rest(
+        self, soc: float, temperature_degC: float, hysteresis: float = -1.0
+    ) -> CellDynamics:
+        """A cell at rest (every low pass at zero) at a SoC and temperature."""
+        return CellDynamics(
+            float(soc), float(temperature_degC), (0.0,) * self.n_lowpass, hysteresis
+        )
+
+    def blend(self, soc: float, temperature_degC: float, hysteresis: float) -> np.ndarray:
+        """``Σ_i Φ_i(z) [c_i, b_i, R_0,i, R_τ,i …]`` at one operating point (memoised for the
+        last few points: a step asks for the same ones several times)."""
+        key = (soc, temperature_degC, hysteresis)
+        found = self._memo.get(key)
+        if found is not None:
+            return found
+        values = {SOC_COLUMN: soc, TEMPERATURE: temperature_degC, HYST_COLUMN: hysteresis}
+        z = self._z
+        for d, column in enumerate(self._partition_columns):
+            low, high = self._scalers[d]
+            z[d] = (values[column] - low) / (high - low)
+        out = _blend(z, self._centers, self._inv_sigmas, self.coefficients)
+        if len(self._memo) >= 8:
+            self._memo.clear()
+        self._memo[key] = out
+        return out
+
+    def open_circuit_voltage_V(self, soc: float, temperature_degC: float) -> float:
+        """``V_0``: the zero-current steady state, the mean of both hysteresis branches."""
+        if not self._has_hysteresis:
+            coef = self.blend(soc, temperature_degC, -1.0)
+            return float(coef[0] + coef[1] * soc)
+        up = self.blend(soc, temperature_degC, 1.0)
+        down = self.blend(soc, temperature_degC, -1.0)
+        return float(0.5 * (up[0] + down[0] + (up[1] + down[1]) * soc))
+
+    def next_hysteresis(self, hysteresis: float, current_A: float) -> float:
+        """The hysteresis state after a step at ``current_A``."""
+        if abs(current_A) > self.zero_current_A:
+            return 1.0 if current_A > 0.0 else -1.0
+        return hysteresis
+
+    def soc_increment(self, current_A: float, dt_s: float, capacity_Ah: float) -> float:
+        """Coulomb counting over one step (eq. 2.33 with η of eq. 4.19)."""
+        eta = self.coulombic_efficiency if current_A > 0.0 else 1.0
+        return eta * current_A * dt_s / (3600.0 * capacity_Ah)
+
+    def affine_voltage(
+        self,
+        cell: CellDynamics,
+        dt_s: float,
+        capacity_Ah: float,
+        resistance_factor: float,
+        charging: bool,
+    ) -> tuple[float, float]:
+        """``(a, r)`` with ``V ≈ a + r I`` over the next step, validities frozen at the
+        present SoC and temperature and the branch the current's sign will select."""
+        branch = (1.0 if charging else -1.0) if self._has_hysteresis else cell.hysteresis
+        coef = self.blend(cell.soc, cell.temperature_degC, branch)
+        alpha = self.alphas(dt_s)
+        lp = coef[3:]
+        eta = self.coulombic_efficiency if charging else 1.0
+        a = coef[0] + coef[1] * cell.soc + resistance_factor * float(lp @ (alpha * cell.lowpass_A))
+        r = coef[1] * eta * dt_s / (3600.0 * capacity_Ah)
+        r += resistance_factor * (coef[2] + float(lp @ (1.0 - alpha)))
+        return float(a), float(r)
+
+    def advance(
+        self,
+        cell: CellDynamics,
+        current_A: float,
+        dt_s: float,
+        capacity_Ah: float,
+        resistance_factor: float,
+    ) -> tuple[CellDynamics, float]:
+        """The cell after one step at ``current_A`` (temperature unchanged: the pack's thermal
+        model moves it) and the step's terminal voltage, the network's own output."""
+        alpha = self.alphas(dt_s)
+        lowpass = alpha * cell.lowpass_A + (1.0 - alpha) * current_A
+        soc = cell.soc + self.soc_increment(current_A, dt_s, capacity_Ah)
+        hyst = self.next_hysteresis(cell.hysteresis, current_A)
+        coef = self.blend(soc, cell.temperature_degC, hyst)
+        over = coef[2] * current_A + float(coef[3:] @ lowpass)
+        voltage = coef[0] + coef[1] * soc + resistance_factor * over
+        new = CellDynamics(soc, cell.temperature_degC, tuple(float(v) for v in lowpass), hyst)
+        return new, float(voltage)
+
+
+@njit(cache=True, nogil=True)
+def _blend(
+    z: np.ndarray, centers: np.ndarray, inv_sigmas: np.ndarray, coefficients: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    """Validity-weighted local coefficients at one normalised point (eq. 2.4-2.6), shifted by
+    the largest log-membership so they stay exact where every membership underflows."""
+    n_models, n_dims = centers.shape
+    log_mu = np.zeros(n_models)
+    for i in range(n_models):
+        acc = 0.0
+        for d in range(n_dims):
+            u = (z[d] - centers[i, d]) * inv_sigmas[i, d]
+            acc -= 0.5 * u * u
+        log_mu[i] = acc
+    top = log_mu.max()
+    out = np.zeros(coefficients.shape[1])
+    total = 0.0
+    for i in range(n_models):
+        mu = math.exp(log_mu[i] - top)
+        total += mu
+        for j in range(coefficients.shape[1]):
+            out[j] += mu * coefficients[i, j]
+    return out / total
+
+
+def _physical_coefficients(net: Any, lowpass: list[str]) -> np.ndarray:
+    """Per local model ``[c, b_SoC, R_0, R_τ …]`` in V, V, Ω, Ω from the normalised ``ϑ``."""
+    slices = net.parameter_slices()
+    v_low, v_high = net.scalers[OUTPUT_COLUMN]
+    span = v_high - v_low
+    theta = net.theta
+    out = np.zeros((theta.shape[0], 3 + len(lowpass)))
+    offset = theta[:, slices["bias"]].sum(axis=1)
+    columns = {SOC_COLUMN: 1, CURRENT: 2, **{c: 3 + n for n, c in enumerate(lowpass)}}
+    for term in net.inputs:
+        if term.column not in columns:
+            raise ValueError(f"cell model: cannot step input column {term.column!r}")
+        low, high = net.scalers[term.column]
+        gain = theta[:, slices[term.column]].sum(axis=1) / (high - low)
+        out[:, columns[term.column]] = gain * span
+        offset = offset - gain * low
+    out[:, 0] = v_low + span * offset
+    if not math.isfinite(float(np.abs(out).max())):
+        raise ValueError("cell model: non-finite local model parameters")
+    return out

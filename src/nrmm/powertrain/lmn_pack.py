@@ -1,0 +1,335 @@
+r"""The LMN plant pack: n_s x n_p cells whose voltage comes from an identified cell LMN.
+
+The accurate nonlinear battery model in the loop of section 1.2 / 3.6, and beside it the
+simpler model the controllers get (eq. 4.17): :class:`LmnPack` implements the
+:class:`~nrmm.powertrain.pack.BatteryPack` protocol the plants use, and its
+``controller_pack`` is the series-resistance :class:`~nrmm.powertrain.pack.EquivalentCircuitPack`
+of the V0 and R_int tables extracted from the same LMN (section 2.4,
+:meth:`CellTables.from_lookup <nrmm.powertrain.pack.CellTables.from_lookup>`): a real
+plant-model mismatch, where the default machine's controllers and plant share one model.
+
+The pack, per step of ``t_s`` (the plant's 0.01 s) at pack current ``I`` (positive charging):
+
+* every cell of a parallel group carries ``I / n_p``; the series positions are split into cell
+  classes (:class:`CellClass`: how many positions, a capacity factor and a resistance factor,
+  the cell-to-cell spread), each a :class:`~nrmm.powertrain.lmn_cell_step.StreamingCell`
+  stepped with its own SoC, low-passed currents, hysteresis state and temperature; a class's
+  resistance factor scales the current-dependent part of its voltage (``R_0 I + Σ R_τ I_τ``);
+* the pack voltage is that of the module model Σ2 (eq. 2.27):
+  ``V = Σ_c n_c V_c + R_conn I`` with a connection resistance ``R_conn`` (default 0);
+* SoC by coulomb counting per class (eq. 4.11/4.19 with the cell model's η_cha), on the cell
+  capacity the model was identified with times the class's factor (the machine file's
+  ``cell_capacity_Ah`` stays what the controllers and the BMS believe);
+* temperature per class by the thermal model eq. 2.24 (explicit step, as the ECM pack), heated by
+  the cell's loss ``q = V I − V_0 η I``: the overpotential loss ``(V − V_0) I`` plus the charge
+  lost to the coulombic efficiency (in steady state ``I² R_int``, the ECM pack's heat);
+* the reported pack SoC and temperature are the means over the series positions.
+
+The current that delivers a requested DC power solves ``P = −V(I) I`` with the pack voltage
+linearised around the present state, ``V ≈ A + B I`` (validities frozen at the start-of-step SoC
+and temperature, the hysteresis branch of the power's sign): a quadratic, the root nearer zero;
+beyond ``A²/(4B)`` the maximum-power current with ``feasible = False`` (as the ECM pack). The
+step's voltage is then the network's own output at that current (validities at the end-of-step
+SoC), so the power delivered differs from the request by the validities' change over one 10 ms
+step (below 1e-4 relative on the shipped model).
+
+**Streaming.** The pack's dynamic state (per class SoC, temperature, low passes, hysteresis) is
+carried inside the object between calls, as a plant's is: ``initial_state()`` starts it at rest,
+and a call with a :class:`~nrmm.powertrain.pack.PackState` the pack did not produce last restarts
+it at rest at that state (a new run, a resumed repetition). ``voltage_V(state, I)`` is therefore
+the terminal voltage if ``I`` flows over the *next* step, not a static map: controllers must
+read ``controller_pack``, and :class:`~nrmm.powertrain.plants.ParallelHybridPlant` hands them
+that (its ``pack_model``).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from nrmm.powertrain.lmn_cell_step import CellDynamics, StreamingCell
+from nrmm.powertrain.pack import CellTables, EquivalentCircuitPack, PackState
+from nrmm.powertrain.parameters import BatteryParameters
+
+__all__ = [
+    "CONTROLLER_SOC_GRID",
+    "DEFAULT_CELL_MODEL",
+    "CellClass",
+    "LmnPack",
+    "cell_model_of",
+    "controller_tables",
+    "load_cell_model",
+]
+
+DEFAULT_CELL_MODEL = "nrmm:cells/lfp_virtual_cell_lmn.json"
+CONTROLLER_SOC_GRID = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 0.05 .. 0.95
+
+
+@dataclass(frozen=True)
+class CellClass:
+    """``n_series`` series positions whose cells have a scaled capacity and resistance."""
+
+    n_series: int
+    capacity_factor: float = 1.0
+    resistance_factor: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.n_series, int) and self.n_series >= 1):
+            raise ValueError(f"CellClass.n_series: expected an integer >= 1, got {self.n_series!r}")
+        for name in ("capacity_factor", "resistance_factor"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"CellClass.{name}: expected a positive factor, got {value!r}")
+
+
+def load_cell_model(reference: str) -> Any:
+    """An LMN cell model file: ``nrmm:cells/...`` (package data) or a path."""
+    from importlib import resources
+
+    from nrmm.battery.models.io import load_model
+    from nrmm.powertrain.map_files import PACKAGE_PREFIX
+
+    if reference.startswith(PACKAGE_PREFIX):
+        resource = resources.files("nrmm") / "data" / reference.removeprefix(PACKAGE_PREFIX)
+        with resources.as_file(resource) as path:
+            if not path.is_file():
+                raise ValueError(f"battery.cell_model_file {reference!r}: no such package file")
+            return load_model(path)
+    try:
+        return load_model(reference)
+    except (OSError, ValueError) as err:
+        raise ValueError(f"battery.cell_model_file {reference!r}: {err}") from None
+
+
+def cell_model_of(battery: BatteryParameters) -> Any:
+    """The cell model of ``battery.cell_model_file`` (empty: :data:`DEFAULT_CELL_MODEL`), loaded
+    once per file and process (a model file is read-only data)."""
+    return _cached_cell_model(battery.cell_model_file or DEFAULT_CELL_MODEL)
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_cell_model(reference: str) -> Any:
+    return load_cell_model(reference)
+
+
+def controller_tables(
+    model: Any,
+    temperatures_degC: tuple[float, ...] | None = None,
+    ocv_temperature_degC: float = 25.0,
+) -> CellTables:
+    """V0(SoC) and R(SoC, ϑ) of a cell model for the controllers (section 2.4, eq. 4.17).
+
+    The SoC nodes are those of :data:`CONTROLLER_SOC_GRID` inside the model's training SoC
+    range (outside it the network extrapolates; the tables hold their end values there);
+    ``temperatures_degC`` default: the model's training temperature range in 5 steps. Where
+    the network's V0 dips with SoC the OCV table is made non-decreasing (its ``source`` says by
+    how much): a controller and an EKF need a monotone OCV; the plant keeps the network.
+    """
+    from nrmm.battery.models.features import SOC_COLUMN
+    from nrmm.battery.models.interpret import lookup_tables
+
+    low, high = model.network_.scalers.get(SOC_COLUMN, (0.0, 1.0))
+    soc = [s for s in CONTROLLER_SOC_GRID if low <= s <= high]
+    if len(soc) < 2:
+        raise ValueError(
+            f"cell model: its training SoC range {low:.3f}..{high:.3f} holds fewer than two of "
+            f"the controller table's SoC nodes {CONTROLLER_SOC_GRID}"
+        )
+    lookup = lookup_tables(model, soc, temperatures_degC)
+    source = "V0 and R_int extracted from the cell LMN"
+    if model.training_.get("sources"):
+        source += f" trained on {', '.join(model.training_['sources'])}"
+    return CellTables.from_lookup(lookup, ocv_temperature_degC, source, monotone_ocv=True)
+
+
+class LmnPack:
+    """Pack of LMN cells in the plant (see the module notes).
+
+    Parameters
+    ----------
+    params : BatteryParameters, optional
+        Arrangement, limits, thermal constants, initial state.
+    cell_model : LmnCellModel, optional
+        A feedback-free cell LMN (default: the shipped virtual-cell model
+        :data:`DEFAULT_CELL_MODEL`).
+    cell_classes : sequence of CellClass, optional
+        The series positions by class; their ``n_series`` add up to ``params.n_series``
+        (default: one class of identical cells).
+    connection_resistance_ohm : float
+        ``R_conn`` of the module model Σ2 (eq. 2.27), pack level, >= 0.
+    controller_cell : CellTables, optional
+        The controllers' tables (default :func:`controller_tables` of ``cell_model`` at the
+        pack's initial temperature).
+    dt_s : float
+        The step the pack is advanced by (the plant's; the network holds at any step).
+    """
+
+    def __init__(
+        self,
+        params: BatteryParameters | None = None,
+        cell_model: Any | None = None,
+        cell_classes: tuple[CellClass, ...] | list[CellClass] | None = None,
+        connection_resistance_ohm: float = 0.0,
+        controller_cell: CellTables | None = None,
+        dt_s: float = 0.01,
+    ) -> None:
+        self.params = params if params is not None else BatteryParameters()
+        p = self.params
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise ValueError(f"dt_s: expected a positive step, got {dt_s!r}")
+        self.dt_s = float(dt_s)
+        self.cell_model = cell_model if cell_model is not None else cell_model_of(p)
+        self.cell_step = StreamingCell(self.cell_model)
+        classes = tuple(cell_classes) if cell_classes else (CellClass(p.n_series),)
+        if sum(c.n_series for c in classes) != p.n_series:
+            raise ValueError(
+                f"cell_classes: their n_series add up to {sum(c.n_series for c in classes)}, "
+                f"expected the pack's battery.n_series = {p.n_series}"
+            )
+        self.cell_classes = classes
+        if not (math.isfinite(connection_resistance_ohm) and connection_resistance_ohm >= 0.0):
+            raise ValueError(
+                f"connection_resistance_ohm: expected >= 0, got {connection_resistance_ohm!r}"
+            )
+        self.connection_resistance_ohm = float(connection_resistance_ohm)
+        if controller_cell is None:
+            controller_cell = controller_tables(
+                self.cell_model, ocv_temperature_degC=p.initial_degC
+            )
+        self.cell = controller_cell
+        self.controller_pack = EquivalentCircuitPack(p, controller_cell)
+        self._np = float(p.n_parallel)
+        self._counts = np.array([c.n_series for c in classes], float)
+        nominal = self.cell_step.capacity_Ah
+        self._capacity = [nominal * c.capacity_factor for c in classes]
+        self._resistance = [c.resistance_factor for c in classes]
+        self._cells: list[CellDynamics] = []
+        self._state: PackState | None = None
+        self._pending: tuple[PackState, float, float, list[CellDynamics], list[float]] | None = None
+        self.restart(self.initial_state())
+
+    # -- state ----------------------------------------------------------------------------
+    @property
+    def capacity_Ah(self) -> float:
+        """The pack's capacity: n_p times the mean cell capacity over the series positions."""
+        return self._np * float(self._counts @ np.asarray(self._capacity)) / self._counts.sum()
+
+    @property
+    def cells(self) -> tuple[CellDynamics, ...]:
+        """The present state of each cell class."""
+        return tuple(self._cells)
+
+    def initial_state(self) -> PackState:
+        """SoC and temperature from the parameters; the cells start at rest there."""
+        state = PackState(self.params.initial_soc, self.params.initial_degC)
+        self.restart(state)
+        return state
+
+    def restart(self, state: PackState) -> None:
+        """Every class at rest at ``state`` (SoC, temperature), hysteresis after discharge."""
+        self._cells = [
+            self.cell_step.at_rest(state.soc, state.temperature_degC) for _ in self.cell_classes
+        ]
+        self._state = PackState(float(state.soc), float(state.temperature_degC))
+        self._pending = None
+
+    def _sync(self, state: PackState) -> None:
+        if self._state is None or tuple(state) != tuple(self._state):
+            self.restart(state)
+
+    # -- the protocol ---------------------------------------------------------------------
+    def open_circuit_voltage_V(self, state: PackState) -> float:
+        """``Σ_c n_c V_0(SoC_c, ϑ_c)`` of the cells as they are (``state`` syncs them)."""
+        self._sync(state)
+        return float(
+            sum(
+                n * self.cell_step.open_circuit_voltage_V(c.soc, c.temperature_degC)
+                for n, c in zip(self._counts, self._cells, strict=True)
+            )
+        )
+
+    def affine_voltage(self, state: PackState, charging: bool) -> tuple[float, float]:
+        """``(A, B)``: the pack voltage over the next step is about ``A + B I``."""
+        self._sync(state)
+        a_sum, b_sum = 0.0, self.connection_resistance_ohm
+        for n, cell, cap, rf in zip(
+            self._counts, self._cells, self._capacity, self._resistance, strict=True
+        ):
+            a, r = self.cell_step.affine_voltage(cell, self.dt_s, cap, rf, charging)
+            a_sum += n * a
+            b_sum += n * r / self._np
+        return a_sum, b_sum
+
+    def current_for_power_A(self, state: PackState, power_W: float) -> tuple[float, bool]:
+        """Current delivering ``power_W`` to the DC bus (positive = discharge), linearised
+        (see the module notes); beyond the maximum power the maximum-power current, False."""
+        a, b = self.affine_voltage(state, charging=power_W < 0.0)
+        if b <= 0.0:  # no resistance left in the linearisation: P = −A I
+            return -power_W / a, True
+        disc = a * a - 4.0 * b * power_W
+        if disc < 0.0:
+            return -a / (2.0 * b), False
+        return (-a + math.sqrt(disc)) / (2.0 * b), True
+
+    def voltage_V(self, state: PackState, current_A: float) -> float:
+        """Terminal voltage if ``current_A`` flows over the next step (the network's output)."""
+        return self._advance(state, current_A)[0]
+
+    def heat_W(self, state: PackState, current_A: float) -> float:
+        """Loss of the whole pack over the next step at ``current_A``: the cells' ``V I − V_0 η
+        I`` and the connection's ``R_conn I²``."""
+        _, _, heats = self._advance(state, current_A)
+        cells = float(self._counts @ np.asarray(heats)) * self._np
+        return cells + self.connection_resistance_ohm * current_A * current_A
+
+    def step(self, state: PackState, current_A: float, dt_s: float) -> PackState:
+        """Advance every class by one step at ``current_A``: SoC, low passes, hysteresis,
+        temperature (eq. 2.24); returns the mean SoC and temperature."""
+        if abs(dt_s - self.dt_s) > 1e-12:
+            raise ValueError(
+                f"dt_s: this pack steps by {self.dt_s} s (its dt_s), got {dt_s} s; build it "
+                "with the plant's step"
+            )
+        _, cells, heats = self._advance(state, current_A)
+        p = self.params
+        new_cells = []
+        for cell, heat in zip(cells, heats, strict=True):
+            flow = p.cell_heat_transfer_W_K * (p.ambient_degC - cell.temperature_degC) + heat
+            temperature = cell.temperature_degC + dt_s * flow / p.cell_heat_capacity_J_K
+            new_cells.append(cell._replace(temperature_degC=temperature))
+        self._cells = new_cells
+        weights = self._counts / self._counts.sum()
+        soc = float(weights @ np.array([c.soc for c in new_cells]))
+        temperature = float(weights @ np.array([c.temperature_degC for c in new_cells]))
+        self._state = PackState(soc, temperature)
+        self._pending = None
+        return self._state
+
+    # -- helpers --------------------------------------------------------------------------
+    def _advance(
+        self, state: PackState, current_A: float
+    ) -> tuple[float, list[CellDynamics], list[float]]:
+        """The next step at ``current_A``: pack voltage, the classes after it (temperature not
+        yet moved), each cell's loss in W. Cached for the step that follows."""
+        self._sync(state)
+        cached = self._pending
+        if cached is not None and cached[0] == state and cached[1] == current_A:
+            return cached[2], cached[3], cached[4]
+        i_cell = current_A / self._np
+        eta = self.cell_step.coulombic_efficiency if i_cell > 0.0 else 1.0
+        voltage = self.connection_resistance_ohm * current_A
+        cells, heats = [], []
+        for n, cell, cap, rf in zip(
+            self._counts, self._cells, self._capacity, self._resistance, strict=True
+        ):
+            new, v = self.cell_step.advance(cell, i_cell, self.dt_s, cap, rf)
+            v0 = self.cell_step.open_circuit_voltage_V(cell.soc, cell.temperature_degC)
+            voltage += n * v
+            cells.append(new)
+            heats.append(v * i_cell - v0 * eta * i_cell)
+        self._pending = (state, current_A, voltage, cells, heats)
+        return voltage, cells, heats
