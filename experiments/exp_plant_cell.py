@@ -12,6 +12,11 @@ Stages (rerun with ``--force``):
   free-run error on the check runs at the plant's 0.01 s (the pack's own streaming step) and
   the model file with its provenance written to ``src/nrmm/data/cells/``.
 
+Training on the random excitation only: on a split of the training runs (fit random 15/25/35 °C,
+check random 20/30 °C and a step profile at 25 °C), adding step profiles with rests at 15 and
+35 °C (1.8·10⁶ samples each) took the step profile's NRMSE from 5.67 % to 3.76 % but the random
+runs' from 2.95/2.66 % to 4.56/4.66 %; the plant sees load cycles, which are the random kind.
+
 Run: ``NRMM_CACHE=.cache/nrmm-lab python experiments/exp_plant_cell.py [--stage lab|fit|all]``.
 The lab runs take about 9 min CPU from an empty cache, the fit about a minute.
 """
@@ -28,7 +33,6 @@ from typing import Any
 TRAIN_TEMPERATURES_DEGC = (15.0, 20.0, 25.0, 30.0, 35.0)
 TRAIN_DURATION_S = 1500.0
 TRAIN_SEED = 300
-STEP_TEMPERATURES_DEGC = (15.0, 25.0, 35.0)  # step profiles: rests between steps, SoC 0.9-0.1-0.9
 CHECK_RANDOM = {"temperature_degC": 27.5, "seed": 399, "duration_s": 600.0}
 CHECK_SOC = {
     "temperature_degC": 25.0,
@@ -41,12 +45,10 @@ def training_runs() -> list[Any]:
     """The training measurement tables (one per temperature)."""
     from nrmm.lab import run_signal
 
-    random = [
+    return [
         run_signal("random", temperature_degC=t, seed=TRAIN_SEED + k, duration_s=TRAIN_DURATION_S)
         for k, t in enumerate(TRAIN_TEMPERATURES_DEGC)
     ]
-    steps = [run_signal("step", temperature_degC=t, seed=0) for t in STEP_TEMPERATURES_DEGC]
-    return random + steps
 
 
 def check_runs() -> dict[str, Any]:
@@ -79,6 +81,7 @@ def stage_fit() -> dict[str, Any]:
     from nrmm.battery.models.io import save_model
     from nrmm.battery.models.structures import PLANT_LFP
     from nrmm.lab.runs import LAB_VERSION
+    from nrmm.powertrain.lmn_pack import controller_tables
     from nrmm.signals import error_metrics
 
     train = training_runs()
@@ -108,7 +111,7 @@ def stage_fit() -> dict[str, Any]:
         "what": "LMN of the virtual LFP cell (PyBaMM Prada2013 made into cell B), structure "
         "plantlfp, for the plant pack nrmm.powertrain.lmn_pack.LmnPack",
         "command": "NRMM_CACHE=.cache/nrmm-lab python experiments/exp_plant_cell.py --stage all",
-        "commit": commit,
+        "code_commit": commit,  # the code it was fitted with (the file's own commit follows)
         "training": model.training_["sources"],
         "n_training_samples": int(sum(len(t) for t in train)),
         "structure": PLANT_LFP.description,
@@ -120,6 +123,7 @@ def stage_fit() -> dict[str, Any]:
         "capacity_Ah": model.capacity_Ah_,
         "soc_range": list(model.network_.scalers["soc_counted"]),
         "temperature_range_degC": list(model.network_.scalers["temperature_degC"]),
+        "controller_tables": controller_tables(model).source,
     }
     sidecar = target.with_suffix(".provenance.json")
     sidecar.write_text(json.dumps(provenance, indent=2, ensure_ascii=False) + "\n")

@@ -140,9 +140,8 @@ def controller_tables(
             f"the controller table's SoC nodes {CONTROLLER_SOC_GRID}"
         )
     lookup = lookup_tables(model, soc, temperatures_degC)
-    source = "V0 and R_int extracted from the cell LMN"
-    if model.training_.get("sources"):
-        source += f" trained on {', '.join(model.training_['sources'])}"
+    n_records = len(model.training_.get("sources", ()))
+    source = f"V0 and R_int extracted from a cell LMN (section 2.4; {n_records} training sources)"
     return CellTables.from_lookup(lookup, ocv_temperature_degC, source, monotone_ocv=True)
 
 
