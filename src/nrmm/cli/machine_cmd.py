@@ -79,12 +79,14 @@ def run_check(args: argparse.Namespace) -> int:
         "isg_peak_power_W": g.peak_power_W,
         "pack": f"{b.n_series}S{b.n_parallel}P",
         "pack_capacity_Ah": b.capacity_Ah,
+        "pack_model": b.pack_model,
         "soc_source": config.bms.soc_source,
     }
     text = (
         f"{args.file}: usable; engine {e.rated_power_W / 1e3:.0f} kW (max "
         f"{e.max_power_W / 1e3:.0f} kW), ISG {g.peak_power_W / 1e3:.0f} kW, pack "
-        f"{info['pack']} {b.capacity_Ah:g} Ah, SoC source {config.bms.soc_source}"
+        f"{info['pack']} {b.capacity_Ah:g} Ah ({b.pack_model}), SoC source "
+        f"{config.bms.soc_source}"
     )
     emit(info, args.json, text)
     return 0

@@ -1,0 +1,135 @@
+"""The plant's pack as an option: ``[battery] pack_model``, ``nrmm simulate --pack``, and the
+controllers reading ``plant.pack_model`` (the LMN's extracted tables) instead of the plant."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+
+import pandas as pd
+import pytest
+
+from nrmm.cli import simulate_cmd
+from nrmm.cli.common import command
+from nrmm.control.strategies.ecms import pack_v0_r
+from nrmm.cycles import reference_cycle
+from nrmm.powertrain import ParallelHybridPlant, load_powertrain_config
+from nrmm.powertrain.lmn_pack import LmnPack, controller_tables, load_cell_model
+from nrmm.powertrain.map_files import cell_tables_of
+from nrmm.powertrain.pack import LFP_CELL_TABLES, EquivalentCircuitPack, PackState
+from nrmm.powertrain.parameters import BatteryParameters, PowertrainConfig, default_machine_text
+
+
+def _machine(tmp_path, old: str, new: str):
+    text = default_machine_text()
+    assert text.count(old) == 1, old
+    path = tmp_path / "machine.toml"
+    path.write_text(text.replace(old, new), encoding="utf-8")
+    return path
+
+
+def _lmn_config() -> PowertrainConfig:
+    config = PowertrainConfig()
+    return replace(config, battery=replace(config.battery, pack_model="lmn"))
+
+
+def test_the_machine_file_selects_the_lmn_pack_and_the_controllers_get_its_tables(tmp_path):
+    path = _machine(tmp_path, 'pack_model = "ecm"', 'pack_model = "lmn"')
+    config = load_powertrain_config(path)
+    assert config.battery.pack_model == "lmn"
+    plant = ParallelHybridPlant(config)
+    assert isinstance(plant.pack, LmnPack)
+    assert isinstance(plant.pack_model, EquivalentCircuitPack)
+    expected = controller_tables(plant.pack.cell_model, ocv_temperature_degC=25.0)
+    assert plant.pack_model.cell == expected == cell_tables_of(config.battery)
+    # what an energy manager reads is the table model: V0 + R I, not the plant's dynamics
+    v0, r = pack_v0_r(plant.pack_model, 0.5, 25.0)
+    state = PackState(0.5, 25.0)
+    assert plant.pack_model.voltage_V(state, -50.0) == pytest.approx(v0 - 50.0 * r)
+
+
+def test_the_default_plant_gives_the_controllers_its_own_pack():
+    plant = ParallelHybridPlant()
+    assert plant.pack_model is plant.pack and isinstance(plant.pack, EquivalentCircuitPack)
+
+
+def test_pack_model_keys_are_checked_naming_the_field(tmp_path):
+    with pytest.raises(ValueError, match=r"battery\.pack_model: expected one of \['ecm', 'lmn'\]"):
+        BatteryParameters(pack_model="rc")
+    with pytest.raises(ValueError, match=r"battery\.cell_ocv_file/cell_resistance_file: not used"):
+        BatteryParameters(pack_model="lmn", cell_ocv_file="ocv.csv", cell_resistance_file="r.csv")
+    with pytest.raises(ValueError, match=r"battery\.cell_model_file: used only with"):
+        BatteryParameters(cell_model_file="cell.json")
+    path = _machine(tmp_path, 'cell_model_file = ""', 'cell_model_file = "missing.json"')
+    path.write_text(path.read_text().replace('pack_model = "ecm"', 'pack_model = "lmn"'))
+    with pytest.raises(
+        ValueError, match=r"machine\.toml: battery\.cell_model_file .*missing\.json"
+    ):
+        load_powertrain_config(path)
+
+
+def test_a_relative_cell_model_file_starts_at_the_machine_file(tmp_path):
+    from nrmm.battery.models.io import save_model
+    from nrmm.powertrain.lmn_pack import DEFAULT_CELL_MODEL
+
+    save_model(load_cell_model(DEFAULT_CELL_MODEL), tmp_path / "cell.json")
+    path = _machine(tmp_path, 'cell_model_file = ""', 'cell_model_file = "cell.json"')
+    path.write_text(path.read_text().replace('pack_model = "ecm"', 'pack_model = "lmn"'))
+    config = load_powertrain_config(path)
+    assert config.battery.cell_model_file == str(tmp_path / "cell.json")
+
+
+def test_the_lmn_plant_steps_and_reports_the_networks_voltage():
+    plant = ParallelHybridPlant(_lmn_config())
+    state = plant.initial_state(140.0)
+    assert state.voltage_V == pytest.approx(
+        plant.pack.open_circuit_voltage_V(plant.pack.initial_state())
+    )
+    for _ in range(50):  # the ISG motoring: the pack discharges, its voltage sags below V0
+        state, current, voltage, *_ = plant.step(state, 300.0, 200.0, 60e3)
+    assert current < 0.0 and voltage < plant.pack.open_circuit_voltage_V(
+        PackState(state.soc, state.battery_degC)
+    )
+    assert state.soc < 0.5
+
+
+def run(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="nrmm")
+    sub = parser.add_subparsers(dest="command")
+    simulate_cmd.add_parser(sub)
+    args = parser.parse_args(argv)
+    return command(args.func)(args)
+
+
+@pytest.mark.slow
+def test_simulate_pack_option_runs_the_lmn_plant_and_says_so(tmp_path, capsys):
+    cycle = tmp_path / "short.csv"
+    reference_cycle(1).iloc[:800].to_csv(cycle, index=False)
+    summaries = {}
+    for pack in ("ecm", "lmn"):
+        out = tmp_path / pack
+        argv = ["simulate", "--cycle", str(cycle), "--strategy", "hybrid-rule", "--pack", pack]
+        assert run([*argv, "--out", str(out), "--json"]) == 0
+        summaries[pack] = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert summaries[pack]["pack_model"] == pack
+    table = pd.read_parquet(tmp_path / "lmn" / "results.parquet")
+    assert table["voltage_V"].notna().all()
+    assert summaries["lmn"]["fuel_g"] != summaries["ecm"]["fuel_g"]  # another plant
+    cell = LFP_CELL_TABLES  # a machine with its own cell tables cannot take --pack lmn
+    pd.DataFrame({"soc": cell.soc, "ocv_V": cell.ocv_V}).to_csv(tmp_path / "ocv.csv", index=False)
+    rows = [
+        (s, t, cell.resistance_ohm[i][j])
+        for i, s in enumerate(cell.resistance_soc)
+        for j, t in enumerate(cell.resistance_temperature_degC)
+    ]
+    pd.DataFrame(rows, columns=["soc", "temperature_degC", "resistance_ohm"]).to_csv(
+        tmp_path / "r.csv", index=False
+    )
+    path = _machine(tmp_path, 'cell_ocv_file = ""', 'cell_ocv_file = "ocv.csv"')
+    path.write_text(
+        path.read_text().replace('cell_resistance_file = ""', 'cell_resistance_file = "r.csv"')
+    )
+    argv = ["simulate", "--cycle", str(cycle), "--strategy", "hybrid-rule", "--pack", "lmn"]
+    assert run([*argv, "--machine", str(path), "--out", str(tmp_path / "x")]) == 2
+    assert "--pack lmn" in capsys.readouterr().err
