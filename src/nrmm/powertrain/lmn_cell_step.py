@@ -92,22 +92,24 @@ class StreamingCell:
         self._centers = centers
         self._inv_sigmas = 1.0 / sigmas
         self._has_hysteresis = HYST_COLUMN in net.partition_columns
-        self._alpha: dict[float, np.ndarray] = {}
-        self._z = np.zeros(len(self._partition_columns))
-        self._memo: dict[tuple[float, float, float], np.ndarray] = {}
+        self._alpha: dict[float, tuple[float, ...]] = {}
+        self._dims = np.array([_PARTITIONS.index(c) for c in net.partition_columns], np.int64)
+        self._low = np.array([lo for lo, _ in self._scalers])
+        self._inv_span = np.array([1.0 / (hi - lo) for lo, hi in self._scalers])
+        self._memo: dict[tuple[float, float, float], list[float]] = {}
 
     @property
     def n_lowpass(self) -> int:
         """Number of low-passed current inputs."""
         return len(self.time_constants_s)
 
-    def alphas(self, dt_s: float) -> np.ndarray:
+    def alphas(self, dt_s: float) -> tuple[float, ...]:
         """``α_τ = exp(−t_s/τ)`` of each low pass at ``dt_s`` (cached)."""
         alpha = self._alpha.get(dt_s)
         if alpha is None:
             if not dt_s > 0.0:
                 raise ValueError(f"dt_s: expected a positive step, got {dt_s!r}")
-            alpha = np.exp(-dt_s / np.asarray(self.time_constants_s, float))
+            alpha = tuple(math.exp(-dt_s / tau) for tau in self.time_constants_s)
             self._alpha[dt_s] = alpha
         return alpha
 
@@ -119,19 +121,17 @@ class StreamingCell:
             float(soc), float(temperature_degC), (0.0,) * self.n_lowpass, hysteresis
         )
 
-    def blend(self, soc: float, temperature_degC: float, hysteresis: float) -> np.ndarray:
+    def blend(self, soc: float, temperature_degC: float, hysteresis: float) -> list[float]:
         """``Σ_i Φ_i(z) [c_i, b_i, R_0,i, R_τ,i …]`` at one operating point (memoised for the
         last few points: a step asks for the same ones several times)."""
         key = (soc, temperature_degC, hysteresis)
         found = self._memo.get(key)
         if found is not None:
             return found
-        values = {SOC_COLUMN: soc, TEMPERATURE: temperature_degC, HYST_COLUMN: hysteresis}
-        z = self._z
-        for d, column in enumerate(self._partition_columns):
-            low, high = self._scalers[d]
-            z[d] = (values[column] - low) / (high - low)
-        out = _blend(z, self._centers, self._inv_sigmas, self.coefficients)
+        out = _blend(
+            soc, temperature_degC, hysteresis, self._dims, self._low, self._inv_span,
+            self._centers, self._inv_sigmas, self.coefficients,
+        ).tolist()  # fmt: skip
         if len(self._memo) >= 8:
             self._memo.clear()
         self._memo[key] = out
@@ -141,10 +141,10 @@ class StreamingCell:
         """``V_0``: the zero-current steady state, the mean of both hysteresis branches."""
         if not self._has_hysteresis:
             coef = self.blend(soc, temperature_degC, -1.0)
-            return float(coef[0] + coef[1] * soc)
+            return coef[0] + coef[1] * soc
         up = self.blend(soc, temperature_degC, 1.0)
         down = self.blend(soc, temperature_degC, -1.0)
-        return float(0.5 * (up[0] + down[0] + (up[1] + down[1]) * soc))
+        return 0.5 * (up[0] + down[0] + (up[1] + down[1]) * soc)
 
     def next_hysteresis(self, hysteresis: float, current_A: float) -> float:
         """The hysteresis state after a step at ``current_A``."""
@@ -170,12 +170,14 @@ class StreamingCell:
         branch = (1.0 if charging else -1.0) if self._has_hysteresis else cell.hysteresis
         coef = self.blend(cell.soc, cell.temperature_degC, branch)
         alpha = self.alphas(dt_s)
-        lp = coef[3:]
+        held, fresh = 0.0, coef[2]
+        for r_tau, a_tau, x in zip(coef[3:], alpha, cell.lowpass_A, strict=True):
+            held += r_tau * a_tau * x
+            fresh += r_tau * (1.0 - a_tau)
         eta = self.coulombic_efficiency if charging else 1.0
-        a = coef[0] + coef[1] * cell.soc + resistance_factor * float(lp @ (alpha * cell.lowpass_A))
-        r = coef[1] * eta * dt_s / (3600.0 * capacity_Ah)
-        r += resistance_factor * (coef[2] + float(lp @ (1.0 - alpha)))
-        return float(a), float(r)
+        a = coef[0] + coef[1] * cell.soc + resistance_factor * held
+        r = coef[1] * eta * dt_s / (3600.0 * capacity_Ah) + resistance_factor * fresh
+        return a, r
 
     def advance(
         self,
@@ -187,24 +189,41 @@ class StreamingCell:
     ) -> tuple[CellDynamics, float]:
         """The cell after one step at ``current_A`` (temperature unchanged: the pack's thermal
         model moves it) and the step's terminal voltage, the network's own output."""
-        alpha = self.alphas(dt_s)
-        lowpass = alpha * cell.lowpass_A + (1.0 - alpha) * current_A
+        lowpass = tuple(
+            a * x + (1.0 - a) * current_A
+            for a, x in zip(self.alphas(dt_s), cell.lowpass_A, strict=True)
+        )
         soc = cell.soc + self.soc_increment(current_A, dt_s, capacity_Ah)
         hyst = self.next_hysteresis(cell.hysteresis, current_A)
         coef = self.blend(soc, cell.temperature_degC, hyst)
-        over = coef[2] * current_A + float(coef[3:] @ lowpass)
+        over = coef[2] * current_A
+        for r_tau, x in zip(coef[3:], lowpass, strict=True):
+            over += r_tau * x
         voltage = coef[0] + coef[1] * soc + resistance_factor * over
-        new = CellDynamics(soc, cell.temperature_degC, tuple(float(v) for v in lowpass), hyst)
-        return new, float(voltage)
+        return CellDynamics(soc, cell.temperature_degC, lowpass, hyst), voltage
 
 
 @njit(cache=True, nogil=True)
 def _blend(
-    z: np.ndarray, centers: np.ndarray, inv_sigmas: np.ndarray, coefficients: np.ndarray
+    soc: float,
+    temperature: float,
+    hysteresis: float,
+    dims: np.ndarray,
+    low: np.ndarray,
+    inv_span: np.ndarray,
+    centers: np.ndarray,
+    inv_sigmas: np.ndarray,
+    coefficients: np.ndarray,
 ) -> np.ndarray:  # pragma: no cover - compiled
-    """Validity-weighted local coefficients at one normalised point (eq. 2.4-2.6), shifted by
-    the largest log-membership so they stay exact where every membership underflows."""
+    """Validity-weighted local coefficients at one point (eq. 2.4-2.6): ``dims`` picks SoC (0),
+    temperature (1) or hysteresis (2) per partition dimension, normalised by ``low`` and
+    ``inv_span``; shifted by the largest log-membership so the validities stay exact where
+    every membership underflows."""
     n_models, n_dims = centers.shape
+    raw = np.array([soc, temperature, hysteresis])
+    z = np.empty(n_dims)
+    for d in range(n_dims):
+        z[d] = (raw[dims[d]] - low[d]) * inv_span[d]
     log_mu = np.zeros(n_models)
     for i in range(n_models):
         acc = 0.0

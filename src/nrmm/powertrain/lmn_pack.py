@@ -203,6 +203,7 @@ class LmnPack:
         self.controller_pack = EquivalentCircuitPack(p, controller_cell)
         self._np = float(p.n_parallel)
         self._counts = np.array([c.n_series for c in classes], float)
+        self._count_list = [float(c.n_series) for c in classes]
         nominal = self.cell_step.capacity_Ah
         self._capacity = [nominal * c.capacity_factor for c in classes]
         self._resistance = [c.resistance_factor for c in classes]
@@ -244,11 +245,9 @@ class LmnPack:
     def open_circuit_voltage_V(self, state: PackState) -> float:
         """``Σ_c n_c V_0(SoC_c, ϑ_c)`` of the cells as they are (``state`` syncs them)."""
         self._sync(state)
-        return float(
-            sum(
-                n * self.cell_step.open_circuit_voltage_V(c.soc, c.temperature_degC)
-                for n, c in zip(self._counts, self._cells, strict=True)
-            )
+        return sum(
+            n * self.cell_step.open_circuit_voltage_V(c.soc, c.temperature_degC)
+            for n, c in zip(self._count_list, self._cells, strict=True)
         )
 
     def affine_voltage(self, state: PackState, charging: bool) -> tuple[float, float]:
@@ -256,7 +255,7 @@ class LmnPack:
         self._sync(state)
         a_sum, b_sum = 0.0, self.connection_resistance_ohm
         for n, cell, cap, rf in zip(
-            self._counts, self._cells, self._capacity, self._resistance, strict=True
+            self._count_list, self._cells, self._capacity, self._resistance, strict=True
         ):
             a, r = self.cell_step.affine_voltage(cell, self.dt_s, cap, rf, charging)
             a_sum += n * a
@@ -282,7 +281,7 @@ class LmnPack:
         """Loss of the whole pack over the next step at ``current_A``: the cells' ``V I − V_0 η
         I`` and the connection's ``R_conn I²``."""
         _, _, heats = self._advance(state, current_A)
-        cells = float(self._counts @ np.asarray(heats)) * self._np
+        cells = sum(n * q for n, q in zip(self._count_list, heats, strict=True)) * self._np
         return cells + self.connection_resistance_ohm * current_A * current_A
 
     def step(self, state: PackState, current_A: float, dt_s: float) -> PackState:
@@ -301,9 +300,12 @@ class LmnPack:
             temperature = cell.temperature_degC + dt_s * flow / p.cell_heat_capacity_J_K
             new_cells.append(cell._replace(temperature_degC=temperature))
         self._cells = new_cells
-        weights = self._counts / self._counts.sum()
-        soc = float(weights @ np.array([c.soc for c in new_cells]))
-        temperature = float(weights @ np.array([c.temperature_degC for c in new_cells]))
+        if len(new_cells) == 1:
+            soc, temperature = new_cells[0].soc, new_cells[0].temperature_degC
+        else:
+            weights = self._counts / self._counts.sum()
+            soc = float(weights @ np.array([c.soc for c in new_cells]))
+            temperature = float(weights @ np.array([c.temperature_degC for c in new_cells]))
         self._state = PackState(soc, temperature)
         self._pending = None
         return self._state
@@ -323,7 +325,7 @@ class LmnPack:
         voltage = self.connection_resistance_ohm * current_A
         cells, heats = [], []
         for n, cell, cap, rf in zip(
-            self._counts, self._cells, self._capacity, self._resistance, strict=True
+            self._count_list, self._cells, self._capacity, self._resistance, strict=True
         ):
             new, v = self.cell_step.advance(cell, i_cell, self.dt_s, cap, rf)
             v0 = self.cell_step.open_circuit_voltage_V(cell.soc, cell.temperature_degC)
