@@ -18,7 +18,7 @@ check random 20/30 °C and a step profile at 25 °C), adding step profiles with 
 runs' from 2.95/2.66 % to 4.56/4.66 %; the plant sees load cycles, which are the random kind.
 
 Run: ``NRMM_CACHE=.cache/nrmm-lab python experiments/exp_plant_cell.py [--stage lab|fit|all]``.
-The lab runs take about 9 min CPU from an empty cache, the fit about a minute.
+The lab runs take about 3 min CPU from an empty cache, the fit about 20 s.
 """
 
 from __future__ import annotations
