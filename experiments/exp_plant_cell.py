@@ -124,11 +124,34 @@ def stage_fit() -> dict[str, Any]:
         "soc_range": list(model.network_.scalers["soc_counted"]),
         "temperature_range_degC": list(model.network_.scalers["temperature_degC"]),
         "controller_tables": controller_tables(model).source,
+        "v0_against_true_ocv_25degC_soc_0.2_0.8_mV": v0_against_true_ocv(model),
     }
     sidecar = target.with_suffix(".provenance.json")
     sidecar.write_text(json.dumps(provenance, indent=2, ensure_ascii=False) + "\n")
     print(f"  wrote {target.relative_to(ROOT)} and {sidecar.name} (fit {fit_cpu_s:.0f} s CPU)")
     return {"checks": checks, "mean_nrmse": float(np.mean([c["nrmse"] for c in checks.values()]))}
+
+
+def v0_against_true_ocv(model: Any) -> dict[str, float]:
+    """The model's V0 and the controllers' OCV table against the virtual cell's true OCV (the
+    mean of both hysteresis branches) at 25 °C, SoC 0.2..0.8: mean and largest |error| in mV."""
+    import numpy as np
+
+    from nrmm.battery.models.interpret import lookup_tables
+    from nrmm.lab import true_ocv
+    from nrmm.powertrain.lmn_pack import controller_tables
+
+    soc = np.arange(0.2, 0.801, 0.05)
+    true = true_ocv(soc, model.capacity_Ah_)
+    v0 = np.asarray(lookup_tables(model, soc, (25.0,))["v0_V"])[:, 0]
+    tables = controller_tables(model)
+    table = np.interp(soc, tables.soc, tables.ocv_V)
+    return {
+        "model_v0_mean": float(1e3 * np.mean(np.abs(v0 - true))),
+        "model_v0_max": float(1e3 * np.max(np.abs(v0 - true))),
+        "controller_table_mean": float(1e3 * np.mean(np.abs(table - true))),
+        "controller_table_max": float(1e3 * np.max(np.abs(table - true))),
+    }
 
 
 def streamed_voltage(model: Any, table: Any) -> Any:
