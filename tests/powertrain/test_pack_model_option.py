@@ -15,7 +15,7 @@ from nrmm.cli.common import command
 from nrmm.control.strategies.ecms import pack_v0_r
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ParallelHybridPlant, load_powertrain_config
-from nrmm.powertrain.lmn_pack import LmnPack, controller_tables, load_cell_model
+from nrmm.powertrain.lmn_pack import CellClass, LmnPack, controller_tables, load_cell_model
 from nrmm.powertrain.map_files import cell_tables_of
 from nrmm.powertrain.pack import LFP_CELL_TABLES, EquivalentCircuitPack, PackState
 from nrmm.powertrain.parameters import BatteryParameters, PowertrainConfig, default_machine_text
@@ -133,3 +133,37 @@ def test_simulate_pack_option_runs_the_lmn_plant_and_says_so(tmp_path, capsys):
     argv = ["simulate", "--cycle", str(cycle), "--strategy", "hybrid-rule", "--pack", "lmn"]
     assert run([*argv, "--machine", str(path), "--out", str(tmp_path / "x")]) == 2
     assert "--pack lmn" in capsys.readouterr().err
+
+
+def test_cell_classes_and_connection_resistance_come_from_the_machine_file(tmp_path):
+    path = _machine(tmp_path, 'pack_model = "ecm"', 'pack_model = "lmn"')
+    text = path.read_text()
+    for old, new in (
+        ("cell_class_n_series = []", "cell_class_n_series = [180, 12]"),
+        ("cell_class_capacity_factors = []", "cell_class_capacity_factors = [1.0, 0.95]"),
+        ("cell_class_resistance_factors = []", "cell_class_resistance_factors = [1.0, 1.2]"),
+        ("connection_resistance_ohm = 0.0", "connection_resistance_ohm = 0.02"),
+    ):
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    path.write_text(text)
+    plant = ParallelHybridPlant(load_powertrain_config(path))
+    assert plant.pack.cell_classes == (CellClass(180), CellClass(12, 0.95, 1.2))
+    assert plant.pack.connection_resistance_ohm == 0.02
+
+
+def test_cell_classes_are_checked_naming_the_field():
+    with pytest.raises(ValueError, match=r"used only with pack_model = 'lmn'"):
+        BatteryParameters(cell_class_n_series=(192.0,), cell_class_capacity_factors=(1.0,),
+                          cell_class_resistance_factors=(1.0,))  # fmt: skip
+    lmn = {"pack_model": "lmn"}
+    with pytest.raises(ValueError, match=r"expected lists of one length, got 2, 1, 2"):
+        BatteryParameters(**lmn, cell_class_n_series=(96.0, 96.0),
+                          cell_class_capacity_factors=(1.0,),
+                          cell_class_resistance_factors=(1.0, 1.0))  # fmt: skip
+    with pytest.raises(ValueError, match=r"adding up to n_series = 192, got \[96\.0, 95\.0\]"):
+        BatteryParameters(**lmn, cell_class_n_series=(96.0, 95.0),
+                          cell_class_capacity_factors=(1.0, 1.0),
+                          cell_class_resistance_factors=(1.0, 1.0))  # fmt: skip
+    with pytest.raises(ValueError, match=r"battery\.connection_resistance_ohm: expected >= 0"):
+        BatteryParameters(**lmn, connection_resistance_ohm=-0.1)

@@ -238,6 +238,10 @@ class BatteryParameters:
     cell_resistance_file: str = ""
     pack_model: str = "ecm"
     cell_model_file: str = ""
+    cell_class_n_series: tuple[float, ...] = ()
+    cell_class_capacity_factors: tuple[float, ...] = ()
+    cell_class_resistance_factors: tuple[float, ...] = ()
+    connection_resistance_ohm: float = 0.0
 
     def __post_init__(self) -> None:
         _text(
@@ -261,6 +265,43 @@ class BatteryParameters:
             raise ValueError(
                 "battery.cell_model_file: used only with pack_model = 'lmn', got "
                 f"{self.cell_model_file!r} with pack_model = 'ecm'"
+            )
+        self._check_cell_classes()
+
+    def _check_cell_classes(self) -> None:
+        counts = self.cell_class_n_series
+        lengths = {
+            len(counts),
+            len(self.cell_class_capacity_factors),
+            len(self.cell_class_resistance_factors),
+        }
+        used = bool(counts) or self.connection_resistance_ohm != 0.0 or lengths != {0}
+        if used and self.pack_model != "lmn":
+            raise ValueError(
+                "battery.cell_class_*/connection_resistance_ohm: used only with pack_model = "
+                "'lmn' (the ECM pack has identical cells)"
+            )
+        if len(lengths) != 1:
+            raise ValueError(
+                "battery.cell_class_n_series/cell_class_capacity_factors/"
+                "cell_class_resistance_factors: expected lists of one length, got "
+                f"{len(counts)}, {len(self.cell_class_capacity_factors)}, "
+                f"{len(self.cell_class_resistance_factors)}"
+            )
+        if any(n != int(n) or n < 1 for n in counts) or (counts and sum(counts) != self.n_series):
+            raise ValueError(
+                f"battery.cell_class_n_series: expected whole numbers >= 1 adding up to "
+                f"n_series = {self.n_series}, got {list(counts)}"
+            )
+        for name in ("cell_class_capacity_factors", "cell_class_resistance_factors"):
+            if any(not (math.isfinite(v) and v > 0.0) for v in getattr(self, name)):
+                raise ValueError(f"battery.{name}: expected positive factors")
+        if not (
+            math.isfinite(self.connection_resistance_ohm) and self.connection_resistance_ohm >= 0
+        ):
+            raise ValueError(
+                "battery.connection_resistance_ohm: expected >= 0, got "
+                f"{self.connection_resistance_ohm!r}"
             )
         for name in ("n_series", "n_parallel"):
             value = getattr(self, name)

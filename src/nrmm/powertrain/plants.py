@@ -68,9 +68,23 @@ def _configured_pack(config: PowertrainConfig) -> BatteryPack:
     """The pack ``config.battery.pack_model`` names."""
     battery = config.battery
     if battery.pack_model == "lmn":
-        from nrmm.powertrain.lmn_pack import LmnPack
+        from nrmm.powertrain.lmn_pack import CellClass, LmnPack
 
-        return LmnPack(battery, dt_s=config.dt_s)
+        classes = tuple(
+            CellClass(int(n), c, r)
+            for n, c, r in zip(
+                battery.cell_class_n_series,
+                battery.cell_class_capacity_factors,
+                battery.cell_class_resistance_factors,
+                strict=True,
+            )
+        )
+        return LmnPack(
+            battery,
+            cell_classes=classes or None,
+            connection_resistance_ohm=battery.connection_resistance_ohm,
+            dt_s=config.dt_s,
+        )
     return EquivalentCircuitPack(battery, cell_tables_of(battery))
 
 
