@@ -145,6 +145,22 @@ def _pan_candidates() -> dict[str, tuple[Any, dict[str, Any], bool]]:
             {},
             True,
         ),
+        "preset, chamber-temperature cuts, splittable": (
+            preset.with_changes(
+                partitions=(soc, PartitionTerm(temp.column, soc.k_sigma, (5.0, 17.5), 1, True))
+            ),
+            {},
+            True,
+        ),
+        "preset, k_σ 0.3": (
+            preset.with_changes(
+                partitions=(PartitionTerm(SOC_COLUMN, 0.3), PartitionTerm(temp.column, 0.3))
+            ),
+            {},
+            True,
+        ),
+        "preset, M 60": (preset.with_changes(n_local_models=60), {}, True),
+        "preset, ridge 1e-3 to the global model": (preset, {"regularization": 1e-3}, True),
     }
 
 
