@@ -58,6 +58,7 @@ __all__ = ["GuardSettings", "GuardedController"]
 
 _CONTROLLER_FALLBACKS = StepFlag.SLAVE_FALLBACK | StepFlag.MASTER_FALLBACK
 _FORECAST = StepFlag.FORECAST_FAILED | StepFlag.FORECAST_STALE
+_DEGRADED = int(_CONTROLLER_FALLBACKS | _FORECAST)  # level 1 of the fallback chain
 # measured values that hold the last good one when not finite (speed, load, SoC are modelled)
 _HELD = ("torque_ice_Nm", "torque_isg_Nm", "current_A")
 _HELD_BATTERY = ("voltage_V", "battery_degC", "isg_degC")
@@ -164,23 +165,29 @@ class GuardedController:
     def check(self, obs: Observation) -> tuple[Observation, int]:
         """The observation with bad values replaced, and the flags of what was replaced."""
         s, good, flags = self.settings, self.good_, 0
-        values = obs._asdict()
+        replaced: dict[str, float] = {}
         for name in _HELD + (_HELD_BATTERY if self.has_battery_ else ()):
-            if not math.isfinite(values[name]):
-                values[name] = getattr(good, name)
+            if not math.isfinite(getattr(obs, name)):
+                replaced[name] = getattr(good, name)
                 flags |= StepFlag.OBSERVATION_NONFINITE
         w = obs.speed_rad_s
         repeats = self.repeats_["speed"].update(w)
         if not math.isfinite(w):
-            values["speed_rad_s"] = self._predicted_speed(good)
+            w = replaced["speed_rad_s"] = self._predicted_speed(good)
             flags |= StepFlag.OBSERVATION_NONFINITE
         elif w > 0 and repeats >= s.frozen_speed_steps:
-            values["speed_rad_s"] = self._predicted_speed(good)
+            w = replaced["speed_rad_s"] = self._predicted_speed(good)
             flags |= StepFlag.OBSERVATION_FROZEN
-        values["load_power_W"], flags = self._check_load(obs, values["speed_rad_s"], flags)
+        load, found = self._check_load(obs, w, 0)
+        if found:  # every replacement is flagged
+            replaced["load_power_W"] = load
+            flags |= found
         if self.has_battery_:
-            values["soc"], flags = self._check_soc(obs, values["current_A"], flags)
-        clean = Observation(**values)
+            soc, found = self._check_soc(obs, replaced.get("current_A", obs.current_A), 0)
+            if found:
+                replaced["soc"] = soc
+                flags |= found
+        clean = obs._replace(**replaced) if replaced else obs
         self.good_ = clean
         return clean, flags
 
@@ -219,7 +226,7 @@ class GuardedController:
             report = getattr(self.strategy, "step_flags", None)
             flags |= int(report()) if callable(report) else 0
             if math.isfinite(t_ice) and math.isfinite(t_isg):
-                level = 1 if flags & (_CONTROLLER_FALLBACKS | _FORECAST) else 0
+                level = 1 if flags & _DEGRADED else 0
                 return self._out(float(t_ice), float(t_isg), flags, level)
         except RunConfigurationError:  # not a fault of the controller: the run is wrong
             raise

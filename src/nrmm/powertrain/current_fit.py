@@ -108,12 +108,23 @@ class CurrentSurfaceFit:
         w, t, vv = np.broadcast_arrays(
             *(np.asarray(a, float) for a in (speed_rad_s, torque_Nm, voltage_V))
         )
-        phi = _design(w, t)
-        i, s = self._levels(vv.ravel())
-        c = self.coefficients_
-        lower = np.einsum("ij,ij->i", phi, c[i])
-        upper = np.einsum("ij,ij->i", phi, c[np.minimum(i + 1, c.shape[0] - 1)])
-        return (lower + s * (upper - lower)).reshape(w.shape)
+        return self.between_levels_A(self.level_currents_A(w, t), vv.ravel()).reshape(w.shape)
+
+    def level_currents_A(self, speed_rad_s: np.ndarray, torque_Nm: np.ndarray) -> np.ndarray:
+        """Eq. 4.14 at every voltage level: shape (number of points, number of levels).
+
+        With :meth:`between_levels_A` this splits :meth:`current_A`, so that a loop over the
+        voltage at fixed speeds and torques (the master's inner loop) evaluates the surfaces once.
+        """
+        return _design(speed_rad_s, torque_Nm) @ self.coefficients_.T
+
+    def between_levels_A(self, level_currents_A: np.ndarray, voltage_V: np.ndarray) -> np.ndarray:
+        """The currents of :meth:`level_currents_A` interpolated linearly at ``voltage_V``."""
+        i, s = self._levels(np.asarray(voltage_V, float))
+        rows = np.arange(level_currents_A.shape[0])
+        lower = level_currents_A[rows, i]
+        upper = level_currents_A[rows, np.minimum(i + 1, level_currents_A.shape[1] - 1)]
+        return lower + s * (upper - lower)
 
     def k_I(
         self, speed_rad_s: np.ndarray, torque_Nm: np.ndarray, voltage_V: np.ndarray

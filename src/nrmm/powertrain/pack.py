@@ -164,6 +164,20 @@ class EquivalentCircuitPack:
         p = self.params
         self._ns, self._np = float(p.n_series), float(p.n_parallel)
         self._coulomb_A_s = p.capacity_Ah * 3600.0
+        # the last state's (pack V_0, cell R): one sample asks for them several times
+        self._memo_state: tuple[float, float] | None = None
+        self._memo = (math.nan, math.nan)
+
+    def _ocv_r_cell(self, state: PackState) -> tuple[float, float]:
+        """(pack V_0, cell R) at ``state``, remembered for the last state asked."""
+        key = (state.soc, state.temperature_degC)
+        if key != self._memo_state:
+            self._memo = (
+                self._ns * self._ocv.scalar(state.soc),
+                self._r.scalar(state.soc, state.temperature_degC),
+            )
+            self._memo_state = key
+        return self._memo
 
     def initial_state(self) -> PackState:
         """SoC and temperature from the parameters."""
@@ -171,15 +185,26 @@ class EquivalentCircuitPack:
 
     def open_circuit_voltage_V(self, state: PackState) -> float:
         """n_s · V_0(SoC)."""
-        return self._ns * self._ocv.scalar(state.soc)
+        return self._ocv_r_cell(state)[0]
 
     def resistance_ohm(self, state: PackState) -> float:
         """Pack resistance n_s / n_p · R_cell(SoC, ϑ)."""
-        return self._ns / self._np * self._r.scalar(state.soc, state.temperature_degC)
+        return self._ns / self._np * self._ocv_r_cell(state)[1]
 
     def voltage_V(self, state: PackState, current_A: float) -> float:
         """Terminal voltage V = V_0 + R I (eq. 4.17 with charging-positive current)."""
-        return self.open_circuit_voltage_V(state) + self.resistance_ohm(state) * current_A
+        v0, r_cell = self._ocv_r_cell(state)
+        return v0 + self._ns / self._np * r_cell * current_A
+
+    def tables_at_temperature(
+        self, soc: np.ndarray, temperature_degC: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """V_0 (V) and R (Ω) of the pack at the SoCs ``soc`` and one temperature (vectorised
+        :meth:`open_circuit_voltage_V` and :meth:`resistance_ohm`)."""
+        soc = np.asarray(soc, float)
+        ocv = self._ns * self._ocv(soc)
+        r = self._ns / self._np * self._r(soc, np.full(soc.shape, float(temperature_degC)))
+        return ocv, r
 
     def current_for_power_A(self, state: PackState, power_W: float) -> tuple[float, bool]:
         """Solve ``P = −V I = −(V_0 + R I) I`` for the current (the root nearer zero).
@@ -187,8 +212,8 @@ class EquivalentCircuitPack:
         Returns the current and whether the power is deliverable; beyond the maximum power
         ``V_0² / (4 R)`` the current at maximum power is returned with ``False``.
         """
-        v0 = self.open_circuit_voltage_V(state)
-        r = self.resistance_ohm(state)
+        v0, r_cell = self._ocv_r_cell(state)
+        r = self._ns / self._np * r_cell
         disc = v0 * v0 - 4.0 * r * power_W
         if disc < 0.0:
             return -v0 / (2.0 * r), False
@@ -204,7 +229,7 @@ class EquivalentCircuitPack:
         eta = p.charge_efficiency if current_A > 0 else p.discharge_efficiency  # eq. 4.19
         soc = state.soc + eta * current_A * dt_s / self._coulomb_A_s  # eq. 4.11
         i_cell = current_A / self._np
-        r_cell = self._r.scalar(state.soc, state.temperature_degC)
+        r_cell = self._ocv_r_cell(state)[1]
         heat = i_cell * i_cell * r_cell
         flow = p.cell_heat_transfer_W_K * (p.ambient_degC - state.temperature_degC) + heat
         temperature = state.temperature_degC + dt_s * flow / p.cell_heat_capacity_J_K  # eq. 2.24

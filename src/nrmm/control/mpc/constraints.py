@@ -58,6 +58,7 @@ __all__ = [
     "LimitComponents",
     "LimitMeasurement",
     "Phlegmatisation",
+    "RateBounds",
     "SlaveConstraintParameters",
     "SlaveLimits",
     "clip_split",
@@ -65,6 +66,7 @@ __all__ = [
     "constraint_vectors",
     "phlegmatisation_rate_Nm_s",
     "phlegmatisation_step",
+    "rate_bounds",
     "structured_limits",
 ]
 
@@ -254,6 +256,15 @@ class LimitMeasurement:
         )  # fmt: skip
 
 
+def _tightest(*candidates: tuple[float, str]) -> tuple[float, str]:
+    """The smallest of ``(value, name)`` pairs, the first one on a tie."""
+    best = candidates[0]
+    for c in candidates[1:]:
+        if c[0] < best[0]:
+            best = c
+    return best
+
+
 def structured_limits(components: LimitComponents, m: LimitMeasurement) -> SlaveLimits:
     """The constraint window of eq. 4.24-4.33 from the measured state (pure function)."""
     isg, battery, params = components.isg, components.battery, components.params
@@ -263,10 +274,7 @@ def structured_limits(components: LimitComponents, m: LimitMeasurement) -> Slave
         shaft.speed_min_rad_s,
         driver_min_speed_rad_s(m.accelerator, shaft.speed_min_rad_s, params),
     )  # eq. 4.24
-    candidates_max: dict[str, float] = {}
-    candidates_min: dict[str, float] = {}
     t_map = isg.max_torque_scalar(w, m.voltage_V)  # T_isg(ω, V)
-    candidates_max["map"], candidates_min["map"] = t_map, -t_map
     thermal = min(
         _ramp(
             params.isg_max_degC - m.isg_degC,
@@ -275,16 +283,23 @@ def structured_limits(components: LimitComponents, m: LimitMeasurement) -> Slave
         _ramp(battery.temperature_max_degC - m.battery_degC, params.battery_derate_band_K),
         _ramp(m.battery_degC - battery.temperature_min_degC, params.battery_derate_band_K),
     )
-    candidates_max["temperature"], candidates_min["temperature"] = thermal * t_map, -thermal * t_map
-    candidates_max["soc"] = _ramp(m.soc - battery.soc_min, params.soc_derate_band) * t_map
-    candidates_min["soc"] = -_ramp(battery.soc_max - m.soc, params.soc_derate_band) * t_map
-    candidates_min["current/voltage"], candidates_max["current/voltage"] = _isg_power_torques(
+    power_min, power_max = _isg_power_torques(
         isg, components.pack, battery, w, m.soc, m.battery_degC
     )
-    bind_max = min(candidates_max, key=candidates_max.__getitem__)
-    bind_min = max(candidates_min, key=candidates_min.__getitem__)
-    isg_max = candidates_max[bind_max]  # eq. 4.28
-    isg_min = candidates_min[bind_min]  # eq. 4.27
+    # the most constraining limit of each side (eq. 4.27-4.28); ties: the first named
+    isg_max, bind_max = _tightest(
+        (t_map, "map"),
+        (thermal * t_map, "temperature"),
+        (_ramp(m.soc - battery.soc_min, params.soc_derate_band) * t_map, "soc"),
+        (power_max, "current/voltage"),
+    )
+    neg_min, bind_min = _tightest(
+        (t_map, "map"),
+        (thermal * t_map, "temperature"),
+        (_ramp(battery.soc_max - m.soc, params.soc_derate_band) * t_map, "soc"),
+        (-power_min, "current/voltage"),
+    )
+    isg_min = -neg_min
     binding = bind_max if isg_max <= -isg_min else bind_min
     t_ice_min, t_ice_max = components.engine.torque_limits_scalar(w)
     demand_torque = m.load_power_W / max(m.speed_demand_rad_s, 1.0)
@@ -312,44 +327,63 @@ def constraint_matrix(Phi_speed: np.ndarray, n_c: int, n_u: int = 2) -> np.ndarr
     )
 
 
+class RateBounds(NamedTuple):
+    """What the rate limits fix in ``γ_s`` (eq. 4.44), computed once per rate limit.
+
+    ``lb, ub``: the bounds on ``x = [ΔU; ε]``; ``reach_lo, reach_hi`` (n_c × 2): what the rates
+    reach from u(k−1) after i + 1 samples, ``(i+1) δ_min`` and ``(i+1) δ_max``.
+    """
+
+    rate_min_Nm: np.ndarray
+    rate_max_Nm: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    reach_lo: np.ndarray
+    reach_hi: np.ndarray
+
+
+def rate_bounds(rate_min_Nm: np.ndarray, rate_max_Nm: np.ndarray, n_c: int) -> RateBounds:
+    """:class:`RateBounds` for the increment limits per sample of (T_ice,set, T_isg,set)."""
+    d_lo = np.array(rate_min_Nm, float)
+    d_hi = np.array(rate_max_Nm, float)
+    steps = np.arange(1.0, n_c + 1.0)[:, None]
+    lb = np.concatenate([np.tile(d_lo, n_c), [0.0]])
+    ub = np.concatenate([np.tile(d_hi, n_c), [np.inf]])
+    out = RateBounds(d_lo, d_hi, lb, ub, steps * d_lo, steps * d_hi)
+    for array in out:
+        array.flags.writeable = False  # shared between samples
+    return out
+
+
 def constraint_vectors(
-    limits: SlaveLimits,
-    rate_min_Nm: np.ndarray,
-    rate_max_Nm: np.ndarray,
-    u_prev: np.ndarray,
-    free_speed: np.ndarray,
-    n_c: int,
+    limits: SlaveLimits, rates: RateBounds, u_prev: np.ndarray, free_speed: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``γ_s`` of eq. 4.44 as ``(lb, ub, l, u)`` for :func:`constraint_matrix`.
 
     Parameters
     ----------
-    rate_min_Nm, rate_max_Nm : ndarray (2,)
-        Increment limits per sample of (T_ice,set, T_isg,set).
+    rates : RateBounds
+        From :func:`rate_bounds` (``lb``, ``ub`` are returned as they are, read-only).
     u_prev : ndarray (2,)
         u(k−1).
     free_speed : ndarray (n_p,)
         Predicted speeds with ΔU = 0 (F x_s + Φ_z ΔZ, speed rows).
     """
-    steps = np.arange(1.0, n_c + 1.0)[:, None]
-    lo = np.array([limits.ice_min_Nm, limits.isg_min_Nm])
-    hi = np.array([limits.ice_max_Nm, limits.isg_max_Nm])
-    box_lo = np.minimum(lo - u_prev, steps * rate_max_Nm)  # reachable window minus u(k−1)
-    box_hi = np.maximum(hi - u_prev, steps * rate_min_Nm)
-    n_y = free_speed.shape[0]
-    n = 2 * n_c
-    lb = np.empty(n + 1)
-    ub = np.empty(n + 1)
-    lb[:n:2], lb[1:n:2], lb[n] = rate_min_Nm[0], rate_min_Nm[1], 0.0
-    ub[:n:2], ub[1:n:2], ub[n] = rate_max_Nm[0], rate_max_Nm[1], np.inf
+    n_c = rates.reach_hi.shape[0]
+    n, n_y = 2 * n_c, free_speed.shape[0]
+    u0, u1 = float(u_prev[0]), float(u_prev[1])
     low = np.empty(n + 2 * n_y)
     high = np.empty(n + 2 * n_y)
-    low[:n], high[:n] = box_lo.ravel(), box_hi.ravel()
-    low[n : n + n_y] = limits.speed_min_rad_s - free_speed
+    # the reachable window minus u(k−1)
+    np.minimum((limits.ice_min_Nm - u0, limits.isg_min_Nm - u1), rates.reach_hi,
+               out=low[:n].reshape(n_c, 2))  # fmt: skip
+    np.maximum((limits.ice_max_Nm - u0, limits.isg_max_Nm - u1), rates.reach_lo,
+               out=high[:n].reshape(n_c, 2))  # fmt: skip
+    np.subtract(limits.speed_min_rad_s, free_speed, out=low[n : n + n_y])
     high[n : n + n_y] = np.inf
     low[n + n_y :] = -np.inf
-    high[n + n_y :] = limits.speed_max_rad_s - free_speed
-    return lb, ub, low, high
+    np.subtract(limits.speed_max_rad_s, free_speed, out=high[n + n_y :])
+    return rates.lb, rates.ub, low, high
 
 
 def clip_split(

@@ -51,6 +51,7 @@ status says ``fallback``.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -70,7 +71,7 @@ from nrmm.control.mpc.master_model import (
     prediction_steps,
 )
 from nrmm.control.mpc.master_parameters import MASTER_COSTS, MasterMpcParameters
-from nrmm.control.mpc.qp import QpSolver, make_qp_solver
+from nrmm.control.mpc.qp import QpResult, QpSolver, make_qp_solver
 from nrmm.powertrain.current_fit import CurrentSurfaceFit
 from nrmm.powertrain.operating_line import OperatingLine
 from nrmm.powertrain.parameters import PowertrainConfig
@@ -256,6 +257,14 @@ def cost_least_squares(
     return np.vstack(rows_A), np.concatenate(rows_b)
 
 
+@functools.lru_cache(maxsize=4)
+def _lower_ones(n: int) -> np.ndarray:
+    """The lower triangle of ones: cumulative sums of the moves (read-only, shared)."""
+    out = np.tril(np.ones((n, n)))
+    out.flags.writeable = False
+    return out
+
+
 def build_master_qp(
     ctx: MasterContext,
     lin: MasterLinearization,
@@ -293,19 +302,36 @@ def build_master_qp(
     box_hi = np.maximum(hi[:n_c] - torque_ice_prev_Nm, reach_lo)
     bat = ctx.config.battery
     n_p = steps.shape[0]
-    L = np.tril(np.ones((n_c, n_c)))
-    Y = SOC_PERCENT * Phi_u
-    A = np.block(
-        [
-            [L, np.zeros((n_c, 1))],  # M_m,u
-            [Y, np.ones((n_p, 1))],  # M_m,y: SoC + ε >= SoC_min
-            [Y, -np.ones((n_p, 1))],  # M_m,y: SoC − ε <= SoC_max
-        ]
-    )
+    A = np.empty((n_c + 2 * n_p, n_c + 1))
+    A[:n_c, :n_c] = _lower_ones(n_c)  # M_m,u
+    A[:n_c, n_c] = 0.0
+    np.multiply(SOC_PERCENT, Phi_u, out=A[n_c : n_c + n_p, :n_c])  # M_m,y: SoC + ε >= SoC_min
+    A[n_c : n_c + n_p, n_c] = 1.0
+    A[n_c + n_p :, :n_c] = A[n_c : n_c + n_p, :n_c]  # M_m,y: SoC − ε <= SoC_max
+    A[n_c + n_p :, n_c] = -1.0
     inf = np.full(n_p, np.inf)
     low = np.concatenate([box_lo, SOC_PERCENT * (bat.soc_min - f), -inf])
     high = np.concatenate([box_hi, inf, SOC_PERCENT * (bat.soc_max - f)])
     return MasterQp(H, q, lb, ub, A, low, high, f, Phi_u)
+
+
+def solve_master_qp(solver: QpSolver, qp: MasterQp, n_window_rows: int) -> QpResult:
+    """Solve the QP of eq. 4.57, first without its soft SoC rows.
+
+    Dropping constraints relaxes a QP: when the relaxed optimum (whose slack is then 0) meets
+    the SoC rows, it is the optimum of the full problem too (unique, H positive definite). The
+    SoC rows are two thirds of the rows and of DAQP's set-up time, and the SoC limits rarely
+    bind, so the full problem is set up only when the relaxed plan leaves them.
+    """
+    m = n_window_rows
+    solver.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A[:m], qp.l[:m], qp.u[:m])
+    result = solver.solve()
+    if result.ok:
+        rows = qp.A[m:] @ result.x
+        if (rows >= qp.l[m:]).all() and (rows <= qp.u[m:]).all():
+            return result
+    solver.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A, qp.l, qp.u)
+    return solver.solve()
 
 
 def _shifted_plan(ctx: MasterContext, plan: MasterPlan) -> np.ndarray:
@@ -394,8 +420,7 @@ def _outer_loop(
         inner_total += lin.iterations
         inner_ok = inner_ok and lin.converged
         qp = build_master_qp(ctx, lin, table, meas.soc, z, z_prev, u_prev)
-        solver.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A, qp.l, qp.u)
-        result = solver.solve()
+        result = solve_master_qp(solver, qp, p.n_c)
         qp_it += result.iterations
         if not result.ok:
             return _fallback(ctx, plan_prev, load_W, meas, f"QP {result.status}")

@@ -102,6 +102,10 @@ class BatteryTable(NamedTuple):
 def battery_table(pack: Pack, temperature_degC: float, n_points: int = 21) -> BatteryTable:
     """Tabulate the pack's V_0 and R = dV/dI over SoC 0..1 at ``temperature_degC``."""
     soc = np.linspace(0.0, 1.0, n_points)
+    tables = getattr(pack, "tables_at_temperature", None)
+    if tables is not None:  # the pack's own vectorised evaluation
+        ocv, r = tables(soc, float(temperature_degC))
+        return BatteryTable(soc, ocv, np.maximum(r, 1e-9))
     ocv = np.empty(n_points)
     r = np.empty(n_points)
     for i, s in enumerate(soc):
@@ -157,8 +161,10 @@ def linearize(
     soc_start = np.full(steps_s.shape, float(soc0))
     current = np.zeros_like(v)
     k_batt = np.zeros_like(v)
+    w, t = np.broadcast_arrays(np.asarray(speed_rad_s, float), np.asarray(torque_isg_Nm, float))
+    per_level = fit.level_currents_A(w, t)  # eq. 4.14 at each level; only V changes below
     for iterations in range(1, max_iterations + 1):  # noqa: B007 (reported)
-        current = fit.current_A(speed_rad_s, torque_isg_Nm, v) + current_offset_A  # eq. 4.14
+        current = fit.between_levels_A(per_level, v) + current_offset_A  # eq. 4.14, 4.16
         k_batt, _ = _coulomb(current, steps_s, q_As, efficiencies)
         soc_end = soc0 + np.cumsum(k_batt * current)  # eq. 4.11, 4.21
         soc_start = np.concatenate([[soc0], soc_end[:-1]])
@@ -168,7 +174,7 @@ def linearize(
         if dv < tolerance_V:
             converged = True
             break
-    current = fit.current_A(speed_rad_s, torque_isg_Nm, v) + current_offset_A
+    current = fit.between_levels_A(per_level, v) + current_offset_A
     k_batt, _ = _coulomb(current, steps_s, q_As, efficiencies)
     k_I = fit.k_I(speed_rad_s, torque_isg_Nm, v)  # eq. 4.15-4.16
     soc = soc0 + np.cumsum(k_batt * current)
@@ -187,9 +193,10 @@ def master_prediction_matrices(b: np.ndarray, n_c: int) -> tuple[np.ndarray, np.
     n_p = b.shape[0]
     if not (isinstance(n_c, int) and 1 <= n_c <= n_p):
         raise ValueError(f"n_c: expected an integer 1 <= n_c <= {n_p}, got {n_c!r}")
-    lower = np.tril(np.ones((n_p, n_p)))
-    Phi_z = lower @ (b[:, None] * lower)  # eq. 4.56: Σ_{l=j}^{i-1} E_m(k|l)
-    return -Phi_z[:, :n_c].copy(), Phi_z  # eq. 4.55: B_m = −E_m
+    c = np.cumsum(b)
+    c_before = c - b  # Σ_{l<j} b(l)
+    Phi_z = np.tril(c[:, None] - c_before[None, :])  # eq. 4.56: Σ_{l=j}^{i-1} E_m(k|l)
+    return -Phi_z[:, :n_c], Phi_z  # eq. 4.55: B_m = −E_m
 
 
 def free_response(

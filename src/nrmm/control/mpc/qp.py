@@ -42,6 +42,7 @@ __all__ = ["QP_BACKENDS", "QpResult", "QpSolver", "available_backends", "make_qp
 
 QP_BACKENDS = ("daqp", "quadprog", "osqp", "proxsuite")
 _MODULES = {"daqp": "daqp", "quadprog": "quadprog", "osqp": "osqp", "proxsuite": "proxsuite"}
+_DAQP_STATUS = {1: "solved", 2: "solved", -1: "infeasible", -4: "iteration_limit"}
 _BIG = 1e20  # finite stand-in for an infinite bound where a backend needs one
 
 
@@ -123,7 +124,9 @@ class QpSolver:
         """Fix ``H`` and ``A`` (factorised once) and set the first vectors."""
         H = np.asarray(H, float)
         n = H.shape[0]
-        if H.shape != (n, n) or not np.allclose(H, H.T, atol=1e-9 * max(1.0, np.abs(H).max())):
+        if H.shape != (n, n) or not (
+            np.abs(H - H.T).max() <= 1e-9 * max(1.0, np.abs(H).max())
+        ):  # symmetric; NaN fails the comparison
             raise ValueError(f"H: expected a symmetric square matrix, got shape {H.shape}")
         A = np.asarray(A, float)
         if A.ndim != 2 or A.shape[1] != n:
@@ -140,6 +143,7 @@ class QpSolver:
         self.l_[:], self.u_[:] = _vec("l", l, self.m_), _vec("u", u, self.m_)
         self._check()
         getattr(self, f"_setup_{self.backend}")()
+        self._solve_backend = getattr(self, f"_solve_{self.backend}")
         self._ready = True
         self.x_prev_: np.ndarray | None = None
 
@@ -159,6 +163,7 @@ class QpSolver:
             ("ub", ub, self.ub_),
             ("l", l, self.l_),
             ("u", u, self.u_),
+            ("q", q, self.q_),
         ):
             if value is not None:
                 if np.shape(value) != target.shape:
@@ -166,15 +171,11 @@ class QpSolver:
                         f"{name}: expected shape {target.shape}, got {np.shape(value)}"
                     )
                 target[:] = value
-        if q is not None:
-            if np.shape(q) != (self.n_,):
-                raise ValueError(f"q: expected shape ({self.n_},), got {np.shape(q)}")
-            self.q_[:] = q
         self._check()
 
     def _check(self) -> None:
         """Bounds ordered (this also rejects NaN), q finite."""
-        if not np.all(self.lower_ <= self.upper_):
+        if not (self.lower_ <= self.upper_).all():
             bad = np.flatnonzero(~(self.lower_ <= self.upper_))
             i = int(bad[0])
             kind, j = ("lb/ub", i) if i < self.n_ else ("l/u", i - self.n_)
@@ -182,7 +183,7 @@ class QpSolver:
                 f"{kind}[{j}]: expected ordered, non-NaN bounds, got lower={self.lower_[i]!r}, "
                 f"upper={self.upper_[i]!r} ({bad.size} rows)"
             )
-        if not np.all(np.isfinite(self.q_)):
+        if not np.isfinite(self.q_).all():
             raise ValueError("q: expected finite numbers, got NaN or inf")
 
     def solve(self) -> QpResult:
@@ -191,11 +192,11 @@ class QpSolver:
             raise ValueError("solve: expected setup() first, got no problem")
         start = time.perf_counter()
         try:
-            x, status, iterations = getattr(self, f"_solve_{self.backend}")()
+            x, status, iterations = self._solve_backend()
         except (ValueError, ArithmeticError, RuntimeError) as exc:  # library errors -> status
             x, status, iterations = None, f"failed ({type(exc).__name__}: {exc})", 0
         elapsed = time.perf_counter() - start
-        if status != "solved" or x is None or not np.all(np.isfinite(x)):
+        if status != "solved" or x is None or not np.isfinite(x).all():
             status = status if status != "solved" else "failed (non-finite solution)"
             return QpResult(np.full(self.n_, np.nan), status, iterations, elapsed)
         self.x_prev_ = x
@@ -221,9 +222,7 @@ class QpSolver:
     def _solve_daqp(self) -> tuple[np.ndarray, str, int]:
         self._model.update(f=self.q_, bupper=self._daqp_upper(), blower=self._daqp_lower())
         x, _fval, flag, info = self._model.solve()  # warm start: the last active set is kept
-        status = {1: "solved", 2: "solved", -1: "infeasible", -4: "iteration_limit"}.get(
-            int(flag), f"failed (daqp exit flag {flag})"
-        )
+        status = _DAQP_STATUS.get(int(flag)) or f"failed (daqp exit flag {flag})"
         return x, status, int(info["iterations"])
 
     # -- quadprog ------------------------------------------------------------------------------

@@ -32,12 +32,14 @@ import numpy as np
 
 from nrmm.control.mpc.constraints import (
     Phlegmatisation,
+    RateBounds,
     SlaveConstraintParameters,
     SlaveLimits,
     constraint_matrix,
     constraint_vectors,
     phlegmatisation_rate_Nm_s,
     phlegmatisation_step,
+    rate_bounds,
 )
 from nrmm.control.mpc.qp import QpResult, QpSolver, make_qp_solver
 from nrmm.control.mpc.slave_model import (
@@ -131,6 +133,8 @@ class SlaveMpcProblem:
     slack_linear: float
     G: np.ndarray  # [G_x G_z g_r G_d]: q_u = G [x_s; ΔZ; ω_dmd; u_dmd − u(k−1)]
     S: np.ndarray  # [F Φ_z] on the speed rows: free speed = S [x_s; ΔZ]
+    # the constant parts of γ_s per phlegmatisation limit (N·m/s), filled as they are needed
+    rate_cache: dict[float, RateBounds] = field(default_factory=dict, compare=False, repr=False)
 
 
 def build_slave_problem(model: SlaveModel, params: SlaveMpcParameters) -> SlaveMpcProblem:
@@ -217,25 +221,30 @@ def initial_slave_state(
 
 def _rates(
     problem: SlaveMpcProblem, phleg: Phlegmatisation
-) -> tuple[np.ndarray, np.ndarray, float]:
+) -> tuple[RateBounds, tuple[float, float, float, float], float]:
+    """The rate bounds at this sample's phlegmatisation limit (built once per limit), the
+    increments per sample ``(δ_min,ice, δ_min,isg, δ_max,ice, δ_max,isg)`` and the limit."""
     c = problem.params.constraints
-    dt = problem.model.dt_s
     rate = phlegmatisation_rate_Nm_s(phleg, c)
-    return (
-        np.array([c.ice_rate_min_Nm_s * dt, -c.isg_rate_max_Nm_s * dt]),
-        np.array([rate * dt, c.isg_rate_max_Nm_s * dt]),
-        rate,
-    )
+    cached = problem.rate_cache.get(rate)
+    if cached is None:
+        dt = problem.model.dt_s
+        d_lo = (c.ice_rate_min_Nm_s * dt, -c.isg_rate_max_Nm_s * dt)
+        d_hi = (rate * dt, c.isg_rate_max_Nm_s * dt)
+        cached = rate_bounds(d_lo, d_hi, problem.params.n_c), (*d_lo, *d_hi)
+        problem.rate_cache[rate] = cached
+    return cached[0], cached[1], rate
 
 
 def _first_window(
-    limits: SlaveLimits, u_prev: np.ndarray, d_lo: np.ndarray, d_hi: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Inputs allowed at this sample: rate window ∩ reachable input window."""
-    lo = np.array([limits.ice_min_Nm, limits.isg_min_Nm])
-    hi = np.array([limits.ice_max_Nm, limits.isg_max_Nm])
-    box_lo, box_hi = np.minimum(lo, u_prev + d_hi), np.maximum(hi, u_prev + d_lo)
-    return np.maximum(box_lo, u_prev + d_lo), np.minimum(box_hi, u_prev + d_hi)
+    limits: SlaveLimits, u_prev: tuple[float, float], d: tuple[float, float, float, float]
+) -> tuple[float, float, float, float]:
+    """Inputs allowed at this sample: rate window ∩ reachable input window,
+    ``(lo_ice, lo_isg, hi_ice, hi_isg)``; ``d`` as :func:`_rates` gives it."""
+    u0, u1 = u_prev
+    lo0, hi0 = min(limits.ice_min_Nm, u0 + d[2]), max(limits.ice_max_Nm, u0 + d[0])
+    lo1, hi1 = min(limits.isg_min_Nm, u1 + d[3]), max(limits.isg_max_Nm, u1 + d[1])
+    return max(lo0, u0 + d[0]), max(lo1, u1 + d[1]), min(hi0, u0 + d[2]), min(hi1, u1 + d[3])
 
 
 def slave_step(
@@ -284,8 +293,8 @@ def slave_step(
     q[:-1] = problem.G @ v  # eq. 4.38 through eq. 4.40
     q[-1] = problem.slack_linear
     free_speed = problem.S @ v[: 4 + n_p]  # ω with ΔU = 0
-    d_lo, d_hi, rate = _rates(problem, state.phlegmatisation)
-    lb, ub, low, high = constraint_vectors(limits, d_lo, d_hi, u_prev, free_speed, p.n_c)
+    rates, d, rate = _rates(problem, state.phlegmatisation)
+    lb, ub, low, high = constraint_vectors(limits, rates, u_prev, free_speed)
     try:
         solver.update(q=q, lb=lb, ub=ub, l=low, u=high)
         result = solver.solve()
@@ -294,15 +303,18 @@ def slave_step(
     except (RuntimeError, ArithmeticError) as exc:  # a solver that raises: the same fallback
         result = QpResult(np.full(q.shape, np.nan), f"failed ({type(exc).__name__}: {exc})")
     if result.ok:
-        du, plan, slack = result.x[:2], result.x[:-1], float(result.x[-1])
+        plan, slack = result.x[:-1], float(result.x[-1])
+        du0, du1 = float(plan[0]), float(plan[1])
         status, fallback = "solved", False
     else:  # safe move: the previous plan shifted by one sample, clipped below
-        du, plan, slack = state.plan[2:4].copy(), np.append(state.plan[2:], [0.0, 0.0]), 0.0
+        du0, du1 = float(state.plan[2]), float(state.plan[3])
+        plan, slack = np.append(state.plan[2:], [0.0, 0.0]), 0.0
         status, fallback = f"fallback: {result.status}", True
-    w_lo, w_hi = _first_window(limits, u_prev, d_lo, d_hi)
-    u = np.minimum(np.maximum(u_prev + du, w_lo), w_hi)
+    u0, u1 = float(u_prev[0]), float(u_prev[1])
+    lo0, lo1, hi0, hi1 = _first_window(limits, (u0, u1), d)
+    u = np.array([min(max(u0 + du0, lo0), hi0), min(max(u1 + du1, lo1), hi1)])
     phleg = phlegmatisation_step(
-        state.phlegmatisation, float(u[0] - u_prev[0]), problem.model.dt_s, p.constraints
+        state.phlegmatisation, float(u[0]) - u0, problem.model.dt_s, p.constraints
     )
     new = SlaveState(x.copy(), u, float(load_torque_Nm), plan, phleg)
     return new, u, SlaveStatus(status, fallback, result.iterations, rate, max(slack, 0.0))
