@@ -1,16 +1,28 @@
-"""Benchmark: the master MPC step (section 4.3.5) in the closed loop of ``hybrid-mpc``.
+"""Benchmark: the whole ``hybrid-mpc`` loop and the master MPC step (section 4.3.5).
+
+The main case is the strategy as shipped: ``hybrid-mpc`` with the economic master cost and the
+cycle-detection forecast, on reference cycle 3 (189.84 s, 18 984 samples of 10 ms, 760 master
+steps), controller and plant together. Two figures are checked against targets:
+
+* the **real-time factor** in simulated seconds per second of *process CPU time*
+  (``time.process_time`` around :func:`nrmm.simulation.simulate`, start-up and results included;
+  CPU time, not wall time, so that a shared machine's preemption does not count) — target
+  >= 50;
+* the master's **CPU p99** per step (thread CPU time, ``master_cpu_ms_p99``) — target <= 15 ms
+  (the budget is t_s,m = 250 ms; the dissertation's dSpace platform ran 3 FMPC iterations per
+  master step).
+
+Each is printed with PASS/FAIL. CPU time still depends on what else runs on the machine (caches,
+memory bandwidth), so the load average is recorded with the figures; best of ``--repeats``.
+With ``--tracking`` the tracking master (eq. 4.50) with known and persistence forecasts at
+Q_m = 10 and 0.1 is timed too (wall and CPU per master step), as before the economic cost was
+the default.
 
 One master step = the forecast over the N_p = 100 instants, up to 3 outer iterations of (inner
-voltage relaxation, QP set-up and DAQP solve), every t_s,m = 0.25 s. The budget is the master
-sampling time (250 ms); the dissertation's dSpace platform ran 3 FMPC iterations per master step.
-
-Times are collected over full closed-loop runs of reference cycle 3 (189.84 s, 760 master steps)
-per forecaster, in wall-clock time (``perf_counter``, what a real-time loop sees, including the
-preemption of a shared machine) and in thread CPU time (``thread_time``). The real-time factor
-is that of the whole cascaded controller + plant. Best of ``--repeats`` runs per case.
+voltage relaxation, QP set-up and DAQP solve).
 
 Prints a table and writes ``results/bench/master.json``. Run:
-``python benchmarks/bench_master.py [--repeats 1] [--cycle 3]``.
+``python benchmarks/bench_master.py [--repeats 2] [--cycle 3] [--tracking]``.
 """
 
 from __future__ import annotations
@@ -19,12 +31,16 @@ import argparse
 import json
 import os
 import platform
+import time
 from pathlib import Path
 
 from nrmm.control import make_strategy
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ParallelHybridPlant
 from nrmm.simulation import simulate
+
+REALTIME_TARGET = 50.0  # simulated s per process-CPU s
+MASTER_CPU_P99_TARGET_MS = 15.0
 
 FIELDS = (
     "master_step_ms_p50",
@@ -39,58 +55,98 @@ FIELDS = (
     "master_fallback_count",
     "slave_step_ms_p50",
     "controller_step_ms_p99",
-    "realtime_factor",
+    "fuel_g",
+    "total_delta_soc",
 )
 
 
-def _case(cycle, forecaster: str, q_m: float, repeats: int) -> dict:
-    best: dict | None = None
-    for _ in range(repeats):
-        strategy = make_strategy(
-            "hybrid-mpc", forecaster=forecaster, cycle=cycle, q_m=q_m, cost="tracking"
-        )
-        s = simulate(cycle, strategy, ParallelHybridPlant()).summary
-        row = {k: s[k] for k in FIELDS}
-        if best is None or row["master_cpu_ms_p50"] < best["master_cpu_ms_p50"]:
-            best = row
-    assert best is not None
-    return best
+def _run(cycle, **strategy_params) -> dict:
+    """One closed-loop run: the summary fields and the real-time factor in CPU time."""
+    duration_s = float(cycle["time_s"].iloc[-1] - cycle["time_s"].iloc[0]) + 0.01
+    start = time.process_time()
+    s = simulate(cycle, make_strategy("hybrid-mpc", **strategy_params), ParallelHybridPlant())
+    cpu_s = time.process_time() - start
+    row = {k: s.summary[k] for k in FIELDS}
+    row["process_cpu_s"] = cpu_s
+    row["simulated_s"] = duration_s
+    row["realtime_factor_cpu"] = duration_s / cpu_s
+    row["realtime_factor_wall"] = s.summary["realtime_factor"]
+    return row
+
+
+def _best(cycle, repeats: int, **strategy_params) -> dict:
+    rows = [_run(cycle, **strategy_params) for _ in range(repeats)]
+    return min(rows, key=lambda r: r["process_cpu_s"])
+
+
+def _verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--cycle", type=int, default=3)
+    parser.add_argument("--tracking", action="store_true", help="time the tracking cases too")
     parser.add_argument("--out", default="results/bench/master.json")
     args = parser.parse_args()
     cycle = reference_cycle(args.cycle)
-    cases = {}
-    for forecaster in ("known", "persistence"):
-        for q_m in (10.0, 0.1):
-            name = f"{forecaster} Q_m={q_m:g}"
-            print(f"running {name} ...", flush=True)
-            cases[name] = _case(cycle, forecaster, q_m, args.repeats)
-    header = (
-        "| case | wall p50 ms | wall p99 ms | wall max ms | CPU p50 ms | CPU p99 ms | "
-        "CPU max ms | outer it. | converged | fallbacks | real time x |"
+    load_before = os.getloadavg()
+    print("running hybrid-mpc (economic master, cycle detection) ...", flush=True)
+    main_case = _best(cycle, args.repeats)
+    rtf_ok = main_case["realtime_factor_cpu"] >= REALTIME_TARGET
+    p99_ok = main_case["master_cpu_ms_p99"] <= MASTER_CPU_P99_TARGET_MS
+    print(
+        f"real time x (simulated s per process-CPU s): {main_case['realtime_factor_cpu']:.1f} "
+        f"(target >= {REALTIME_TARGET:g}) {_verdict(rtf_ok)}"
     )
-    print(header)
-    print("|" + "---|" * 11)
+    print(
+        f"master CPU p99: {main_case['master_cpu_ms_p99']:.2f} ms "
+        f"(target <= {MASTER_CPU_P99_TARGET_MS:g} ms) {_verdict(p99_ok)}"
+    )
+    print(
+        f"(process CPU {main_case['process_cpu_s']:.2f} s for {main_case['simulated_s']:.2f} s; "
+        f"master CPU p50 {main_case['master_cpu_ms_p50']:.2f} ms, wall p99 "
+        f"{main_case['master_step_ms_p99']:.2f} ms; load average {load_before[0]:.2f})"
+    )
+    cases = {"hybrid-mpc economic cycle-detection": main_case}
+    if args.tracking:
+        for forecaster in ("known", "persistence"):
+            for q_m in (10.0, 0.1):
+                name = f"tracking {forecaster} Q_m={q_m:g}"
+                print(f"running {name} ...", flush=True)
+                cases[name] = _best(
+                    cycle, args.repeats, forecaster=forecaster, cycle=cycle, q_m=q_m,
+                    cost="tracking",
+                )  # fmt: skip
+    print(
+        "| case | wall p50 ms | wall p99 ms | CPU p50 ms | CPU p99 ms | CPU max ms | outer it. "
+        "| converged | fallbacks | real time x (CPU) |"
+    )
+    print("|" + "---|" * 10)
     for name, r in cases.items():
         print(
-            f"| {name} | {r['master_step_ms_p50']:.1f} | {r['master_step_ms_p99']:.1f} | "
-            f"{r['master_step_ms_max']:.1f} | {r['master_cpu_ms_p50']:.1f} | "
-            f"{r['master_cpu_ms_p99']:.1f} | {r['master_cpu_ms_max']:.1f} | "
-            f"{r['master_outer_iterations_mean']:.2f} | {r['master_outer_converged_share']:.2f} | "
-            f"{r['master_fallback_count']} | {r['realtime_factor']:.1f} |"
+            f"| {name} | {r['master_step_ms_p50']:.2f} | {r['master_step_ms_p99']:.2f} | "
+            f"{r['master_cpu_ms_p50']:.2f} | {r['master_cpu_ms_p99']:.2f} | "
+            f"{r['master_cpu_ms_max']:.2f} | {r['master_outer_iterations_mean']:.2f} | "
+            f"{r['master_outer_converged_share']:.2f} | {r['master_fallback_count']} | "
+            f"{r['realtime_factor_cpu']:.1f} |"
         )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "cycle": args.cycle,
         "repeats": args.repeats,
-        "budget_ms": 250.0,
-        "machine": {"platform": platform.platform(), "load_average": os.getloadavg()},
+        "targets": {
+            "realtime_factor_cpu_min": REALTIME_TARGET,
+            "master_cpu_ms_p99_max": MASTER_CPU_P99_TARGET_MS,
+        },
+        "pass": {"realtime_factor_cpu": rtf_ok, "master_cpu_ms_p99": p99_ok},
+        "machine": {
+            "platform": platform.platform(),
+            "load_average_before": load_before,
+            "load_average_after": os.getloadavg(),
+        },
         "cases": cases,
     }
     out.write_text(json.dumps(payload, indent=2) + "\n")

@@ -18,6 +18,7 @@ from nrmm.control.mpc.master import (
     MasterMpcParameters,
     build_master_qp,
     master_step,
+    solve_master_qp,
 )
 from nrmm.control.mpc.master_model import (
     MasterLinearization,
@@ -191,6 +192,39 @@ def test_qp_solution_respects_every_constraint(ctx, plant):
     # the linearised current stays inside ±200 A (eq. 4.29)
     current = lin.current_A + lin.k_I * ((z - u) - lin.torque_isg_Nm)
     assert np.all(np.abs(current) <= 200.0 + 1.0)
+
+
+@pytest.mark.parametrize(
+    ("soc", "load_W", "binding"), [(0.45, 80e3, False), (0.21, 260e3, True), (0.79, -60e3, True)]
+)
+def test_screened_solve_equals_the_full_qp(ctx, plant, soc, load_W, binding):
+    """Solving first without the SoC rows changes nothing: the same optimum, also where the
+    SoC limits bind (near SoC_min with more load than the engine has, near SoC_max with a
+    load that drives the shaft), where the full QP is solved a second time."""
+    p, _lin, _table, _z, qp = _problem(ctx, plant, soc=soc, load_W=load_W)
+    full = make_qp_solver("daqp")
+    full.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A, qp.l, qp.u)
+    expected = full.solve()
+    solver = make_qp_solver("daqp")
+    got = solve_master_qp(solver, qp, p.n_c)
+    assert expected.ok and got.ok
+    assert solver.m_ == (qp.A.shape[0] if binding else p.n_c)  # the rows of the last set-up
+    assert (expected.x[-1] > 1.0) == binding  # the slack of the soft SoC limits
+    np.testing.assert_allclose(got.x, expected.x, rtol=1e-7, atol=1e-7 * np.abs(expected.x).max())
+
+
+def test_warm_started_terminal_weight_equals_the_general_dare():
+    q, r = 10.0, 0.01
+    _, K, _, _ = master_terminal_weight(-3.0e-7, q, r)
+    for b in (-3.1e-7, -6.0e-7, -1.0e-7):  # the next master steps' b, near and far
+        P, K_b, A, B = master_terminal_weight(b, q, r, start_gain=K)
+        Q = q * np.array([[0.0, 0.0], [0.0, 1.0]])
+        np.testing.assert_allclose(P, solve_discrete_are(A, B, Q, np.array([[r]])), rtol=1e-10)
+        _, K_ref, _, _ = master_terminal_weight(b, q, r)
+        np.testing.assert_allclose(K_b, K_ref, rtol=1e-10)
+    # a start gain that does not stabilise (b of the other sign): the general solver answers
+    P, _, A, B = master_terminal_weight(2.0e-7, q, r, start_gain=K)
+    np.testing.assert_allclose(P, solve_discrete_are(A, B, Q, np.array([[r]])), rtol=1e-10)
 
 
 def test_outer_loop_converges_and_reports(ctx):

@@ -22,6 +22,27 @@ def test_daqp_is_installed():
     assert "daqp" in BACKENDS
 
 
+def test_update_takes_every_new_value_of_a_reused_array():
+    """A writable array changed in place after an update is read again; a read-only one given
+    again need not be (it cannot have changed), and a different one replaces it."""
+    H, q, lb, ub, _ = _box_problem()
+    A = np.array([[1.0, 1.0, 0.0, 0.0]])
+    s = make_qp_solver("daqp")
+    s.setup(H, q, lb, ub, A, np.array([-np.inf]), np.array([np.inf]))
+    q_buffer = q.copy()
+    s.update(q=q_buffer)
+    q_buffer *= -1.0  # the same array, new values
+    s.update(q=q_buffer)
+    np.testing.assert_allclose(s.solve().x, np.clip(q / np.diag(H), lb, ub), atol=1e-8)
+    fixed = np.array([-0.5, -0.5, -0.5, -0.5])
+    fixed.flags.writeable = False
+    s.update(lb=fixed)
+    s.update(lb=fixed)
+    np.testing.assert_allclose(s.solve().x, np.clip(q / np.diag(H), fixed, ub), atol=1e-8)
+    s.update(lb=lb)
+    np.testing.assert_allclose(s.solve().x, np.clip(q / np.diag(H), lb, ub), atol=1e-8)
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_box_qp_matches_the_clipped_unconstrained_minimum(backend):
     H, q, lb, ub, expected = _box_problem()

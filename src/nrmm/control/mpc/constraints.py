@@ -230,8 +230,7 @@ class LimitComponents:
         return cls(plant.engine, plant.isg, plant.pack, c.battery, c.shaft, params)
 
 
-@dataclass(frozen=True, slots=True)
-class LimitMeasurement:
+class LimitMeasurement(NamedTuple):
     """What the structured constraints read at one sample (SI; temperatures in °C).
 
     ``speed_demand_rad_s`` is the speed at which the load torque of eq. 4.25/4.26 is taken
@@ -251,9 +250,15 @@ class LimitMeasurement:
     def from_observation(cls, obs: Observation, speed_demand_rad_s: float) -> LimitMeasurement:
         """The measured fields of ``obs`` with a speed demand in rad/s."""
         return cls(
-            obs.speed_rad_s, speed_demand_rad_s, obs.load_power_W, obs.accelerator, obs.soc,
-            obs.voltage_V, obs.battery_degC, obs.isg_degC,
-        )  # fmt: skip
+            obs.speed_rad_s,
+            speed_demand_rad_s,
+            obs.load_power_W,
+            obs.accelerator,
+            obs.soc,
+            obs.voltage_V,
+            obs.battery_degC,
+            obs.isg_degC,
+        )  # fmt: skip (a NamedTuple: built every 10 ms, cheaper than a frozen dataclass)
 
 
 def _tightest(*candidates: tuple[float, str]) -> tuple[float, str]:
@@ -375,9 +380,9 @@ def constraint_vectors(
     low = np.empty(n + 2 * n_y)
     high = np.empty(n + 2 * n_y)
     # the reachable window minus u(k−1)
-    np.minimum((limits.ice_min_Nm - u0, limits.isg_min_Nm - u1), rates.reach_hi,
+    np.minimum(np.array([limits.ice_min_Nm - u0, limits.isg_min_Nm - u1]), rates.reach_hi,
                out=low[:n].reshape(n_c, 2))  # fmt: skip
-    np.maximum((limits.ice_max_Nm - u0, limits.isg_max_Nm - u1), rates.reach_lo,
+    np.maximum(np.array([limits.ice_max_Nm - u0, limits.isg_max_Nm - u1]), rates.reach_lo,
                out=high[:n].reshape(n_c, 2))  # fmt: skip
     np.subtract(limits.speed_min_rad_s, free_speed, out=low[n : n + n_y])
     high[n : n + n_y] = np.inf

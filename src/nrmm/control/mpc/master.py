@@ -54,7 +54,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -148,6 +148,8 @@ class MasterContext:
     steps_s: np.ndarray
     offsets_s: np.ndarray
     economic: EconomicCostModel | None = None  # the fits of the economic cost
+    # the last terminal gain of the tracking cost: the warm start of the next DARE
+    dare_memory: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def build(cls, params: MasterMpcParameters, plant: HybridPlant) -> MasterContext:
@@ -237,9 +239,17 @@ class MasterQp(NamedTuple):
 
 
 def cost_least_squares(
-    params: MasterMpcParameters, steps_s: np.ndarray, b: np.ndarray, f: np.ndarray, Phi_u: Any
+    params: MasterMpcParameters,
+    steps_s: np.ndarray,
+    b: np.ndarray,
+    f: np.ndarray,
+    Phi_u: Any,
+    memory: dict[str, Any] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``J_m − R_m‖ΔU‖² = ‖A_ls ΔU − b_ls‖²`` (eq. 4.50-4.51), SoC in %."""
+    """``J_m − R_m‖ΔU‖² = ‖A_ls ΔU − b_ls‖²`` (eq. 4.50-4.51), SoC in %.
+
+    ``memory`` (a dict kept over a run) holds the last terminal gain, the warm start of the
+    next DARE (:func:`master_terminal_weight`)."""
     p = params
     n_p = steps_s.shape[0]
     ref = p.soc_target
@@ -248,7 +258,10 @@ def cost_least_squares(
     rows_A = [scale * Phi_u[: n_p - 1]]
     rows_b = [scale[:, 0] * (ref - f[: n_p - 1])]
     b_end = b[-1] * p.dt_s / steps_s[-1]  # b per t_s,m at the end of the horizon
-    P_m, _, _, _ = master_terminal_weight(b_end, p.q_m, p.r_m)  # eq. 4.51
+    start = None if memory is None else memory.get("terminal_gain")
+    P_m, K_m, _, _ = master_terminal_weight(b_end, p.q_m, p.r_m, start)  # eq. 4.51
+    if memory is not None:
+        memory["terminal_gain"] = K_m
     Lt = np.linalg.cholesky(P_m).T  # P_m = Lᵀ... x̃ᵀPx̃ = ‖Lᵀx̃‖²
     g = p.dt_s / steps_s[-1]
     T = SOC_PERCENT * np.array([[-g, g], [0.0, 1.0]])  # x̃ = T [SoC_{N-1}, SoC_N] − [0, ref]
@@ -288,7 +301,7 @@ def build_master_qp(
             Phi_u,
         )  # fmt: skip
     else:  # eq. 4.50
-        A_ls, b_ls = cost_least_squares(p, steps, b, f, Phi_u)
+        A_ls, b_ls = cost_least_squares(p, steps, b, f, Phi_u, ctx.dare_memory)
         H[:n_c, :n_c] = 2.0 * (A_ls.T @ A_ls + p.r_m * np.eye(n_c))
         q_u = -2.0 * A_ls.T @ b_ls
     H[n_c, n_c] = 2.0 * p.slack_quadratic

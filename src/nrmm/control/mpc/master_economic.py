@@ -42,6 +42,7 @@ decision of the QP: it stays the operating-line speed of the planned power (the 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -191,6 +192,15 @@ class EconomicCostModel:
         return cls(fuel_model(plant.engine, speeds), charge, v_ref)
 
 
+@functools.lru_cache(maxsize=4)
+def _later_of(n: int) -> np.ndarray:
+    """``max(j, k)`` for j, k < n (read-only, shared)."""
+    index = np.arange(n)
+    out = np.maximum.outer(index, index)
+    out.flags.writeable = False
+    return out
+
+
 def economic_cost_terms(
     model: EconomicCostModel,
     params: Any,
@@ -220,11 +230,10 @@ def economic_cost_terms(
     curvature = steps_s * a2 + scale * c2  # d²J/du² per step (g per (N·m)²), >= 0
     slope = steps_s * (a1 + 2.0 * a2 * torque_ice_prev_Nm) - scale * (c1 + 2.0 * c2 * t_isg0)
     tail_curvature = np.cumsum(curvature[::-1])[::-1][:n_c]  # (Gᵀ D G)_jk = Σ_{i>=max(j,k)} d_i
-    index = np.arange(n_c)
     phi = SOC_PERCENT * Phi_u[-1]
     end_error = SOC_PERCENT * (free_soc[-1] - params.soc_target)
     q_t = params.terminal_weight_g
-    H = 2.0 * (tail_curvature[np.maximum.outer(index, index)] + q_t * np.outer(phi, phi))
-    H[index, index] += 2.0 * params.move_weight_g
+    H = 2.0 * (tail_curvature[_later_of(n_c)] + q_t * np.outer(phi, phi))
+    H.flat[:: n_c + 1] += 2.0 * params.move_weight_g
     q = np.cumsum(slope[::-1])[::-1][:n_c] + 2.0 * q_t * end_error * phi  # Gᵀ slope + terminal
     return H, q

@@ -224,15 +224,70 @@ def simulate_soc(
 
 
 def master_terminal_weight(
-    b_end: float, q_m: float, r_m: float
+    b_end: float, q_m: float, r_m: float, start_gain: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``P_m`` and ``K_m`` of eq. 4.51 for ``x_m = [ΔSoC, SoC]`` (in %) at the last b.
 
     ``A_m = [[1, 0], [1, 1]]``, ``B_m = −b [1, 1]ᵀ`` (the augmentation eq. 4.48 of
     ``A_d = 1``, ``B_d = −b``), ``C_m = [0, 1]``. Returns ``(P_m, K_m, A_m, B_m)``.
+
+    ``start_gain``: a stabilising gain near the solution (the last master step's K_m, whose b
+    differs a little). The DARE is then solved by Newton's method (Hewer's iteration, a few 2×2
+    Lyapunov equations) instead of the general solver, which costs a millisecond; the solution is
+    accepted only when its DARE residual is at rounding level, else the general solver runs.
     """
     A_m = np.array([[1.0, 0.0], [1.0, 1.0]])  # eq. 4.48
     B_m = -SOC_PERCENT * b_end * np.ones((2, 1))  # eq. 4.48, 4.23
     C_m = np.array([[0.0, 1.0]])  # eq. 4.49
-    P_m, K_m = dare_terminal_weight(A_m, B_m, C_m, q_m, np.array([[r_m]]))  # eq. 4.51
+    R = np.array([[r_m]])
+    if start_gain is not None:
+        solved = _dare_by_newton(A_m, B_m, q_m * (C_m.T @ C_m), R, start_gain)
+        if solved is not None:
+            return solved[0], solved[1], A_m, B_m
+    P_m, K_m = dare_terminal_weight(A_m, B_m, C_m, q_m, R)  # eq. 4.51
     return P_m, K_m, A_m, B_m
+
+
+def _dare_by_newton(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, K: np.ndarray, steps: int = 12
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(P, K)`` of ``P = AᵀPA − AᵀPB(R + BᵀPB)⁻¹BᵀPA + Q`` (2 states, 1 input) from the gain
+    ``K`` by Hewer's iteration: ``P`` of the closed loop ``A − BK`` from its Lyapunov equation
+    (3 unknowns), then the gain of that ``P``. In floats: at this size numpy's per-call cost is
+    most of the work. None when ``K`` does not stabilise or the residual does not vanish."""
+    (a11, a12), (a21, a22) = A.tolist()
+    b1, b2 = B[:, 0].tolist()
+    (q11, q12), (_, q22) = Q.tolist()
+    r = float(R[0, 0])
+    k1, k2 = K[0].tolist()
+    p = (math.nan, math.nan, math.nan)
+    for _ in range(steps):
+        c11, c12, c21, c22 = a11 - b1 * k1, a12 - b1 * k2, a21 - b2 * k1, a22 - b2 * k2
+        det, trace = c11 * c22 - c12 * c21, c11 + c22
+        if not (abs(det) < 1.0 and abs(trace) < 1.0 + det):  # Jury: eigenvalues inside 1
+            return None
+        # P = A_clᵀ P A_cl + W, P = [[p1, p2], [p2, p3]]: (I − M) p = w
+        m = np.array(
+            [
+                [1.0 - c11 * c11, -2.0 * c11 * c21, -c21 * c21],
+                [-c11 * c12, 1.0 - c11 * c22 - c21 * c12, -c21 * c22],
+                [-c12 * c12, -2.0 * c12 * c22, 1.0 - c22 * c22],
+            ]
+        )
+        w = (q11 + r * k1 * k1, q12 + r * k1 * k2, q22 + r * k2 * k2)
+        p_new = tuple(np.linalg.solve(m, w).tolist())
+        s1, s2 = b1 * p_new[0] + b2 * p_new[1], b1 * p_new[1] + b2 * p_new[2]  # BᵀP
+        g = r + s1 * b1 + s2 * b2
+        k1, k2 = (s1 * a11 + s2 * a21) / g, (s1 * a12 + s2 * a22) / g
+        done = max(abs(x - y) for x, y in zip(p_new, p, strict=True)) <= 1e-13 * max(
+            abs(x) for x in p_new
+        )
+        p = p_new
+        if done:
+            break
+    P = np.array([[p[0], p[1]], [p[1], p[2]]])
+    K_out = np.array([[k1, k2]])
+    residual = A.T @ P @ A - A.T @ P @ B @ K_out + Q - P
+    if not np.max(np.abs(residual)) <= 1e-9 * np.max(np.abs(P)):
+        return None
+    return P, K_out

@@ -144,6 +144,7 @@ class QpSolver:
         self._check()
         getattr(self, f"_setup_{self.backend}")()
         self._solve_backend = getattr(self, f"_solve_{self.backend}")
+        self._last: dict[str, np.ndarray | None] = {}  # read-only vectors given last
         self._ready = True
         self.x_prev_: np.ndarray | None = None
 
@@ -165,12 +166,16 @@ class QpSolver:
             ("u", u, self.u_),
             ("q", q, self.q_),
         ):
-            if value is not None:
+            if value is not None and value is not self._last.get(name):
                 if np.shape(value) != target.shape:
                     raise ValueError(
                         f"{name}: expected shape {target.shape}, got {np.shape(value)}"
                     )
                 target[:] = value
+                # a read-only array cannot change: the same one next time is not copied again
+                is_fixed = isinstance(value, np.ndarray) and value.base is None
+                is_fixed = is_fixed and not value.flags.writeable
+                self._last[name] = value if is_fixed else None
         self._check()
 
     def _check(self) -> None:

@@ -133,6 +133,7 @@ class SlaveMpcProblem:
     slack_linear: float
     G: np.ndarray  # [G_x G_z g_r G_d]: q_u = G [x_s; ΔZ; ω_dmd; u_dmd − u(k−1)]
     S: np.ndarray  # [F Φ_z] on the speed rows: free speed = S [x_s; ΔZ]
+    GS: np.ndarray  # [G; S 0]: q_u and the free speed from one product with v
     # the constant parts of γ_s per phlegmatisation limit (N·m/s), filled as they are needed
     rate_cache: dict[float, RateBounds] = field(default_factory=dict, compare=False, repr=False)
 
@@ -164,6 +165,8 @@ def build_slave_problem(model: SlaveModel, params: SlaveMpcParameters) -> SlaveM
     G_z = 2.0 * Phi_u.T @ W @ Phi_z
     g_r = -2.0 * Phi_u.T @ W @ e_r
     G_d = -2.0 * L.T @ Rt_bar @ T
+    G = np.hstack([G_x, G_z, g_r[:, None], G_d])
+    S = np.hstack([F[speed_rows], Phi_z[speed_rows]])
     return SlaveMpcProblem(
         model=model,
         params=params,
@@ -180,8 +183,9 @@ def build_slave_problem(model: SlaveModel, params: SlaveMpcParameters) -> SlaveM
         M=constraint_matrix(Phi_u[speed_rows], n_c),
         speed_rows=speed_rows,
         slack_linear=params.slack_linear,
-        G=np.hstack([G_x, G_z, g_r[:, None], G_d]),
-        S=np.hstack([F[speed_rows], Phi_z[speed_rows]]),
+        G=G,
+        S=S,
+        GS=np.vstack([G, np.hstack([S, np.zeros((S.shape[0], G.shape[1] - S.shape[1]))])]),
     )
 
 
@@ -290,9 +294,11 @@ def slave_step(
     v[5 + n_p] = t_ice_dmd - u_prev[0]
     v[6 + n_p] = t_isg_dmd - u_prev[1]
     q = np.empty(problem.H.shape[0])
-    q[:-1] = problem.G @ v  # eq. 4.38 through eq. 4.40
+    n_u = q.shape[0] - 1
+    qs = problem.GS @ v  # one product for both
+    q[:-1] = qs[:n_u]  # eq. 4.38 through eq. 4.40
     q[-1] = problem.slack_linear
-    free_speed = problem.S @ v[: 4 + n_p]  # ω with ΔU = 0
+    free_speed = qs[n_u:]  # ω with ΔU = 0
     rates, d, rate = _rates(problem, state.phlegmatisation)
     lb, ub, low, high = constraint_vectors(limits, rates, u_prev, free_speed)
     try:
