@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from nrmm.powertrain.isg import Isg
+from nrmm.powertrain.maps import clip
 
 __all__ = ["CurrentSurfaceFit"]
 
@@ -97,7 +98,7 @@ class CurrentSurfaceFit:
         v = np.asarray(self.voltages_V, float)
         if v.size == 1:
             return np.zeros_like(voltage_V, dtype=int), np.zeros_like(voltage_V, dtype=float)
-        i = np.clip(np.searchsorted(v, voltage_V, side="right") - 1, 0, v.size - 2)
+        i = clip(np.searchsorted(v, voltage_V, side="right") - 1, 0, v.size - 2)
         w = (voltage_V - v[i]) / (v[i + 1] - v[i])  # eq. 4.16 (linear, extrapolating outside)
         return i, w
 

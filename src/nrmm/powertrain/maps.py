@@ -15,7 +15,12 @@ from importlib import resources
 import numpy as np
 import pandas as pd
 
-__all__ = ["Curve", "GridMap", "read_package_csv"]
+__all__ = ["Curve", "GridMap", "clip", "read_package_csv"]
+
+
+def clip(values: np.ndarray, low: np.ndarray | float, high: np.ndarray | float) -> np.ndarray:
+    """``np.clip`` (NaN stays NaN) without its per-call overhead, for loops that call it often."""
+    return np.minimum(np.maximum(values, low), high)
 
 
 def read_package_csv(folder: str, name: str) -> pd.DataFrame:
@@ -112,8 +117,8 @@ class GridMap:
         return cls(wide.index.to_numpy(), wide.columns.to_numpy(), wide.to_numpy())
 
     def _locate(self, axis: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        clipped = np.clip(values, axis[0], axis[-1])
-        i = np.clip(np.searchsorted(axis, clipped, side="right") - 1, 0, axis.size - 2)
+        clipped = clip(values, axis[0], axis[-1])
+        i = clip(np.searchsorted(axis, clipped, side="right") - 1, 0, axis.size - 2)
         w = (clipped - axis[i]) / (axis[i + 1] - axis[i])
         return i, w
 

@@ -155,6 +155,8 @@ def phlegmatisation_step(
 ) -> Phlegmatisation:
     """Count the sample as active when the applied increment reached the base limit."""
     active = ice_increment_Nm >= params.ice_rate_max_Nm_s * dt_s * (1.0 - 1e-6)
+    if not (active or state.active_samples):
+        return state  # inactive and staying so (the usual sample): no new object
     return Phlegmatisation(state.active_samples + 1 if active else 0)
 
 

@@ -73,6 +73,7 @@ from nrmm.control.mpc.master_model import (
 from nrmm.control.mpc.master_parameters import MASTER_COSTS, MasterMpcParameters
 from nrmm.control.mpc.qp import QpResult, QpSolver, make_qp_solver
 from nrmm.powertrain.current_fit import CurrentSurfaceFit
+from nrmm.powertrain.maps import clip
 from nrmm.powertrain.operating_line import OperatingLine
 from nrmm.powertrain.parameters import PowertrainConfig
 
@@ -197,7 +198,7 @@ def _speed(ctx: MasterContext, power_W: np.ndarray, speed_min_now: float) -> np.
     w = np.interp(power_W, ctx.line.power_W, ctx.line.speed_rad_s)
     lo = np.full(w.shape, s.speed_min_rad_s)
     lo[0] = max(s.speed_min_rad_s, speed_min_now)
-    return np.clip(w, lo, s.speed_max_rad_s)
+    return clip(w, lo, s.speed_max_rad_s)
 
 
 def _windows(
@@ -206,13 +207,13 @@ def _windows(
     """ICE torque window per step (eq. 4.25-4.30, 4.34, 4.59)."""
     b, p = ctx.config.battery, ctx.params
     w = lin.speed_rad_s
-    soc_start = np.clip(np.concatenate([[lin.soc[0]], lin.soc[:-1]]), 0.0, 1.0)
+    soc_start = clip(np.concatenate([[lin.soc[0]], lin.soc[:-1]]), 0.0, 1.0)
     v0 = np.interp(soc_start, table.soc, table.ocv_V)
     r = np.interp(soc_start, table.soc, table.resistance_ohm)
     i_lo = np.maximum(b.current_min_A, (b.voltage_min_V - v0) / r)  # eq. 4.29-4.30
     i_hi = np.minimum(b.current_max_A, (b.voltage_max_V - v0) / r)
     k = np.where(np.abs(lin.k_I) > 1e-9, lin.k_I, -1e-9)
-    t_map = ctx.isg.max_torque_Nm(w, np.clip(lin.voltage_V, b.voltage_min_V, b.voltage_max_V))
+    t_map = ctx.isg.max_torque_Nm(w, clip(lin.voltage_V, b.voltage_min_V, b.voltage_max_V))
     isg_hi = np.minimum(t_map, lin.torque_isg_Nm + (i_lo - lin.current_A) / k)  # eq. 4.28
     isg_lo = np.maximum(-t_map, lin.torque_isg_Nm + (i_hi - lin.current_A) / k)  # eq. 4.27
     isg_lo = np.minimum(isg_lo, 0.0)
@@ -365,7 +366,7 @@ def _fallback(
     if plan_prev is not None:
         power = _shifted_plan(ctx, plan_prev)
     else:
-        power = np.clip(np.nan_to_num(load_W, nan=0.0), ctx.params.power_min_W, p_max)
+        power = clip(np.nan_to_num(load_W, nan=0.0), ctx.params.power_min_W, p_max)
     speed_min = meas.speed_min_rad_s if math.isfinite(meas.speed_min_rad_s) else 0.0
     w = _speed(ctx, power, speed_min)
     soc = np.full(power.shape, meas.soc)
@@ -412,7 +413,7 @@ def _outer_loop(
     power = (
         _shifted_plan(ctx, plan_prev)
         if plan_prev is not None
-        else np.clip(load_W, p.power_min_W, p_max)
+        else clip(load_W, p.power_min_W, p_max)
     )
     # T_ice(k) of eq. 4.58: measured; with the economic cost the plan's own ICE power now
     # (module docstring of nrmm.control.mpc.master_economic: the ISG follows the plan)
@@ -439,7 +440,7 @@ def _outer_loop(
             return _fallback(ctx, plan_prev, load_W, meas, f"QP {result.status}")
         du = result.x[: p.n_c]
         u = u_prev + np.cumsum(np.concatenate([du, np.zeros(p.n_p - p.n_c)]))  # eq. 4.58
-        power_new = np.clip(w * u, p.power_min_W, p_max)  # eq. 4.59
+        power_new = clip(w * u, p.power_min_W, p_max)  # eq. 4.59
         dp = float(np.max(np.abs(power_new - power)))
         power = power_new
         soc = qp.f + qp.Phi_u @ du
@@ -502,7 +503,7 @@ class MasterMpc:
             return
         p = self.params
         new = (1.0 - p.offset_filter) * self.current_offset_A_ + p.offset_filter * err
-        self.current_offset_A_ = float(np.clip(new, -p.offset_max_A, p.offset_max_A))
+        self.current_offset_A_ = float(min(max(new, -p.offset_max_A), p.offset_max_A))
 
     def step(self, meas: MasterMeasurement, forecaster: Any) -> MasterPlan:
         """One master step with the load forecast of ``forecaster`` (a LoadForecaster)."""

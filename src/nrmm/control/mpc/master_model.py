@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from nrmm.control.mpc.slave_model import dare_terminal_weight
+from nrmm.powertrain.maps import clip
 from nrmm.powertrain.pack import PackState
 
 if TYPE_CHECKING:
@@ -168,7 +169,7 @@ def linearize(
         k_batt, _ = _coulomb(current, steps_s, q_As, efficiencies)
         soc_end = soc0 + np.cumsum(k_batt * current)  # eq. 4.11, 4.21
         soc_start = np.concatenate([[soc0], soc_end[:-1]])
-        v_new = table.voltage_V(np.clip(soc_start, 0.0, 1.0), current)  # eq. 4.17
+        v_new = table.voltage_V(clip(soc_start, 0.0, 1.0), current)  # eq. 4.17
         dv = float(np.max(np.abs(v_new - v)))
         v = v_new
         if dv < tolerance_V:

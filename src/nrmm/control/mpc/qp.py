@@ -34,7 +34,7 @@ from __future__ import annotations
 import importlib
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -46,8 +46,7 @@ _DAQP_STATUS = {1: "solved", 2: "solved", -1: "infeasible", -4: "iteration_limit
 _BIG = 1e20  # finite stand-in for an infinite bound where a backend needs one
 
 
-@dataclass(frozen=True)
-class QpResult:
+class QpResult(NamedTuple):
     """Outcome of one solve: ``x`` is NaN-filled unless ``status == "solved"``."""
 
     x: np.ndarray

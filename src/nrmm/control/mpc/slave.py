@@ -277,22 +277,21 @@ def slave_step(
     limits : SlaveLimits
     """
     p = problem.params
-    x = np.asarray(x_d, float)
+    x = np.array(x_d, float)  # a copy: the state keeps it
     u_prev = state.u_prev
+    u0, u1 = u_prev.tolist()
     w_dmd, t_ice_dmd, t_isg_dmd = demand
     n_p = p.n_p
     # v = [x_s; ΔZ; ω_dmd; u_dmd − u(k−1)] with x_s = [Δx_d(k); y(k)] (eq. 4.35)
     v = np.empty(4 + n_p + 3)
-    v[:3] = x - state.x_prev
+    np.subtract(x, state.x_prev, out=v[:3])
     v[3] = x[0]
     v[4] = load_torque_Nm - state.z_prev  # Δz(k), measured
     if predicted_load_increments_Nm is None:
         v[5 : 4 + n_p] = 0.0  # persistence: the load stays
     else:
         v[5 : 4 + n_p] = predicted_load_increments_Nm  # ΔZ_LP (eq. 4.40, 4.77)
-    v[4 + n_p] = w_dmd
-    v[5 + n_p] = t_ice_dmd - u_prev[0]
-    v[6 + n_p] = t_isg_dmd - u_prev[1]
+    v[4 + n_p :] = (w_dmd, t_ice_dmd - u0, t_isg_dmd - u1)
     q = np.empty(problem.H.shape[0])
     n_u = q.shape[0] - 1
     qs = problem.GS @ v  # one product for both
@@ -316,13 +315,12 @@ def slave_step(
         du0, du1 = float(state.plan[2]), float(state.plan[3])
         plan, slack = np.append(state.plan[2:], [0.0, 0.0]), 0.0
         status, fallback = f"fallback: {result.status}", True
-    u0, u1 = float(u_prev[0]), float(u_prev[1])
     lo0, lo1, hi0, hi1 = _first_window(limits, (u0, u1), d)
     u = np.array([min(max(u0 + du0, lo0), hi0), min(max(u1 + du1, lo1), hi1)])
     phleg = phlegmatisation_step(
         state.phlegmatisation, float(u[0]) - u0, problem.model.dt_s, p.constraints
     )
-    new = SlaveState(x.copy(), u, float(load_torque_Nm), plan, phleg)
+    new = SlaveState(x, u, float(load_torque_Nm), plan, phleg)
     return new, u, SlaveStatus(status, fallback, result.iterations, rate, max(slack, 0.0))
 
 

@@ -96,7 +96,7 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         w0 = float(np.clip(line.speed(max(first.load_power_W, 0.0)),
                            c.shaft.speed_min_rad_s, c.shaft.speed_max_rad_s))  # fmt: skip
         self.k_ = 0
-        self.sums_ = np.zeros(4)  # speed, T_isg, V, I over the master interval
+        self.sums_ = [0.0, 0.0, 0.0, 0.0]  # speed, T_isg, V, I over the master interval
         self.count_ = 0
         self.master_demand_ = (w0, max(first.load_power_W, 0.0) / w0)
         self.isg_plan_Nm_ = 0.0  # the master's ISG torque for its first step (N·m)
@@ -109,9 +109,9 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
     def _master(self, obs: Observation, limits: SlaveLimits) -> None:
         n = self.count_
         if n:
-            mean = self.sums_ / n
+            mean = [total / n for total in self.sums_]
         else:
-            mean = np.array([obs.speed_rad_s, obs.torque_isg_Nm, obs.voltage_V, obs.current_A])
+            mean = [obs.speed_rad_s, obs.torque_isg_Nm, obs.voltage_V, obs.current_A]
         meas = MasterMeasurement(
             obs.soc, obs.voltage_V, obs.battery_degC, obs.speed_rad_s, obs.torque_ice_Nm,
             obs.load_power_W, limits.speed_min_rad_s, *(float(v) for v in mean),
@@ -124,7 +124,7 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         load_W = float(plan.load_power_W[0])  # Z_CD(0); a failed forecast: the measured load
         load_W = load_W if math.isfinite(load_W) else obs.load_power_W
         self.isg_plan_Nm_ = load_W / w0 - self.master_demand_[1]
-        self.sums_[:] = 0.0
+        self.sums_ = [0.0, 0.0, 0.0, 0.0]
         self.count_ = 0
         flags = StepFlag.FORECAST_STALE if stale else 0
         if self.master_.forecast_failed_:
@@ -146,7 +146,11 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         if self.k_ % self.ratio_ == 0:
             self._master(obs, limits)
         self.k_ += 1
-        self.sums_ += (obs.speed_rad_s, obs.torque_isg_Nm, obs.voltage_V, obs.current_A)
+        sums = self.sums_  # Python floats: a numpy add per 10 ms sample costs more
+        sums[0] += obs.speed_rad_s
+        sums[1] += obs.torque_isg_Nm
+        sums[2] += obs.voltage_V
+        sums[3] += obs.current_A
         self.count_ += 1
         w_dmd, t_ice_dmd = self.master_demand_
         if predicted_load_W is not None:
