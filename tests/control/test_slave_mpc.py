@@ -1,11 +1,13 @@
 """Slave MPC: LQR equivalence, phlegmatisation in the loop, constraints, fallback, convergence."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nrmm.control import SlaveMpcParameters
+from nrmm.control import MasterMpcParameters, SlaveMpcParameters
 from nrmm.control.mpc.constraints import (
     LimitComponents,
     LimitMeasurement,
@@ -15,7 +17,7 @@ from nrmm.control.mpc.constraints import (
 )
 from nrmm.control.mpc.qp import QpResult, make_qp_solver
 from nrmm.control.mpc.slave import SlaveMpc
-from nrmm.powertrain import ParallelHybridPlant
+from nrmm.powertrain import ParallelHybridPlant, PowertrainConfig
 
 WIDE = SlaveLimits(0.0, 1e6, -1e7, 1e7, -1e7, 1e7, "map")
 FREE_RATES = SlaveConstraintParameters(
@@ -102,6 +104,42 @@ class FailingSolver:
         if self.calls in self.fail_on:
             return QpResult(np.full(self.inner.n_, np.nan), "failed (injected)")
         return self.inner.solve()
+
+
+def _ice_ramp(mpc, n=40):
+    """ICE increments and rate limits of ``n`` samples asking for far more engine torque."""
+    x = np.array([120.0, 200.0, 0.0])
+    mpc.reset(x, 200.0)
+    mpc.state_ = mpc.state_._replace(u_prev=np.array([200.0, 0.0]))
+    limits = SlaveLimits(104.7, 209.4, -300.0, 1500.0, -1000.0, 1000.0, "map")
+    increments, rates = [], []
+    for _ in range(n):
+        u_prev = mpc.state_.u_prev.copy()
+        u = mpc.step(x, 200.0, None, (120.0, 1400.0, -1000.0), limits)
+        increments.append(u[0] - u_prev[0])
+        rates.append(mpc.last_status_.rate_max_Nm_s)
+        x = _model_plant(mpc, x, u) + np.array([-0.001 * 200.0, 0, 0])
+    return np.array(increments), rates
+
+
+def test_machine_file_constant_gradient_makes_the_rate_limit_constant():
+    """``phlegmatisation = "constant"``: section 5.2.2's 1000 N·m/s at every sample, never
+    relaxed, where the testbed's rule (the default) relaxes 500 to 1500 N·m/s."""
+    base = PowertrainConfig()
+    constant = dataclasses.replace(
+        base, controller=dataclasses.replace(base.controller, phlegmatisation="constant")
+    )
+    gradient = constant.controller.torque_gradient_max_Nm_s
+    assert gradient == 1000.0
+    increments, rates = _ice_ramp(SlaveMpc(config=constant))
+    assert rates == [gradient] * len(rates)
+    np.testing.assert_allclose(increments[:30], gradient * 0.01, atol=1e-6)  # held at the limit
+    increments, rates = _ice_ramp(SlaveMpc(config=base))
+    assert rates[:15] == [500.0] * 15 and set(rates[15:25]) == {1500.0}
+    assert max(increments) > gradient * 0.01
+    # the master plans with the same rate
+    assert MasterMpcParameters.from_config(constant).ice_rate_max_Nm_s == gradient
+    assert MasterMpcParameters.from_config(base).ice_rate_max_Nm_s == 500.0
 
 
 def test_injected_solver_failures_use_the_shifted_plan_and_are_counted():

@@ -82,3 +82,28 @@ def test_values_are_converted_and_validated(tmp_path):
 def test_dataclasses_validate(cls, kwargs, match):
     with pytest.raises(ValueError, match=match):
         cls(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("line", "match"),
+    [
+        ("torque_gradient_max_Nm_s = 0.0", "controller.torque_gradient_max_Nm_s"),
+        ("torque_gradient_max_Nm_s = -500.0", "controller.torque_gradient_max_Nm_s"),
+        ("torque_gradient_max_Nm_s = nan", "controller.torque_gradient_max_Nm_s"),
+        ('torque_gradient_max_Nm_s = "fast"', "controller.torque_gradient_max_Nm_s"),
+        ('phlegmatisation = "relaxed"', "controller.phlegmatisation"),
+    ],
+)
+def test_bad_torque_rate_settings_are_refused_naming_the_key(tmp_path, line, match):
+    path = tmp_path / "machine.toml"
+    path.write_text(f"[controller]\n{line}\n")
+    with pytest.raises(ValueError, match=match):
+        load_powertrain_config(path)
+
+
+def test_the_testbed_rate_rule_is_the_default_and_constant_is_selectable(tmp_path):
+    assert load_powertrain_config().controller.phlegmatisation == "testbed"
+    path = tmp_path / "machine.toml"
+    path.write_text('[controller]\nphlegmatisation = "constant"\ntorque_gradient_max_Nm_s = 800\n')
+    c = load_powertrain_config(path).controller
+    assert (c.phlegmatisation, c.torque_gradient_max_Nm_s) == ("constant", 800.0)

@@ -315,9 +315,20 @@ class GovernorParameters:
         return self.idle_speed_rad_s + accelerator * (self.max_speed_rad_s - self.idle_speed_rad_s)
 
 
+# the ICE torque-rate rule of the MPCs: "testbed" 500 N·m/s, 1500 N·m/s after 15 samples at the
+# limit (section 5.2.3); "constant" torque_gradient_max_Nm_s (section 5.2.2's simulations)
+PHLEGMATISATION_RULES = ("testbed", "constant")
+
+
 @dataclass(frozen=True)
 class ControllerParameters:
-    """MPC tuning of Table 5.1 for the hybrid energy manager, and the ECMS baseline's tuning."""
+    """MPC tuning of Table 5.1 for the hybrid energy manager, and the ECMS baseline's tuning.
+
+    ``phlegmatisation`` selects the ICE torque-rate limit of the slave and the master (one of
+    :data:`PHLEGMATISATION_RULES`): ``"testbed"`` (the default) is section 5.2.3's 500 N·m/s,
+    relaxed to 1500 N·m/s after 15 samples at the limit; ``"constant"`` is section 5.2.2's
+    simulations, a constant ``torque_gradient_max_Nm_s`` (1000 N·m/s in the shipped file).
+    """
 
     dt_master_s: float = 0.25
     horizon_master: int = 100
@@ -328,6 +339,7 @@ class ControllerParameters:
     r_slave: tuple[float, float] = (10.0, 2.0)
     r_tilde_slave: tuple[float, float] = (0.5, 1.0)
     torque_gradient_max_Nm_s: float = 1000.0
+    phlegmatisation: str = "testbed"
     ecms_s0: float = 2.3
     ecms_kp: float = 20.0
     master_cost: str = "economic"
@@ -343,6 +355,11 @@ class ControllerParameters:
             q_slave=self.q_slave,
             torque_gradient_max_Nm_s=self.torque_gradient_max_Nm_s,
         )
+        if self.phlegmatisation not in PHLEGMATISATION_RULES:
+            raise ValueError(
+                f"controller.phlegmatisation: expected one of {list(PHLEGMATISATION_RULES)}, "
+                f"got {self.phlegmatisation!r}"
+            )
         if self.master_cost not in ("tracking", "economic"):
             raise ValueError(
                 "controller.master_cost: expected 'tracking' or 'economic', "

@@ -106,8 +106,9 @@ class MasterMpcParameters:
 
     @classmethod
     def from_config(cls, config: PowertrainConfig, **overrides: Any) -> MasterMpcParameters:
-        """Table 5.1 tuning from the ``[controller]`` section (Q_m: the larger of the two), and
-        the cost (``master_cost``, ``master_charge_value_g``, ``master_terminal_weight_g``)."""
+        """Table 5.1 tuning from the ``[controller]`` section (Q_m: the larger of the two), the
+        cost (``master_cost``, ``master_charge_value_g``, ``master_terminal_weight_g``) and, with
+        ``phlegmatisation = "constant"``, the ICE rate ``torque_gradient_max_Nm_s``."""
         c = config.controller
         kwargs: dict[str, Any] = {
             "dt_s": c.dt_master_s,
@@ -119,5 +120,7 @@ class MasterMpcParameters:
             "charge_value_g": c.master_charge_value_g,
             "terminal_weight_g": c.master_terminal_weight_g,
         }
+        if c.phlegmatisation == "constant":  # the plan's rate as the slave's (section 5.2.2)
+            kwargs["ice_rate_max_Nm_s"] = c.torque_gradient_max_Nm_s
         kwargs.update(overrides)
         return cls(**kwargs)

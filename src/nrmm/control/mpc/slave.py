@@ -99,7 +99,9 @@ class SlaveMpcParameters:
 
     @classmethod
     def from_config(cls, config: PowertrainConfig, **overrides: Any) -> SlaveMpcParameters:
-        """Table 5.1 tuning from the powertrain configuration's ``[controller]`` section."""
+        """Table 5.1 tuning from the powertrain configuration's ``[controller]`` section, and
+        its ICE rate rule: with ``phlegmatisation = "constant"`` the rate limit is
+        ``torque_gradient_max_Nm_s`` at every sample (base and relaxed limit alike)."""
         c = config.controller
         kwargs: dict[str, Any] = {
             "n_p": c.horizon_slave,
@@ -108,6 +110,11 @@ class SlaveMpcParameters:
             "r_s": tuple(c.r_slave),
             "r_tilde_s": tuple(c.r_tilde_slave),
         }
+        if c.phlegmatisation == "constant":
+            g = c.torque_gradient_max_Nm_s
+            kwargs["constraints"] = SlaveConstraintParameters(
+                ice_rate_max_Nm_s=g, ice_rate_relaxed_Nm_s=g
+            )
         kwargs.update(overrides)
         return cls(**kwargs)
 
