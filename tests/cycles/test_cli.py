@@ -45,3 +45,17 @@ def test_generate_errors(tmp_path, capsys):
     assert "fixed duration" in capsys.readouterr().err
     argv = ["cycles", "generate", "--type", "v", "--duration", "10"]
     assert run([*argv, "--out", str(tmp_path / "c.txt")]) == 2
+
+
+def test_generate_varied_repetitions_of_a_reference_cycle(tmp_path, capsys):
+    out = tmp_path / "r1x3.parquet"
+    argv = ["cycles", "generate", "--type", "reference-1", "--vary-repetitions", "3"]
+    assert run([*argv, "--seed", "7", "--out", str(out), "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert payload["varied_repetitions"] == 3 and payload["seed"] == 7
+    assert payload["n_work_cycles"] == 3
+    table = read_duty_cycle(out)
+    assert 3 * 0.9 * 3848 <= len(table) <= 3 * (1.1 * 3848 + 800)  # ±10 %, pauses <= 8 s
+    argv = ["cycles", "generate", "--type", "reference-1", "--vary-repetitions", "0"]
+    assert run([*argv, "--out", str(tmp_path / "bad.csv")]) == 2
+    assert "repetitions" in capsys.readouterr().err

@@ -71,6 +71,17 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help=f"seconds, at most {MAX_DURATION_S:.0f} (not for reference-N)",
     )
     gen.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    gen.add_argument(
+        "--vary-repetitions",
+        type=int,
+        default=None,
+        metavar="K",
+        help=(
+            "repeat the cycle K times, each repetition varied (durations ±10 %%, amplitude "
+            "±15 %%, operator pauses, load noise; seeded by --seed; labelled cycle_index): "
+            "what `--repeat K` of nrmm simulate repeats bit-identically"
+        ),
+    )
     gen.add_argument("--out", required=True, help="output file, .csv or .parquet")
     gen.add_argument("--json", action="store_true", help="print one JSON summary line last")
     gen.set_defaults(func=run_generate)
@@ -136,6 +147,10 @@ def run_generate(args: argparse.Namespace) -> int:
                 table = generate_excavator_cycle(args.duration, seed=args.seed)
             else:
                 table = generate_cycle(kind, args.duration, seed=args.seed)
+        if args.vary_repetitions is not None:
+            from nrmm.cycles.repetitions import vary_repetitions
+
+            table = vary_repetitions(table, args.vary_repetitions, seed=args.seed)
         with atomic_file(out) as tmp:
             write_duty_cycle(table, tmp)
         path = out
@@ -145,7 +160,10 @@ def run_generate(args: argparse.Namespace) -> int:
     payload = {
         "ok": True,
         "type": kind,
-        "seed": None if kind.startswith("reference-") else args.seed,
+        "seed": (
+            None if kind.startswith("reference-") and args.vary_repetitions is None else args.seed
+        ),
+        "varied_repetitions": args.vary_repetitions,
         "path": str(path),
         "n_samples": len(table),
         "duration_s": len(table) * 0.01,

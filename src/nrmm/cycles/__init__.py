@@ -14,6 +14,8 @@ Tables follow the duty-cycle schema ``time_s`` (s), ``load_power_W`` (W, at the 
 * ``write_duty_cycle``: a table -> CSV/Parquet file
 * ``validate_duty_cycle``: check columns, units and the 0.01 s grid
 * ``resample_duty_cycle``: a log at any rate -> the 0.01 s grid (load energy conserved, W)
+* ``vary_repetitions``: k repetitions of a cycle, each varied (durations, amplitude, pauses,
+  noise; seeded); ``RepetitionVariation``: how much
 * ``DUTY_CYCLE_COLUMNS``: the required columns ``time_s`` (s), ``load_power_W`` (W)
 
 >>> from nrmm.cycles import reference_cycle
@@ -24,6 +26,7 @@ Tables follow the duty-cycle schema ``time_s`` (s), ``load_power_W`` (W, at the 
 
 from nrmm.cycles.phases import Phase, render_phases
 from nrmm.cycles.reference import REFERENCE_CYCLES, reference_cycle
+from nrmm.cycles.repetitions import RepetitionVariation, vary_repetitions
 from nrmm.cycles.resample import resample_duty_cycle
 from nrmm.cycles.schema import (
     DUTY_CYCLE_COLUMNS,
@@ -39,6 +42,7 @@ __all__ = [
     "DUTY_CYCLE_COLUMNS",
     "REFERENCE_CYCLES",
     "Phase",
+    "RepetitionVariation",
     "generate_cycle",
     "operating_session",
     "read_duty_cycle",
@@ -46,5 +50,6 @@ __all__ = [
     "render_phases",
     "resample_duty_cycle",
     "validate_duty_cycle",
+    "vary_repetitions",
     "write_duty_cycle",
 ]
