@@ -18,6 +18,10 @@ version; rerun with ``--force``):
 
 3. **hold**: the forecast error for ``hold_cycles`` 0, 0.5 and 1 (how long a lost cycle is
    kept before the mean-load fallback) on ``operating_session(3600 s, seed=21)``.
+4. **varied**: each reference cycle 10 times, bit-identical and with varied repetitions
+   (``vary_repetitions``): detection coverage, how long a lost cycle is held, and ``hybrid-mpc``
+   with the cycle-detection against the persistence forecast (fuel, SoC-corrected fuel, EEC)
+   (:mod:`_cycle_detection_varied`, ≈ 8 min).
 
 Plots: ``fig410.png`` (Fig. 4.10 analog), ``sessions_tcyc.png``, ``horizon_rmse.png``; tables
 and plots in the results page ``docs/results/cycle-detection.md``.
@@ -37,6 +41,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from _cache import cached_json, commits_of
+from _cycle_detection_varied import REPETITIONS, SEED_BASE, part_varied
+from _cycle_detection_varied import markdown as varied_markdown
 from _results import write_results_page
 
 from nrmm.control import BayesianLoadPredictor
@@ -533,6 +539,13 @@ def main() -> int:
         )
     print("part 3: hold after a lost cycle", flush=True)
     hold = cached_json(OUT, "hold", args.force, part_hold, {"part": "hold"})
+    varied = []
+    for n in (1, 2, 3, 4):
+        print(f"part 4: varied repetitions of reference cycle {n}", flush=True)
+        config = {"part": "varied", "number": n, "repetitions": REPETITIONS, "seed": SEED_BASE + n}
+        varied.append(
+            cached_json(OUT, f"varied_{n}", args.force, lambda n=n: part_varied(n), config)
+        )
     for data in (change, *sessions):
         blocks = data.get("blocks") or data["metrics"]["blocks"]  # older caches: in the metrics
         data["metrics"] = detection_metrics(data["record"], truth_at(data), blocks)
@@ -547,7 +560,7 @@ def main() -> int:
     plot_horizon_rmse(
         _rmse_groups(sessions, "sq", "n_eval"), sessions[0]["offsets_s"], OUT / "horizon_rmse.png"
     )
-    text = markdown(change, sessions) + _hold_table(hold)
+    text = markdown(change, sessions) + _hold_table(hold) + varied_markdown(varied)
     (OUT / "cycle_detection.md").write_text(text)
     figures = {
         "fig410.png": "Fig. 4.10 analog: one detection snapshot at a cycle change",
@@ -567,7 +580,7 @@ def main() -> int:
         "python experiments/exp_cycle_detection.py "
         f"--sessions {args.sessions} --hours {args.hours:g}",
         figures=copies,
-        computed_at=commits_of([change, sessions, hold]),
+        computed_at=commits_of([change, sessions, hold, varied]),
     )
     print(text)
     print(f"wrote {page}")
