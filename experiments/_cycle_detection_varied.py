@@ -137,6 +137,7 @@ def markdown(parts: list[dict]) -> str:
     """The tables of part 4 for the results page."""
     v = RepetitionVariation()
     lines = [
+        "",
         f"## Varied repetitions of the reference cycles ({REPETITIONS} repetitions each)",
         "",
         "Each reference cycle repeated bit-identically (what `--repeat` does) and with varied "
