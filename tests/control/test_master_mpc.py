@@ -195,12 +195,17 @@ def test_qp_solution_respects_every_constraint(ctx, plant):
 
 
 @pytest.mark.parametrize(
-    ("soc", "load_W", "binding"), [(0.45, 80e3, False), (0.21, 260e3, True), (0.79, -60e3, True)]
+    ("soc", "load_W", "stage"),
+    [
+        (0.45, 80e3, "bounds"),  # nothing but the rate bounds binds
+        (0.6, 80e3, "windows"),  # the ICE windows bind, the SoC limits do not
+        (0.21, 260e3, "all"),  # near SoC_min with more load than the engine has
+        (0.79, -60e3, "all"),  # near SoC_max with a load that drives the shaft
+    ],
 )
-def test_screened_solve_equals_the_full_qp(ctx, plant, soc, load_W, binding):
-    """Solving first without the SoC rows changes nothing: the same optimum, also where the
-    SoC limits bind (near SoC_min with more load than the engine has, near SoC_max with a
-    load that drives the shaft), where the full QP is solved a second time."""
+def test_staged_solve_equals_the_full_qp(ctx, plant, soc, load_W, stage):
+    """Solving first with fewer rows changes nothing: the same optimum, whichever stage
+    decides (the rows of the last set-up tell)."""
     p, _lin, _table, _z, qp = _problem(ctx, plant, soc=soc, load_W=load_W)
     full = make_qp_solver("daqp")
     full.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A, qp.l, qp.u)
@@ -208,8 +213,8 @@ def test_screened_solve_equals_the_full_qp(ctx, plant, soc, load_W, binding):
     solver = make_qp_solver("daqp")
     got = solve_master_qp(solver, qp, p.n_c)
     assert expected.ok and got.ok
-    assert solver.m_ == (qp.A.shape[0] if binding else p.n_c)  # the rows of the last set-up
-    assert (expected.x[-1] > 1.0) == binding  # the slack of the soft SoC limits
+    assert solver.m_ == {"bounds": 0, "windows": p.n_c, "all": qp.A.shape[0]}[stage]
+    assert (expected.x[-1] > 1.0) == (stage == "all")  # the slack of the soft SoC limits
     np.testing.assert_allclose(got.x, expected.x, rtol=1e-7, atol=1e-7 * np.abs(expected.x).max())
 
 
@@ -253,12 +258,12 @@ def plant_max_power():
 
 
 class _InfeasibleSolver(QpSolver):
-    """DAQP with a contradicting first-move bound: a genuinely infeasible QP."""
+    """DAQP with a contradicting first-move row: a genuinely infeasible QP."""
 
     def setup(self, H, q, lb, ub, A, l, u):  # noqa: E741
-        l, u = l.copy(), u.copy()  # noqa: E741
-        l[0], u[0] = 1e6, 2e6  # Δu(k) >= 1e6 N·m, while the rate bound says <= 125 N·m
-        super().setup(H, q, lb, ub, A, l, u)
+        row = np.zeros((1, A.shape[1]))
+        row[0, 0] = 1.0  # Δu(k) >= 1e6 N·m, while the rate bound says <= 125 N·m
+        super().setup(H, q, lb, ub, np.vstack([A, row]), np.append(l, 1e6), np.append(u, 2e6))
 
 
 def test_infeasible_problem_gives_fallback_and_status(ctx):

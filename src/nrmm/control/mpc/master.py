@@ -330,20 +330,21 @@ def build_master_qp(
 
 
 def solve_master_qp(solver: QpSolver, qp: MasterQp, n_window_rows: int) -> QpResult:
-    """Solve the QP of eq. 4.57, first without its soft SoC rows.
+    """Solve the QP of eq. 4.57 in stages of rows: none (the rate bounds only), the ICE
+    windows, all (with the soft SoC rows).
 
-    Dropping constraints relaxes a QP: when the relaxed optimum (whose slack is then 0) meets
-    the SoC rows, it is the optimum of the full problem too (unique, H positive definite). The
-    SoC rows are two thirds of the rows and of DAQP's set-up time, and the SoC limits rarely
-    bind, so the full problem is set up only when the relaxed plan leaves them.
+    Dropping constraints relaxes a QP: when a stage's optimum (whose slack is then 0) meets
+    the rows it left out, it is the optimum of the full problem too (unique, H positive
+    definite). DAQP's set-up time grows with the rows, and on the reference cycles the windows
+    and the SoC limits rarely bind at the optimum, so the first stage usually decides.
     """
-    m = n_window_rows
-    solver.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A[:m], qp.l[:m], qp.u[:m])
-    result = solver.solve()
-    if result.ok:
-        rows = qp.A[m:] @ result.x
-        if (rows >= qp.l[m:]).all() and (rows <= qp.u[m:]).all():
-            return result
+    for m in (0, n_window_rows):  # a failed stage is retried with more rows
+        solver.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A[:m], qp.l[:m], qp.u[:m])
+        result = solver.solve()
+        if result.ok:
+            rows = qp.A[m:] @ result.x
+            if (rows >= qp.l[m:]).all() and (rows <= qp.u[m:]).all():
+                return result
     solver.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A, qp.l, qp.u)
     return solver.solve()
 
