@@ -159,10 +159,16 @@ class Engine:
         return self.motoring_curve(speed_rad_s)
 
     def torque_limits_scalar(self, speed_rad_s: float) -> tuple[float, float]:
-        """``(T_min, T_max)`` at one speed, for the time-step loop."""
+        """``(T_min, T_max)`` at one speed, for the time-step loop (the last speed's limits
+        are remembered: controller and plant ask at the same speed every 10 ms)."""
+        memo = getattr(self, "_limits_memo", None)
+        if memo is not None and memo[0] == speed_rad_s:
+            return memo[1]
         t_max = self.full_load_curve.scalar(speed_rad_s)
         p_lim = self.params.max_power_W / max(speed_rad_s, 1e-9)
-        return self.motoring_curve.scalar(speed_rad_s), (t_max if t_max < p_lim else p_lim)
+        limits = self.motoring_curve.scalar(speed_rad_s), (t_max if t_max < p_lim else p_lim)
+        self._limits_memo = (speed_rad_s, limits)
+        return limits
 
     def lag_coefficient(self, dt_s: float) -> float:
         """Exact zero-order-hold pole of eq. 4.5: T(k+1) = a T(k) + (1 - a) T_set(k)."""

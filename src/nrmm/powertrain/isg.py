@@ -86,9 +86,15 @@ class Isg:
         return np.where(w <= self.max_speed_rad_s, self.peak_torque_curve(w), 0.0)
 
     def max_torque_scalar(self, speed_rad_s: float, voltage_V: float) -> float:
-        """:meth:`max_torque_Nm` at one point, for the time-step loop."""
+        """:meth:`max_torque_Nm` at one point, for the time-step loop (the last point's value
+        is remembered: controller and plant ask at the same point every 10 ms)."""
+        memo = getattr(self, "_peak_memo", None)
+        if memo is not None and memo[0] == speed_rad_s and memo[1] == voltage_V:
+            return memo[2]
         w = speed_rad_s * self.params.reference_voltage_V / voltage_V
-        return self.peak_torque_curve.scalar(w) if w <= self.max_speed_rad_s else 0.0
+        peak = self.peak_torque_curve.scalar(w) if w <= self.max_speed_rad_s else 0.0
+        self._peak_memo = (speed_rad_s, voltage_V, peak)
+        return peak
 
     def lag_coefficient(self, dt_s: float) -> float:
         """Exact zero-order-hold pole of eq. 4.6."""
