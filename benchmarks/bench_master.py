@@ -60,12 +60,12 @@ FIELDS = (
 )
 
 
-def _run(cycle, **strategy_params) -> dict:
+def _run(duty_cycle, **strategy_params) -> dict:
     """One closed-loop run: the summary fields and the real-time factor in CPU time."""
-    duration_s = float(cycle["time_s"].iloc[-1] - cycle["time_s"].iloc[0]) + 0.01
+    duration_s = float(duty_cycle["time_s"].iloc[-1] - duty_cycle["time_s"].iloc[0]) + 0.01
     strategy, plant = make_strategy("hybrid-mpc", **strategy_params), ParallelHybridPlant()
     start = time.process_time()
-    s = simulate(cycle, strategy, plant)  # the controller's start-up and the summary included
+    s = simulate(duty_cycle, strategy, plant)  # the controller's start-up and summary included
     cpu_s = time.process_time() - start
     row = {k: s.summary[k] for k in FIELDS}
     row["process_cpu_s"] = cpu_s
@@ -75,8 +75,8 @@ def _run(cycle, **strategy_params) -> dict:
     return row
 
 
-def _best(cycle, repeats: int, **strategy_params) -> dict:
-    rows = [_run(cycle, **strategy_params) for _ in range(repeats)]
+def _best(duty_cycle, repeats: int, **strategy_params) -> dict:
+    rows = [_run(duty_cycle, **strategy_params) for _ in range(repeats)]
     return min(rows, key=lambda r: r["process_cpu_s"])
 
 
