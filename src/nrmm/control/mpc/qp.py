@@ -143,7 +143,8 @@ class QpSolver:
         self._check()
         getattr(self, f"_setup_{self.backend}")()
         self._solve_backend = getattr(self, f"_solve_{self.backend}")
-        self._last: dict[str, np.ndarray | None] = {}  # read-only vectors given last
+        # the read-only vectors given last, by name (None: copy the next one)
+        self._last: dict[str, np.ndarray | None] = dict.fromkeys(("lb", "ub", "l", "u", "q"))
         self._ready = True
         self.x_prev_: np.ndarray | None = None
 
@@ -158,6 +159,7 @@ class QpSolver:
         """Replace the given vectors (the structure stays)."""
         if not self._ready:
             raise ValueError("update: expected setup() first, got no problem")
+        last = self._last
         for name, value, target in (
             ("lb", lb, self.lb_),
             ("ub", ub, self.ub_),
@@ -165,16 +167,14 @@ class QpSolver:
             ("u", u, self.u_),
             ("q", q, self.q_),
         ):
-            if value is not None and value is not self._last.get(name):
-                if np.shape(value) != target.shape:
-                    raise ValueError(
-                        f"{name}: expected shape {target.shape}, got {np.shape(value)}"
-                    )
-                target[:] = value
-                # a read-only array cannot change: the same one next time is not copied again
-                is_fixed = isinstance(value, np.ndarray) and value.base is None
-                is_fixed = is_fixed and not value.flags.writeable
-                self._last[name] = value if is_fixed else None
+            if value is None or value is last[name]:
+                continue
+            if np.shape(value) != target.shape:
+                raise ValueError(f"{name}: expected shape {target.shape}, got {np.shape(value)}")
+            target[:] = value
+            # a read-only array that owns its data cannot change: given again, not copied again
+            fixed = isinstance(value, np.ndarray) and value.base is None
+            last[name] = value if fixed and not value.flags.writeable else None
         self._check()
 
     def _check(self) -> None:

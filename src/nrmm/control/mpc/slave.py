@@ -140,7 +140,7 @@ class SlaveMpcProblem:
     slack_linear: float
     G: np.ndarray  # [G_x G_z g_r G_d]: q_u = G [x_s; ΔZ; ω_dmd; u_dmd − u(k−1)]
     S: np.ndarray  # [F Φ_z] on the speed rows: free speed = S [x_s; ΔZ]
-    GS: np.ndarray  # [G; S 0]: q_u and the free speed from one product with v
+    GS: np.ndarray  # [G 0; 0 ρ_1; S 0]: q and the free speed from one product with [v; 1]
     # the constant parts of γ_s per phlegmatisation limit (N·m/s), filled as they are needed
     rate_cache: dict[float, RateBounds] = field(default_factory=dict, compare=False, repr=False)
 
@@ -192,8 +192,18 @@ def build_slave_problem(model: SlaveModel, params: SlaveMpcParameters) -> SlaveM
         slack_linear=params.slack_linear,
         G=G,
         S=S,
-        GS=np.vstack([G, np.hstack([S, np.zeros((S.shape[0], G.shape[1] - S.shape[1]))])]),
+        GS=_stacked_products(G, S, params.slack_linear),
     )
+
+
+def _stacked_products(G: np.ndarray, S: np.ndarray, slack_linear: float) -> np.ndarray:
+    """``[G 0; 0 ρ_1; S 0]`` over ``[v; 1]``: q (with the slack's ρ_1) and the free speed."""
+    n_u, n_v = G.shape
+    out = np.zeros((n_u + 1 + S.shape[0], n_v + 1))
+    out[:n_u, :n_v] = G
+    out[n_u, n_v] = slack_linear
+    out[n_u + 1 :, : S.shape[1]] = S
+    return out
 
 
 class SlaveState(NamedTuple):
@@ -290,7 +300,7 @@ def slave_step(
     w_dmd, t_ice_dmd, t_isg_dmd = demand
     n_p = p.n_p
     # v = [x_s; ΔZ; ω_dmd; u_dmd − u(k−1)] with x_s = [Δx_d(k); y(k)] (eq. 4.35)
-    v = np.empty(4 + n_p + 3)
+    v = np.empty(4 + n_p + 4)  # ... and a 1 that carries the slack's linear cost into q
     np.subtract(x, state.x_prev, out=v[:3])
     v[3] = x[0]
     v[4] = load_torque_Nm - state.z_prev  # Δz(k), measured
@@ -298,13 +308,11 @@ def slave_step(
         v[5 : 4 + n_p] = 0.0  # persistence: the load stays
     else:
         v[5 : 4 + n_p] = predicted_load_increments_Nm  # ΔZ_LP (eq. 4.40, 4.77)
-    v[4 + n_p :] = (w_dmd, t_ice_dmd - u0, t_isg_dmd - u1)
-    q = np.empty(problem.H.shape[0])
-    n_u = q.shape[0] - 1
+    v[4 + n_p :] = (w_dmd, t_ice_dmd - u0, t_isg_dmd - u1, 1.0)
+    n_q = problem.H.shape[0]
     qs = problem.GS @ v  # one product for both
-    q[:-1] = qs[:n_u]  # eq. 4.38 through eq. 4.40
-    q[-1] = problem.slack_linear
-    free_speed = qs[n_u:]  # ω with ΔU = 0
+    q = qs[:n_q]  # eq. 4.38 through eq. 4.40, and ρ_1 of the slack
+    free_speed = qs[n_q:]  # ω with ΔU = 0
     rates, d, rate = _rates(problem, state.phlegmatisation)
     lb, ub, low, high = constraint_vectors(limits, rates, u_prev, free_speed)
     try:
