@@ -260,7 +260,7 @@ class LimitMeasurement(NamedTuple):
             obs.voltage_V,
             obs.battery_degC,
             obs.isg_degC,
-        )  # fmt: skip (a NamedTuple: built every 10 ms, cheaper than a frozen dataclass)
+        )  # a NamedTuple: built every 10 ms, cheaper than a frozen dataclass
 
 
 def _tightest(*candidates: tuple[float, str]) -> tuple[float, str]:

@@ -141,8 +141,11 @@ class SlaveMpcProblem:
     G: np.ndarray  # [G_x G_z g_r G_d]: q_u = G [x_s; ΔZ; ω_dmd; u_dmd − u(k−1)]
     S: np.ndarray  # [F Φ_z] on the speed rows: free speed = S [x_s; ΔZ]
     GS: np.ndarray  # [G 0; 0 ρ_1; S 0]: q and the free speed from one product with [v; 1]
-    # the constant parts of γ_s per phlegmatisation limit (N·m/s), filled as they are needed
-    rate_cache: dict[float, RateBounds] = field(default_factory=dict, compare=False, repr=False)
+    # per phlegmatisation limit (N·m/s): the constant parts of γ_s and the increments per
+    # sample, filled as they are needed (:func:`_rates`)
+    rate_cache: dict[float, tuple[RateBounds, tuple[float, ...]]] = field(
+        default_factory=dict, compare=False, repr=False
+    )
 
 
 def build_slave_problem(model: SlaveModel, params: SlaveMpcParameters) -> SlaveMpcProblem:
@@ -242,7 +245,7 @@ def initial_slave_state(
 
 def _rates(
     problem: SlaveMpcProblem, phleg: Phlegmatisation
-) -> tuple[RateBounds, tuple[float, float, float, float], float]:
+) -> tuple[RateBounds, tuple[float, ...], float]:
     """The rate bounds at this sample's phlegmatisation limit (built once per limit), the
     increments per sample ``(δ_min,ice, δ_min,isg, δ_max,ice, δ_max,isg)`` and the limit."""
     c = problem.params.constraints
@@ -258,7 +261,7 @@ def _rates(
 
 
 def _first_window(
-    limits: SlaveLimits, u_prev: tuple[float, float], d: tuple[float, float, float, float]
+    limits: SlaveLimits, u_prev: tuple[float, float], d: tuple[float, ...]
 ) -> tuple[float, float, float, float]:
     """Inputs allowed at this sample: rate window ∩ reachable input window,
     ``(lo_ice, lo_isg, hi_ice, hi_isg)``; ``d`` as :func:`_rates` gives it."""
