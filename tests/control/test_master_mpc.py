@@ -18,6 +18,7 @@ from nrmm.control.mpc.master import (
     MasterMpcParameters,
     build_master_qp,
     master_step,
+    solve_master_qp,
 )
 from nrmm.control.mpc.master_model import (
     MasterLinearization,
@@ -193,6 +194,44 @@ def test_qp_solution_respects_every_constraint(ctx, plant):
     assert np.all(np.abs(current) <= 200.0 + 1.0)
 
 
+@pytest.mark.parametrize(
+    ("soc", "load_W", "stage"),
+    [
+        (0.45, 80e3, "bounds"),  # nothing but the rate bounds binds
+        (0.6, 80e3, "windows"),  # the ICE windows bind, the SoC limits do not
+        (0.21, 260e3, "all"),  # near SoC_min with more load than the engine has
+        (0.79, -60e3, "all"),  # near SoC_max with a load that drives the shaft
+    ],
+)
+def test_staged_solve_equals_the_full_qp(ctx, plant, soc, load_W, stage):
+    """Solving first with fewer rows changes nothing: the same optimum, whichever stage
+    decides (the rows of the last set-up tell)."""
+    p, _lin, _table, _z, qp = _problem(ctx, plant, soc=soc, load_W=load_W)
+    full = make_qp_solver("daqp")
+    full.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A, qp.l, qp.u)
+    expected = full.solve()
+    solver = make_qp_solver("daqp")
+    got = solve_master_qp(solver, qp, p.n_c)
+    assert expected.ok and got.ok
+    assert solver.m_ == {"bounds": 0, "windows": p.n_c, "all": qp.A.shape[0]}[stage]
+    assert (expected.x[-1] > 1.0) == (stage == "all")  # the slack of the soft SoC limits
+    np.testing.assert_allclose(got.x, expected.x, rtol=1e-7, atol=1e-7 * np.abs(expected.x).max())
+
+
+def test_warm_started_terminal_weight_equals_the_general_dare():
+    q, r = 10.0, 0.01
+    _, K, _, _ = master_terminal_weight(-3.0e-7, q, r)
+    for b in (-3.1e-7, -6.0e-7, -1.0e-7):  # the next master steps' b, near and far
+        P, K_b, A, B = master_terminal_weight(b, q, r, start_gain=K)
+        Q = q * np.array([[0.0, 0.0], [0.0, 1.0]])
+        np.testing.assert_allclose(P, solve_discrete_are(A, B, Q, np.array([[r]])), rtol=1e-10)
+        _, K_ref, _, _ = master_terminal_weight(b, q, r)
+        np.testing.assert_allclose(K_b, K_ref, rtol=1e-10)
+    # a start gain that does not stabilise (b of the other sign): the general solver answers
+    P, _, A, B = master_terminal_weight(2.0e-7, q, r, start_gain=K)
+    np.testing.assert_allclose(P, solve_discrete_are(A, B, Q, np.array([[r]])), rtol=1e-10)
+
+
 def test_outer_loop_converges_and_reports(ctx):
     solver = make_qp_solver("daqp")
     load = np.full(ctx.params.n_p, 80e3)
@@ -219,12 +258,12 @@ def plant_max_power():
 
 
 class _InfeasibleSolver(QpSolver):
-    """DAQP with a contradicting first-move bound: a genuinely infeasible QP."""
+    """DAQP with a contradicting first-move row: a genuinely infeasible QP."""
 
     def setup(self, H, q, lb, ub, A, l, u):  # noqa: E741
-        l, u = l.copy(), u.copy()  # noqa: E741
-        l[0], u[0] = 1e6, 2e6  # Δu(k) >= 1e6 N·m, while the rate bound says <= 125 N·m
-        super().setup(H, q, lb, ub, A, l, u)
+        row = np.zeros((1, A.shape[1]))
+        row[0, 0] = 1.0  # Δu(k) >= 1e6 N·m, while the rate bound says <= 125 N·m
+        super().setup(H, q, lb, ub, np.vstack([A, row]), np.append(l, 1e6), np.append(u, 2e6))
 
 
 def test_infeasible_problem_gives_fallback_and_status(ctx):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from nrmm.powertrain.isg import Isg
+from nrmm.powertrain.maps import clip
 
 __all__ = ["CurrentSurfaceFit"]
 
@@ -97,7 +98,7 @@ class CurrentSurfaceFit:
         v = np.asarray(self.voltages_V, float)
         if v.size == 1:
             return np.zeros_like(voltage_V, dtype=int), np.zeros_like(voltage_V, dtype=float)
-        i = np.clip(np.searchsorted(v, voltage_V, side="right") - 1, 0, v.size - 2)
+        i = clip(np.searchsorted(v, voltage_V, side="right") - 1, 0, v.size - 2)
         w = (voltage_V - v[i]) / (v[i + 1] - v[i])  # eq. 4.16 (linear, extrapolating outside)
         return i, w
 
@@ -108,12 +109,23 @@ class CurrentSurfaceFit:
         w, t, vv = np.broadcast_arrays(
             *(np.asarray(a, float) for a in (speed_rad_s, torque_Nm, voltage_V))
         )
-        phi = _design(w, t)
-        i, s = self._levels(vv.ravel())
-        c = self.coefficients_
-        lower = np.einsum("ij,ij->i", phi, c[i])
-        upper = np.einsum("ij,ij->i", phi, c[np.minimum(i + 1, c.shape[0] - 1)])
-        return (lower + s * (upper - lower)).reshape(w.shape)
+        return self.between_levels_A(self.level_currents_A(w, t), vv.ravel()).reshape(w.shape)
+
+    def level_currents_A(self, speed_rad_s: np.ndarray, torque_Nm: np.ndarray) -> np.ndarray:
+        """Eq. 4.14 at every voltage level: shape (number of points, number of levels).
+
+        With :meth:`between_levels_A` this splits :meth:`current_A`, so that a loop over the
+        voltage at fixed speeds and torques (the master's inner loop) evaluates the surfaces once.
+        """
+        return _design(speed_rad_s, torque_Nm) @ self.coefficients_.T
+
+    def between_levels_A(self, level_currents_A: np.ndarray, voltage_V: np.ndarray) -> np.ndarray:
+        """The currents of :meth:`level_currents_A` interpolated linearly at ``voltage_V``."""
+        i, s = self._levels(np.asarray(voltage_V, float))
+        rows = np.arange(level_currents_A.shape[0])
+        lower = level_currents_A[rows, i]
+        upper = level_currents_A[rows, np.minimum(i + 1, level_currents_A.shape[1] - 1)]
+        return lower + s * (upper - lower)
 
     def k_I(
         self, speed_rad_s: np.ndarray, torque_Nm: np.ndarray, voltage_V: np.ndarray

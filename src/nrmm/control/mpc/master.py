@@ -51,9 +51,10 @@ status says ``fallback``.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -70,8 +71,9 @@ from nrmm.control.mpc.master_model import (
     prediction_steps,
 )
 from nrmm.control.mpc.master_parameters import MASTER_COSTS, MasterMpcParameters
-from nrmm.control.mpc.qp import QpSolver, make_qp_solver
+from nrmm.control.mpc.qp import QpResult, QpSolver, make_qp_solver
 from nrmm.powertrain.current_fit import CurrentSurfaceFit
+from nrmm.powertrain.maps import clip
 from nrmm.powertrain.operating_line import OperatingLine
 from nrmm.powertrain.parameters import PowertrainConfig
 
@@ -147,6 +149,8 @@ class MasterContext:
     steps_s: np.ndarray
     offsets_s: np.ndarray
     economic: EconomicCostModel | None = None  # the fits of the economic cost
+    # the last terminal gain of the tracking cost: the warm start of the next DARE
+    dare_memory: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def build(cls, params: MasterMpcParameters, plant: HybridPlant) -> MasterContext:
@@ -203,7 +207,7 @@ def _speed(ctx: MasterContext, power_W: np.ndarray, speed_min_now: float) -> np.
     w = np.interp(power_W, ctx.line.power_W, ctx.line.speed_rad_s)
     lo = np.full(w.shape, s.speed_min_rad_s)
     lo[0] = max(s.speed_min_rad_s, speed_min_now)
-    return np.clip(w, lo, s.speed_max_rad_s)
+    return clip(w, lo, s.speed_max_rad_s)
 
 
 def _windows(
@@ -212,13 +216,13 @@ def _windows(
     """ICE torque window per step (eq. 4.25-4.30, 4.34, 4.59)."""
     b, p = ctx.config.battery, ctx.params
     w = lin.speed_rad_s
-    soc_start = np.clip(np.concatenate([[lin.soc[0]], lin.soc[:-1]]), 0.0, 1.0)
+    soc_start = clip(np.concatenate([[lin.soc[0]], lin.soc[:-1]]), 0.0, 1.0)
     v0 = np.interp(soc_start, table.soc, table.ocv_V)
     r = np.interp(soc_start, table.soc, table.resistance_ohm)
     i_lo = np.maximum(b.current_min_A, (b.voltage_min_V - v0) / r)  # eq. 4.29-4.30
     i_hi = np.minimum(b.current_max_A, (b.voltage_max_V - v0) / r)
     k = np.where(np.abs(lin.k_I) > 1e-9, lin.k_I, -1e-9)
-    t_map = ctx.isg.max_torque_Nm(w, np.clip(lin.voltage_V, b.voltage_min_V, b.voltage_max_V))
+    t_map = ctx.isg.max_torque_Nm(w, clip(lin.voltage_V, b.voltage_min_V, b.voltage_max_V))
     isg_hi = np.minimum(t_map, lin.torque_isg_Nm + (i_lo - lin.current_A) / k)  # eq. 4.28
     isg_lo = np.maximum(-t_map, lin.torque_isg_Nm + (i_hi - lin.current_A) / k)  # eq. 4.27
     isg_lo = np.minimum(isg_lo, 0.0)
@@ -245,9 +249,17 @@ class MasterQp(NamedTuple):
 
 
 def cost_least_squares(
-    params: MasterMpcParameters, steps_s: np.ndarray, b: np.ndarray, f: np.ndarray, Phi_u: Any
+    params: MasterMpcParameters,
+    steps_s: np.ndarray,
+    b: np.ndarray,
+    f: np.ndarray,
+    Phi_u: Any,
+    memory: dict[str, Any] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``J_m − R_m‖ΔU‖² = ‖A_ls ΔU − b_ls‖²`` (eq. 4.50-4.51), SoC in %."""
+    """``J_m − R_m‖ΔU‖² = ‖A_ls ΔU − b_ls‖²`` (eq. 4.50-4.51), SoC in %.
+
+    ``memory`` (a dict kept over a run) holds the last terminal gain, the warm start of the
+    next DARE (:func:`master_terminal_weight`)."""
     p = params
     n_p = steps_s.shape[0]
     ref = p.soc_target
@@ -256,13 +268,24 @@ def cost_least_squares(
     rows_A = [scale * Phi_u[: n_p - 1]]
     rows_b = [scale[:, 0] * (ref - f[: n_p - 1])]
     b_end = b[-1] * p.dt_s / steps_s[-1]  # b per t_s,m at the end of the horizon
-    P_m, _, _, _ = master_terminal_weight(b_end, p.q_m, p.r_m)  # eq. 4.51
+    start = None if memory is None else memory.get("terminal_gain")
+    P_m, K_m, _, _ = master_terminal_weight(b_end, p.q_m, p.r_m, start)  # eq. 4.51
+    if memory is not None:
+        memory["terminal_gain"] = K_m
     Lt = np.linalg.cholesky(P_m).T  # P_m = Lᵀ... x̃ᵀPx̃ = ‖Lᵀx̃‖²
     g = p.dt_s / steps_s[-1]
     T = SOC_PERCENT * np.array([[-g, g], [0.0, 1.0]])  # x̃ = T [SoC_{N-1}, SoC_N] − [0, ref]
     rows_A.append(Lt @ T @ Phi_u[n_p - 2 :])
     rows_b.append(Lt @ (np.array([0.0, SOC_PERCENT * ref]) - T @ f[n_p - 2 :]))
     return np.vstack(rows_A), np.concatenate(rows_b)
+
+
+@functools.lru_cache(maxsize=4)
+def _lower_ones(n: int) -> np.ndarray:
+    """The lower triangle of ones: cumulative sums of the moves (read-only, shared)."""
+    out = np.tril(np.ones((n, n)))
+    out.flags.writeable = False
+    return out
 
 
 def build_master_qp(
@@ -288,7 +311,7 @@ def build_master_qp(
             Phi_u,
         )  # fmt: skip
     else:  # eq. 4.50
-        A_ls, b_ls = cost_least_squares(p, steps, b, f, Phi_u)
+        A_ls, b_ls = cost_least_squares(p, steps, b, f, Phi_u, ctx.dare_memory)
         H[:n_c, :n_c] = 2.0 * (A_ls.T @ A_ls + p.r_m * np.eye(n_c))
         q_u = -2.0 * A_ls.T @ b_ls
     H[n_c, n_c] = 2.0 * p.slack_quadratic
@@ -302,19 +325,37 @@ def build_master_qp(
     box_hi = np.maximum(hi[:n_c] - torque_ice_prev_Nm, reach_lo)
     bat = ctx.config.battery
     n_p = steps.shape[0]
-    L = np.tril(np.ones((n_c, n_c)))
-    Y = SOC_PERCENT * Phi_u
-    A = np.block(
-        [
-            [L, np.zeros((n_c, 1))],  # M_m,u
-            [Y, np.ones((n_p, 1))],  # M_m,y: SoC + ε >= SoC_min
-            [Y, -np.ones((n_p, 1))],  # M_m,y: SoC − ε <= SoC_max
-        ]
-    )
+    A = np.empty((n_c + 2 * n_p, n_c + 1))
+    A[:n_c, :n_c] = _lower_ones(n_c)  # M_m,u
+    A[:n_c, n_c] = 0.0
+    np.multiply(SOC_PERCENT, Phi_u, out=A[n_c : n_c + n_p, :n_c])  # M_m,y: SoC + ε >= SoC_min
+    A[n_c : n_c + n_p, n_c] = 1.0
+    A[n_c + n_p :, :n_c] = A[n_c : n_c + n_p, :n_c]  # M_m,y: SoC − ε <= SoC_max
+    A[n_c + n_p :, n_c] = -1.0
     inf = np.full(n_p, np.inf)
     low = np.concatenate([box_lo, SOC_PERCENT * (bat.soc_min - f), -inf])
     high = np.concatenate([box_hi, inf, SOC_PERCENT * (bat.soc_max - f)])
     return MasterQp(H, q, lb, ub, A, low, high, f, Phi_u)
+
+
+def solve_master_qp(solver: QpSolver, qp: MasterQp, n_window_rows: int) -> QpResult:
+    """Solve the QP of eq. 4.57 in stages of rows: none (the rate bounds only), the ICE
+    windows, all (with the soft SoC rows).
+
+    Dropping constraints relaxes a QP: when a stage's optimum (whose slack is then 0) meets
+    the rows it left out, it is the optimum of the full problem too (unique, H positive
+    definite). DAQP's set-up time grows with the rows, and on the reference cycles the windows
+    and the SoC limits rarely bind at the optimum, so the first stage usually decides.
+    """
+    for m in (0, n_window_rows):  # a failed stage is retried with more rows
+        solver.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A[:m], qp.l[:m], qp.u[:m])
+        result = solver.solve()
+        if result.ok:
+            rows = qp.A[m:] @ result.x
+            if (rows >= qp.l[m:]).all() and (rows <= qp.u[m:]).all():
+                return result
+    solver.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A, qp.l, qp.u)
+    return solver.solve()
 
 
 def _shifted_plan(ctx: MasterContext, plan: MasterPlan) -> np.ndarray:
@@ -335,7 +376,7 @@ def _fallback(
     if plan_prev is not None:
         power = _shifted_plan(ctx, plan_prev)
     else:
-        power = np.clip(np.nan_to_num(load_W, nan=0.0), ctx.params.power_min_W, p_max)
+        power = clip(np.nan_to_num(load_W, nan=0.0), ctx.params.power_min_W, p_max)
     speed_min = meas.speed_min_rad_s if math.isfinite(meas.speed_min_rad_s) else 0.0
     w = _speed(ctx, power, speed_min)
     soc = np.full(power.shape, meas.soc)
@@ -382,7 +423,7 @@ def _outer_loop(
     power = (
         _shifted_plan(ctx, plan_prev)
         if plan_prev is not None
-        else np.clip(load_W, p.power_min_W, p_max)
+        else clip(load_W, p.power_min_W, p_max)
     )
     # T_ice(k) of eq. 4.58: measured; with the economic cost the plan's own ICE power now
     # (module docstring of nrmm.control.mpc.master_economic: the ISG follows the plan)
@@ -403,14 +444,13 @@ def _outer_loop(
         inner_total += lin.iterations
         inner_ok = inner_ok and lin.converged
         qp = build_master_qp(ctx, lin, table, meas.soc, z, z_prev, u_prev)
-        solver.setup(qp.H, qp.q, qp.lb, qp.ub, qp.A, qp.l, qp.u)
-        result = solver.solve()
+        result = solve_master_qp(solver, qp, p.n_c)
         qp_it += result.iterations
         if not result.ok:
             return _fallback(ctx, plan_prev, load_W, meas, f"QP {result.status}")
         du = result.x[: p.n_c]
         u = u_prev + np.cumsum(np.concatenate([du, np.zeros(p.n_p - p.n_c)]))  # eq. 4.58
-        power_new = np.clip(w * u, p.power_min_W, p_max)  # eq. 4.59
+        power_new = clip(w * u, p.power_min_W, p_max)  # eq. 4.59
         dp = float(np.max(np.abs(power_new - power)))
         power = power_new
         soc = qp.f + qp.Phi_u @ du
@@ -473,7 +513,7 @@ class MasterMpc:
             return
         p = self.params
         new = (1.0 - p.offset_filter) * self.current_offset_A_ + p.offset_filter * err
-        self.current_offset_A_ = float(np.clip(new, -p.offset_max_A, p.offset_max_A))
+        self.current_offset_A_ = float(min(max(new, -p.offset_max_A), p.offset_max_A))
 
     def step(self, meas: MasterMeasurement, forecaster: Any) -> MasterPlan:
         """One master step with the load forecast of ``forecaster`` (a LoadForecaster)."""

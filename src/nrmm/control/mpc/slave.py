@@ -32,12 +32,14 @@ import numpy as np
 
 from nrmm.control.mpc.constraints import (
     Phlegmatisation,
+    RateBounds,
     SlaveConstraintParameters,
     SlaveLimits,
     constraint_matrix,
     constraint_vectors,
     phlegmatisation_rate_Nm_s,
     phlegmatisation_step,
+    rate_bounds,
 )
 from nrmm.control.mpc.qp import QpResult, QpSolver, make_qp_solver
 from nrmm.control.mpc.slave_model import (
@@ -97,7 +99,9 @@ class SlaveMpcParameters:
 
     @classmethod
     def from_config(cls, config: PowertrainConfig, **overrides: Any) -> SlaveMpcParameters:
-        """Table 5.1 tuning from the powertrain configuration's ``[controller]`` section."""
+        """Table 5.1 tuning from the powertrain configuration's ``[controller]`` section, and
+        its ICE rate rule: with ``phlegmatisation = "constant"`` the rate limit is
+        ``torque_gradient_max_Nm_s`` at every sample (base and relaxed limit alike)."""
         c = config.controller
         kwargs: dict[str, Any] = {
             "n_p": c.horizon_slave,
@@ -106,6 +110,11 @@ class SlaveMpcParameters:
             "r_s": tuple(c.r_slave),
             "r_tilde_s": tuple(c.r_tilde_slave),
         }
+        if c.phlegmatisation == "constant":
+            g = c.torque_gradient_max_Nm_s
+            kwargs["constraints"] = SlaveConstraintParameters(
+                ice_rate_max_Nm_s=g, ice_rate_relaxed_Nm_s=g
+            )
         kwargs.update(overrides)
         return cls(**kwargs)
 
@@ -131,6 +140,12 @@ class SlaveMpcProblem:
     slack_linear: float
     G: np.ndarray  # [G_x G_z g_r G_d]: q_u = G [x_s; ΔZ; ω_dmd; u_dmd − u(k−1)]
     S: np.ndarray  # [F Φ_z] on the speed rows: free speed = S [x_s; ΔZ]
+    GS: np.ndarray  # [G 0; 0 ρ_1; S 0]: q and the free speed from one product with [v; 1]
+    # per phlegmatisation limit (N·m/s): the constant parts of γ_s and the increments per
+    # sample, filled as they are needed (:func:`_rates`)
+    rate_cache: dict[float, tuple[RateBounds, tuple[float, ...]]] = field(
+        default_factory=dict, compare=False, repr=False
+    )
 
 
 def build_slave_problem(model: SlaveModel, params: SlaveMpcParameters) -> SlaveMpcProblem:
@@ -160,6 +175,8 @@ def build_slave_problem(model: SlaveModel, params: SlaveMpcParameters) -> SlaveM
     G_z = 2.0 * Phi_u.T @ W @ Phi_z
     g_r = -2.0 * Phi_u.T @ W @ e_r
     G_d = -2.0 * L.T @ Rt_bar @ T
+    G = np.hstack([G_x, G_z, g_r[:, None], G_d])
+    S = np.hstack([F[speed_rows], Phi_z[speed_rows]])
     return SlaveMpcProblem(
         model=model,
         params=params,
@@ -176,9 +193,20 @@ def build_slave_problem(model: SlaveModel, params: SlaveMpcParameters) -> SlaveM
         M=constraint_matrix(Phi_u[speed_rows], n_c),
         speed_rows=speed_rows,
         slack_linear=params.slack_linear,
-        G=np.hstack([G_x, G_z, g_r[:, None], G_d]),
-        S=np.hstack([F[speed_rows], Phi_z[speed_rows]]),
+        G=G,
+        S=S,
+        GS=_stacked_products(G, S, params.slack_linear),
     )
+
+
+def _stacked_products(G: np.ndarray, S: np.ndarray, slack_linear: float) -> np.ndarray:
+    """``[G 0; 0 ρ_1; S 0]`` over ``[v; 1]``: q (with the slack's ρ_1) and the free speed."""
+    n_u, n_v = G.shape
+    out = np.zeros((n_u + 1 + S.shape[0], n_v + 1))
+    out[:n_u, :n_v] = G
+    out[n_u, n_v] = slack_linear
+    out[n_u + 1 :, : S.shape[1]] = S
+    return out
 
 
 class SlaveState(NamedTuple):
@@ -217,25 +245,30 @@ def initial_slave_state(
 
 def _rates(
     problem: SlaveMpcProblem, phleg: Phlegmatisation
-) -> tuple[np.ndarray, np.ndarray, float]:
+) -> tuple[RateBounds, tuple[float, ...], float]:
+    """The rate bounds at this sample's phlegmatisation limit (built once per limit), the
+    increments per sample ``(δ_min,ice, δ_min,isg, δ_max,ice, δ_max,isg)`` and the limit."""
     c = problem.params.constraints
-    dt = problem.model.dt_s
     rate = phlegmatisation_rate_Nm_s(phleg, c)
-    return (
-        np.array([c.ice_rate_min_Nm_s * dt, -c.isg_rate_max_Nm_s * dt]),
-        np.array([rate * dt, c.isg_rate_max_Nm_s * dt]),
-        rate,
-    )
+    cached = problem.rate_cache.get(rate)
+    if cached is None:
+        dt = problem.model.dt_s
+        d_lo = (c.ice_rate_min_Nm_s * dt, -c.isg_rate_max_Nm_s * dt)
+        d_hi = (rate * dt, c.isg_rate_max_Nm_s * dt)
+        cached = rate_bounds(d_lo, d_hi, problem.params.n_c), (*d_lo, *d_hi)
+        problem.rate_cache[rate] = cached
+    return cached[0], cached[1], rate
 
 
 def _first_window(
-    limits: SlaveLimits, u_prev: np.ndarray, d_lo: np.ndarray, d_hi: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Inputs allowed at this sample: rate window ∩ reachable input window."""
-    lo = np.array([limits.ice_min_Nm, limits.isg_min_Nm])
-    hi = np.array([limits.ice_max_Nm, limits.isg_max_Nm])
-    box_lo, box_hi = np.minimum(lo, u_prev + d_hi), np.maximum(hi, u_prev + d_lo)
-    return np.maximum(box_lo, u_prev + d_lo), np.minimum(box_hi, u_prev + d_hi)
+    limits: SlaveLimits, u_prev: tuple[float, float], d: tuple[float, ...]
+) -> tuple[float, float, float, float]:
+    """Inputs allowed at this sample: rate window ∩ reachable input window,
+    ``(lo_ice, lo_isg, hi_ice, hi_isg)``; ``d`` as :func:`_rates` gives it."""
+    u0, u1 = u_prev
+    lo0, hi0 = min(limits.ice_min_Nm, u0 + d[2]), max(limits.ice_max_Nm, u0 + d[0])
+    lo1, hi1 = min(limits.isg_min_Nm, u1 + d[3]), max(limits.isg_max_Nm, u1 + d[1])
+    return max(lo0, u0 + d[0]), max(lo1, u1 + d[1]), min(hi0, u0 + d[2]), min(hi1, u1 + d[3])
 
 
 def slave_step(
@@ -264,28 +297,27 @@ def slave_step(
     limits : SlaveLimits
     """
     p = problem.params
-    x = np.asarray(x_d, float)
+    x = np.array(x_d, float)  # a copy: the state keeps it
     u_prev = state.u_prev
+    u0, u1 = u_prev.tolist()
     w_dmd, t_ice_dmd, t_isg_dmd = demand
     n_p = p.n_p
     # v = [x_s; ΔZ; ω_dmd; u_dmd − u(k−1)] with x_s = [Δx_d(k); y(k)] (eq. 4.35)
-    v = np.empty(4 + n_p + 3)
-    v[:3] = x - state.x_prev
+    v = np.empty(4 + n_p + 4)  # ... and a 1 that carries the slack's linear cost into q
+    np.subtract(x, state.x_prev, out=v[:3])
     v[3] = x[0]
     v[4] = load_torque_Nm - state.z_prev  # Δz(k), measured
     if predicted_load_increments_Nm is None:
         v[5 : 4 + n_p] = 0.0  # persistence: the load stays
     else:
         v[5 : 4 + n_p] = predicted_load_increments_Nm  # ΔZ_LP (eq. 4.40, 4.77)
-    v[4 + n_p] = w_dmd
-    v[5 + n_p] = t_ice_dmd - u_prev[0]
-    v[6 + n_p] = t_isg_dmd - u_prev[1]
-    q = np.empty(problem.H.shape[0])
-    q[:-1] = problem.G @ v  # eq. 4.38 through eq. 4.40
-    q[-1] = problem.slack_linear
-    free_speed = problem.S @ v[: 4 + n_p]  # ω with ΔU = 0
-    d_lo, d_hi, rate = _rates(problem, state.phlegmatisation)
-    lb, ub, low, high = constraint_vectors(limits, d_lo, d_hi, u_prev, free_speed, p.n_c)
+    v[4 + n_p :] = (w_dmd, t_ice_dmd - u0, t_isg_dmd - u1, 1.0)
+    n_q = problem.H.shape[0]
+    qs = problem.GS @ v  # one product for both
+    q = qs[:n_q]  # eq. 4.38 through eq. 4.40, and ρ_1 of the slack
+    free_speed = qs[n_q:]  # ω with ΔU = 0
+    rates, d, rate = _rates(problem, state.phlegmatisation)
+    lb, ub, low, high = constraint_vectors(limits, rates, u_prev, free_speed)
     try:
         solver.update(q=q, lb=lb, ub=ub, l=low, u=high)
         result = solver.solve()
@@ -294,17 +326,19 @@ def slave_step(
     except (RuntimeError, ArithmeticError) as exc:  # a solver that raises: the same fallback
         result = QpResult(np.full(q.shape, np.nan), f"failed ({type(exc).__name__}: {exc})")
     if result.ok:
-        du, plan, slack = result.x[:2], result.x[:-1], float(result.x[-1])
+        plan, slack = result.x[:-1], float(result.x[-1])
+        du0, du1 = float(plan[0]), float(plan[1])
         status, fallback = "solved", False
     else:  # safe move: the previous plan shifted by one sample, clipped below
-        du, plan, slack = state.plan[2:4].copy(), np.append(state.plan[2:], [0.0, 0.0]), 0.0
+        du0, du1 = float(state.plan[2]), float(state.plan[3])
+        plan, slack = np.append(state.plan[2:], [0.0, 0.0]), 0.0
         status, fallback = f"fallback: {result.status}", True
-    w_lo, w_hi = _first_window(limits, u_prev, d_lo, d_hi)
-    u = np.minimum(np.maximum(u_prev + du, w_lo), w_hi)
+    lo0, lo1, hi0, hi1 = _first_window(limits, (u0, u1), d)
+    u = np.array([min(max(u0 + du0, lo0), hi0), min(max(u1 + du1, lo1), hi1)])
     phleg = phlegmatisation_step(
-        state.phlegmatisation, float(u[0] - u_prev[0]), problem.model.dt_s, p.constraints
+        state.phlegmatisation, float(u[0]) - u0, problem.model.dt_s, p.constraints
     )
-    new = SlaveState(x.copy(), u, float(load_torque_Nm), plan, phleg)
+    new = SlaveState(x, u, float(load_torque_Nm), plan, phleg)
     return new, u, SlaveStatus(status, fallback, result.iterations, rate, max(slack, 0.0))
 
 
