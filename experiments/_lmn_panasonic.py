@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 from _cache import cached_json
-from _results import markdown_table
 
 from nrmm.battery.models.cell import LmnCellModel, prepare_records, trim_training_rests
 from nrmm.battery.models.ecm import Ecm2RcModel
@@ -432,109 +431,53 @@ def stage_panasonic(force: bool, part: str = "all") -> dict[str, Any] | None:
         "selection": sel,
         "final": {**fin, "ecm": ecm, **_pan_validation(force, cap, chosen), "capacity_Ah": cap},
         "lookup": _pan_lookup(force, chosen),
+        "allocation": _pan_allocation(force, cap, chosen),
         "figure": str(_pan_figure(cap, *PAN_FIGURE_FILE)),
     }
 
 
-# -- report ----------------------------------------------------------------------------------
-def _pct(x: float) -> str:
-    return f"{100 * x:.2f}"
+TEMPERATURE_BANDS = ((-50.0, 5.0), (5.0, 17.5), (17.5, 60.0))  # cell °C: the 0/10/25 °C chambers
+SOC_BANDS = ((0.0, 0.1), (0.1, 0.3), (0.3, 0.5), (0.5, 0.7), (0.7, 0.9), (0.9, 1.01))
 
 
-def _split_table(sel: dict[str, Any]) -> str:
-    checks = list(next(iter(sel["candidates"].values()))["held_out"])
-    rows = []
-    for name, c in [*sel["candidates"].items(), *sel["baselines"].items()]:
-        rows.append(
-            [name, *(_pct(c["held_out"][k]["nrmse"]) for k in checks), _pct(c["mean_nrmse"])]
-        )
-    header = ["candidate", *(k.replace("degC", " °C") for k in checks), "mean"]
-    return markdown_table(header, rows)
+def _pan_allocation(force: bool, cap: float, chosen: str) -> dict[str, Any]:
+    """Where LOLIMOT put the final LMN's local models (the cell-temperature band of each
+    model's centre, its SoC width), and the mean free-run error by SoC band on the LMN's own
+    training drive cycles, against ecm2rc on the same records: a bias that the training data
+    itself shows is the structure's, not the validation files'."""
 
+    def compute() -> dict[str, Any]:
+        lmn = load_model(OUT / "panasonic_lmn.json")
+        ecm = load_model(OUT / ECM_FILES["ecm2rc"])
+        net = lmn.network_
+        columns = list(net.partition_columns)
+        (s_lo, s_hi), (t_lo, t_hi) = (net.scalers[c] for c in columns)
+        soc_index, temp_index = columns.index(SOC_COLUMN), 1 - columns.index(SOC_COLUMN)
+        lower, upper = np.asarray(net.lower), np.asarray(net.upper)
+        centre_t = t_lo + 0.5 * (lower[:, temp_index] + upper[:, temp_index]) * (t_hi - t_lo)
+        width_soc = (upper[:, soc_index] - lower[:, soc_index]) * (s_hi - s_lo)
+        models = {}
+        for lo, hi in TEMPERATURE_BANDS:
+            inside = (centre_t >= lo) & (centre_t < hi)
+            models[f"{lo:g}..{hi:g}"] = {
+                "n_local_models": int(inside.sum()),
+                "median_soc_width": float(np.median(width_soc[inside])) if inside.any() else None,
+            }
+        bias = {}
+        for temp in PAN_TEMPS:
+            recs = [r for n in _all_cycles() for r in pan_records(_pan_file(temp, n), cap)]
+            soc = np.concatenate([r["soc"].to_numpy(float) for r in recs])
+            y = np.concatenate([r["voltage_V"].to_numpy(float) for r in recs])
+            rows = {}
+            for name, model in (("lmn", lmn), ("ecm2rc", ecm)):
+                err = np.concatenate([model.simulate(r) for r in recs]) - y
+                rows[name] = [
+                    float(1e3 * err[(soc >= a) & (soc < b)].mean())
+                    if ((soc >= a) & (soc < b)).sum() > 100
+                    else None
+                    for a, b in SOC_BANDS
+                ]
+            bias[temp] = rows
+        return {"models": models, "bias_mV": bias}
 
-def _validation_table(f: dict[str, Any]) -> str:
-    rows = []
-    for name, row in f["validation"].items():
-        a, b, c = row["lmn"], row["ecm2rc"], row["ecm2rc + pulse tests"]
-        rows.append(
-            [
-                name,
-                _pct(a["nrmse"]),
-                f"{1e3 * a['max_abs']:.0f}",
-                _pct(b["nrmse"]),
-                f"{1e3 * b['max_abs']:.0f}",
-                _pct(c["nrmse"]),
-                "yes" if a["nrmse"] <= b["nrmse"] else "no",
-                f"{row['initial_rest_s'] / 60:.0f}",
-                _pct(row["lmn_from_first_load"]["nrmse"]),
-                _pct(row["ecm2rc_from_first_load"]["nrmse"]),
-            ]
-        )
-    header = [
-        "file",
-        "LMN NRMSE %",
-        "LMN max mV",
-        "ecm2rc NRMSE %",
-        "ecm2rc max mV",
-        "ecm2rc + pulse tests NRMSE %",
-        "LMN ≤ ecm2rc",
-        "initial rest min",
-        "LMN % from first load",
-        "ecm2rc % from first load",
-    ]
-    return markdown_table(header, rows)
-
-
-def panasonic_markdown(pan: dict[str, Any]) -> list[str]:
-    f = pan["final"]
-    worst = max(row["lmn"]["nrmse"] for row in f["validation"].values())
-    wins = sum(row["lmn"]["nrmse"] <= row["ecm2rc"]["nrmse"] for row in f["validation"].values())
-    return [
-        "## Panasonic 18650PF: choice on a split of the training data",
-        "",
-        f"Capacity {f['capacity_Ah']:.3f} Ah (C/20). Trained on Cycle_1..3 and the HPPC pulse "
-        "tests' SoC levels of even index at 25/10/0 °C (rests shortened to their first "
-        f"{REST_KEEP_S:.0f} s and last 10 s), checked on Cycle_4 and the HPPC levels of odd "
-        "index (whole rests): free-run NRMSE %, never on a validation file. The baselines get "
-        "the same split (`ecm2rc`: drive cycles only, as the targets' baseline).",
-        "",
-        _split_table(pan["selection"]),
-        "",
-        f"## Panasonic 18650PF: {f['chosen']} (M = 30) vs ecm2rc on the validation files",
-        "",
-        f"Trained on Cycle_1..4{' and all HPPC levels' if f['pulse_tests'] else ''} "
-        f"({f['n_train_samples']} samples after shortening the rests); LMN fit "
-        f"{f['fit_cpu_s']:.0f} CPU s (LOLIMOT {f['fit_cpu_parts_s']['lolimot']:.0f} s, "
-        f"refinement {f['fit_cpu_parts_s']['refinement']:.0f} s, "
-        f"{len(f['refinement']) - 1} accepted iterations). No output feedback: stable by "
-        "construction. Free-run errors over every sample after the initial condition. "
-        f"LMN ≤ ecm2rc on {wins} of {len(f['validation'])} files; worst LMN file "
-        f"{_pct(worst)} % (target ≤ 2.00 %).",
-        "",
-        _validation_table(f),
-        "",
-        f"![measured vs LMN vs ecm2rc](img/{Path(pan['figure']).name})",
-        "",
-        *_ocv_markdown(pan["lookup"]["ocv_check"]),
-    ]
-
-
-def _ocv_markdown(ocv: dict[str, Any]) -> list[str]:
-    rows = [
-        [f"{s:.1f}", *(f"{ocv[k][n]:.4f}" for k in ("discharge_V", "charge_V", "mean_V"))]
-        + [f"{1e3 * (ocv[k][n] - ocv['mean_V'][n]):+.1f}" for k in ("lmn_v0_V", "ecm_ocv_V")]
-        for n, s in enumerate(ocv["soc"])
-    ]
-    header = ["SoC", "C/20 discharge V", "C/20 charge V", "mean V", "LMN V0 − mean mV",
-              "ecm2rc OCV − mean mV"]  # fmt: skip
-    return [
-        "## Panasonic 18650PF: the OCV the models hold against the C/20 test (25 °C)",
-        "",
-        "The LMN's V0 (its steady state at zero current, `interpret.lookup_tables`) and the "
-        "ecm2rc's OCV table at 25 °C against the mean of the C/20 discharge and charge branches "
-        f"(SoC from the offset-corrected charge). Mean absolute error over SoC 0.1-0.9: LMN "
-        f"{ocv['lmn_mean_abs_mV']:.1f} mV, ecm2rc {ocv['ecm_mean_abs_mV']:.1f} mV.",
-        "",
-        markdown_table(header, rows),
-        "",
-    ]
+    return cached(f"panasonic_allocation_{_slug(chosen)}", force, compute)

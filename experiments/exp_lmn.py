@@ -28,7 +28,8 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded BLAS only spins
 
 import numpy as np
-from _lmn_panasonic import OUT, PANASONIC, cached, errors, panasonic_markdown, stage_panasonic
+from _lmn_panasonic import OUT, PANASONIC, cached, errors, stage_panasonic
+from _lmn_panasonic_report import panasonic_markdown
 from _results import write_results_page
 
 from nrmm.battery.models.cell import LmnCellModel

@@ -1,0 +1,144 @@
+"""The results-page section of the Panasonic stage (``_lmn_panasonic.py``): tables from its
+cached results, nothing computed here."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from _lmn_panasonic import REST_KEEP_S, SOC_BANDS
+from _results import markdown_table
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.2f}"
+
+
+def _split_table(sel: dict[str, Any]) -> str:
+    checks = list(next(iter(sel["candidates"].values()))["held_out"])
+    rows = []
+    for name, c in [*sel["candidates"].items(), *sel["baselines"].items()]:
+        rows.append(
+            [name, *(_pct(c["held_out"][k]["nrmse"]) for k in checks), _pct(c["mean_nrmse"])]
+        )
+    header = ["candidate", *(k.replace("degC", " °C") for k in checks), "mean"]
+    return markdown_table(header, rows)
+
+
+def _validation_table(f: dict[str, Any]) -> str:
+    rows = []
+    for name, row in f["validation"].items():
+        a, b, c = row["lmn"], row["ecm2rc"], row["ecm2rc + pulse tests"]
+        rows.append(
+            [
+                name,
+                _pct(a["nrmse"]),
+                f"{1e3 * a['max_abs']:.0f}",
+                _pct(b["nrmse"]),
+                f"{1e3 * b['max_abs']:.0f}",
+                _pct(c["nrmse"]),
+                "yes" if a["nrmse"] <= b["nrmse"] else "no",
+                f"{row['initial_rest_s'] / 60:.0f}",
+                _pct(row["lmn_from_first_load"]["nrmse"]),
+                _pct(row["ecm2rc_from_first_load"]["nrmse"]),
+            ]
+        )
+    header = [
+        "file",
+        "LMN NRMSE %",
+        "LMN max mV",
+        "ecm2rc NRMSE %",
+        "ecm2rc max mV",
+        "ecm2rc + pulse tests NRMSE %",
+        "LMN ≤ ecm2rc",
+        "initial rest min",
+        "LMN % from first load",
+        "ecm2rc % from first load",
+    ]
+    return markdown_table(header, rows)
+
+
+def panasonic_markdown(pan: dict[str, Any]) -> list[str]:
+    f = pan["final"]
+    worst = max(row["lmn"]["nrmse"] for row in f["validation"].values())
+    wins = sum(row["lmn"]["nrmse"] <= row["ecm2rc"]["nrmse"] for row in f["validation"].values())
+    return [
+        "## Panasonic 18650PF: choice on a split of the training data",
+        "",
+        f"Capacity {f['capacity_Ah']:.3f} Ah (C/20). Trained on Cycle_1..3 and the HPPC pulse "
+        "tests' SoC levels of even index at 25/10/0 °C (rests shortened to their first "
+        f"{REST_KEEP_S:.0f} s and last 10 s), checked on Cycle_4 and the HPPC levels of odd "
+        "index (whole rests): free-run NRMSE %, never on a validation file. The baselines get "
+        "the same split (`ecm2rc`: drive cycles only, as the targets' baseline).",
+        "",
+        _split_table(pan["selection"]),
+        "",
+        f"## Panasonic 18650PF: {f['chosen']} (M = 30) vs ecm2rc on the validation files",
+        "",
+        f"Trained on Cycle_1..4{' and all HPPC levels' if f['pulse_tests'] else ''} "
+        f"({f['n_train_samples']} samples after shortening the rests); LMN fit "
+        f"{f['fit_cpu_s']:.0f} CPU s (LOLIMOT {f['fit_cpu_parts_s']['lolimot']:.0f} s, "
+        f"refinement {f['fit_cpu_parts_s']['refinement']:.0f} s, "
+        f"{len(f['refinement']) - 1} accepted iterations). No output feedback: stable by "
+        "construction. Free-run errors over every sample after the initial condition. "
+        f"LMN ≤ ecm2rc on {wins} of {len(f['validation'])} files; worst LMN file "
+        f"{_pct(worst)} % (target ≤ 2.00 %).",
+        "",
+        _validation_table(f),
+        "",
+        f"![measured vs LMN vs ecm2rc](img/{Path(pan['figure']).name})",
+        "",
+        *_ocv_markdown(pan["lookup"]["ocv_check"]),
+        *_allocation_markdown(pan["allocation"]),
+    ]
+
+
+def _allocation_markdown(alloc: dict[str, Any]) -> list[str]:
+    models = [
+        [band.replace("-50", "below 5").replace("..60", " and above") if "-50" in band or "..60"
+         in band else band, str(m["n_local_models"]),
+         "-" if m["median_soc_width"] is None else f"{m['median_soc_width']:.2f}"]
+        for band, m in alloc["models"].items()
+    ]  # fmt: skip
+    bands = [f"{a:g}-{min(b, 1.0):g}" for a, b in SOC_BANDS]
+    bias = [
+        [temp.replace("degC", " °C"), name] + ["-" if v is None else f"{v:+.1f}" for v in values]
+        for temp, rows in alloc["bias_mV"].items()
+        for name, values in rows.items()
+    ]
+    return [
+        "## Panasonic 18650PF: where the local models are, and the bias they leave",
+        "",
+        "LOLIMOT halves the local model with the largest error: the cold cell's, whose errors are "
+        "largest. Local models of the final LMN by the cell temperature at their centre, and the "
+        "median SoC width of each:",
+        "",
+        markdown_table(["cell temperature °C", "local models", "median SoC width"], models),
+        "",
+        "Mean free-run error (model − measured, mV) by SoC band on the LMN's own training drive "
+        "cycles (Cycle_1..4), against ecm2rc on the same records (its training data too):",
+        "",
+        markdown_table(["chamber", "model", *bands], bias),
+        "",
+    ]
+
+
+def _ocv_markdown(ocv: dict[str, Any]) -> list[str]:
+    rows = [
+        [f"{s:.1f}", *(f"{ocv[k][n]:.4f}" for k in ("discharge_V", "charge_V", "mean_V"))]
+        + [f"{1e3 * (ocv[k][n] - ocv['mean_V'][n]):+.1f}" for k in ("lmn_v0_V", "ecm_ocv_V")]
+        for n, s in enumerate(ocv["soc"])
+    ]
+    header = ["SoC", "C/20 discharge V", "C/20 charge V", "mean V", "LMN V0 − mean mV",
+              "ecm2rc OCV − mean mV"]  # fmt: skip
+    return [
+        "## Panasonic 18650PF: the OCV the models hold against the C/20 test (25 °C)",
+        "",
+        "The LMN's V0 (its steady state at zero current, `interpret.lookup_tables`) and the "
+        "ecm2rc's OCV table at 25 °C against the mean of the C/20 discharge and charge branches "
+        f"(SoC from the offset-corrected charge). Mean absolute error over SoC 0.1-0.9: LMN "
+        f"{ocv['lmn_mean_abs_mV']:.1f} mV, ecm2rc {ocv['ecm_mean_abs_mV']:.1f} mV.",
+        "",
+        markdown_table(header, rows),
+        "",
+    ]
