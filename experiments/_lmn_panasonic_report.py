@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from _lmn_panasonic import REST_KEEP_S, SOC_BANDS
+from _lmn_panasonic import REST_KEEP_S, SOC_BANDS, TEMPERATURE_BANDS
 from _results import markdown_table
 
 
@@ -94,11 +94,14 @@ def panasonic_markdown(pan: dict[str, Any]) -> list[str]:
 
 
 def _allocation_markdown(alloc: dict[str, Any]) -> list[str]:
+    labels = [
+        f"below {hi:g}" if lo < -40 else f"{lo:g} and above" if hi > 50 else f"{lo:g}-{hi:g}"
+        for lo, hi in TEMPERATURE_BANDS
+    ]
     models = [
-        [band.replace("-50", "below 5").replace("..60", " and above") if "-50" in band or "..60"
-         in band else band, str(m["n_local_models"]),
+        [label, str(m["n_local_models"]),
          "-" if m["median_soc_width"] is None else f"{m['median_soc_width']:.2f}"]
-        for band, m in alloc["models"].items()
+        for label, m in zip(labels, alloc["models"].values(), strict=True)
     ]  # fmt: skip
     bands = [f"{a:g}-{min(b, 1.0):g}" for a, b in SOC_BANDS]
     bias = [
