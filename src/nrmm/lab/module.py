@@ -5,7 +5,14 @@ passive balancing that only starts after 15 minutes of rest. Simulating 384 elec
 is neither needed nor fast, so the module is simulated *by representative cells*:
 
 1. Every cell draws a capacity factor and a contact resistance from the seeded cell-to-cell
-   variation (:func:`nrmm.lab.cell.draw_cell_variations`).
+   variation (:func:`nrmm.lab.cell.draw_cell_variations`). The defaults are a realistic spread
+   of new cells of one batch: capacity σ = 2 % and DC resistance σ = 5 % (relative), the upper
+   end of what cell-screening studies report for new cylindrical cells (capacity 0.5-2 %,
+   resistance 1-5 %; Rumpf et al. 2017, J. Energy Storage 14; Baumhöfer et al. 2014, J. Power
+   Sources 247). The resistance spread is carried by the contact resistance, so its σ is
+   ``resistance_sd`` times the cell's DC resistance, ``cell_dc_resistance_ohm`` (8 mΩ: the
+   virtual cell's voltage step per current step, 10 ms and 1 s after steps of the random
+   excitation at 25 °C, contact resistance included).
 2. The cells of one parallel group share the group current equally (their terminals are tied;
    the share error of a few per cent from their resistance spread is neglected, see below); a
    group behaves like one cell with the mean capacity factor and the parallel contact resistance
@@ -25,6 +32,8 @@ section 3.1.1 for modules: "fully charged and balanced"), and no excitation cont
 
 from __future__ import annotations
 
+import hashlib
+import os
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -40,7 +49,9 @@ __all__ = [
     "ModuleClass",
     "ModuleConfig",
     "VirtualModule",
+    "cached_measure_module",
     "measure_module",
+    "module_cells",
     "module_sensors",
     "representative_classes",
 ]
@@ -53,10 +64,11 @@ class ModuleConfig:
     n_series: int = 192
     n_parallel: int = 2
     cell: LfpCellConfig = field(default_factory=LfpCellConfig)
-    capacity_sd: float = 0.01
-    resistance_sd: float = 0.1
-    n_classes: int = 4
+    capacity_sd: float = 0.02
+    resistance_sd: float = 0.05
+    n_classes: int = 8
     connection_resistance_ohm: float = 0.04
+    cell_dc_resistance_ohm: float = 0.008
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -69,6 +81,22 @@ class ModuleConfig:
             raise ValueError(f"ModuleConfig.n_classes: expected 1..n_series, got {self.n_classes}")
         if self.capacity_sd < 0 or self.resistance_sd < 0 or self.connection_resistance_ohm < 0:
             raise ValueError("ModuleConfig: spreads and connection resistance must be >= 0")
+        if self.resistance_sd > 0 and not self.cell.contact_resistance_ohm > 0:
+            raise ValueError(
+                "ModuleConfig: a resistance spread needs a cell contact resistance > 0 to carry it"
+            )
+        if not self.cell_dc_resistance_ohm > 0:
+            raise ValueError(
+                "ModuleConfig.cell_dc_resistance_ohm: expected > 0, "
+                f"got {self.cell_dc_resistance_ohm}"
+            )
+
+    @property
+    def contact_resistance_sd(self) -> float:
+        """σ of the contact resistance relative to its base value (carries ``resistance_sd``)."""
+        if self.resistance_sd == 0:
+            return 0.0
+        return self.resistance_sd * self.cell_dc_resistance_ohm / self.cell.contact_resistance_ohm
 
     @property
     def nominal_capacity_Ah(self) -> float:
@@ -141,12 +169,20 @@ class VirtualModule:
         return out
 
 
+def module_cells(config: ModuleConfig) -> list[LfpCellConfig]:
+    """The module's ``n_series * n_parallel`` cells (row-major: group by group), seeded."""
+    return draw_cell_variations(
+        config.n_series * config.n_parallel,
+        config.seed,
+        config.capacity_sd,
+        config.contact_resistance_sd,
+        base=config.cell,
+    )
+
+
 def representative_classes(config: ModuleConfig) -> list[ModuleClass]:
     """Bin the module's parallel groups by capacity into ``n_classes`` representative cells."""
-    n_cells = config.n_series * config.n_parallel
-    cells = draw_cell_variations(
-        n_cells, config.seed, config.capacity_sd, config.resistance_sd, base=config.cell
-    )
+    cells = module_cells(config)
     capacity = np.array([c.capacity_factor for c in cells]).reshape(
         config.n_series, config.n_parallel
     )
@@ -217,4 +253,59 @@ def measure_module(
         class_groups=true.attrs["class_groups"],
         voltage_offset_V=float(voltage_offset_V),
     )
+    return table
+
+
+def cached_measure_module(
+    config: ModuleConfig,
+    current_A: np.ndarray,
+    dt_s: float,
+    initial_soc: float,
+    capacity_Ah: float,
+    temperature_degC: float = 25.0,
+    sensors: SensorModel | None = None,
+    voltage_offset_V: float = 0.0,
+    seed: int = 0,
+    cache_dir: str | os.PathLike[str] | None = None,
+) -> pd.DataFrame:
+    """:func:`measure_module` on a fresh :class:`VirtualModule` of ``config``, cached on disk.
+
+    The key holds the lab version, the module configuration, the sensors, the current profile
+    (its hash), the sampling, the start SoC, the counting capacity, the temperature, the offset
+    and the seed (the cache of :mod:`nrmm.lab.runs`, ``$NRMM_CACHE``).
+    """
+    from nrmm.lab.runs import LAB_VERSION, RunCache
+
+    sensors = SensorModel() if sensors is None else sensors
+    current = np.asarray(current_A, dtype=float)
+    cache = RunCache(cache_dir)
+    key = cache.key(
+        {
+            "lab": LAB_VERSION,
+            "run": "module",
+            "module": config.to_dict(),
+            "sensors": sensors.to_dict(),
+            "current": hashlib.sha256(np.ascontiguousarray(current).tobytes()).hexdigest(),
+            "dt_s": float(dt_s),
+            "initial_soc": float(initial_soc),
+            "capacity_Ah": float(capacity_Ah),
+            "temperature_degC": float(temperature_degC),
+            "voltage_offset_V": float(voltage_offset_V),
+            "seed": int(seed),
+        }
+    )
+    table = cache.load_table(key)
+    if table is None:
+        table = measure_module(
+            VirtualModule(config, ambient_degC=temperature_degC),
+            current,
+            dt_s,
+            initial_soc,
+            capacity_Ah,
+            temperature_degC,
+            sensors,
+            voltage_offset_V,
+            seed,
+        )
+        cache.store_table(key, table)
     return table
