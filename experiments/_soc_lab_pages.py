@@ -62,35 +62,7 @@ def report(results: dict[str, dict[str, Any]], command: str, out: Path) -> str:
         plot_soc_runs([panel], out / "soc_lab.png")
         lines += ["![virtual cell](img/soc_lab.png)", ""]
     if "module" in results:
-        mod = results["module"]
-        cfg = mod["config"]
-        lines += [
-            "### Module models Σ1..Σ4 (Table 3.4 analog)",
-            "",
-            f"`{command} --stage module`: virtual {cfg['n_series']}S{cfg['n_parallel']}P module "
-            f"({cfg['n_classes']} representative-cell classes, connection resistance "
-            f"{cfg['connection_resistance_ohm']} Ω, voltage sensor offset "
-            f"{mod['voltage_offset_V']} V) on the lab cell's Γ5 "
-            f"(`{mod.get('cell_model', out / 'lab_gamma5.json')}`); trained on {mod['train']}, "
-            f"validated on the {mod['check']}.",
-            "",
-            "| model | MSE / V² | NRMSE / % | max / V | R / mΩ | V_off / V |",
-            "|---|---|---|---|---|---|",
-        ]
-        for kind, r in mod["models"].items():
-            if kind == "sigma4":
-                res = (
-                    f"{1e3 * r['resistance_charge_ohm']:.1f} / "
-                    f"{1e3 * r['resistance_discharge_ohm']:.1f}"
-                )
-                off = f"{r['offset_charge_V']:.3f} / {r['offset_discharge_V']:.3f}"
-            else:
-                res, off = f"{1e3 * r['resistance_ohm']:.1f}", f"{r['offset_V']:.3f}"
-            lines.append(
-                f"| Σ{kind[-1]} | {r['mse']:.3g} | {100 * r['nrmse']:.2f} | {r['max_abs']:.3f} | "
-                f"{res} | {off} |"
-            )
-        lines.append("")
+        lines += _module_lines(results["module"], command, out)
     if "thermal" in results:
         th = results["thermal"]
         lines += [
@@ -136,6 +108,58 @@ def report(results: dict[str, dict[str, Any]], command: str, out: Path) -> str:
     return "\n".join(lines)
 
 
+def _module_lines(mod: dict[str, Any], command: str, out: Path) -> list[str]:
+    """The Table 3.4 analog: the class spread, then Σ1..Σ4 per training set."""
+    cfg, spread = mod["config"], mod["spread"]
+    low, high = mod["check_crate"]
+    lines = [
+        "### Module models Σ1..Σ4 (Table 3.4 analog)",
+        "",
+        f"`{command} --stage module`: virtual {cfg['n_series']}S{cfg['n_parallel']}P module of "
+        f"{cfg['n_series'] * cfg['n_parallel']} cells drawn with capacity σ "
+        f"{100 * cfg['capacity_sd']:.0f} % and DC-resistance σ {100 * cfg['resistance_sd']:.0f} % "
+        f"(seed {cfg['seed']}; drawn: {100 * spread['capacity_sd']:.2f} % and "
+        f"{100 * spread['dc_resistance_sd']:.2f} %), {cfg['n_classes']} representative-cell "
+        f"classes (capacity factors {spread['classes'][0]['capacity_factor']:.3f} .. "
+        f"{spread['classes'][-1]['capacity_factor']:.3f}), connection resistance "
+        f"{1e3 * cfg['connection_resistance_ohm']:.0f} mΩ, voltage sensor offset "
+        f"{mod['voltage_offset_V']} V; the lab cell's Γ5 "
+        f"(`{mod.get('cell_model', out / 'lab_gamma5.json')}`). Validated on the "
+        f"{mod['check']} ({low:.1f}C .. +{high:.1f}C), never trained on. NRMSE as eq. 3.1 "
+        "(RMSE over the measured range); dissertation: 2.60 / 1.35 / 1.30 / 1.26 %.",
+        "",
+    ]
+    for name, rows in mod["models"].items():
+        lines += [
+            f"Trained on {mod['train'][name]}:",
+            "",
+            "| model | MSE / V² | NRMSE / % | max / V | train NRMSE / % | R / mΩ | V_off / V |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for kind, r in rows.items():
+            if kind == "sigma4":
+                res = (
+                    f"{1e3 * r['resistance_charge_ohm']:.1f} / "
+                    f"{1e3 * r['resistance_discharge_ohm']:.1f}"
+                )
+                off = f"{r['offset_charge_V']:.3f} / {r['offset_discharge_V']:.3f}"
+            else:
+                res, off = f"{1e3 * r['resistance_ohm']:.1f}", f"{r['offset_V']:.3f}"
+            lines.append(
+                f"| Σ{kind[-1]} | {r['mse']:.3g} | {100 * r['nrmse']:.2f} | {r['max_abs']:.3f} | "
+                f"{100 * r['train_nrmse']:.2f} | {res} | {off} |"
+            )
+        lines.append("")
+    choice = mod["choice"]
+    scores = ", ".join(f"Σ{k[-1]} {100 * v:.2f} %" for k, v in choice["held_out_nrmse"].items())
+    lines += [
+        f"Σ for the module SoC estimation, chosen on the random training signal (fitted on its "
+        f"first two thirds, NRMSE on the last third): {scores}; chosen Σ{choice['best'][-1]}.",
+        "",
+    ]
+    return lines
+
+
 def report_extra(
     results: dict[str, dict[str, Any]], command: str, out: Path, lab_q: float, module_offset: float
 ) -> str:
@@ -157,16 +181,15 @@ def report_extra(
             f"{mod['check']} (true start {100 * mod['true_initial_soc']:.1f} %). The fuzzy "
             f"observer runs on the lab Γ5 (`{mod['cell_model']}`) with the cell signals of the Σ "
             "relation: I_cell = I / p, V_cell = (V − R I − V_off) / n, R and V_off identified "
-            "on the module stage's step set. Errors in % SoC.",
+            "on the module stage's random training set. Errors in % SoC.",
             "",
-            "| Σ relation | cell free-run RMSE / mV | Q | start / % | RMSE | enter 2 % / s | "
+            "| Σ relation | Q | start / % | RMSE | enter 2 % / s | "
             "RMSE / max after entry | enter and stay / s | final |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for r in mod["runs"]:
-            rel = mod["relations"][r["relation"]]
             lines.append(
-                f"| Σ{r['relation'][-1]} | {1e3 * rel['cell_free_run_rmse_V']:.1f} | {r['q']:g} "
+                f"| Σ{r['relation'][-1]} | {r['q']:g} "
                 f"| {100 * r['initial_soc']:.1f} | {_pct(r['rmse'])} | "
                 f"{_seconds(r['first_entry_time_s'])} | {_pct(r['rmse_after_entry'])} / "
                 f"{_pct(r['max_abs_after_entry'])} | {_seconds(r['convergence_time_s'])} | "
@@ -175,7 +198,8 @@ def report_extra(
         best = mod["best_relation"]
         lines += [
             "",
-            f"Q sweep and convergence through Σ{best[-1]} (smallest cell free-run error):",
+            f"Q sweep and convergence through Σ{best[-1]} (chosen on the training signal, "
+            "see the module section):",
             "",
             "| Q | start / % | RMSE | enter 2 % / s | RMSE / max after entry | "
             "enter and stay / s | final |",

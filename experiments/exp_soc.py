@@ -13,16 +13,19 @@ it reads, its settings and the code version; ``--force`` recomputes):
   tuned on training cycles, on the validation files from 50/0/100 %, and under sensor faults
   (``experiments/_soc_panasonic.py``). Plot ``soc_panasonic.png``.
 * ``module``: Table 3.4 analog: Σ1..Σ4 on the lab cell's Γ5 for the virtual 192S2P module
-  (two representative-cell classes to keep lab time modest), trained on steps at three current
-  levels, validated on the first 15 min of the module SoC validation signal.
+  (eight representative-cell classes of a 2 % capacity / 5 % resistance spread), trained on a
+  module-level random excitation over the validation's current range (and, for comparison, on
+  steps at three current levels), validated on the first 20 min of the module SoC validation
+  signal (``experiments/_soc_module.py``).
 * ``thermal``: eq. 2.24 fitted on the Panasonic 25 °C Cycle_1/2 records, validated on HWFTa/NN;
   on the virtual cell (known Cell B values) with R_int from the ``lab`` stage's Γ5.
 * ``lab``: the virtual LFP cell at 25 °C (Γ5 with M = 10 and ecm2rc fitted on 2000 s of the
   random excitation; the SoC validation signal cut to its first 30 min), from SoC − 30 %.
 * ``module-soc``: Fig. 3.20/3.21 analog on the virtual module (the ``module`` stage's data):
-  the fuzzy observer on the lab Γ5 of ``exp_lmn.py --stage lab`` through each Σ relation
-  (cell current I / p, cell voltage (V − R I − V_off) / n), Q = 0.01 .. 1 from SoC − 30 %, and
-  from SoC_init 0 % and 200 %. Writes ``soc_extra.md`` and ``soc_module.png``.
+  the fuzzy observer on the lab Γ5 through each Σ relation (cell current I / p, cell voltage
+  (V − R I − V_off) / n, fitted on the random training set), Q = 0.01 .. 1 from SoC − 30 %, and
+  from SoC_init 0 % and 200 %, through the Σ chosen on the training signal. Writes
+  ``soc_extra.md`` and ``soc_module.png``.
 * ``lab-temps``: the virtual cell at 20, 25, 30 °C (SoC validation, first 15 min), the lab Γ5
   (M = 30, ten temperatures) against the ``lab`` stage's Γ5, Q = 0.01 and 1, from SoC − 30 %.
   Writes ``soc_extra.md`` and ``soc_lab_temps.png``.
@@ -46,6 +49,7 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded BLAS only spins
 
 import _soc_lab_pages as pages
+import _soc_module as mod
 import _soc_panasonic as pan
 import numpy as np
 from _cache import cached_json, commits_of
@@ -64,9 +68,6 @@ PAN_DT = 0.1
 WRONG_INIT = 0.5
 LAB_CHECK_S = 1800.0
 LAB_Q = 0.01  # 100 Hz: ten times the steps per second of the Panasonic data
-MODULE_CLASSES = 2
-MODULE_OFFSET_V = 0.5
-MODULE_CHECK_S = 900.0
 TRACE_POINTS = 1500
 COMMAND = "python experiments/exp_soc.py"
 
@@ -106,6 +107,8 @@ def _cached(name: str, force: bool, compute) -> dict[str, Any]:
     config = {"stage": name, "inputs": {str(p): _file_hash(p) for p in inputs}}
     if name.startswith("pan-"):
         config["settings"] = pan_settings()
+    if name.startswith("module"):
+        config["settings"] = mod.settings()
     return cached_json(OUT, name, force, compute, config)
 
 
@@ -153,7 +156,13 @@ def stage_lab() -> dict[str, Any]:
     from nrmm.lab import run_signal
 
     tau_path = MODELS / "lab_tau.json"
-    tau = json.loads(tau_path.read_text())["time_constant_s"] if tau_path.exists() else None
+    if tau_path.exists():
+        tau = json.loads(tau_path.read_text())["time_constant_s"]
+    else:  # exp_lmn.py's estimate (its lab_tau stage), made here when that has not run
+        from nrmm.battery.models.features import estimate_relaxation_time_constant
+
+        step = run_signal("step", temperature_degC=25.0, seed=0)
+        tau = estimate_relaxation_time_constant(step, min_rest_s=20.0)["time_constant_s"]
     train = run_signal("random", temperature_degC=25.0, seed=105, duration_s=2000.0)
     structure = GAMMA5.with_changes(
         name="gamma5-25degC",
@@ -250,139 +259,18 @@ def stage_thermal() -> dict[str, Any]:
     return {"fits": fits, "c_p_J_K": c_p, "h_out_W_K": h, "checks": checks, "virtual": virtual}
 
 
-def _module_steps(capacity_Ah: float, dt_s: float) -> np.ndarray:
-    """Step profile at three current levels (Fig. 3.15): ±0.5C, ±1C, ±2C, 30 s each, 30 s rest."""
-    pieces = []
-    for crate in (0.5, 1.0, 2.0):
-        for sign in (-1.0, 1.0, -1.0, 1.0, -1.0):
-            pieces += [np.full(round(30.0 / dt_s), sign * crate * capacity_Ah)]
-            pieces += [np.zeros(round(30.0 / dt_s))]
-    return np.concatenate(pieces)
-
-
-def _module_data(stage_model_fallback: bool) -> tuple[Any, Any, Any, Any, Path]:
-    """Cell model, module config, training steps, validation and model path of the module stages.
-
-    Both module stages use the same data (same config, seeds, signals); the Γ5 is exp_lmn.py's
-    lab model (M = 30, ten temperatures), or with ``stage_model_fallback`` this script's own.
-    """
-    from nrmm.lab.module import ModuleConfig, VirtualModule, measure_module
-    from nrmm.lab.runs import build_signal, cached_capacity_check
-
-    lmn_path = MODELS / "lab_gamma5.json"
-    if not lmn_path.exists() and stage_model_fallback:
-        lmn_path = OUT / "lab_gamma5.json"
-    if not lmn_path.exists():
-        raise SystemExit(f"missing {lmn_path}: run `python experiments/exp_lmn.py --stage lab`")
-    cell_model = load_model(lmn_path)
-    config = ModuleConfig(n_classes=MODULE_CLASSES, seed=0)
-    capacity = config.n_parallel * cached_capacity_check().capacity_Ah
-    dt_s = cell_model.dt_s_
-
-    def measure(current: np.ndarray, initial_soc: float, seed: int) -> Any:
-        table = measure_module(
-            VirtualModule(config), current, dt_s, initial_soc, capacity,
-            voltage_offset_V=MODULE_OFFSET_V, seed=seed,
-        )  # fmt: skip
-        table.attrs["soc_start"] = float(table["soc"].iloc[0])
-        return table
-
-    train = measure(_module_steps(config.nominal_capacity_Ah, dt_s), 0.7, seed=1)
-    check_signal = build_signal("soc-validation", config.nominal_capacity_Ah, seed=0)
-    check = measure(check_signal.current_A[: round(MODULE_CHECK_S / dt_s)], 0.85, seed=2)
-    return cell_model, config, train, check, lmn_path
-
-
-def stage_module() -> dict[str, Any]:
-    """Table 3.4 analog on the virtual 192S2P module (two representative-cell classes)."""
-    from nrmm.battery.models.module import MODULE_MODELS, ModuleModel
-    from nrmm.signals import error_metrics
-
-    cell_model, config, train, check, lmn_path = _module_data(stage_model_fallback=True)
-    rows = {}
-    for kind in MODULE_MODELS:
-        model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind).fit(train)
-        warm = cell_model.warmup_samples
-        y = check["voltage_V"].to_numpy(float)[warm:]
-        rows[kind] = {**error_metrics(y, model.simulate(check)[warm:]), **model.parameters()}
-    return {
-        "config": config.to_dict(),
-        "voltage_offset_V": MODULE_OFFSET_V,
-        "train": "steps ±0.5C/1C/2C, 30 s + 30 s rest, from SoC 70 %",
-        "check": f"SoC validation (module), first {MODULE_CHECK_S:.0f} s from 85 %",
-        "cell_model": str(lmn_path),
-        "models": rows,
-    }
-
-
-MODULE_SOC_OFFSET = 0.3  # start the module observer 30 % below the true SoC
-MODULE_SOC_Q = (0.01, 0.1, 1.0)
 TEMPS_DEGC = (20.0, 25.0, 30.0)
 TEMPS_CHECK_S = 900.0
 
 
-def _module_terms(model, current: np.ndarray) -> np.ndarray:
-    """The identified module terms ``R I + V_off`` of a fitted Σ (per current sign for Σ4)."""
-    branch = np.where(current > 0.0, 0, 1)
-    return model.resistance_ohm_[branch] * current + model.offset_V_[branch]
+def stage_module() -> dict[str, Any]:
+    """Table 3.4 analog on the virtual 192S2P module (``experiments/_soc_module.py``)."""
+    return mod.stage_module(MODELS, OUT)
 
 
 def stage_module_soc() -> dict[str, Any]:
-    """Fig. 3.20/3.21 analog on the virtual 192S2P module: the fuzzy observer works on one
-    cell's signals, so it runs through the Σ relation: ``I_cell = I / p`` (eq. 2.26),
-    ``V_cell = (V − R I − V_off) / n`` (eq. 2.25-2.30, R and V_off identified on the steps)."""
-    from nrmm.battery.models.module import MODULE_MODELS, ModuleModel
-
-    cell_model, config, train, check, lmn_path = _module_data(stage_model_fallback=False)
-    true_init = float(check["soc"].iloc[0])
-    current = check["current_A"].to_numpy(float)
-    cells, relations = {}, {}
-    for kind in MODULE_MODELS:
-        model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind).fit(train)
-        cell = model.cell_table(check)
-        volts = check["voltage_V"].to_numpy(float) - _module_terms(model, current)
-        volts = volts / model.n_series
-        cell["voltage_V"] = volts
-        cells[kind] = cell
-        free = cell_model.simulate(cell)
-        warm = cell_model.warmup_samples
-        relations[kind] = {
-            **model.parameters(),
-            "cell_free_run_rmse_V": float(np.sqrt(np.mean((free - volts)[warm:] ** 2))),
-        }
-    runs = []
-    for kind in MODULE_MODELS:  # the Σ relations at the lab tuning
-        errors, trace = _run(cell_model, "fuzzy", [cells[kind]], true_init - MODULE_SOC_OFFSET,
-                             process_noise=LAB_Q)  # fmt: skip
-        runs.append({"relation": kind, "q": LAB_Q, "initial_soc": true_init - MODULE_SOC_OFFSET,
-                     **errors, "trace": trace})  # fmt: skip
-        print(f"module {kind}: rmse after entry {errors['rmse_after_entry']}", flush=True)
-    best = min(relations, key=lambda k: relations[k]["cell_free_run_rmse_V"])
-    q_runs = []
-    for q in MODULE_SOC_Q:  # Fig. 3.20 analog
-        errors, trace = _run(cell_model, "fuzzy", [cells[best]], true_init - MODULE_SOC_OFFSET,
-                             process_noise=q)  # fmt: skip
-        q_runs.append({"q": q, **errors, "trace": trace})
-        print(f"module Q {q}: rmse after entry {errors['rmse_after_entry']}", flush=True)
-    conv = []
-    for q in (LAB_Q, 1.0):  # Fig. 3.21 analog
-        for init in (0.0, 2.0):
-            errors, trace = _run(cell_model, "fuzzy", [cells[best]], init, column="soc_internal",
-                                 process_noise=q)  # fmt: skip
-            conv.append({"q": q, "initial_soc": init, **errors, "trace": trace})
-            print(f"module Q {q} init {init}: {errors['convergence_time_s']} s", flush=True)
-    return {
-        "config": config.to_dict(),
-        "voltage_offset_V": MODULE_OFFSET_V,
-        "cell_model": str(lmn_path),
-        "check": f"SoC validation (module), first {MODULE_CHECK_S:.0f} s from 85 %",
-        "true_initial_soc": true_init,
-        "relations": relations,
-        "best_relation": best,
-        "runs": runs,
-        "q_runs": q_runs,
-        "convergence": conv,
-    }
+    """Fig. 3.20/3.21 analog on the virtual 192S2P module (``experiments/_soc_module.py``)."""
+    return mod.stage_module_soc(MODELS, OUT, _run, LAB_Q)
 
 
 def stage_lab_temps() -> dict[str, Any]:
@@ -461,7 +349,7 @@ def main() -> int:
     text += pages.report(
         {k: v for k, v in results.items() if k not in ("module-soc", "lab-temps")}, COMMAND, OUT
     )
-    text += "\n\n" + pages.report_extra(results, COMMAND, OUT, LAB_Q, MODULE_SOC_OFFSET)
+    text += "\n\n" + pages.report_extra(results, COMMAND, OUT, LAB_Q, mod.MODULE_SOC_OFFSET)
     figures = [p for p in OUT.glob("soc_*.png") if f"img/{p.name}" in text]
     page = write_results_page(
         "soc",

@@ -1,0 +1,243 @@
+"""The module stages of ``experiments/exp_soc.py``: Table 3.4 and Fig. 3.20/3.21 analogs on the
+virtual 192S2P module (section 3.6, 3.7.1).
+
+The module (:class:`nrmm.lab.module.ModuleConfig` defaults): 192S2P of the virtual Cell B, its
+384 cells drawn with a capacity σ of 2 % and a DC-resistance σ of 5 % (seed 0), binned into eight
+representative-cell classes, 40 mΩ connection resistance, a 0.5 V voltage sensor offset. Every
+measurement starts from a balanced full charge (section 3.1.1) and is cached in the lab cache.
+
+Training (``module`` stage): a module-level random excitation whose currents span the
+validation's (−22C .. +14C of the 8.8 Ah module, levels held 0.1-2 s, SoC walking between 45 and
+90 %), and, for comparison, the dissertation's step set at three levels (±0.5C/1C/2C, Fig. 3.15).
+Validation: the module SoC validation signal (its first ``MODULE_CHECK_S`` seconds from 85 %),
+never trained on. The Σ the ``module-soc`` stage estimates through is chosen on the training
+signal only: each Σ fitted on its first two thirds and scored on the last third.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+MODULE_SEED = 0
+MODULE_OFFSET_V = 0.5
+MODULE_CHECK_S = 1200.0
+TRAIN_S = 900.0
+TRAIN_SEED = 11
+TRAIN_CRATES = (22.0, 14.0)  # largest discharge, charge: the validation's −22C / +13.7C
+TRAIN_SOC_RANGE = (0.45, 0.9)
+MODULE_SOC_OFFSET = 0.3  # start the module observer 30 % below the true SoC
+MODULE_SOC_Q = (0.01, 0.1, 1.0)
+
+
+def settings() -> dict[str, Any]:
+    """What the module stages compute with, beyond the model files (their cache key)."""
+    from nrmm.lab.module import ModuleConfig
+
+    return {"module": ModuleConfig(seed=MODULE_SEED).to_dict(), "offset_V": MODULE_OFFSET_V,
+            "check_s": MODULE_CHECK_S, "train_s": TRAIN_S, "train_seed": TRAIN_SEED,
+            "train_crates": TRAIN_CRATES, "train_soc_range": TRAIN_SOC_RANGE,
+            "soc_offset": MODULE_SOC_OFFSET, "soc_q": MODULE_SOC_Q}  # fmt: skip
+
+
+def step_set(capacity_Ah: float, dt_s: float) -> np.ndarray:
+    """Step profile at three current levels (Fig. 3.15): ±0.5C, ±1C, ±2C, 30 s each, 30 s rest."""
+    pieces = []
+    for crate in (0.5, 1.0, 2.0):
+        for sign in (-1.0, 1.0, -1.0, 1.0, -1.0):
+            pieces += [np.full(round(30.0 / dt_s), sign * crate * capacity_Ah)]
+            pieces += [np.zeros(round(30.0 / dt_s))]
+    return np.concatenate(pieces)
+
+
+def random_set(capacity_Ah: float, dt_s: float) -> np.ndarray:
+    """Module-level random excitation over the validation's current range."""
+    from nrmm.lab.excitation import random_excitation
+
+    signal = random_excitation(
+        capacity_Ah, dt_s, TRAIN_S, *TRAIN_CRATES, soc_range=TRAIN_SOC_RANGE,
+        initial_soc=TRAIN_SOC_RANGE[1], seed=TRAIN_SEED,
+    )  # fmt: skip
+    return signal.current_A
+
+
+def module_data(models: Path, out: Path) -> dict[str, Any]:
+    """Cell model, module config, training tables and validation table of the module stages.
+
+    The cell Γ5 is ``exp_lmn.py``'s lab model (M = 30, ten temperatures) when it exists, else
+    the ``lab`` stage's (M = 10, 25 °C).
+    """
+    from nrmm.battery.models.io import load_model
+    from nrmm.lab.module import ModuleConfig, cached_measure_module
+    from nrmm.lab.runs import build_signal, cached_capacity_check
+
+    lmn_path = models / "lab_gamma5.json"
+    if not lmn_path.exists():
+        lmn_path = out / "lab_gamma5.json"
+    if not lmn_path.exists():
+        raise SystemExit(
+            f"missing {lmn_path}: run `python experiments/exp_soc.py --stage lab` (or "
+            "`python experiments/exp_lmn.py --stage lab`) first"
+        )
+    cell_model = load_model(lmn_path)
+    config = ModuleConfig(seed=MODULE_SEED)
+    capacity = config.n_parallel * cached_capacity_check().capacity_Ah
+    dt_s = cell_model.dt_s_
+
+    def measure(current: np.ndarray, initial_soc: float, seed: int) -> Any:
+        table = cached_measure_module(
+            config, current, dt_s, initial_soc, capacity,
+            voltage_offset_V=MODULE_OFFSET_V, seed=seed,
+        )  # fmt: skip
+        table.attrs["soc_start"] = float(table["soc"].iloc[0])
+        return table
+
+    nominal = config.nominal_capacity_Ah
+    train = {
+        "random": measure(random_set(nominal, dt_s), TRAIN_SOC_RANGE[1], seed=1),
+        "steps": measure(step_set(nominal, dt_s), 0.7, seed=3),
+    }
+    check_signal = build_signal("soc-validation", nominal, seed=0)
+    check = measure(check_signal.current_A[: round(MODULE_CHECK_S / dt_s)], 0.85, seed=2)
+    return {"cell_model": cell_model, "config": config, "train": train, "check": check,
+            "path": lmn_path}  # fmt: skip
+
+
+def _errors(model, table) -> dict[str, float]:
+    from nrmm.signals import error_metrics
+
+    warm = model.cell_model.warmup_samples
+    return error_metrics(table["voltage_V"].to_numpy(float)[warm:], model.simulate(table)[warm:])
+
+
+def _split(table, first: bool):
+    cut = round(len(table) * 2 / 3)
+    part = table.iloc[:cut] if first else table.iloc[cut:]
+    part = part.reset_index(drop=True)
+    part.attrs = dict(table.attrs)
+    return part
+
+
+def choose_sigma(cell_model, config, train) -> dict[str, Any]:
+    """Each Σ fitted on the first two thirds of ``train``, NRMSE on the last third."""
+    from nrmm.battery.models.module import MODULE_MODELS, ModuleModel
+
+    scores = {}
+    for kind in MODULE_MODELS:
+        model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind)
+        model.fit(_split(train, True))
+        scores[kind] = _errors(model, _split(train, False))["nrmse"]
+    return {"held_out_nrmse": scores, "best": min(scores, key=scores.get)}
+
+
+def _spread(config) -> dict[str, Any]:
+    """The drawn cells' spread (relative σ) and the representative classes."""
+    from nrmm.lab.module import module_cells, representative_classes
+
+    cells = module_cells(config)
+    capacity = np.array([c.capacity_factor for c in cells])
+    contact = np.array([c.contact_resistance_ohm for c in cells])
+    dc = config.cell_dc_resistance_ohm - config.cell.contact_resistance_ohm + contact
+    classes = [{"capacity_factor": c.cell.capacity_factor, "n_groups": c.n_groups,
+                "contact_resistance_ohm": c.cell.contact_resistance_ohm}
+               for c in representative_classes(config)]  # fmt: skip
+    return {"capacity_sd": float(capacity.std(ddof=1) / capacity.mean()),
+            "dc_resistance_sd": float(dc.std(ddof=1) / dc.mean()), "classes": classes}  # fmt: skip
+
+
+def stage_module(models: Path, out: Path) -> dict[str, Any]:
+    """Table 3.4 analog: Σ1..Σ4 trained on each training set, NRMSE on the validation."""
+    from nrmm.battery.models.module import MODULE_MODELS, ModuleModel
+
+    data = module_data(models, out)
+    cell_model, config, check = data["cell_model"], data["config"], data["check"]
+    rows: dict[str, dict[str, Any]] = {}
+    for name, train in data["train"].items():
+        rows[name] = {}
+        for kind in MODULE_MODELS:
+            model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind).fit(train)
+            rows[name][kind] = {**_errors(model, check), **model.parameters(),
+                                "train_nrmse": _errors(model, train)["nrmse"]}  # fmt: skip
+    crates = (check["current_A"].min(), check["current_A"].max())
+    return {
+        "config": config.to_dict(),
+        "spread": _spread(config),
+        "voltage_offset_V": MODULE_OFFSET_V,
+        "train": {
+            "random": f"random excitation {TRAIN_S:.0f} s, −{TRAIN_CRATES[0]:g}C .. "
+            f"+{TRAIN_CRATES[1]:g}C, SoC {100 * TRAIN_SOC_RANGE[0]:.0f}..."
+            f"{100 * TRAIN_SOC_RANGE[1]:.0f} %, seed {TRAIN_SEED}",
+            "steps": "steps ±0.5C/1C/2C, 30 s + 30 s rest, from SoC 70 %",
+        },
+        "check": f"SoC validation (module), first {MODULE_CHECK_S:.0f} s from 85 %",
+        "check_crate": [float(c / config.nominal_capacity_Ah) for c in crates],
+        "cell_model": str(data["path"]),
+        "choice": choose_sigma(cell_model, config, data["train"]["random"]),
+        "models": rows,
+    }
+
+
+def _module_terms(model, current: np.ndarray) -> np.ndarray:
+    """The identified module terms ``R I + V_off`` of a fitted Σ (per current sign for Σ4)."""
+    branch = np.where(current > 0.0, 0, 1)
+    return model.resistance_ohm_[branch] * current + model.offset_V_[branch]
+
+
+def stage_module_soc(models: Path, out: Path, run, lab_q: float) -> dict[str, Any]:
+    """Fig. 3.20/3.21 analog on the virtual module: the fuzzy observer works on one cell's
+    signals, so it runs through the Σ relation: ``I_cell = I / p`` (eq. 2.26),
+    ``V_cell = (V − R I − V_off) / n`` (eq. 2.25-2.30, R and V_off identified on the random
+    training set). ``run(model, method, records, soc_init, column=..., **options)`` is the
+    experiment's estimator run (errors, trace)."""
+    from nrmm.battery.models.module import MODULE_MODELS, ModuleModel
+
+    data = module_data(models, out)
+    cell_model, config, check = data["cell_model"], data["config"], data["check"]
+    train = data["train"]["random"]
+    true_init = float(check["soc"].iloc[0])
+    start = true_init - MODULE_SOC_OFFSET
+    current = check["current_A"].to_numpy(float)
+    cells, relations = {}, {}
+    for kind in MODULE_MODELS:
+        model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind).fit(train)
+        cell = model.cell_table(check)
+        cell["voltage_V"] = (check["voltage_V"].to_numpy(float) - _module_terms(model, current)) / (
+            model.n_series
+        )
+        cells[kind] = cell
+        relations[kind] = model.parameters()
+    runs = []
+    for kind in MODULE_MODELS:  # the Σ relations at the lab tuning
+        errors, trace = run(cell_model, "fuzzy", [cells[kind]], start, process_noise=lab_q)
+        runs.append({"relation": kind, "q": lab_q, "initial_soc": start, **errors,
+                     "trace": trace})  # fmt: skip
+        print(f"module {kind}: rmse after entry {errors['rmse_after_entry']}", flush=True)
+    choice = choose_sigma(cell_model, config, train)
+    best = choice["best"]
+    q_runs = []
+    for q in MODULE_SOC_Q:  # Fig. 3.20 analog
+        errors, trace = run(cell_model, "fuzzy", [cells[best]], start, process_noise=q)
+        q_runs.append({"q": q, **errors, "trace": trace})
+        print(f"module Q {q}: rmse after entry {errors['rmse_after_entry']}", flush=True)
+    conv = []
+    for q in (lab_q, 1.0):  # Fig. 3.21 analog
+        for init in (0.0, 2.0):
+            errors, trace = run(cell_model, "fuzzy", [cells[best]], init, column="soc_internal",
+                                process_noise=q)  # fmt: skip
+            conv.append({"q": q, "initial_soc": init, **errors, "trace": trace})
+            print(f"module Q {q} init {init}: {errors['convergence_time_s']} s", flush=True)
+    return {
+        "config": config.to_dict(),
+        "voltage_offset_V": MODULE_OFFSET_V,
+        "cell_model": str(data["path"]),
+        "check": f"SoC validation (module), first {MODULE_CHECK_S:.0f} s from 85 %",
+        "true_initial_soc": true_init,
+        "relations": relations,
+        "choice": choice,
+        "best_relation": best,
+        "runs": runs,
+        "q_runs": q_runs,
+        "convergence": conv,
+    }
