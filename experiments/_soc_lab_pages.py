@@ -126,7 +126,11 @@ def _module_lines(mod: dict[str, Any], command: str, out: Path) -> list[str]:
         f"{mod['voltage_offset_V']} V; the lab cell's Γ5 "
         f"(`{mod.get('cell_model', out / 'lab_gamma5.json')}`). Validated on the "
         f"{mod['check']} ({low:.1f}C .. +{high:.1f}C), never trained on. NRMSE as eq. 3.1 "
-        "(RMSE over the measured range); dissertation: 2.60 / 1.35 / 1.30 / 1.26 %.",
+        "(RMSE over the measured range); dissertation: 2.60 / 1.35 / 1.30 / 1.26 %. The "
+        "module resistance a Σ on the nominal cell should find (connection resistance plus the "
+        "classes' contact-resistance excess): "
+        f"{1e3 * spread['expected_resistance_ohm']:.1f} mΩ; the offset "
+        f"{mod['voltage_offset_V']} V.",
         "",
     ]
     for name, rows in mod["models"].items():
@@ -150,6 +154,22 @@ def _module_lines(mod: dict[str, Any], command: str, out: Path) -> list[str]:
                 f"{100 * r['train_nrmse']:.2f} | {res} | {off} |"
             )
         lines.append("")
+    diag = mod["diagnosis"]
+    bins = ", ".join(
+        f"{b['from_C']:g}C..{b['to_C']:g}C: {b['mean_error_V']:+.1f} V ({100 * b['share']:.0f} %)"
+        for b in diag["bins"]
+        if b["mean_error_V"] is not None
+    )
+    lines += [
+        "Cause of the small gain of Σ2..Σ4 on the Γ5: on the validation signal the module terms "
+        f"a Σ can remove (R I + V_off at the expected R) have an RMS of {diag['terms_rms_V']:.1f}"
+        f" V; the Γ5's error against the true class cells (n V_Γ5 against Σ n_k V_k, sensors "
+        f"excluded) {diag['gamma_error_rms_V']:.1f} V RMS (mean {diag['gamma_error_mean_V']:+.1f}"
+        " V); a least-squares R I + V_off on the validation itself removes only "
+        f"{100 * diag['absorbed_share']:.0f} % of its mean square. Its mean per current bin "
+        f"(share of samples): {bins}.",
+        "",
+    ]
     choice = mod["choice"]
     scores = ", ".join(f"Σ{k[-1]} {100 * v:.2f} %" for k, v in choice["held_out_nrmse"].items())
     lines += [

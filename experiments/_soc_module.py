@@ -16,6 +16,7 @@ signal only: each Σ fitted on its first two thirds and scored on the last third
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 from typing import Any
 
@@ -95,14 +96,15 @@ def module_data(models: Path, out: Path) -> dict[str, Any]:
         return table
 
     nominal = config.nominal_capacity_Ah
-    train = {
-        "random": measure(random_set(nominal, dt_s), TRAIN_SOC_RANGE[1], seed=1),
-        "steps": measure(step_set(nominal, dt_s), 0.7, seed=3),
-    }
     check_signal = build_signal("soc-validation", nominal, seed=0)
-    check = measure(check_signal.current_A[: round(MODULE_CHECK_S / dt_s)], 0.85, seed=2)
-    return {"cell_model": cell_model, "config": config, "train": train, "check": check,
-            "path": lmn_path}  # fmt: skip
+    signals = {  # name: (commanded current, start SoC, sensor seed)
+        "random": (random_set(nominal, dt_s), TRAIN_SOC_RANGE[1], 1),
+        "steps": (step_set(nominal, dt_s), 0.7, 3),
+        "check": (check_signal.current_A[: round(MODULE_CHECK_S / dt_s)], 0.85, 2),
+    }
+    tables = {name: measure(*signal) for name, signal in signals.items()}
+    return {"cell_model": cell_model, "config": config, "check": tables.pop("check"),
+            "train": tables, "signals": signals, "path": lmn_path}  # fmt: skip
 
 
 def _errors(model, table) -> dict[str, float]:
@@ -133,7 +135,9 @@ def choose_sigma(cell_model, config, train) -> dict[str, Any]:
 
 
 def _spread(config) -> dict[str, Any]:
-    """The drawn cells' spread (relative σ) and the representative classes."""
+    """The drawn cells' spread (relative σ), the representative classes, and the module
+    resistance a Σ on the nominal cell should find: the connection resistance plus the classes'
+    contact-resistance excess over the nominal cell's, ``Σ_k n_k (r_k − r) / p``."""
     from nrmm.lab.module import module_cells, representative_classes
 
     cells = module_cells(config)
@@ -143,8 +147,11 @@ def _spread(config) -> dict[str, Any]:
     classes = [{"capacity_factor": c.cell.capacity_factor, "n_groups": c.n_groups,
                 "contact_resistance_ohm": c.cell.contact_resistance_ohm}
                for c in representative_classes(config)]  # fmt: skip
+    excess = sum(c["n_groups"] * (c["contact_resistance_ohm"] - config.cell.contact_resistance_ohm)
+                 for c in classes) / config.n_parallel  # fmt: skip
     return {"capacity_sd": float(capacity.std(ddof=1) / capacity.mean()),
-            "dc_resistance_sd": float(dc.std(ddof=1) / dc.mean()), "classes": classes}  # fmt: skip
+            "dc_resistance_sd": float(dc.std(ddof=1) / dc.mean()), "classes": classes,
+            "expected_resistance_ohm": config.connection_resistance_ohm + excess}  # fmt: skip
 
 
 def stage_module(models: Path, out: Path) -> dict[str, Any]:
@@ -160,23 +167,123 @@ def stage_module(models: Path, out: Path) -> dict[str, Any]:
             model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind).fit(train)
             rows[name][kind] = {**_errors(model, check), **model.parameters(),
                                 "train_nrmse": _errors(model, train)["nrmse"]}  # fmt: skip
+    oracle = nominal_cell(data)
+    rows["random, nominal virtual cell"] = {}
+    for kind in MODULE_MODELS:
+        model = ModuleModel(oracle, config.n_series, config.n_parallel, kind)
+        model.fit(data["train"]["random"])
+        rows["random, nominal virtual cell"][kind] = {
+            **_errors(model, check), **model.parameters(),
+            "train_nrmse": _errors(model, data["train"]["random"])["nrmse"],
+        }  # fmt: skip
     crates = (check["current_A"].min(), check["current_A"].max())
+    spread = _spread(config)
     return {
         "config": config.to_dict(),
-        "spread": _spread(config),
+        "spread": spread,
         "voltage_offset_V": MODULE_OFFSET_V,
         "train": {
             "random": f"random excitation {TRAIN_S:.0f} s, −{TRAIN_CRATES[0]:g}C .. "
             f"+{TRAIN_CRATES[1]:g}C, SoC {100 * TRAIN_SOC_RANGE[0]:.0f}..."
             f"{100 * TRAIN_SOC_RANGE[1]:.0f} %, seed {TRAIN_SEED}",
             "steps": "steps ±0.5C/1C/2C, 30 s + 30 s rest, from SoC 70 %",
+            "random, nominal virtual cell": "the random excitation, with the nominal virtual "
+            "cell itself (PyBaMM, ideal sensors) in place of the Γ5: no cell-model error",
         },
         "check": f"SoC validation (module), first {MODULE_CHECK_S:.0f} s from 85 %",
         "check_crate": [float(c / config.nominal_capacity_Ah) for c in crates],
         "cell_model": str(data["path"]),
         "choice": choose_sigma(cell_model, config, data["train"]["random"]),
+        "diagnosis": diagnosis(data, spread["expected_resistance_ohm"]),
         "models": rows,
     }
+
+
+class NominalCell:
+    """The nominal virtual cell itself as the Σ's cell model: no cell-model error, so what the
+    Σ leaves is the module terms and the class spread. Its voltages are measured (ideal
+    sensors, the module's procedure) on the commanded cell current of each module table and
+    looked up by that table's cell current."""
+
+    def __init__(self, warmup_samples: int) -> None:
+        self.warmup_samples = warmup_samples
+        self._voltages: dict[str, np.ndarray] = {}
+
+    @staticmethod
+    def _key(cell_current_A: np.ndarray) -> str:
+        import hashlib
+
+        return hashlib.sha256(np.ascontiguousarray(cell_current_A, float).tobytes()).hexdigest()
+
+    def add(self, module_table, voltage_V: np.ndarray, n_parallel: int) -> None:
+        """The nominal cell's voltage for ``module_table`` (the cell current ``I / p``)."""
+        self._voltages[self._key(module_table["current_A"].to_numpy(float) / n_parallel)] = (
+            np.asarray(voltage_V, float)
+        )
+
+    def simulate(self, cell_table, y_init=None) -> np.ndarray:
+        """The stored voltage of this cell table (``y_init`` unused: no model state)."""
+        key = self._key(cell_table["current_A"].to_numpy(float))
+        if key not in self._voltages:
+            raise KeyError("NominalCell: no nominal-cell measurement for this table")
+        return self._voltages[key]
+
+
+def nominal_cell(data: dict[str, Any]) -> NominalCell:
+    """:class:`NominalCell` for the tables of :func:`module_data`."""
+    from dataclasses import replace
+
+    from nrmm.lab.module import cached_measure_module
+    from nrmm.lab.sensors import IDEAL_SENSORS
+
+    config = data["config"]
+    single = replace(config, n_series=1, n_parallel=1, capacity_sd=0.0, resistance_sd=0.0,
+                     n_classes=1, connection_resistance_ohm=0.0)  # fmt: skip
+    oracle = NominalCell(data["cell_model"].warmup_samples)
+    p = config.n_parallel
+    tables = {**data["train"], "check": data["check"]}
+    for name, table in tables.items():
+        current, initial_soc, _ = data["signals"][name]
+        cell = cached_measure_module(
+            single, current / p, data["cell_model"].dt_s_, initial_soc,
+            table.attrs["capacity_Ah"] / p, sensors=IDEAL_SENSORS,
+        )  # fmt: skip
+        oracle.add(table, cell["voltage_V"].to_numpy(float), p)
+    return oracle
+
+
+CURRENT_BINS_C = (-30.0, -5.0, -0.5, 0.5, 5.0, 30.0)  # C-rate bins of the diagnosis
+
+
+def diagnosis(data: dict[str, Any], expected_resistance_ohm: float) -> dict[str, Any]:
+    """Why Σ2..Σ4 gain little with the Γ5, on the validation table: the RMS of the module terms
+    a Σ can remove (``R I + V_off``, the expected R) against the Γ5's error, ``Σ_k n_k V_k −
+    n V_Γ5`` (true class cell voltages, so sensors excluded), and that error's mean per
+    current bin (a current-proportional error would be absorbed by R)."""
+    from nrmm.battery.models.module import ModuleModel
+
+    config, check = data["config"], data["check"]
+    groups = check.attrs["class_groups"]
+    true_cells = sum(n * check[f"cell_voltage_class{k}_V"].to_numpy(float)
+                     for k, n in enumerate(groups))  # fmt: skip
+    gamma = ModuleModel(data["cell_model"], config.n_series, config.n_parallel, "sigma1")
+    warm = data["cell_model"].warmup_samples
+    error = (true_cells - gamma.fit(check).series_voltage(check))[warm:]
+    current = check["current_A"].to_numpy(float)[warm:]
+    terms = expected_resistance_ohm * current + MODULE_OFFSET_V
+    crate = current / config.nominal_capacity_Ah
+    bins = []
+    for low, high in itertools.pairwise(CURRENT_BINS_C):
+        inside = (crate >= low) & (crate < high)
+        mean = float(error[inside].mean()) if inside.any() else None
+        bins.append({"from_C": low, "to_C": high, "share": float(inside.mean()),
+                     "mean_error_V": mean})  # fmt: skip
+    design = np.column_stack([current, np.ones_like(current)])
+    left = error - design @ np.linalg.lstsq(design, error, rcond=None)[0]
+    return {"terms_rms_V": float(np.sqrt(np.mean(terms**2))),
+            "absorbed_share": float(1.0 - np.mean(left**2) / np.mean(error**2)),
+            "gamma_error_rms_V": float(np.sqrt(np.mean(error**2))),
+            "gamma_error_mean_V": float(error.mean()), "bins": bins}  # fmt: skip
 
 
 def _module_terms(model, current: np.ndarray) -> np.ndarray:
