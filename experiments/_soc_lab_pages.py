@@ -154,30 +154,43 @@ def _module_lines(mod: dict[str, Any], command: str, out: Path) -> list[str]:
                 f"{100 * r['train_nrmse']:.2f} | {res} | {off} |"
             )
         lines.append("")
-    diag = mod["diagnosis"]
-    bins = ", ".join(
-        f"{b['from_C']:g}C..{b['to_C']:g}C: {b['mean_error_V']:+.1f} V ({100 * b['share']:.0f} %)"
-        for b in diag["bins"]
-        if b["mean_error_V"] is not None
-    )
     lines += [
-        "Cause of the small gain of Σ2..Σ4 on the Γ5: on the validation signal the module terms "
-        f"a Σ can remove (R I + V_off at the expected R) have an RMS of {diag['terms_rms_V']:.1f}"
-        f" V; the Γ5's error against the true class cells (n V_Γ5 against Σ n_k V_k, sensors "
-        f"excluded) {diag['gamma_error_rms_V']:.1f} V RMS (mean {diag['gamma_error_mean_V']:+.1f}"
-        " V); a least-squares R I + V_off on the validation itself removes only "
-        f"{100 * diag['absorbed_share']:.0f} % of its mean square. Its mean per current bin "
-        f"(share of samples): {bins}.",
+        "What limits Σ2..Σ4, per cell model, on the validation signal: the RMS of the module "
+        "terms a Σ can remove (R I + V_off at the expected R) against the cell model's error "
+        "(n V_model against the true class cells Σ n_k V_k, sensors excluded), the share of that "
+        "error's mean square a least-squares R I + V_off on the validation itself would remove, "
+        "and its mean per current bin (share of samples):",
         "",
+        "| cell model | module terms RMS / V | model error RMS / V | mean / V | absorbable / % "
+        "| mean error per current bin / V |",
+        "|---|---|---|---|---|---|",
     ]
-    choice = mod["choice"]
-    scores = ", ".join(f"Σ{k[-1]} {100 * v:.2f} %" for k, v in choice["held_out_nrmse"].items())
-    lines += [
-        f"Σ for the module SoC estimation, chosen on the random training signal (fitted on its "
-        f"first two thirds, NRMSE on the last third): {scores}; chosen Σ{choice['best'][-1]}.",
-        "",
-    ]
+    for name, diag in mod["diagnosis"].items():
+        bins = ", ".join(
+            f"{b['from_C']:g}..{b['to_C']:g}C: {b['mean_error_V']:+.1f} ({100 * b['share']:.0f} %)"
+            for b in diag["bins"]
+            if b["mean_error_V"] is not None
+        )
+        lines.append(
+            f"| {name} | {diag['terms_rms_V']:.1f} | {diag['gamma_error_rms_V']:.1f} | "
+            f"{diag['gamma_error_mean_V']:+.1f} | {100 * diag['absorbed_share']:.0f} | {bins} |"
+        )
+    lines += ["", _choice_line(mod["choice"], mod["chosen_cell_model"]), ""]
     return lines
+
+
+def _choice_line(choice: dict[str, Any], chosen: str) -> str:
+    """The Σ (and cell model) the SoC estimation uses, chosen on the training signal."""
+    parts = []
+    for name, c in choice.items():
+        scores = ", ".join(f"Σ{k[-1]} {100 * v:.2f} %" for k, v in c["held_out_nrmse"].items())
+        parts.append(f"{name}: {scores}")
+    best = choice[chosen]["best"]
+    return (
+        "Cell model and Σ for the module SoC estimation, chosen on the random training signal "
+        "(threefold cross-validation: each Σ fitted on two thirds, NRMSE on the third left "
+        "out, mean over the three): " + "; ".join(parts) + f". Chosen: {chosen} with Σ{best[-1]}."
+    )
 
 
 def report_extra(
@@ -199,27 +212,35 @@ def report_extra(
             f"module ({cfg['n_classes']} cell classes, {cfg['connection_resistance_ohm']} Ω "
             f"connection resistance, {mod['voltage_offset_V']} V sensor offset), "
             f"{mod['check']} (true start {100 * mod['true_initial_soc']:.1f} %). The fuzzy "
-            f"observer runs on the lab Γ5 (`{mod['cell_model']}`) with the cell signals of the Σ "
+            f"observer runs on the lab Γ5 (`{mod['cell_model']}`) or the LMN-I (the module "
+            "section) with the cell signals of the Σ "
             "relation: I_cell = I / p, V_cell = (V − R I − V_off) / n, R and V_off identified "
             "on the module stage's random training set. Errors in % SoC.",
             "",
-            "| Σ relation | Q | start / % | RMSE | enter 2 % / s | "
+            "| cell model | Σ relation | Q | start / % | RMSE | enter 2 % / s | "
             "RMSE / max after entry | enter and stay / s | final |",
-            "|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for r in mod["runs"]:
             lines.append(
-                f"| Σ{r['relation'][-1]} | {r['q']:g} "
+                f"| {r['cell_model']} | Σ{r['relation'][-1]} | {r['q']:g} "
                 f"| {100 * r['initial_soc']:.1f} | {_pct(r['rmse'])} | "
                 f"{_seconds(r['first_entry_time_s'])} | {_pct(r['rmse_after_entry'])} / "
                 f"{_pct(r['max_abs_after_entry'])} | {_seconds(r['convergence_time_s'])} | "
                 f"{_pct(r['final_error'])} |"
             )
         best = mod["best_relation"]
+        tuning = ", ".join(
+            f"Q = {r['q']:g}: {_pct(r['rmse_after_entry'])}" for r in mod["q_tuning"]
+        )
         lines += [
             "",
-            f"Q sweep and convergence through Σ{best[-1]} (chosen on the training signal, "
-            "see the module section):",
+            f"The observer's Q for {mod['chosen_cell_model']} and Σ{best[-1]}, tuned on the "
+            "random training signal itself (from its true start − 30 %; RMSE after entry, % SoC): "
+            f"{tuning}; chosen Q = {mod['tuned_q']:g}.",
+            "",
+            f"Q sweep and convergence through {mod['chosen_cell_model']} and Σ{best[-1]} "
+            "(chosen on the training signal, see the module section):",
             "",
             "| Q | start / % | RMSE | enter 2 % / s | RMSE / max after entry | "
             "enter and stay / s | final |",

@@ -9,9 +9,13 @@ measurement starts from a balanced full charge (section 3.1.1) and is cached in 
 Training (``module`` stage): a module-level random excitation whose currents span the
 validation's (−22C .. +14C of the 8.8 Ah module, levels held 0.1-2 s, SoC walking between 45 and
 90 %), and, for comparison, the dissertation's step set at three levels (±0.5C/1C/2C, Fig. 3.15).
+Cell models under the Σ: the lab Γ5, the current-partitioned LMN-I
+(:func:`current_partitioned_structure`, fitted on the lab stage's cell training run), and, as a
+bound without cell-model error, the nominal virtual cell itself (:class:`NominalCell`).
 Validation: the module SoC validation signal (its first ``MODULE_CHECK_S`` seconds from 85 %),
 never trained on. The Σ the ``module-soc`` stage estimates through is chosen on the training
-signal only: each Σ fitted on its first two thirds and scored on the last third.
+signal only: each Σ scored by threefold cross-validation on it (and the cell model with the
+better best Σ); the observer's process noise Q is tuned on the training signal too.
 """
 
 from __future__ import annotations
@@ -29,8 +33,47 @@ TRAIN_S = 900.0
 TRAIN_SEED = 11
 TRAIN_CRATES = (22.0, 14.0)  # largest discharge, charge: the validation's −22C / +13.7C
 TRAIN_SOC_RANGE = (0.45, 0.9)
+CELL_TRAIN = {"name": "random", "temperature_degC": 25.0, "seed": 105, "duration_s": 2000.0}
 MODULE_SOC_OFFSET = 0.3  # start the module observer 30 % below the true SoC
 MODULE_SOC_Q = (0.01, 0.1, 1.0)
+MODULE_Q_GRID = (0.001, 0.003, 0.01, 0.03, 0.1)  # tuned on the training signal
+
+
+def current_partitioned_structure():
+    """The LMN-I: local equivalent circuits (SoC, current and the current low-passed at 3, 30,
+    300 s; no output feedback) partitioned by SoC, by the hysteresis branch and by the current,
+    the current prepartitioned into four equal ranges, M = 30. The Γ5's local models are linear
+    in the current, the virtual cell's overpotential is not. Chosen on a tuning signal that is
+    neither trained on nor reported (the cell's SoC validation signal with seed 5, 1200 s, at
+    25 °C): free-run RMSE 10.8 mV against 36.1 mV for the Γ5 (M = 10); a current partition
+    LOLIMOT may split but that starts whole gave 29-35 mV, four ranges with M = 24 11.0 mV, six
+    with M = 30 14.2 mV."""
+    from nrmm.battery.models.structures import PLANT_LFP, PartitionTerm
+
+    return PLANT_LFP.with_changes(
+        name="lab-lfp-current",
+        partitions=(
+            PartitionTerm("soc_counted", 0.4),
+            PartitionTerm("hyst", 0.05, cuts=(0.0,), splittable=False),
+            PartitionTerm("current_A", 0.6, n_initial=4),
+        ),
+        n_local_models=30,
+        description="Z = [SoC, hyst halves, current in four ranges], Q = PLANT_LFP's",
+    )
+
+
+def fit_current_partitioned(out: Path):
+    """The LMN-I fitted on the lab stage's training run of the nominal cell (cached lab run);
+    saved as ``out/module_cell_lmn.json``."""
+    from nrmm.battery.models.cell import LmnCellModel
+    from nrmm.battery.models.io import save_model
+    from nrmm.lab import run_signal
+
+    train = run_signal(**CELL_TRAIN)
+    model = LmnCellModel(current_partitioned_structure()).fit(train)
+    out.mkdir(parents=True, exist_ok=True)
+    save_model(model, out / "module_cell_lmn.json")
+    return model
 
 
 def settings() -> dict[str, Any]:
@@ -40,7 +83,9 @@ def settings() -> dict[str, Any]:
     return {"module": ModuleConfig(seed=MODULE_SEED).to_dict(), "offset_V": MODULE_OFFSET_V,
             "check_s": MODULE_CHECK_S, "train_s": TRAIN_S, "train_seed": TRAIN_SEED,
             "train_crates": TRAIN_CRATES, "train_soc_range": TRAIN_SOC_RANGE,
-            "soc_offset": MODULE_SOC_OFFSET, "soc_q": MODULE_SOC_Q}  # fmt: skip
+            "soc_offset": MODULE_SOC_OFFSET, "soc_q": MODULE_SOC_Q, "q_grid": MODULE_Q_GRID,
+            "cell_train": CELL_TRAIN,
+            "lmn_i": repr(current_partitioned_structure())}  # fmt: skip
 
 
 def step_set(capacity_Ah: float, dt_s: float) -> np.ndarray:
@@ -103,8 +148,10 @@ def module_data(models: Path, out: Path) -> dict[str, Any]:
         "check": (check_signal.current_A[: round(MODULE_CHECK_S / dt_s)], 0.85, 2),
     }
     tables = {name: measure(*signal) for name, signal in signals.items()}
-    return {"cell_model": cell_model, "config": config, "check": tables.pop("check"),
-            "train": tables, "signals": signals, "path": lmn_path}  # fmt: skip
+    cell_models = {"Γ5": cell_model, "LMN-I": fit_current_partitioned(out)}
+    return {"cell_model": cell_model, "cell_models": cell_models, "config": config,
+            "check": tables.pop("check"), "train": tables, "signals": signals,
+            "path": lmn_path}  # fmt: skip
 
 
 def _errors(model, table) -> dict[str, float]:
@@ -114,23 +161,30 @@ def _errors(model, table) -> dict[str, float]:
     return error_metrics(table["voltage_V"].to_numpy(float)[warm:], model.simulate(table)[warm:])
 
 
-def _split(table, first: bool):
-    cut = round(len(table) * 2 / 3)
-    part = table.iloc[:cut] if first else table.iloc[cut:]
-    part = part.reset_index(drop=True)
-    part.attrs = dict(table.attrs)
-    return part
+def _thirds(table) -> list:
+    """``table`` cut into three consecutive parts (each its own record, attrs kept)."""
+    parts = []
+    for rows in np.array_split(np.arange(len(table)), 3):
+        part = table.iloc[rows].reset_index(drop=True)
+        part.attrs = dict(table.attrs)
+        parts.append(part)
+    return parts
 
 
 def choose_sigma(cell_model, config, train) -> dict[str, Any]:
-    """Each Σ fitted on the first two thirds of ``train``, NRMSE on the last third."""
+    """Each Σ scored by threefold cross-validation on ``train``: fitted on two of its thirds,
+    NRMSE on the third left out, averaged over the three."""
     from nrmm.battery.models.module import MODULE_MODELS, ModuleModel
 
+    parts = _thirds(train)
     scores = {}
     for kind in MODULE_MODELS:
-        model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind)
-        model.fit(_split(train, True))
-        scores[kind] = _errors(model, _split(train, False))["nrmse"]
+        fold = []
+        for k, held_out in enumerate(parts):
+            model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind)
+            model.fit([p for j, p in enumerate(parts) if j != k])
+            fold.append(_errors(model, held_out)["nrmse"])
+        scores[kind] = float(np.mean(fold))
     return {"held_out_nrmse": scores, "best": min(scores, key=scores.get)}
 
 
@@ -154,48 +208,55 @@ def _spread(config) -> dict[str, Any]:
             "expected_resistance_ohm": config.connection_resistance_ohm + excess}  # fmt: skip
 
 
-def stage_module(models: Path, out: Path) -> dict[str, Any]:
-    """Table 3.4 analog: Σ1..Σ4 trained on each training set, NRMSE on the validation."""
+def _sigma_rows(cell_model, config, train, check) -> dict[str, dict[str, Any]]:
     from nrmm.battery.models.module import MODULE_MODELS, ModuleModel
 
-    data = module_data(models, out)
-    cell_model, config, check = data["cell_model"], data["config"], data["check"]
-    rows: dict[str, dict[str, Any]] = {}
-    for name, train in data["train"].items():
-        rows[name] = {}
-        for kind in MODULE_MODELS:
-            model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind).fit(train)
-            rows[name][kind] = {**_errors(model, check), **model.parameters(),
-                                "train_nrmse": _errors(model, train)["nrmse"]}  # fmt: skip
-    oracle = nominal_cell(data)
-    rows["random, nominal virtual cell"] = {}
+    rows = {}
     for kind in MODULE_MODELS:
-        model = ModuleModel(oracle, config.n_series, config.n_parallel, kind)
-        model.fit(data["train"]["random"])
-        rows["random, nominal virtual cell"][kind] = {
-            **_errors(model, check), **model.parameters(),
-            "train_nrmse": _errors(model, data["train"]["random"])["nrmse"],
-        }  # fmt: skip
-    crates = (check["current_A"].min(), check["current_A"].max())
+        model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind).fit(train)
+        rows[kind] = {**_errors(model, check), **model.parameters(),
+                      "train_nrmse": _errors(model, train)["nrmse"]}  # fmt: skip
+    return rows
+
+
+def stage_module(models: Path, out: Path) -> dict[str, Any]:
+    """Table 3.4 analog: Σ1..Σ4 per cell model and training set, NRMSE on the validation."""
+    data = module_data(models, out)
+    config, check, train = data["config"], data["check"], data["train"]
+    cells = data["cell_models"]
+    random = (f"random excitation {TRAIN_S:.0f} s, −{TRAIN_CRATES[0]:g}C .. "
+              f"+{TRAIN_CRATES[1]:g}C, SoC {100 * TRAIN_SOC_RANGE[0]:.0f}..."
+              f"{100 * TRAIN_SOC_RANGE[1]:.0f} %, seed {TRAIN_SEED}")  # fmt: skip
+    cases = {  # label: (cell model, training set, description)
+        "Γ5, random": (cells["Γ5"], "random", f"lab Γ5, trained on the {random}"),
+        "Γ5, steps": (cells["Γ5"], "steps",
+                      "lab Γ5, trained on steps ±0.5C/1C/2C, 30 s + 30 s rest, from SoC 70 %"),
+        "LMN-I, random": (cells["LMN-I"], "random",
+                          f"current-partitioned LMN (LMN-I), trained on the {random}"),
+        "nominal cell, random": (nominal_cell(data), "random",
+                                 "the nominal virtual cell itself (PyBaMM, ideal sensors) in "
+                                 f"place of a cell model, no cell-model error; the {random}"),
+    }  # fmt: skip
     spread = _spread(config)
+    crates = (check["current_A"].min(), check["current_A"].max())
+    choice = {name: choose_sigma(cells[name], config, train["random"]) for name in cells}
     return {
         "config": config.to_dict(),
         "spread": spread,
         "voltage_offset_V": MODULE_OFFSET_V,
-        "train": {
-            "random": f"random excitation {TRAIN_S:.0f} s, −{TRAIN_CRATES[0]:g}C .. "
-            f"+{TRAIN_CRATES[1]:g}C, SoC {100 * TRAIN_SOC_RANGE[0]:.0f}..."
-            f"{100 * TRAIN_SOC_RANGE[1]:.0f} %, seed {TRAIN_SEED}",
-            "steps": "steps ±0.5C/1C/2C, 30 s + 30 s rest, from SoC 70 %",
-            "random, nominal virtual cell": "the random excitation, with the nominal virtual "
-            "cell itself (PyBaMM, ideal sensors) in place of the Γ5: no cell-model error",
-        },
+        "train": {label: case[2] for label, case in cases.items()},
         "check": f"SoC validation (module), first {MODULE_CHECK_S:.0f} s from 85 %",
         "check_crate": [float(c / config.nominal_capacity_Ah) for c in crates],
         "cell_model": str(data["path"]),
-        "choice": choose_sigma(cell_model, config, data["train"]["random"]),
-        "diagnosis": diagnosis(data, spread["expected_resistance_ohm"]),
-        "models": rows,
+        "choice": choice,
+        "chosen_cell_model": min(choice, key=lambda n: min(choice[n]["held_out_nrmse"].values())),
+        "diagnosis": {
+            name: diagnosis(data, cells[name], spread["expected_resistance_ohm"]) for name in cells
+        },
+        "models": {
+            label: _sigma_rows(cell, config, train[set_name], check)
+            for label, (cell, set_name, _) in cases.items()
+        },
     }
 
 
@@ -255,19 +316,19 @@ def nominal_cell(data: dict[str, Any]) -> NominalCell:
 CURRENT_BINS_C = (-30.0, -5.0, -0.5, 0.5, 5.0, 30.0)  # C-rate bins of the diagnosis
 
 
-def diagnosis(data: dict[str, Any], expected_resistance_ohm: float) -> dict[str, Any]:
-    """Why Σ2..Σ4 gain little with the Γ5, on the validation table: the RMS of the module terms
-    a Σ can remove (``R I + V_off``, the expected R) against the Γ5's error, ``Σ_k n_k V_k −
-    n V_Γ5`` (true class cell voltages, so sensors excluded), and that error's mean per
-    current bin (a current-proportional error would be absorbed by R)."""
+def diagnosis(data: dict[str, Any], cell_model, expected_resistance_ohm: float) -> dict[str, Any]:
+    """What limits Σ2..Σ4 on a cell model, on the validation table: the RMS of the module terms
+    a Σ can remove (``R I + V_off``, the expected R) against the cell model's error, ``Σ_k n_k
+    V_k − n V_model`` (true class cell voltages, so sensors excluded), the share of it a least-
+    squares ``R I + V_off`` removes, and its mean per current bin."""
     from nrmm.battery.models.module import ModuleModel
 
     config, check = data["config"], data["check"]
     groups = check.attrs["class_groups"]
     true_cells = sum(n * check[f"cell_voltage_class{k}_V"].to_numpy(float)
                      for k, n in enumerate(groups))  # fmt: skip
-    gamma = ModuleModel(data["cell_model"], config.n_series, config.n_parallel, "sigma1")
-    warm = data["cell_model"].warmup_samples
+    gamma = ModuleModel(cell_model, config.n_series, config.n_parallel, "sigma1")
+    warm = cell_model.warmup_samples
     error = (true_cells - gamma.fit(check).series_voltage(check))[warm:]
     current = check["current_A"].to_numpy(float)[warm:]
     terms = expected_resistance_ohm * current + MODULE_OFFSET_V
@@ -292,47 +353,71 @@ def _module_terms(model, current: np.ndarray) -> np.ndarray:
     return model.resistance_ohm_[branch] * current + model.offset_V_[branch]
 
 
-def stage_module_soc(models: Path, out: Path, run, lab_q: float) -> dict[str, Any]:
-    """Fig. 3.20/3.21 analog on the virtual module: the fuzzy observer works on one cell's
-    signals, so it runs through the Σ relation: ``I_cell = I / p`` (eq. 2.26),
-    ``V_cell = (V − R I − V_off) / n`` (eq. 2.25-2.30, R and V_off identified on the random
-    training set). ``run(model, method, records, soc_init, column=..., **options)`` is the
-    experiment's estimator run (errors, trace)."""
+def _sigma_cells(cell_model, config, train, check) -> tuple[dict, dict]:
+    """The cell table of each Σ relation on ``check`` (fitted on ``train``) and its terms."""
     from nrmm.battery.models.module import MODULE_MODELS, ModuleModel
 
-    data = module_data(models, out)
-    cell_model, config, check = data["cell_model"], data["config"], data["check"]
-    train = data["train"]["random"]
-    true_init = float(check["soc"].iloc[0])
-    start = true_init - MODULE_SOC_OFFSET
     current = check["current_A"].to_numpy(float)
     cells, relations = {}, {}
     for kind in MODULE_MODELS:
         model = ModuleModel(cell_model, config.n_series, config.n_parallel, kind).fit(train)
         cell = model.cell_table(check)
-        cell["voltage_V"] = (check["voltage_V"].to_numpy(float) - _module_terms(model, current)) / (
-            model.n_series
-        )
-        cells[kind] = cell
-        relations[kind] = model.parameters()
-    runs = []
-    for kind in MODULE_MODELS:  # the Σ relations at the lab tuning
-        errors, trace = run(cell_model, "fuzzy", [cells[kind]], start, process_noise=lab_q)
-        runs.append({"relation": kind, "q": lab_q, "initial_soc": start, **errors,
-                     "trace": trace})  # fmt: skip
-        print(f"module {kind}: rmse after entry {errors['rmse_after_entry']}", flush=True)
-    choice = choose_sigma(cell_model, config, train)
-    best = choice["best"]
+        volts = check["voltage_V"].to_numpy(float) - _module_terms(model, current)
+        cell["voltage_V"] = volts / model.n_series
+        cells[kind], relations[kind] = cell, model.parameters()
+    return cells, relations
+
+
+def tune_q(model, config, train, kind: str, run) -> tuple[list[dict[str, Any]], float]:
+    """The observer's process noise Q from :data:`MODULE_Q_GRID` with the smallest RMSE after
+    entry on the training signal itself (through the Σ ``kind`` fitted on it), from its true
+    start minus ``MODULE_SOC_OFFSET``."""
+    cells, _ = _sigma_cells(model, config, train, train)
+    start = float(train["soc"].iloc[0]) - MODULE_SOC_OFFSET
+    tuning = []
+    for q in MODULE_Q_GRID:
+        errors, _ = run(model, "fuzzy", [cells[kind]], start, process_noise=q)
+        tuning.append({"q": q, **errors})
+        print(f"module tuning Q {q}: rmse after entry {errors['rmse_after_entry']}", flush=True)
+    scored = [r for r in tuning if r["rmse_after_entry"] is not None]
+    if not scored:
+        raise RuntimeError("tune_q: no Q of the grid enters the 2 % band on the training signal")
+    return tuning, float(min(scored, key=lambda r: r["rmse_after_entry"])["q"])
+
+
+def stage_module_soc(models: Path, out: Path, run, lab_q: float) -> dict[str, Any]:
+    """Fig. 3.20/3.21 analog on the virtual module: the fuzzy observer works on one cell's
+    signals, so it runs through the Σ relation: ``I_cell = I / p`` (eq. 2.26),
+    ``V_cell = (V − R I − V_off) / n`` (eq. 2.25-2.30, R and V_off identified on the random
+    training set), on each cell model at the lab tuning; the Q sweep and the convergence runs
+    through the cell model and Σ chosen on the training signal. ``run(model, method, records,
+    soc_init, column=..., **options)`` is the experiment's estimator run (errors, trace)."""
+    data = module_data(models, out)
+    config, check, train = data["config"], data["check"], data["train"]["random"]
+    true_init = float(check["soc"].iloc[0])
+    start = true_init - MODULE_SOC_OFFSET
+    choice = {name: choose_sigma(m, config, train) for name, m in data["cell_models"].items()}
+    chosen = min(choice, key=lambda n: min(choice[n]["held_out_nrmse"].values()))
+    runs, relations, cells = [], {}, {}
+    for name, cell_model in data["cell_models"].items():  # every Σ relation at the lab tuning
+        cells[name], relations[name] = _sigma_cells(cell_model, config, train, check)
+        for kind, cell in cells[name].items():
+            errors, trace = run(cell_model, "fuzzy", [cell], start, process_noise=lab_q)
+            runs.append({"cell_model": name, "relation": kind, "q": lab_q,
+                         "initial_soc": start, **errors, "trace": trace})  # fmt: skip
+            print(f"module {name} {kind}: rmse after entry {errors['rmse_after_entry']}")
+    best, model = choice[chosen]["best"], data["cell_models"][chosen]
+    tuning, tuned_q = tune_q(model, config, train, best, run)
     q_runs = []
-    for q in MODULE_SOC_Q:  # Fig. 3.20 analog
-        errors, trace = run(cell_model, "fuzzy", [cells[best]], start, process_noise=q)
+    for q in sorted({*MODULE_SOC_Q, tuned_q}):  # Fig. 3.20 analog
+        errors, trace = run(model, "fuzzy", [cells[chosen][best]], start, process_noise=q)
         q_runs.append({"q": q, **errors, "trace": trace})
         print(f"module Q {q}: rmse after entry {errors['rmse_after_entry']}", flush=True)
     conv = []
-    for q in (lab_q, 1.0):  # Fig. 3.21 analog
+    for q in (tuned_q, 1.0):  # Fig. 3.21 analog
         for init in (0.0, 2.0):
-            errors, trace = run(cell_model, "fuzzy", [cells[best]], init, column="soc_internal",
-                                process_noise=q)  # fmt: skip
+            errors, trace = run(model, "fuzzy", [cells[chosen][best]], init,
+                                column="soc_internal", process_noise=q)  # fmt: skip
             conv.append({"q": q, "initial_soc": init, **errors, "trace": trace})
             print(f"module Q {q} init {init}: {errors['convergence_time_s']} s", flush=True)
     return {
@@ -343,7 +428,10 @@ def stage_module_soc(models: Path, out: Path, run, lab_q: float) -> dict[str, An
         "true_initial_soc": true_init,
         "relations": relations,
         "choice": choice,
+        "chosen_cell_model": chosen,
         "best_relation": best,
+        "q_tuning": tuning,
+        "tuned_q": tuned_q,
         "runs": runs,
         "q_runs": q_runs,
         "convergence": conv,
