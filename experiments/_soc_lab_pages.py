@@ -231,12 +231,15 @@ def report_extra(
             )
         best = mod["best_relation"]
         tuning = ", ".join(
-            f"Q = {r['q']:g}: {_pct(r['rmse_after_entry'])}" for r in mod["q_tuning"]
+            f"Q = {r['q']:g}: {_pct(r['rmse_after_entry'])} "
+            f"(entry {_seconds(r['first_entry_time_s'])} s)"
+            for r in mod["q_tuning"]
         )
         lines += [
             "",
             f"The observer's Q for {mod['chosen_cell_model']} and Σ{best[-1]}, tuned on the "
-            "random training signal itself (from its true start − 30 %; RMSE after entry, % SoC): "
+            "random training signal itself (from its true start − 30 %; RMSE after entry, % SoC, "
+            f"among the Q that enter the band within {mod['entry_limit_s']:.0f} s): "
             f"{tuning}; chosen Q = {mod['tuned_q']:g}.",
             "",
             f"Q sweep and convergence through {mod['chosen_cell_model']} and Σ{best[-1]} "

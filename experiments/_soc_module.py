@@ -371,17 +371,26 @@ def _sigma_cells(cell_model, config, train, check) -> tuple[dict, dict]:
 def tune_q(model, config, train, kind: str, run) -> tuple[list[dict[str, Any]], float]:
     """The observer's process noise Q from :data:`MODULE_Q_GRID` with the smallest RMSE after
     entry on the training signal itself (through the Σ ``kind`` fitted on it), from its true
-    start minus ``MODULE_SOC_OFFSET``."""
+    start minus ``MODULE_SOC_OFFSET``, among those that first enter the 2 % band within
+    ``ENTRY_LIMIT_S`` (the rule of the Panasonic tuning)."""
+    from nrmm.battery.estimation.runs import ENTRY_LIMIT_S
+
     cells, _ = _sigma_cells(model, config, train, train)
     start = float(train["soc"].iloc[0]) - MODULE_SOC_OFFSET
     tuning = []
     for q in MODULE_Q_GRID:
         errors, _ = run(model, "fuzzy", [cells[kind]], start, process_noise=q)
         tuning.append({"q": q, **errors})
-        print(f"module tuning Q {q}: rmse after entry {errors['rmse_after_entry']}", flush=True)
-    scored = [r for r in tuning if r["rmse_after_entry"] is not None]
+        print(
+            f"module tuning Q {q}: {errors['rmse_after_entry']}, "
+            f"entry {errors['first_entry_time_s']} s"
+        )
+    scored = [r for r in tuning if r["entered_in_time"]]
     if not scored:
-        raise RuntimeError("tune_q: no Q of the grid enters the 2 % band on the training signal")
+        raise RuntimeError(
+            f"tune_q: no Q of {MODULE_Q_GRID} enters the 2 % band within {ENTRY_LIMIT_S:.0f} s "
+            "on the training signal"
+        )
     return tuning, float(min(scored, key=lambda r: r["rmse_after_entry"])["q"])
 
 
@@ -392,6 +401,8 @@ def stage_module_soc(models: Path, out: Path, run, lab_q: float) -> dict[str, An
     training set), on each cell model at the lab tuning; the Q sweep and the convergence runs
     through the cell model and Σ chosen on the training signal. ``run(model, method, records,
     soc_init, column=..., **options)`` is the experiment's estimator run (errors, trace)."""
+    from nrmm.battery.estimation.runs import ENTRY_LIMIT_S
+
     data = module_data(models, out)
     config, check, train = data["config"], data["check"], data["train"]["random"]
     true_init = float(check["soc"].iloc[0])
@@ -432,6 +443,7 @@ def stage_module_soc(models: Path, out: Path, run, lab_q: float) -> dict[str, An
         "best_relation": best,
         "q_tuning": tuning,
         "tuned_q": tuned_q,
+        "entry_limit_s": ENTRY_LIMIT_S,
         "runs": runs,
         "q_runs": q_runs,
         "convergence": conv,
