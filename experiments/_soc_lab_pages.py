@@ -135,7 +135,7 @@ def _module_lines(mod: dict[str, Any], command: str, out: Path) -> list[str]:
     ]
     for name, rows in mod["models"].items():
         lines += [
-            f"Trained on {mod['train'][name]}:",
+            f"{mod['train'][name][:1].upper()}{mod['train'][name][1:]}:",
             "",
             "| model | MSE / V² | NRMSE / % | max / V | train NRMSE / % | R / mΩ | V_off / V |",
             "|---|---|---|---|---|---|---|",
