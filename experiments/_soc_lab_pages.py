@@ -62,35 +62,7 @@ def report(results: dict[str, dict[str, Any]], command: str, out: Path) -> str:
         plot_soc_runs([panel], out / "soc_lab.png")
         lines += ["![virtual cell](img/soc_lab.png)", ""]
     if "module" in results:
-        mod = results["module"]
-        cfg = mod["config"]
-        lines += [
-            "### Module models Σ1..Σ4 (Table 3.4 analog)",
-            "",
-            f"`{command} --stage module`: virtual {cfg['n_series']}S{cfg['n_parallel']}P module "
-            f"({cfg['n_classes']} representative-cell classes, connection resistance "
-            f"{cfg['connection_resistance_ohm']} Ω, voltage sensor offset "
-            f"{mod['voltage_offset_V']} V) on the lab cell's Γ5 "
-            f"(`{mod.get('cell_model', out / 'lab_gamma5.json')}`); trained on {mod['train']}, "
-            f"validated on the {mod['check']}.",
-            "",
-            "| model | MSE / V² | NRMSE / % | max / V | R / mΩ | V_off / V |",
-            "|---|---|---|---|---|---|",
-        ]
-        for kind, r in mod["models"].items():
-            if kind == "sigma4":
-                res = (
-                    f"{1e3 * r['resistance_charge_ohm']:.1f} / "
-                    f"{1e3 * r['resistance_discharge_ohm']:.1f}"
-                )
-                off = f"{r['offset_charge_V']:.3f} / {r['offset_discharge_V']:.3f}"
-            else:
-                res, off = f"{1e3 * r['resistance_ohm']:.1f}", f"{r['offset_V']:.3f}"
-            lines.append(
-                f"| Σ{kind[-1]} | {r['mse']:.3g} | {100 * r['nrmse']:.2f} | {r['max_abs']:.3f} | "
-                f"{res} | {off} |"
-            )
-        lines.append("")
+        lines += _module_lines(results["module"], command, out)
     if "thermal" in results:
         th = results["thermal"]
         lines += [
@@ -136,6 +108,91 @@ def report(results: dict[str, dict[str, Any]], command: str, out: Path) -> str:
     return "\n".join(lines)
 
 
+def _module_lines(mod: dict[str, Any], command: str, out: Path) -> list[str]:
+    """The Table 3.4 analog: the class spread, then Σ1..Σ4 per training set."""
+    cfg, spread = mod["config"], mod["spread"]
+    low, high = mod["check_crate"]
+    lines = [
+        "### Module models Σ1..Σ4 (Table 3.4 analog)",
+        "",
+        f"`{command} --stage module`: virtual {cfg['n_series']}S{cfg['n_parallel']}P module of "
+        f"{cfg['n_series'] * cfg['n_parallel']} cells drawn with capacity σ "
+        f"{100 * cfg['capacity_sd']:.0f} % and DC-resistance σ {100 * cfg['resistance_sd']:.0f} % "
+        f"(seed {cfg['seed']}; drawn: {100 * spread['capacity_sd']:.2f} % and "
+        f"{100 * spread['dc_resistance_sd']:.2f} %), {cfg['n_classes']} representative-cell "
+        f"classes (capacity factors {spread['classes'][0]['capacity_factor']:.3f} .. "
+        f"{spread['classes'][-1]['capacity_factor']:.3f}), connection resistance "
+        f"{1e3 * cfg['connection_resistance_ohm']:.0f} mΩ, voltage sensor offset "
+        f"{mod['voltage_offset_V']} V; the lab cell's Γ5 "
+        f"(`{mod.get('cell_model', out / 'lab_gamma5.json')}`). Validated on the "
+        f"{mod['check']} ({low:.1f}C .. +{high:.1f}C), never trained on. NRMSE as eq. 3.1 "
+        "(RMSE over the measured range); dissertation: 2.60 / 1.35 / 1.30 / 1.26 %. The "
+        "module resistance a Σ on the nominal cell should find (connection resistance plus the "
+        "classes' contact-resistance excess): "
+        f"{1e3 * spread['expected_resistance_ohm']:.1f} mΩ; the offset "
+        f"{mod['voltage_offset_V']} V.",
+        "",
+    ]
+    for name, rows in mod["models"].items():
+        lines += [
+            f"{mod['train'][name][:1].upper()}{mod['train'][name][1:]}:",
+            "",
+            "| model | MSE / V² | NRMSE / % | max / V | train NRMSE / % | R / mΩ | V_off / V |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for kind, r in rows.items():
+            if kind == "sigma4":
+                res = (
+                    f"{1e3 * r['resistance_charge_ohm']:.1f} / "
+                    f"{1e3 * r['resistance_discharge_ohm']:.1f}"
+                )
+                off = f"{r['offset_charge_V']:.3f} / {r['offset_discharge_V']:.3f}"
+            else:
+                res, off = f"{1e3 * r['resistance_ohm']:.1f}", f"{r['offset_V']:.3f}"
+            lines.append(
+                f"| Σ{kind[-1]} | {r['mse']:.3g} | {100 * r['nrmse']:.2f} | {r['max_abs']:.3f} | "
+                f"{100 * r['train_nrmse']:.2f} | {res} | {off} |"
+            )
+        lines.append("")
+    lines += [
+        "What limits Σ2..Σ4, per cell model, on the validation signal: the RMS of the module "
+        "terms a Σ can remove (R I + V_off at the expected R) against the cell model's error "
+        "(n V_model against the true class cells Σ n_k V_k, sensors excluded), the share of that "
+        "error's mean square a least-squares R I + V_off on the validation itself would remove, "
+        "and its mean per current bin (share of samples):",
+        "",
+        "| cell model | module terms RMS / V | model error RMS / V | mean / V | absorbable / % "
+        "| mean error per current bin / V |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, diag in mod["diagnosis"].items():
+        bins = ", ".join(
+            f"{b['from_C']:g}..{b['to_C']:g}C: {b['mean_error_V']:+.1f} ({100 * b['share']:.0f} %)"
+            for b in diag["bins"]
+            if b["mean_error_V"] is not None
+        )
+        lines.append(
+            f"| {name} | {diag['terms_rms_V']:.1f} | {diag['gamma_error_rms_V']:.1f} | "
+            f"{diag['gamma_error_mean_V']:+.1f} | {100 * diag['absorbed_share']:.0f} | {bins} |"
+        )
+    lines += ["", _choice_line(mod["choice"], mod["chosen_cell_model"]), ""]
+    return lines
+
+
+def _choice_line(choice: dict[str, Any], chosen: str) -> str:
+    """The Σ (and cell model) the SoC estimation uses, chosen on the training signal."""
+    parts = []
+    for name, c in choice.items():
+        scores = ", ".join(f"Σ{k[-1]} {100 * v:.2f} %" for k, v in c["held_out_nrmse"].items())
+        parts.append(f"{name}: {scores}")
+    best = choice[chosen]["best"]
+    return (
+        "Cell model and Σ for the module SoC estimation, chosen on the random training signal "
+        "(threefold cross-validation: each Σ fitted on two thirds, NRMSE on the third left "
+        "out, mean over the three): " + "; ".join(parts) + f". Chosen: {chosen} with Σ{best[-1]}."
+    )
+
+
 def report_extra(
     results: dict[str, dict[str, Any]], command: str, out: Path, lab_q: float, module_offset: float
 ) -> str:
@@ -155,27 +212,38 @@ def report_extra(
             f"module ({cfg['n_classes']} cell classes, {cfg['connection_resistance_ohm']} Ω "
             f"connection resistance, {mod['voltage_offset_V']} V sensor offset), "
             f"{mod['check']} (true start {100 * mod['true_initial_soc']:.1f} %). The fuzzy "
-            f"observer runs on the lab Γ5 (`{mod['cell_model']}`) with the cell signals of the Σ "
+            f"observer runs on the lab Γ5 (`{mod['cell_model']}`) or the LMN-I (the module "
+            "section) with the cell signals of the Σ "
             "relation: I_cell = I / p, V_cell = (V − R I − V_off) / n, R and V_off identified "
-            "on the module stage's step set. Errors in % SoC.",
+            "on the module stage's random training set. Errors in % SoC.",
             "",
-            "| Σ relation | cell free-run RMSE / mV | Q | start / % | RMSE | enter 2 % / s | "
+            "| cell model | Σ relation | Q | start / % | RMSE | enter 2 % / s | "
             "RMSE / max after entry | enter and stay / s | final |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
         for r in mod["runs"]:
-            rel = mod["relations"][r["relation"]]
             lines.append(
-                f"| Σ{r['relation'][-1]} | {1e3 * rel['cell_free_run_rmse_V']:.1f} | {r['q']:g} "
+                f"| {r['cell_model']} | Σ{r['relation'][-1]} | {r['q']:g} "
                 f"| {100 * r['initial_soc']:.1f} | {_pct(r['rmse'])} | "
                 f"{_seconds(r['first_entry_time_s'])} | {_pct(r['rmse_after_entry'])} / "
                 f"{_pct(r['max_abs_after_entry'])} | {_seconds(r['convergence_time_s'])} | "
                 f"{_pct(r['final_error'])} |"
             )
         best = mod["best_relation"]
+        tuning = ", ".join(
+            f"Q = {r['q']:g}: {_pct(r['rmse_after_entry'])} "
+            f"(entry {_seconds(r['first_entry_time_s'])} s)"
+            for r in mod["q_tuning"]
+        )
         lines += [
             "",
-            f"Q sweep and convergence through Σ{best[-1]} (smallest cell free-run error):",
+            f"The observer's Q for {mod['chosen_cell_model']} and Σ{best[-1]}, tuned on the "
+            "random training signal itself (from its true start − 30 %; RMSE after entry, % SoC, "
+            f"among the Q that enter the band within {mod['entry_limit_s']:.0f} s): "
+            f"{tuning}; chosen Q = {mod['tuned_q']:g}.",
+            "",
+            f"Q sweep and convergence through {mod['chosen_cell_model']} and Σ{best[-1]} "
+            "(chosen on the training signal, see the module section):",
             "",
             "| Q | start / % | RMSE | enter 2 % / s | RMSE / max after entry | "
             "enter and stay / s | final |",
