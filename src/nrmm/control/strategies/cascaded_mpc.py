@@ -17,7 +17,12 @@ Per 10 ms sample the strategy
    engine, whose marginal fuel is flat in torque, and not through the battery, whose losses are
    convex; the master restarts each plan from its previous one
    (:mod:`nrmm.control.mpc.master`);
-4. runs the slave MPC (optionally with the Bayesian load prediction, whose predicted peak raises
+4. near the speed floor ω̂_min (within ``Δω`` = 50 rpm above it, or below it) raises the ISG
+   and ICE demands towards the torque that holds the shaft at the floor
+   (:mod:`nrmm.control.mpc.speed_floor`): the split at ω_dmd understates the load torque once
+   the speed sinks on a peak the phlegmatised engine cannot follow, and left alone it stalled
+   the engine; the samples so raised are counted (``speed_floor_steps``);
+5. runs the slave MPC (optionally with the Bayesian load prediction, whose predicted peak raises
    ``ω_dmd`` to the operating-line speed of that peak, as ``hybrid-rule``).
 
 Faults: a forecaster that tells its age (an attribute ``last_update_time_s``, in s) and has not
@@ -43,6 +48,7 @@ from nrmm.control.forecast.base import LoadForecaster, PersistenceForecaster
 from nrmm.control.mpc.constraints import SlaveLimits, clip_split
 from nrmm.control.mpc.master import MasterMeasurement, MasterMpc, MasterMpcParameters
 from nrmm.control.mpc.qp import QpSolver
+from nrmm.control.mpc.speed_floor import SpeedFloor, floor_demands
 from nrmm.control.strategies.slave_driven import SlaveDrivenStrategy
 from nrmm.control.timing import percentiles_ms, slave_controller_stats
 
@@ -78,12 +84,16 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
     forecast_stale_after_s : float
         Age (s) beyond which a forecaster that tells its age is stale (default 0.5 s, two
         master steps).
+    floor_recovery_time_s : float
+        τ_r of the stall protection (:mod:`nrmm.control.mpc.speed_floor`): below the speed
+        floor the demands are raised to return the shaft to it within this time (s).
     """
 
     forecaster: LoadForecaster = field(default_factory=PersistenceForecaster)
     master: MasterMpcParameters | None = None
     master_solver: QpSolver | None = None
     forecast_stale_after_s: float = 0.5
+    floor_recovery_time_s: float = 0.5
     name: str = "hybrid-mpc"
 
     def _start(self, plant: HybridPlant, first: CycleInput) -> float:
@@ -104,6 +114,8 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         self.hold_isg_ = params.cost == "economic"
         self.persistence_ = PersistenceForecaster()  # the stale forecaster's stand-in
         self.master_flags_ = 0
+        self.floor_ = SpeedFloor(c.shaft.inertia_kg_m2, self.floor_recovery_time_s).check()
+        self.floor_steps_ = 0  # samples whose demands the stall protection raised
         return w0
 
     def _master(self, obs: Observation, limits: SlaveLimits) -> None:
@@ -143,6 +155,18 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
     def _demands(
         self, obs: Observation, limits: SlaveLimits, predicted_load_W: np.ndarray | None
     ) -> tuple[float, float, float]:
+        w, *split = self._planned_demands(obs, limits, predicted_load_W)
+        planned = (split[0], split[1])
+        t_ice, t_isg = floor_demands(
+            self.floor_, obs.speed_rad_s, obs.load_power_W, obs.torque_ice_Nm, planned, limits
+        )
+        self.floor_steps_ += (t_ice, t_isg) != planned
+        return w, t_ice, t_isg
+
+    def _planned_demands(
+        self, obs: Observation, limits: SlaveLimits, predicted_load_W: np.ndarray | None
+    ) -> tuple[float, float, float]:
+        """The master's demands held and split at this sample (module docstring, 3-4)."""
         if self.k_ % self.ratio_ == 0:
             self._master(obs, limits)
         self.k_ += 1
@@ -190,6 +214,7 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
             "master_outer_iterations_mean": share("outer_iterations"),
             "master_outer_converged_share": share("outer_converged"),
             "master_inner_converged_share": share("inner_converged"),
+            "speed_floor_steps": int(self.floor_steps_),
             "forecaster": type(self.forecaster).__name__,
             "load_prediction": self.load_predictor is not None,
         }
