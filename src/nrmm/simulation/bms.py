@@ -19,12 +19,22 @@ scaled to n_s × n_p cells).
 
 Estimators (``soc_source`` of the machine file's ``[bms]`` or ``nrmm simulate --soc-source``):
 
-* ``ekf``: :class:`~nrmm.battery.estimation.ekf.EkfSocEstimator` on an ``ecm2rc`` model, from
-  the ``model_file`` named in the machine file, or, without one, built from **the pack's own
-  cell tables** (:func:`ecm_from_cell_tables`: OCV(SoC) and R(SoC, ϑ) as the series resistance
-  ``R_0``, no RC branches), which is then the controllers' and the plant's model too;
-* ``coulomb``: :class:`~nrmm.battery.estimation.coulomb.CoulombCounter` (eq. 2.33);
-* ``fuzzy``: the fuzzy observer on an LMN model file of the pack's cell (at the loop's rate).
+* ``ekf``: on an ECM plant pack :class:`~nrmm.battery.estimation.ekf.EkfSocEstimator` on an
+  ``ecm2rc`` model, from the ``model_file`` named in the machine file, or, without one, built
+  from **the pack's own cell tables** (:func:`ecm_from_cell_tables`: OCV(SoC) and R(SoC, ϑ) as
+  the series resistance ``R_0``, no RC branches), which is then the controllers' and the plant's
+  model too. On an LMN plant pack (``battery.pack_model = "lmn"``) without a ``model_file``:
+  :class:`~nrmm.simulation.lmn_ekf.LmnEkfSocEstimator` on **the cell model the machine file
+  names** (``battery.cell_model_file``), with the capacity it states; the series-resistance
+  tables extracted from it (the controllers' model) lose the SoC on the flat LFP plateau, where
+  their monotone OCV is flat and their steady-state R_int overstates a pulse's voltage drop;
+* ``coulomb``: :class:`~nrmm.battery.estimation.coulomb.CoulombCounter` (eq. 2.33) on the plant
+  cells' capacity (an LMN pack's: its cell model's);
+* ``fuzzy``: the fuzzy observer on an LMN model file (``model_file``; on an LMN plant without
+  one: the plant's cell model), at the model's sampling rate, which must be the loop's.
+
+An explicit ``model_file`` wins; if its capacity differs from the plant cells' by more than
+0.5 %, :func:`make_estimator` warns (:class:`BmsModelMismatchWarning`), naming both fields.
 """
 
 from __future__ import annotations
@@ -41,7 +51,16 @@ from nrmm.powertrain.pack import CellTables
 from nrmm.powertrain.parameters import BatteryParameters
 from nrmm.simulation.sensors import PackSensors
 
-__all__ = ["OnboardBms", "ecm_from_cell_tables", "make_bms", "make_estimator"]
+__all__ = [
+    "BmsModelMismatchWarning",
+    "OnboardBms",
+    "check_capacity",
+    "ecm_from_cell_tables",
+    "make_bms",
+    "make_estimator",
+    "plant_cell_capacity_Ah",
+    "plant_cell_model",
+]
 
 # the series-resistance ECM has no RC branches; the EKF still needs positive time constants
 _UNUSED_TAU_S = (1.0, 10.0)
@@ -121,48 +140,123 @@ def _load_model_file(path: str, kind: str, soc_source: str) -> Any:
     return model
 
 
+class BmsModelMismatchWarning(UserWarning):
+    """The BMS's estimator counts with another cell capacity than the plant's cells have."""
+
+
+def plant_cell_model(battery: BatteryParameters) -> Any | None:
+    """The LMN cell model of an LMN plant pack (``battery.cell_model_file``), else None."""
+    if battery.pack_model != "lmn":
+        return None
+    from nrmm.powertrain.lmn_pack import cell_model_of
+
+    return cell_model_of(battery)
+
+
+def plant_cell_capacity_Ah(battery: BatteryParameters) -> tuple[float, str]:
+    """The capacity of the plant's cells and the field it comes from."""
+    model = plant_cell_model(battery)
+    if model is None:
+        return battery.cell_capacity_Ah, "battery.cell_capacity_Ah"
+    reference = battery.cell_model_file or "the shipped cell model"
+    return float(model.capacity_Ah_), f"capacity_Ah of battery.cell_model_file ({reference})"
+
+
+def check_capacity(capacity_Ah: float, field: str, battery: BatteryParameters) -> None:
+    """Warn (:class:`BmsModelMismatchWarning`) when the estimator's cell capacity differs from
+    the plant's by more than 0.5 %, naming both fields."""
+    plant_Ah, plant_field = plant_cell_capacity_Ah(battery)
+    if abs(capacity_Ah / plant_Ah - 1.0) > 0.005:
+        import warnings
+
+        warnings.warn(
+            f"{field} = {capacity_Ah:.4g} Ah, but the plant's cells have {plant_Ah:.4g} Ah "
+            f"({plant_field}): the BMS counts the charge with another capacity than the "
+            "plant's cells have",
+            BmsModelMismatchWarning,
+            stacklevel=3,
+        )
+
+
 def make_estimator(
     bms: BmsParameters, battery: BatteryParameters, cell: CellTables, dt_s: float
 ) -> SocEstimator:
-    """The SoC estimator of ``bms.soc_source`` (not ``true``), at cell or pack level."""
+    """The SoC estimator of ``bms.soc_source`` (not ``true``), at cell or pack level.
+
+    On an LMN plant pack the default model is the plant's cell model (its capacity too);
+    an explicit ``bms.model_file`` wins, with a warning if its capacity is not the plant's.
+    """
     from nrmm.battery.estimation.coulomb import CoulombCounter
 
     cell_level = bms.estimator_level == "cell"
     n_s, n_p = (1, 1) if cell_level else (battery.n_series, battery.n_parallel)
+    lmn = plant_cell_model(battery)
+    capacity_Ah = plant_cell_capacity_Ah(battery)[0]
     if bms.soc_source == "coulomb":
         return CoulombCounter(
-            capacity_Ah=battery.cell_capacity_Ah * n_p,
-            coulombic_efficiency=battery.charge_efficiency,
+            capacity_Ah=capacity_Ah * n_p, coulombic_efficiency=battery.charge_efficiency
+        )
+    noise_V = bms.ekf_voltage_noise_V / (battery.n_series if cell_level else 1)
+    if bms.soc_source == "ekf" and lmn is not None and not bms.model_file:
+        from nrmm.simulation.lmn_ekf import LmnEkfSocEstimator
+
+        return LmnEkfSocEstimator(
+            lmn,
+            soc_process_noise=bms.ekf_soc_process_noise,
+            measurement_noise_V=noise_V,
+            initial_soc_sd=bms.initial_soc_sd_percent / 100.0,
+            voltage_margin_V=max(1.0, 50.0 * noise_V),
+            n_series=n_s,
+            n_parallel=n_p,
         )
     if bms.soc_source == "ekf":
         from nrmm.battery.estimation.ekf import EkfSocEstimator
 
         if bms.model_file:
             cell_model = _load_model_file(bms.model_file, "ecm2rc", "ekf")
+            check_capacity(
+                float(cell_model.capacity_Ah_), f"capacity_Ah of bms.model_file {bms.model_file}",
+                battery,
+            )  # fmt: skip
         else:
-            cell_model = ecm_from_cell_tables(
-                cell, battery.cell_capacity_Ah, battery.charge_efficiency, dt_s
-            )
-        model = _ecm_for_loop(cell_model, dt_s, n_s, n_p)
-        noise_V = bms.ekf_voltage_noise_V / (battery.n_series if cell_level else 1)
+            cell_model = ecm_from_cell_tables(cell, capacity_Ah, battery.charge_efficiency, dt_s)
         return EkfSocEstimator(
-            model,
+            _ecm_for_loop(cell_model, dt_s, n_s, n_p),
             process_noise=(bms.ekf_soc_process_noise, 1e-4, 1e-4),
             measurement_noise_V=noise_V,
             initial_soc_sd=bms.initial_soc_sd_percent / 100.0,
             voltage_margin_V=max(1.0, 50.0 * noise_V),
         )
     if bms.soc_source == "fuzzy":
-        from nrmm.battery.estimation.fuzzy import FuzzySocObserver
-
-        if not bms.model_file or not cell_level:
-            raise ValueError(
-                "soc_source 'fuzzy': expected bms.model_file (an LMN cell model file) and "
-                "bms.estimator_level = 'cell'"
-            )
-        observer: Any = FuzzySocObserver(_load_model_file(bms.model_file, "lmn", "fuzzy"))
-        return cast(SocEstimator, observer)
+        return _fuzzy_observer(bms, battery, lmn, dt_s)
     raise ValueError(f"soc_source {bms.soc_source!r}: no estimator (expected ekf|coulomb|fuzzy)")
+
+
+def _fuzzy_observer(
+    bms: BmsParameters, battery: BatteryParameters, lmn: Any | None, dt_s: float
+) -> SocEstimator:
+    """The fuzzy observer on ``bms.model_file``, else on the LMN plant's cell model."""
+    from nrmm.battery.estimation.fuzzy import FuzzySocObserver
+
+    if bms.estimator_level != "cell" or not (bms.model_file or lmn is not None):
+        raise ValueError(
+            "soc_source 'fuzzy': expected bms.estimator_level = 'cell' and an LMN cell model: "
+            "bms.model_file, or the plant's (battery.pack_model = 'lmn')"
+        )
+    if bms.model_file:
+        model = _load_model_file(bms.model_file, "lmn", "fuzzy")
+        check_capacity(
+            float(model.capacity_Ah_), f"capacity_Ah of bms.model_file {bms.model_file}", battery
+        )
+        name = f"bms.model_file {bms.model_file}"
+    else:
+        model, name = lmn, "battery.cell_model_file"
+    if abs(float(model.dt_s_) - dt_s) > 1e-9:
+        raise ValueError(
+            f"soc_source 'fuzzy': the LMN of {name} is sampled at {model.dt_s_} s, the loop at "
+            f"{dt_s} s (the observer runs at its model's rate)"
+        )
+    return cast(SocEstimator, FuzzySocObserver(model))
 
 
 class OnboardBms:
