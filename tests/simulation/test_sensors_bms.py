@@ -99,9 +99,9 @@ def test_ecm_from_cell_tables_reproduces_the_pack_cell_exactly():
     assert Curve(model.soc_grid_, model.ocv_V_[:, 0]).scalar(0.5) == pytest.approx(3.295)
 
 
-def test_fuzzy_without_an_lmn_model_file_is_refused_clearly():
-    plant = ParallelHybridPlant()
-    with pytest.raises(ValueError, match=r"fuzzy.*expected bms.model_file"):
+def test_fuzzy_without_any_lmn_cell_model_is_refused_clearly():
+    plant = ParallelHybridPlant()  # the ECM pack: no LMN of the plant to fall back on
+    with pytest.raises(ValueError, match=r"fuzzy.*an LMN cell model: bms.model_file"):
         make_bms(BmsParameters(), plant.config.battery, plant.pack.cell, 0.01, "fuzzy")
 
 

@@ -202,14 +202,16 @@ class ParallelHybridPlant:
         self._voltage_max = self.config.battery.voltage_max_V
 
     def initial_state(self, speed_rad_s: float) -> PlantState:
-        """Running at ``speed_rad_s``, torques zero, the pack at its initial state."""
+        """Running at ``speed_rad_s``, torques zero, the pack at its initial state with its
+        terminal voltage at rest (zero current: the OCV of the ECM pack; the LMN pack's cells on
+        the hysteresis branch they start on, not the mean of both branches)."""
         if not speed_rad_s >= self._stall:
             raise ValueError(
                 f"speed_rad_s: expected a running engine (>= {self._stall:.1f} rad/s), "
                 f"got {speed_rad_s!r}"
             )
         pack = self.pack.initial_state()
-        v = self.pack.open_circuit_voltage_V(pack)
+        v = self.pack.voltage_V(pack, 0.0)
         return PlantState(
             float(speed_rad_s), 0.0, 0.0, pack.soc, pack.temperature_degC,
             self.config.isg.initial_degC, v, False,
