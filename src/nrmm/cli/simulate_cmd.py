@@ -78,8 +78,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         choices=SOC_SOURCES,
         help="where the energy manager's SoC comes from: true (the plant's SoC) or an onboard "
         "estimator on the pack's measured current, voltage and temperature with the machine "
-        "file's sensor errors (ekf: on the pack's cell tables or the [bms] model_file; coulomb; "
-        "fuzzy: not available yet). Default: the machine file's [bms] soc_source, 'true' in the "
+        "file's sensor errors (ekf: on the [bms] model_file, else on the ECM pack's cell tables "
+        "or the LMN pack's cell model; coulomb; fuzzy: on an LMN, the [bms] model_file or the "
+        "LMN pack's cell model). Default: the machine file's [bms] soc_source, 'true' in the "
         "shipped one. With an estimator the true-SoC run is made too, for the comparison",
     )
     parser.add_argument(
@@ -264,12 +265,21 @@ def _soc_source(args: argparse.Namespace, config: Any) -> str:
     return source
 
 
-def _make_bms(config: Any, plant: Any, source: str) -> Any:
-    from nrmm.simulation.bms import make_bms
+def _make_bms(config: Any, plant: Any, source: str) -> tuple[Any, list[str]]:
+    """The onboard BMS (None for the true SoC) and its model-mismatch warnings (also printed)."""
+    import warnings
+
+    from nrmm.simulation.bms import BmsModelMismatchWarning, make_bms
 
     if source == "true":
-        return None
-    return make_bms(config.bms, config.battery, plant.pack_model.cell, config.dt_s, source)
+        return None, []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BmsModelMismatchWarning)
+        bms = make_bms(config.bms, config.battery, plant.pack_model.cell, config.dt_s, source)
+    notes = [str(w.message) for w in caught if issubclass(w.category, BmsModelMismatchWarning)]
+    for note in notes:
+        print(f"warning: {note}", file=sys.stderr, flush=True)
+    return bms, notes
 
 
 def _dp_info(args: argparse.Namespace, strategy: Any) -> dict[str, Any]:
@@ -307,7 +317,8 @@ def run_simulate(args: argparse.Namespace) -> int:
         cycle = _load_cycle(args.cycle, args.resample)
         warnings = check_load(cycle, config, args.strategy, args.cycle, args.accept_implausible)
         plant, strategy = _plant_and_strategy(args, config, cycle)
-        bms = _make_bms(config, plant, soc_source)
+        bms, bms_warnings = _make_bms(config, plant, soc_source)
+        warnings = [*warnings, *bms_warnings]
         dp_info = _dp_info(args, strategy) if args.strategy == "dp" else {}
         progress = len(cycle) * args.repeat > _PROGRESS_STEPS
         run = {
