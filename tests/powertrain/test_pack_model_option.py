@@ -83,9 +83,11 @@ def test_a_relative_cell_model_file_starts_at_the_machine_file(tmp_path):
 def test_the_lmn_plant_steps_and_reports_the_networks_voltage():
     plant = ParallelHybridPlant(_lmn_config())
     state = plant.initial_state(140.0)
-    assert state.voltage_V == pytest.approx(
-        plant.pack.open_circuit_voltage_V(plant.pack.initial_state())
-    )
+    # at rest the cells sit on the discharge branch they start on: the network's local
+    # models at zero current (every low pass at zero), n_s cells in series
+    coef = plant.pack.cell_step.blend(0.5, 25.0, -1.0)
+    n_s = plant.config.battery.n_series
+    assert state.voltage_V == pytest.approx(n_s * (coef[0] + coef[1] * 0.5), rel=1e-12)
     for _ in range(50):  # the ISG motoring: the pack discharges, its voltage sags below V0
         state, current, voltage, *_ = plant.step(state, 300.0, 200.0, 60e3)
     assert current < 0.0 and voltage < plant.pack.open_circuit_voltage_V(
