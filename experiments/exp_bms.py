@@ -27,7 +27,8 @@ Two plant packs (``--packs``, default both):
 - ``lmn``: the LMN cell pack (``[battery] pack_model = "lmn"``, the shipped cell model) with the
   controllers on the tables extracted from it; the BMS's models are the plant's cell model
   (``ekf``: the EKF on the LMN, ``fuzzy``: the fuzzy observer on it, both with the model's
-  4.31 Ah). Strategies ``hybrid-mpc``, ``hybrid-rule``.
+  4.31 Ah; the fuzzy observer's ``[bms] fuzzy_measurement_noise`` was chosen on generated
+  cycles of other seeds, not on these). Strategies ``hybrid-mpc``, ``hybrid-rule``.
 
 ``--estimators`` and ``--strategies`` given explicitly apply to every pack.
 

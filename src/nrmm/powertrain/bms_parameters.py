@@ -148,6 +148,11 @@ class BmsParameters:
         The EKF's measurement noise (pack level, V; divided by n_s at cell level).
     ekf_soc_process_noise
         The EKF's SoC process noise variance per sample (fraction²).
+    fuzzy_measurement_noise
+        The fuzzy observer's measurement noise ``R`` in its normalised voltage units (with its
+        process noise ``Q = I``): 2.5e7 chosen in the loop on the LMN pack on generated training
+        cycles (load-carry seed 1, excavator seed 2, 200 s; 2.5e4 .. 2.5e7 tried); the observer's
+        own default 2.5e4 (section 3.7.1) gave up to 3.7 %-points of RMSE there.
     current_zero_calibration_s
         Length of the current sensor's zero calibration at key-on (contactors open, the true
         current is zero): the BMS averages the readings and subtracts the mean from every later
@@ -165,6 +170,7 @@ class BmsParameters:
     initial_soc_sd_percent: float = 2.0
     ekf_voltage_noise_V: float = 1.0
     ekf_soc_process_noise: float = 1e-10
+    fuzzy_measurement_noise: float = 2.5e7
     current_zero_calibration_s: float = 2.0
     sensors: PackSensorErrors = field(default_factory=PackSensorErrors)
     seed: int = 1
@@ -194,6 +200,11 @@ class BmsParameters:
             raise ValueError(
                 "bms.ekf_soc_process_noise: expected a number >= 0, "
                 f"got {self.ekf_soc_process_noise!r}"
+            )
+        if not (math.isfinite(self.fuzzy_measurement_noise) and self.fuzzy_measurement_noise > 0):
+            raise ValueError(
+                "bms.fuzzy_measurement_noise: expected a number > 0, "
+                f"got {self.fuzzy_measurement_noise!r}"
             )
         calibration = self.current_zero_calibration_s
         if not (math.isfinite(calibration) and 0.0 <= calibration <= 600.0):
@@ -244,6 +255,7 @@ def bms_from_mapping(raw: Any) -> BmsParameters:
         "initial_soc_sd_percent": float,
         "ekf_voltage_noise_V": float,
         "ekf_soc_process_noise": float,
+        "fuzzy_measurement_noise": float,
         "current_zero_calibration_s": float,
         "seed": int,
     }

@@ -256,7 +256,8 @@ def _fuzzy_observer(
             f"soc_source 'fuzzy': the LMN of {name} is sampled at {model.dt_s_} s, the loop at "
             f"{dt_s} s (the observer runs at its model's rate)"
         )
-    return cast(SocEstimator, FuzzySocObserver(model))
+    observer = FuzzySocObserver(model, measurement_noise=bms.fuzzy_measurement_noise)
+    return cast(SocEstimator, observer)
 
 
 class OnboardBms:
