@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from nrmm.powertrain.bms_parameters import BmsParameters, bms_from_mapping
+from nrmm.powertrain.machine_sections import section_from_mapping
 
 __all__ = [
     "DEFAULT_MACHINE_FILE",
@@ -468,58 +469,6 @@ class PowertrainConfig:
             )
 
 
-# TOML key -> (dataclass field, factor to SI)
-_CONVERSIONS: dict[str, tuple[str, float]] = {
-    "speed_min_rpm": ("speed_min_rad_s", RPM_TO_RAD_S),
-    "speed_max_rpm": ("speed_max_rad_s", RPM_TO_RAD_S),
-    "stall_speed_rpm": ("stall_speed_rad_s", RPM_TO_RAD_S),
-    "rated_speed_rpm": ("rated_speed_rad_s", RPM_TO_RAD_S),
-    "source_rated_speed_rpm": ("source_rated_speed_rad_s", RPM_TO_RAD_S),
-    "idle_speed_rpm": ("idle_speed_rad_s", RPM_TO_RAD_S),
-    "max_speed_rpm": ("max_speed_rad_s", RPM_TO_RAD_S),
-    "rated_power_kW": ("rated_power_W", 1e3),
-    "source_rated_power_kW": ("source_rated_power_W", 1e3),
-    "max_power_kW": ("max_power_W", 1e3),
-    "peak_power_kW": ("peak_power_W", 1e3),
-    "source_peak_power_kW": ("source_peak_power_W", 1e3),
-    "soc_min_percent": ("soc_min", 0.01),
-    "soc_max_percent": ("soc_max", 0.01),
-    "initial_soc_percent": ("initial_soc", 0.01),
-}
-
-
-def _section(cls: type, name: str, raw: dict[str, Any], base_dir: Path | None) -> Any:
-    from nrmm.powertrain.map_files import resolve_reference
-
-    if not isinstance(raw, dict):
-        raise ValueError(f"[{name}]: expected a section with its keys, got {raw!r}")
-    allowed = {f.name for f in fields(cls)}
-    kwargs: dict[str, Any] = {}
-    for key, value in raw.items():
-        field_name, factor = _CONVERSIONS.get(key, (key, 1.0))
-        if field_name not in allowed:
-            raise ValueError(
-                f"[{name}] {key}: unknown parameter; expected one of "
-                f"{sorted(allowed | {k for k, (f, _) in _CONVERSIONS.items() if f in allowed})}"
-            )
-        if isinstance(value, list):
-            value = tuple(float(v) for v in value)
-        elif isinstance(value, str) and field_name.endswith("_file"):
-            value = resolve_reference(value, base_dir)
-        elif factor != 1.0:
-            value = float(value) * factor
-        kwargs[field_name] = value
-    try:
-        return cls(**kwargs)
-    except ValueError as err:  # name the file's key beside the SI field it became
-        text = str(err)
-        for key in raw:
-            field_name = _CONVERSIONS.get(key, (key, 1.0))[0]
-            if field_name != key:
-                text = text.replace(f"{name}.{field_name}", f"[{name}] {key} ({field_name})")
-        raise ValueError(text) from None
-
-
 def load_powertrain_config(path: str | Path | None = None) -> PowertrainConfig:
     """Load and validate a powertrain TOML file (default: the shipped Table 5.1 file).
 
@@ -601,7 +550,8 @@ def _config_from_mapping(
             f"expected {sorted([*sections, 'simulation', 'bms'])}"
         )
     kwargs: dict[str, Any] = {
-        name: _section(cls, name, raw.get(name, {}), base_dir) for name, cls in sections.items()
+        name: section_from_mapping(cls, name, raw.get(name, {}), base_dir)
+        for name, cls in sections.items()
     }
     bms = bms_from_mapping(raw.get("bms", {}))
     if bms.model_file:
