@@ -127,8 +127,8 @@ def _stretched(table: pd.DataFrame, factors: np.ndarray, dt_s: float) -> pd.Data
 def _pause(table: pd.DataFrame, length_s: float, dt_s: float) -> pd.DataFrame:
     """An idling machine for ``length_s``: the last load and accelerator held, speed 0."""
     n = max(1, round(length_s / dt_s))
-    last = table.iloc[-1]
-    out = {c: np.full(n, float(last[c])) for c in table}
+    last = table.iloc[-1].to_numpy(float)
+    out = {c: np.full(n, value) for c, value in zip(table.columns, last, strict=True)}
     if "driving_speed_m_s" in out:
         out["driving_speed_m_s"][:] = 0.0
     return pd.DataFrame(out)

@@ -154,8 +154,11 @@ class DOptimalDesign:
                 break
             u = trial
             n_iter += 1
-            value, g = evaluate(u, True)
+            value, g_new = evaluate(u, True)
             history.append(value)
+            if g_new is None:  # an improved design with a singular FIM cannot happen; keep g
+                break
+            g = g_new
             eta *= 1.5
         self.active_models_ = active
         self.current_A_ = u

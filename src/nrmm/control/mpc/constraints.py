@@ -50,6 +50,8 @@ from nrmm.powertrain.pack import PackState
 from nrmm.powertrain.parameters import BatteryParameters, ShaftParameters, rpm_to_rad_s
 
 if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
     from nrmm.control.base import HybridPlant, Observation, Pack
     from nrmm.powertrain.engine import Engine
     from nrmm.powertrain.isg import Isg
@@ -349,7 +351,7 @@ class RateBounds(NamedTuple):
     reach_hi: np.ndarray
 
 
-def rate_bounds(rate_min_Nm: np.ndarray, rate_max_Nm: np.ndarray, n_c: int) -> RateBounds:
+def rate_bounds(rate_min_Nm: ArrayLike, rate_max_Nm: ArrayLike, n_c: int) -> RateBounds:
     """:class:`RateBounds` for the increment limits per sample of (T_ice,set, T_isg,set)."""
     d_lo = np.array(rate_min_Nm, float)
     d_hi = np.array(rate_max_Nm, float)
