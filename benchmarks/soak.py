@@ -21,10 +21,15 @@ Reported (printed, and written to ``results/bench/soak.json``):
   p99 of every segment;
 * fault, flag and fallback counts over the run, segments that stalled, steps with a non-finite
   set-point at the plant (must be 0);
-* SoC-estimate drift: reported as absent; the runner has no BMS estimator in the loop (the
-  controllers read the plant's SoC).
+* the onboard BMS's SoC estimate (``--soc-source``, default the fuzzy observer, on the plant's
+  ``--pack``, default the LMN pack): it runs on the pack's measured signals with the machine
+  file's sensor errors and carries its estimate from segment to segment (it is never told the
+  truth again); reported per segment (RMSE, largest and final error against the true SoC) and
+  as the drift, the final error of the first and of the last segment and the largest over the
+  shift. ``--soc-source true``: no BMS, the controllers read the plant's SoC.
 
-Run: ``python benchmarks/soak.py [--hours 8] [--segment-min 10] [--seed 1] [--out results/soak]``.
+Run: ``python benchmarks/soak.py [--hours 8] [--segment-min 10] [--seed 1] [--out results/soak]
+[--pack lmn|ecm] [--soc-source fuzzy|ekf|coulomb|true]``.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ import json
 import platform
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -44,8 +50,9 @@ import pyarrow.parquet as pq
 
 from nrmm.control import make_strategy
 from nrmm.cycles import operating_session
-from nrmm.powertrain import ParallelHybridPlant
+from nrmm.powertrain import ParallelHybridPlant, load_powertrain_config
 from nrmm.simulation import RepetitionRecord, default_fault_plan, simulate
+from nrmm.simulation.bms import make_bms
 from nrmm.simulation.results import COUNT_KEYS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,10 +94,37 @@ class _Writer:
             self.writer.close()
 
 
-def run_soak(hours: float, segment_min: float, seed: int, out: Path) -> dict[str, Any]:
+def _machine(pack: str, soc_source: str) -> tuple[ParallelHybridPlant, Any]:
+    """The hybrid plant with the ``pack`` model and its onboard BMS (None for the true SoC)."""
+    config = load_powertrain_config()
+    config = replace(config, battery=replace(config.battery, pack_model=pack))
+    plant = ParallelHybridPlant(config)
+    bms = make_bms(config.bms, config.battery, plant.pack_model.cell, config.dt_s, soc_source)
+    return plant, bms
+
+
+def _estimation(summaries: list[dict[str, Any]]) -> dict[str, Any] | str:
+    """The BMS's estimate over the shift: per segment and its drift (percentage points)."""
+    if not summaries:
+        return "absent: the controllers read the plant's SoC (--soc-source true)"
+    per = {k: [100.0 * s[f"soc_estimation_{k}"] for s in summaries]
+           for k in ("rmse", "max_error", "final_error")}  # fmt: skip
+    return {
+        "soc_source": summaries[0]["soc_source"],
+        "per_segment_pct": per,
+        "final_error_first_segment_pct": per["final_error"][0],
+        "final_error_last_segment_pct": per["final_error"][-1],
+        "max_error_pct": max(per["max_error"]),
+    }
+
+
+def run_soak(
+    hours: float, segment_min: float, seed: int, out: Path, pack: str, soc_source: str
+) -> dict[str, Any]:
     """The soak (module docstring); returns the report."""
     out.mkdir(parents=True, exist_ok=True)
-    plant = ParallelHybridPlant()
+    plant, bms = _machine(pack, soc_source)
+    estimates: list[dict[str, Any]] = []
     rss_start = _rss_mb()  # before any closed loop (libraries and plant maps loaded)
     segment_s = segment_min * 60.0
     n_segments = max(1, round(hours * 3600.0 / segment_s))
@@ -116,8 +150,12 @@ def run_soak(hours: float, segment_min: float, seed: int, out: Path) -> dict[str
                 faults=default_fault_plan(seed * 100_000 + i),
                 initial_state=state,
                 on_repetition=ends.append,
+                bms=bms,
+                bms_resumes=state is not None,  # the BMS stays on through the shift
             )
             s = result.summary
+            if bms is not None:
+                estimates.append(s)
             for key in COUNT_KEYS:
                 counts[key] += int(s.get(key, 0))
             stalled += bool(s["stalled"])
@@ -131,10 +169,13 @@ def run_soak(hours: float, segment_min: float, seed: int, out: Path) -> dict[str
             del result, strategy, cycle, ends
             rss.append(_rss_mb())
             elapsed = time.perf_counter() - start
+            soc_note = ""
+            if bms is not None:
+                soc_note = f", SoC error {100 * s['soc_estimation_final_error']:+.2f} %-points"
             print(
                 f"segment {i + 1}/{n_segments} {name}: RSS {rss[-1]:.0f} MB, "
                 f"{(i + 1) * segment_s / 3600:.2f} h simulated in {elapsed / 60:.1f} min, "
-                f"faults so far {counts['fault_steps']} steps",
+                f"faults so far {counts['fault_steps']} steps{soc_note}",
                 flush=True,
             )
     finally:
@@ -145,6 +186,7 @@ def run_soak(hours: float, segment_min: float, seed: int, out: Path) -> dict[str
         "segment_min": segment_min,
         "seed": seed,
         "strategies": list(STRATEGIES),
+        "pack_model": pack,
         "rss_start_MB": rss_start,
         "rss_after_first_segment_MB": rss[0],
         "rss_end_MB": rss[-1],
@@ -155,7 +197,7 @@ def run_soak(hours: float, segment_min: float, seed: int, out: Path) -> dict[str
         "controller_step_ms_p99_per_segment": p99_per_segment,
         "counts": counts,
         "stalled_segments": stalled,
-        "soc_estimate_drift": "absent: no BMS estimator in the runner's loop",
+        "soc_estimate_drift": _estimation(estimates),
         "wall_clock_s": time.perf_counter() - start,
         "machine": platform.platform(),
         "python": sys.version.split()[0],
@@ -169,10 +211,16 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", default=str(ROOT / "results" / "soak"))
     parser.add_argument("--rss-margin-mb", type=float, default=50.0)
+    parser.add_argument("--pack", choices=("lmn", "ecm"), default="lmn")
+    parser.add_argument(
+        "--soc-source", choices=("fuzzy", "ekf", "coulomb", "true"), default="fuzzy"
+    )
     args = parser.parse_args()
     if not (args.hours > 0 and args.segment_min > 0):
         parser.error("--hours and --segment-min: expected numbers > 0")
-    report = run_soak(args.hours, args.segment_min, args.seed, Path(args.out))
+    report = run_soak(
+        args.hours, args.segment_min, args.seed, Path(args.out), args.pack, args.soc_source
+    )
     growth = report["rss_end_MB"] - report["rss_after_first_segment_MB"]
     report["rss_growth_MB"] = growth
     report["rss_margin_MB"] = args.rss_margin_mb

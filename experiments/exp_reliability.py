@@ -29,6 +29,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from _cache import cached_json, commits_of
@@ -137,6 +138,27 @@ def fault_injection(session_s: float, rate_per_h: float, seed: int) -> dict[str,
     return {"runs": runs, "default_plan": plan}
 
 
+def _pack_note(soak: dict[str, object]) -> str:
+    return f", {str(soak['pack_model']).upper()} pack" if "pack_model" in soak else ""
+
+
+def _drift_rows(drift: Any) -> list[list[Any]]:
+    """The soak's SoC-estimate rows: the BMS's error over the shift (percentage points)."""
+    if not isinstance(drift, dict):  # no BMS in the loop: the reason
+        return [["SoC-estimate drift", drift]]
+    per = drift["per_segment_pct"]
+    return [
+        ["BMS SoC estimator (never reset in the shift)", drift["soc_source"]],
+        [
+            "SoC error at the end of the first / last segment",
+            f"{drift['final_error_first_segment_pct']:+.2f} / "
+            f"{drift['final_error_last_segment_pct']:+.2f} %-points",
+        ],
+        ["largest SoC error over the shift", f"{drift['max_error_pct']:.2f} %-points"],
+        ["SoC RMSE per segment (%-points)", ", ".join(f"{v:.2f}" for v in per["rmse"])],
+    ]
+
+
 def markdown(payload: dict[str, object], soak: dict[str, object] | None) -> str:
     c = payload["campaign"]
     tally = c["tally"]
@@ -222,7 +244,8 @@ def markdown(payload: dict[str, object], soak: dict[str, object] | None) -> str:
             [
                 "operation",
                 f"{soak['hours']:.2f} h ({soak['segments']} segments of "
-                f"{soak['segment_min']:.0f} min, hybrid-mpc and ecms alternating)",
+                f"{soak['segment_min']:.0f} min, hybrid-mpc and ecms alternating"
+                f"{_pack_note(soak)})",
             ],
             *(
                 [["resident memory at the start", f"{soak['rss_start_MB']:.0f} MB"]]
@@ -270,7 +293,7 @@ def markdown(payload: dict[str, object], soak: dict[str, object] | None) -> str:
             ],
             ["non-finite set-points at the plant", counts["nonfinite_setpoints"]],
             ["stalled segments", soak["stalled_segments"]],
-            ["SoC-estimate drift", soak["soc_estimate_drift"]],
+            *_drift_rows(soak["soc_estimate_drift"]),
         ]
         parts += [
             markdown_table(["quantity", "value"], rows),

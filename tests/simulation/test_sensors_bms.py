@@ -11,6 +11,7 @@ from nrmm.control import make_strategy
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ParallelHybridPlant
 from nrmm.powertrain.bms_parameters import (
+    IDEAL_CHANNEL,
     BmsParameters,
     PackSensorErrors,
     SensorChannelErrors,
@@ -226,3 +227,25 @@ def test_a_model_file_and_the_pack_level_give_the_built_in_cell_level_estimate(t
     np.testing.assert_allclose(pack_level, built_in, atol=1e-9)
     error = np.abs(built_in - truth)
     assert error[0] > 0.02 and error[300:].max() < 0.01  # started 3 %-points high, converged
+
+
+@pytest.mark.slow
+def test_a_resumed_bms_carries_its_estimate_into_the_next_run():
+    """A shift in two runs: coulomb counting with a 1 A current offset drifts over both runs
+    when the BMS resumes (offset × elapsed time / capacity), and restarts when it is reset."""
+    offset = SensorChannelErrors(full_scale=200.0, offset_percent_full_scale=0.5)
+    sensors = PackSensorErrors(offset, IDEAL_CHANNEL, IDEAL_CHANNEL)
+    cycle = reference_cycle(1).iloc[:1000]  # 10 s
+    plant = ParallelHybridPlant()
+    params = BmsParameters(sensors=sensors, current_zero_calibration_s=0.0)
+    errors = {}
+    for resumes in (True, False):
+        bms = make_bms(params, plant.config.battery, plant.pack.cell, plant.dt_s, "coulomb")
+        ends: list = []
+        simulate(cycle, make_strategy("hybrid-rule"), plant, bms=bms, on_repetition=ends.append)
+        second = simulate(cycle, make_strategy("hybrid-rule"), plant, bms=bms,
+                          initial_state=ends[-1].end_state, bms_resumes=resumes)  # fmt: skip
+        errors[resumes] = second.summary["soc_estimation_final_error"]
+    per_run = 1.0 * 10.0 / (3600.0 * 8.8)  # 1 A for 10 s into the 8.8 Ah cell pair
+    assert errors[True] == pytest.approx(2 * per_run, rel=0.05)
+    assert errors[False] == pytest.approx(per_run, rel=0.05)

@@ -309,6 +309,11 @@ class OnboardBms:
         self._held = (math.nan, math.nan, math.nan)
         self.log: list[tuple[float, float, float, float]] = []
 
+    def resume(self) -> None:
+        """Go on from the end of the previous run (the BMS stayed powered): the estimator
+        keeps its state and the zero-current calibration holds; only the log starts anew."""
+        self.log = []
+
     def _calibrate_zero(self) -> float:
         """Mean reading of the current sensor at zero current (0 without a calibration)."""
         if self.zero_calibration_samples <= 0:

@@ -193,6 +193,7 @@ def simulate(
     keep_table: bool = True,
     initial_state: PlantState | None = None,
     bms: OnboardBms | None = None,
+    bms_resumes: bool = False,
 ) -> SimulationResult:
     """Run ``strategy`` on ``plant`` over a duty cycle (repeated ``n_repeats`` times).
 
@@ -225,6 +226,9 @@ def simulate(
         estimate and measured signals instead of the plant's truth (faults act on what it
         delivers); the tables gain the estimate and the readings, the summary the estimation
         error. Default: the true SoC.
+    bms_resumes : bool
+        The BMS goes on from its estimate at the end of its previous run (a shift continued
+        from ``initial_state``) instead of starting at the true SoC plus its initial error.
 
     Returns
     -------
@@ -235,7 +239,7 @@ def simulate(
     with threadpool_limits(limits=1, user_api="blas"):  # module docstring: BLAS threads
         return _simulate(
             cycle, strategy, plant, n_repeats, progress, soot_transient_gain, faults,
-            on_repetition, finished, keep_table, initial_state, bms,
+            on_repetition, finished, keep_table, initial_state, bms, bms_resumes,
         )  # fmt: skip
 
 
@@ -252,6 +256,7 @@ def _simulate(
     keep_table: bool,
     initial_state: PlantState | None,
     bms: OnboardBms | None,
+    bms_resumes: bool,
 ) -> SimulationResult:
     """The body of :func:`simulate`, under its BLAS thread limit."""
     plant = plant if plant is not None else ConventionalPlant()
@@ -268,7 +273,9 @@ def _simulate(
     first = CycleInput(*(float(table[c].iloc[0]) if c in table else math.nan for c in names))
     w0 = guard.reset(plant, first)
     state = initial_state if initial_state is not None else plant.initial_state(w0)
-    if bms is not None:
+    if bms is not None and bms_resumes:
+        bms.resume()
+    elif bms is not None:
         bms.reset(state.soc)
     injector = None
     if faults is not None and not faults.empty:
