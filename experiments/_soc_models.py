@@ -104,10 +104,13 @@ def panasonic_model(kind: str, split: str):
 
 
 def model_paths() -> list[Path]:
+    """Every Panasonic model file and its configuration, each fitted first if missing (so that
+    a stage's cache key, which hashes them, is the same before and after its first run)."""
+    for split in ("tuning", "final"):
+        for kind in ("ecm2rc", "lmn"):
+            panasonic_model(kind, split)
     return sorted(OUT.glob("panasonic_*_*.json"))
 
 
 if __name__ == "__main__":
-    for split in ("tuning", "final"):
-        for kind in ("ecm2rc", "lmn"):
-            panasonic_model(kind, split)
+    model_paths()
