@@ -12,7 +12,12 @@ steps), controller and plant together. Two figures are checked against targets:
   (the budget is t_s,m = 250 ms; the dissertation's dSpace platform ran 3 FMPC iterations per
   master step).
 
-Each is printed with PASS/FAIL. CPU time still depends on what else runs on the machine (caches,
+Each is printed with PASS/FAIL. A second case, printed with its own verdict against the same
+real-time target but not gating the first, runs the loop as ``nrmm simulate --strategy hybrid-mpc
+--pack lmn --soc-source fuzzy`` builds it: the LMN plant pack (cells of the shipped virtual-cell
+model, the controllers on the V0/R tables extracted from it) and the onboard BMS with the fuzzy
+SoC observer between plant and controller (only this run is timed, not the CLI's true-SoC
+comparison run). CPU time still depends on what else runs on the machine (caches,
 memory bandwidth), so the load average is recorded with the figures; best of ``--repeats``.
 With ``--tracking`` the tracking master (eq. 4.50) with known and persistence forecasts at
 Q_m = 10 and 0.1 is timed too (wall and CPU per master step), as before the economic cost was
@@ -32,12 +37,15 @@ import json
 import os
 import platform
 import time
+import warnings
+from dataclasses import replace
 from pathlib import Path
 
 from nrmm.control import make_strategy
 from nrmm.cycles import reference_cycle
-from nrmm.powertrain import ParallelHybridPlant
+from nrmm.powertrain import ParallelHybridPlant, load_powertrain_config
 from nrmm.simulation import simulate
+from nrmm.simulation.bms import make_bms
 
 REALTIME_TARGET = 50.0  # simulated s per process-CPU s
 MASTER_CPU_P99_TARGET_MS = 15.0
@@ -60,12 +68,17 @@ FIELDS = (
 )
 
 
-def _run(duty_cycle, **strategy_params) -> dict:
-    """One closed-loop run: the summary fields and the real-time factor in CPU time."""
+def _run(duty_cycle, lmn_fuzzy: bool = False, **strategy_params) -> dict:
+    """One closed-loop run: the summary fields and the real-time factor in CPU time; with
+    ``lmn_fuzzy`` on the LMN plant pack with the fuzzy observer's SoC (module docstring)."""
     duration_s = float(duty_cycle["time_s"].iloc[-1] - duty_cycle["time_s"].iloc[0]) + 0.01
-    strategy, plant = make_strategy("hybrid-mpc", **strategy_params), ParallelHybridPlant()
+    bms = None
+    if lmn_fuzzy:
+        strategy, plant, bms = _lmn_fuzzy_loop(duty_cycle)
+    else:
+        strategy, plant = make_strategy("hybrid-mpc", **strategy_params), ParallelHybridPlant()
     start = time.process_time()
-    s = simulate(duty_cycle, strategy, plant)  # the controller's start-up and summary included
+    s = simulate(duty_cycle, strategy, plant, bms=bms)  # start-up and summary included
     cpu_s = time.process_time() - start
     row = {k: s.summary[k] for k in FIELDS}
     row["process_cpu_s"] = cpu_s
@@ -75,8 +88,24 @@ def _run(duty_cycle, **strategy_params) -> dict:
     return row
 
 
-def _best(duty_cycle, repeats: int, **strategy_params) -> dict:
-    rows = [_run(duty_cycle, **strategy_params) for _ in range(repeats)]
+def _lmn_fuzzy_loop(duty_cycle):
+    """Strategy, plant and BMS as ``nrmm simulate --strategy hybrid-mpc --pack lmn
+    --soc-source fuzzy`` builds them (src/nrmm/cli/simulate_cmd.py)."""
+    config = load_powertrain_config(None)
+    battery = replace(config.battery, pack_model="lmn", cell_model_file="")
+    config = replace(config, battery=battery)
+    plant = ParallelHybridPlant(config)
+    with warnings.catch_warnings():  # the model-mismatch notes the CLI prints
+        warnings.simplefilter("ignore")
+        bms = make_bms(config.bms, config.battery, plant.pack_model.cell, config.dt_s, "fuzzy")
+    strategy = make_strategy(
+        "hybrid-mpc", forecaster="cycle-detection", cycle=duty_cycle, config=config
+    )
+    return strategy, plant, bms
+
+
+def _best(duty_cycle, repeats: int, **params) -> dict:
+    rows = [_run(duty_cycle, **params) for _ in range(repeats)]
     return min(rows, key=lambda r: r["process_cpu_s"])
 
 
@@ -111,6 +140,15 @@ def main() -> int:
         f"{main_case['master_step_ms_p99']:.2f} ms; load average {load_before[0]:.2f})"
     )
     cases = {"hybrid-mpc economic cycle-detection": main_case}
+    print("running hybrid-mpc on the LMN pack with the fuzzy SoC observer ...", flush=True)
+    lmn_case = _best(cycle, args.repeats, lmn_fuzzy=True)
+    lmn_ok = lmn_case["realtime_factor_cpu"] >= REALTIME_TARGET
+    print(
+        f"LMN pack + fuzzy observer: real time x (CPU) {lmn_case['realtime_factor_cpu']:.1f} "
+        f"(target >= {REALTIME_TARGET:g}, not gating) {_verdict(lmn_ok)}; process CPU "
+        f"{lmn_case['process_cpu_s']:.2f} s, fuel {lmn_case['fuel_g']:.3f} g"
+    )
+    cases["hybrid-mpc LMN pack fuzzy SoC"] = lmn_case
     if args.tracking:
         for forecaster in ("known", "persistence"):
             for q_m in (10.0, 0.1):
@@ -142,7 +180,11 @@ def main() -> int:
             "realtime_factor_cpu_min": REALTIME_TARGET,
             "master_cpu_ms_p99_max": MASTER_CPU_P99_TARGET_MS,
         },
-        "pass": {"realtime_factor_cpu": rtf_ok, "master_cpu_ms_p99": p99_ok},
+        "pass": {
+            "realtime_factor_cpu": rtf_ok,
+            "master_cpu_ms_p99": p99_ok,
+            "lmn_fuzzy_realtime_factor_cpu": lmn_ok,
+        },
         "machine": {
             "platform": platform.platform(),
             "load_average_before": load_before,
