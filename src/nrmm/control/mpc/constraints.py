@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from nrmm.control.mpc.slave_kernel import fill_window_bounds
 from nrmm.powertrain.pack import PackState
 from nrmm.powertrain.parameters import BatteryParameters, ShaftParameters, rpm_to_rad_s
 
@@ -349,7 +350,11 @@ class RateBounds(NamedTuple):
     reach_hi: np.ndarray
 
 
-def rate_bounds(rate_min_Nm: np.ndarray, rate_max_Nm: np.ndarray, n_c: int) -> RateBounds:
+def rate_bounds(
+    rate_min_Nm: np.ndarray | tuple[float, float],
+    rate_max_Nm: np.ndarray | tuple[float, float],
+    n_c: int,
+) -> RateBounds:
     """:class:`RateBounds` for the increment limits per sample of (T_ice,set, T_isg,set)."""
     d_lo = np.array(rate_min_Nm, float)
     d_hi = np.array(rate_max_Nm, float)
@@ -376,20 +381,20 @@ def constraint_vectors(
     free_speed : ndarray (n_p,)
         Predicted speeds with ΔU = 0 (F x_s + Φ_z ΔZ, speed rows).
     """
-    n_c = rates.reach_hi.shape[0]
-    n, n_y = 2 * n_c, free_speed.shape[0]
+    n, n_y = rates.lb.shape[0] - 1, free_speed.shape[0]
     u0, u1 = float(u_prev[0]), float(u_prev[1])
     low = np.empty(n + 2 * n_y)
     high = np.empty(n + 2 * n_y)
-    # the reachable window minus u(k−1)
-    np.minimum(np.array([limits.ice_min_Nm - u0, limits.isg_min_Nm - u1]), rates.reach_hi,
-               out=low[:n].reshape(n_c, 2))  # fmt: skip
-    np.maximum(np.array([limits.ice_max_Nm - u0, limits.isg_max_Nm - u1]), rates.reach_lo,
-               out=high[:n].reshape(n_c, 2))  # fmt: skip
-    np.subtract(limits.speed_min_rad_s, free_speed, out=low[n : n + n_y])
-    high[n : n + n_y] = np.inf
-    low[n + n_y :] = -np.inf
-    np.subtract(limits.speed_max_rad_s, free_speed, out=high[n + n_y :])
+    window = (
+        limits.ice_min_Nm - u0,
+        limits.isg_min_Nm - u1,
+        limits.ice_max_Nm - u0,
+        limits.isg_max_Nm - u1,
+    )  # the reachable window minus u(k−1), then the soft speed rows: one compiled call
+    fill_window_bounds(
+        low, high, rates.reach_lo, rates.reach_hi, free_speed, window,
+        float(limits.speed_min_rad_s), float(limits.speed_max_rad_s),
+    )  # fmt: skip
     return rates.lb, rates.ub, low, high
 
 

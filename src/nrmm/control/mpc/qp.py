@@ -32,11 +32,13 @@ programming using recursive LDLᵀ updates", IEEE TAC 67(8), 2022.
 from __future__ import annotations
 
 import importlib
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
+from numba import njit
 
 __all__ = ["QP_BACKENDS", "QpResult", "QpSolver", "available_backends", "make_qp_solver"]
 
@@ -70,6 +72,26 @@ def available_backends() -> tuple[str, ...]:
             continue
         found.append(name)
     return tuple(found)
+
+
+# Compiled checks of the vectors of a solve: the same comparisons as numpy's
+# ``(lower <= upper).all()`` and ``np.isfinite(q).all()``, without the call overhead of each
+# ufunc and reduction (microseconds at the slave's 10 ms rate).
+@njit(cache=True)
+def _ordered_and_finite(lower: np.ndarray, upper: np.ndarray, q: np.ndarray) -> bool:
+    """``lower <= upper`` everywhere (False on NaN) and ``q`` finite."""
+    for i in range(lower.shape[0]):
+        if not lower[i] <= upper[i]:
+            return False
+    return _all_finite(q)
+
+
+@njit(cache=True)
+def _all_finite(x: np.ndarray) -> bool:
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            return False
+    return True
 
 
 def _vec(name: str, value: Any, n: int) -> np.ndarray:
@@ -145,6 +167,7 @@ class QpSolver:
         self._solve_backend = getattr(self, f"_solve_{self.backend}")
         # the read-only vectors given last, by name (None: copy the next one)
         self._last: dict[str, np.ndarray | None] = dict.fromkeys(("lb", "ub", "l", "u", "q"))
+        self._targets = {"lb": self.lb_, "ub": self.ub_, "l": self.l_, "u": self.u_, "q": self.q_}
         self._ready = True
         self.x_prev_: np.ndarray | None = None
 
@@ -159,18 +182,14 @@ class QpSolver:
         """Replace the given vectors (the structure stays)."""
         if not self._ready:
             raise ValueError("update: expected setup() first, got no problem")
-        last = self._last
-        for name, value, target in (
-            ("lb", lb, self.lb_),
-            ("ub", ub, self.ub_),
-            ("l", l, self.l_),
-            ("u", u, self.u_),
-            ("q", q, self.q_),
-        ):
+        last, targets = self._last, self._targets
+        for name, value in (("lb", lb), ("ub", ub), ("l", l), ("u", u), ("q", q)):
             if value is None or value is last[name]:
                 continue
-            if np.shape(value) != target.shape:
-                raise ValueError(f"{name}: expected shape {target.shape}, got {np.shape(value)}")
+            target = targets[name]
+            shape = value.shape if isinstance(value, np.ndarray) else np.shape(value)
+            if shape != target.shape:
+                raise ValueError(f"{name}: expected shape {target.shape}, got {shape}")
             target[:] = value
             # a read-only array that owns its data cannot change: given again, not copied again
             fixed = isinstance(value, np.ndarray) and value.base is None
@@ -179,6 +198,8 @@ class QpSolver:
 
     def _check(self) -> None:
         """Bounds ordered (this also rejects NaN), q finite."""
+        if _ordered_and_finite(self.lower_, self.upper_, self.q_):  # the usual case, at once
+            return
         if not (self.lower_ <= self.upper_).all():
             bad = np.flatnonzero(~(self.lower_ <= self.upper_))
             i = int(bad[0])
@@ -200,7 +221,7 @@ class QpSolver:
         except (ValueError, ArithmeticError, RuntimeError) as exc:  # library errors -> status
             x, status, iterations = None, f"failed ({type(exc).__name__}: {exc})", 0
         elapsed = time.perf_counter() - start
-        if status != "solved" or x is None or not np.isfinite(x).all():
+        if status != "solved" or x is None or not _all_finite(np.asarray(x, float)):
             status = status if status != "solved" else "failed (non-finite solution)"
             return QpResult(np.full(self.n_, np.nan), status, iterations, elapsed)
         self.x_prev_ = x

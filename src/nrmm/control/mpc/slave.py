@@ -42,6 +42,7 @@ from nrmm.control.mpc.constraints import (
     rate_bounds,
 )
 from nrmm.control.mpc.qp import QpResult, QpSolver, make_qp_solver
+from nrmm.control.mpc.slave_kernel import fill_state_vector
 from nrmm.control.mpc.slave_model import (
     SlaveModel,
     dare_terminal_weight,
@@ -59,6 +60,8 @@ __all__ = [
     "build_slave_problem",
     "slave_step",
 ]
+
+_NO_PREDICTION = np.empty(0)  # predicted_load_increments_Nm None: persistence
 
 
 @dataclass(frozen=True)
@@ -302,16 +305,22 @@ def slave_step(
     u0, u1 = u_prev.tolist()
     w_dmd, t_ice_dmd, t_isg_dmd = demand
     n_p = p.n_p
-    # v = [x_s; ΔZ; ω_dmd; u_dmd − u(k−1)] with x_s = [Δx_d(k); y(k)] (eq. 4.35)
-    v = np.empty(4 + n_p + 4)  # ... and a 1 that carries the slack's linear cost into q
-    np.subtract(x, state.x_prev, out=v[:3])
-    v[3] = x[0]
-    v[4] = load_torque_Nm - state.z_prev  # Δz(k), measured
-    if predicted_load_increments_Nm is None:
-        v[5 : 4 + n_p] = 0.0  # persistence: the load stays
-    else:
-        v[5 : 4 + n_p] = predicted_load_increments_Nm  # ΔZ_LP (eq. 4.40, 4.77)
-    v[4 + n_p :] = (w_dmd, t_ice_dmd - u0, t_isg_dmd - u1, 1.0)
+    # v = [x_s; ΔZ; ω_dmd; u_dmd − u(k−1); 1] with x_s = [Δx_d(k); y(k)] (eq. 4.35); the 1
+    # carries the slack's linear cost into q; ΔZ = [Δz(k) measured; ΔZ_LP (eq. 4.40, 4.77) or
+    # zeros (persistence: the load stays)]
+    v = np.empty(4 + n_p + 4)
+    predicted = _NO_PREDICTION
+    if predicted_load_increments_Nm is not None:
+        predicted = np.asarray(predicted_load_increments_Nm, float)
+        if predicted.shape != (n_p - 1,):
+            raise ValueError(
+                f"predicted_load_increments_Nm: expected shape ({n_p - 1},) or None, got "
+                f"{predicted.shape}"
+            )
+    fill_state_vector(
+        v, x, state.x_prev, float(load_torque_Nm - state.z_prev), predicted,
+        (float(w_dmd), float(t_ice_dmd - u0), float(t_isg_dmd - u1)),
+    )  # fmt: skip
     n_q = problem.H.shape[0]
     qs = problem.GS @ v  # one product for both
     q = qs[:n_q]  # eq. 4.38 through eq. 4.40, and ρ_1 of the slack
