@@ -124,3 +124,13 @@ def test_cell_tables_are_validated():
         CellTables((0.0, 1.0), (3.3,), (0.0, 1.0), (25.0, 30.0), ((1e-3, 1e-3), (1e-3, 1e-3)))
     with pytest.raises(ValueError, match="positive resistances"):
         CellTables((0.0, 1.0), (3.0, 3.4), (0.0, 1.0), (25.0, 30.0), ((0.0, 1e-3), (1e-3, 1e-3)))
+
+
+def test_current_fit_scalar_path_equals_the_array_path(isg):
+    fit = CurrentSurfaceFit().fit(isg)
+    rng = np.random.default_rng(3)
+    w, t = rng.uniform(100.0, 220.0, 50), rng.uniform(-500.0, 500.0, 50)
+    v = rng.uniform(450.0, 800.0, 50)  # inside and outside the levels (extrapolation)
+    expected = fit.current_A(w, t, v)
+    got = [fit.current_scalar_A(*point) for point in zip(w, t, v, strict=True)]
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-9)

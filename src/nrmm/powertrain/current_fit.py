@@ -15,6 +15,9 @@ reports its error. Signs follow docs/conventions.md: I > 0 charges, T > 0 drives
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_right
+
 import numpy as np
 
 from nrmm.powertrain.isg import Isg
@@ -110,6 +113,34 @@ class CurrentSurfaceFit:
             *(np.asarray(a, float) for a in (speed_rad_s, torque_Nm, voltage_V))
         )
         return self.between_levels_A(self.level_currents_A(w, t), vv.ravel()).reshape(w.shape)
+
+    def current_scalar_A(self, speed_rad_s: float, torque_Nm: float, voltage_V: float) -> float:
+        """:meth:`current_A` at one point, in floats (the master's offset filter asks for one
+        point every 0.25 s; the array path costs tens of microseconds in numpy overhead)."""
+        levels = self._levels_list()
+        w, t, v = float(speed_rad_s), float(torque_Nm), float(voltage_V)
+        terms = (1.0, w, t, w * w, t * t, w * t)  # eq. 4.14
+
+        rows = self._coefficient_rows()
+
+        def at(level: int) -> float:
+            return math.fsum(c * x for c, x in zip(rows[level], terms, strict=True))
+
+        if len(levels) == 1:
+            return at(0)
+        i = min(max(bisect_right(levels, v) - 1, 0), len(levels) - 2)
+        s = (v - levels[i]) / (levels[i + 1] - levels[i])  # eq. 4.16 (extrapolating outside)
+        lower, upper = at(i), at(i + 1)
+        return lower + s * (upper - lower)
+
+    def _levels_list(self) -> list[float]:
+        return [float(v) for v in self.voltages_V]
+
+    def _coefficient_rows(self) -> list[list[float]]:
+        rows = getattr(self, "_rows_memo", None)
+        if rows is None:
+            rows = self._rows_memo = self.coefficients_.tolist()
+        return rows
 
     def level_currents_A(self, speed_rad_s: np.ndarray, torque_Nm: np.ndarray) -> np.ndarray:
         """Eq. 4.14 at every voltage level: shape (number of points, number of levels).

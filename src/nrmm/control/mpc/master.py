@@ -505,10 +505,10 @@ class MasterMpc:
 
     def _update_offset(self, meas: MasterMeasurement) -> None:
         """δI: low-passed measured minus fitted mean current over the last interval."""
-        fitted = self.context.fit.current_A(
+        fitted = self.context.fit.current_scalar_A(
             meas.mean_speed_rad_s, meas.mean_torque_isg_Nm, meas.mean_voltage_V
         )
-        err = meas.mean_current_A - float(fitted)
+        err = meas.mean_current_A - fitted
         if not math.isfinite(err):
             return
         p = self.params

@@ -32,6 +32,7 @@ error does not bias the SoC prediction.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -196,8 +197,17 @@ def master_prediction_matrices(b: np.ndarray, n_c: int) -> tuple[np.ndarray, np.
         raise ValueError(f"n_c: expected an integer 1 <= n_c <= {n_p}, got {n_c!r}")
     c = np.cumsum(b)
     c_before = c - b  # Σ_{l<j} b(l)
-    Phi_z = np.tril(c[:, None] - c_before[None, :])  # eq. 4.56: Σ_{l=j}^{i-1} E_m(k|l)
+    Phi_z = np.zeros((n_p, n_p))  # eq. 4.56: Σ_{l=j}^{i-1} E_m(k|l), on and below the diagonal
+    np.subtract(c[:, None], c_before[None, :], out=Phi_z, where=_on_and_below(n_p))
     return -Phi_z[:, :n_c], Phi_z  # eq. 4.55: B_m = −E_m
+
+
+@functools.lru_cache(maxsize=4)
+def _on_and_below(n: int) -> np.ndarray:
+    """The mask of the lower triangle with the diagonal (read-only, shared)."""
+    out = np.tri(n, dtype=bool)
+    out.flags.writeable = False
+    return out
 
 
 def free_response(

@@ -146,8 +146,9 @@ class QpSolver:
         H = np.asarray(H, float)
         n = H.shape[0]
         if H.shape != (n, n) or not (
-            np.abs(H - H.T).max() <= 1e-9 * max(1.0, np.abs(H).max())
-        ):  # symmetric; NaN fails the comparison
+            np.array_equal(H, H.T)  # the usual case, one pass; else within rounding:
+            or np.abs(H - H.T).max() <= 1e-9 * max(1.0, np.abs(H).max())
+        ):  # symmetric; NaN fails both comparisons
             raise ValueError(f"H: expected a symmetric square matrix, got shape {H.shape}")
         A = np.asarray(A, float)
         if A.ndim != 2 or A.shape[1] != n:
