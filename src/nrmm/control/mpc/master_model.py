@@ -37,9 +37,9 @@ import math
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
+from numba import njit
 
 from nrmm.control.mpc.slave_model import dare_terminal_weight
-from nrmm.powertrain.maps import clip
 from nrmm.powertrain.pack import PackState
 
 if TYPE_CHECKING:
@@ -159,23 +159,14 @@ def linearize(
     """
     q_As = capacity_Ah * 3600.0
     v = np.full(steps_s.shape, float(voltage0_V))  # V_init: the actual voltage
-    iterations, dv, converged = 0, math.inf, False
-    soc_start = np.full(steps_s.shape, float(soc0))
-    current = np.zeros_like(v)
-    k_batt = np.zeros_like(v)
     w, t = np.broadcast_arrays(np.asarray(speed_rad_s, float), np.asarray(torque_isg_Nm, float))
     per_level = fit.level_currents_A(w, t)  # eq. 4.14 at each level; only V changes below
-    for iterations in range(1, max_iterations + 1):  # noqa: B007 (reported)
-        current = fit.between_levels_A(per_level, v) + current_offset_A  # eq. 4.14, 4.16
-        k_batt, _ = _coulomb(current, steps_s, q_As, efficiencies)
-        soc_end = soc0 + np.cumsum(k_batt * current)  # eq. 4.11, 4.21
-        soc_start = np.concatenate([[soc0], soc_end[:-1]])
-        v_new = table.voltage_V(clip(soc_start, 0.0, 1.0), current)  # eq. 4.17
-        dv = float(np.max(np.abs(v_new - v)))
-        v = v_new
-        if dv < tolerance_V:
-            converged = True
-            break
+    iterations, converged, dv = _relax(
+        v, np.ascontiguousarray(per_level, float), np.asarray(fit.voltages_V, float),
+        float(current_offset_A), np.asarray(steps_s, float), q_As, float(efficiencies[0]),
+        float(efficiencies[1]), float(soc0), table.soc, table.ocv_V, table.resistance_ohm,
+        float(tolerance_V), int(max_iterations),
+    )  # fmt: skip
     current = fit.between_levels_A(per_level, v) + current_offset_A
     k_batt, _ = _coulomb(current, steps_s, q_As, efficiencies)
     k_I = fit.k_I(speed_rad_s, torque_isg_Nm, v)  # eq. 4.15-4.16
@@ -184,6 +175,110 @@ def linearize(
         np.asarray(speed_rad_s, float), np.asarray(torque_isg_Nm, float), current, v, soc,
         k_I, k_batt, iterations, converged, dv,
     )  # fmt: skip
+
+
+# The relaxation of :func:`linearize` runs up to ``max_iterations`` times over the N_p = 100
+# instants at every outer iteration of every master step; in numpy each pass is some fifteen
+# calls on 100-element arrays, mostly call overhead. Compiled, with the same operations in the
+# same order as the array form (np.searchsorted/np.interp/np.cumsum semantics, written out).
+@njit(cache=True)
+def _relax(
+    v: np.ndarray,
+    per_level: np.ndarray,
+    levels_V: np.ndarray,
+    offset_A: float,
+    steps_s: np.ndarray,
+    q_As: float,
+    eta_charge: float,
+    eta_discharge: float,
+    soc0: float,
+    table_soc: np.ndarray,
+    table_ocv_V: np.ndarray,
+    table_r_ohm: np.ndarray,
+    tolerance_V: float,
+    max_iterations: int,
+) -> tuple[int, bool, float]:  # pragma: no cover - compiled
+    """The voltage relaxation in place on ``v``: ``(iterations, converged, max |ΔV|)``.
+
+    Per pass: ``I = I_fit(V) + δI`` between the voltage levels (eq. 4.14, 4.16), the SoC by
+    coulomb counting from ``soc0`` (eq. 4.11, 4.19), ``V = V_0(SoC) + R(SoC) I`` at the SoC at
+    the start of each step, clipped to 0..1 (eq. 4.17).
+    """
+    n = v.shape[0]
+    v_new = np.empty(n)
+    iterations, converged, dv = 0, False, math.inf
+    for it in range(1, max_iterations + 1):
+        iterations = it
+        soc_start, cumulative = soc0, 0.0
+        dv = 0.0
+        for step in range(n):
+            current = _between_levels(per_level, step, levels_V, v[step]) + offset_A
+            eta = eta_charge if current > 0 else eta_discharge
+            k_batt = eta * steps_s[step] / q_As  # eq. 4.18
+            s = min(max(soc_start, 0.0), 1.0)
+            v_new[step] = (
+                _interp(s, table_soc, table_ocv_V) + _interp(s, table_soc, table_r_ohm) * current
+            )  # eq. 4.17
+            cumulative += k_batt * current
+            soc_start = soc0 + cumulative  # eq. 4.11, 4.21: SoC at the start of the next step
+            change = abs(v_new[step] - v[step])
+            if change > dv or change != change:  # np.max: NaN propagates
+                dv = change
+        v[:] = v_new
+        if dv < tolerance_V:
+            converged = True
+            break
+    return iterations, converged, dv
+
+
+@njit(cache=True)
+def _between_levels(
+    per_level: np.ndarray, row: int, levels_V: np.ndarray, voltage_V: float
+) -> float:  # pragma: no cover - compiled
+    """:meth:`CurrentSurfaceFit.between_levels_A` at one row (linear in V, extrapolating)."""
+    n_levels = levels_V.shape[0]
+    if n_levels == 1:
+        return per_level[row, 0]
+    i = -1
+    for level in levels_V:  # np.searchsorted(levels, V, side="right") - 1
+        if level <= voltage_V:
+            i += 1
+    i = min(max(i, 0), n_levels - 2)
+    s = (voltage_V - levels_V[i]) / (levels_V[i + 1] - levels_V[i])
+    lower, upper = per_level[row, i], per_level[row, i + 1]
+    return lower + s * (upper - lower)
+
+
+@njit(cache=True)
+def _interp(x: float, xp: np.ndarray, fp: np.ndarray) -> float:  # pragma: no cover - compiled
+    """``np.interp`` at one point, its rules spelled out (edges held, exact at grid points)."""
+    n = xp.shape[0]
+    if x != x:
+        return x
+    if x < xp[0]:
+        return fp[0]
+    if x > xp[n - 1]:
+        return fp[n - 1]
+    j = 0
+    lo, hi = 0, n - 1  # bisection: xp[j] <= x < xp[j + 1]
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    j = lo
+    if x == xp[n - 1]:
+        return fp[n - 1]
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j]
+    if out != out:  # numpy's guard against a non-finite slope
+        out = slope * (x - xp[j + 1]) + fp[j + 1]
+        if out != out and fp[j] == fp[j + 1]:
+            out = fp[j]
+    return out
 
 
 def master_prediction_matrices(b: np.ndarray, n_c: int) -> tuple[np.ndarray, np.ndarray]:
