@@ -238,7 +238,7 @@ class LmnPack:
         self._pending = None
 
     def _sync(self, state: PackState) -> None:
-        if self._state is None or tuple(state) != tuple(self._state):
+        if self._state is None or state != self._state:  # PackState: a tuple, compared as one
             self.restart(state)
 
     # -- the protocol ---------------------------------------------------------------------
@@ -298,7 +298,7 @@ class LmnPack:
         for cell, heat in zip(cells, heats, strict=True):
             flow = p.cell_heat_transfer_W_K * (p.ambient_degC - cell.temperature_degC) + heat
             temperature = cell.temperature_degC + dt_s * flow / p.cell_heat_capacity_J_K
-            new_cells.append(cell._replace(temperature_degC=temperature))
+            new_cells.append(CellDynamics(cell.soc, temperature, cell.lowpass_A, cell.hysteresis))
         self._cells = new_cells
         if len(new_cells) == 1:
             soc, temperature = new_cells[0].soc, new_cells[0].temperature_degC
