@@ -302,7 +302,9 @@ def build_master_qp(
     n_c = p.n_c
     b = lin.k_I * lin.k_batt
     Phi_u, Phi_z = master_prediction_matrices(b, n_c)  # eq. 4.55-4.56
-    dz = np.diff(z, prepend=load_torque_prev_Nm)  # ΔZ_CD (eq. 4.77 form)
+    dz = np.empty_like(z)  # ΔZ_CD (eq. 4.77 form): np.diff(z, prepend=z(k−1)), without its
+    dz[0] = z[0] - load_torque_prev_Nm  # per-call overhead
+    np.subtract(z[1:], z[:-1], out=dz[1:])
     f = free_response(soc0, lin, load_torque_prev_Nm, torque_ice_prev_Nm) + Phi_z @ dz  # 4.52
     H = np.zeros((n_c + 1, n_c + 1))
     if ctx.economic is not None:  # fuel + value of charge (nrmm.control.mpc.master_economic)

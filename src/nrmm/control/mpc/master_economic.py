@@ -105,7 +105,15 @@ class QuadraticOverSpeed:
     def at(self, speed_rad_s: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(c_0, c_1, c_2)`` at the speeds ``speed_rad_s`` (held beyond the grid)."""
         w = np.asarray(speed_rad_s, float)
-        return tuple(np.interp(w, self.speed_rad_s, self.coefficients[:, j]) for j in range(3))
+        c0, c1, c2 = self._columns
+        xp = self.speed_rad_s
+        return np.interp(w, xp, c0), np.interp(w, xp, c1), np.interp(w, xp, c2)
+
+    @functools.cached_property
+    def _columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The coefficient columns, contiguous (np.interp would copy a column every call)."""
+        c = np.asarray(self.coefficients, float)
+        return c[:, 0].copy(), c[:, 1].copy(), c[:, 2].copy()
 
     def __call__(self, speed_rad_s: Any, torque_Nm: Any) -> np.ndarray:
         c0, c1, c2 = self.at(speed_rad_s)

@@ -322,7 +322,7 @@ def slave_step(
         (float(w_dmd), float(t_ice_dmd - u0), float(t_isg_dmd - u1)),
     )  # fmt: skip
     n_q = problem.H.shape[0]
-    qs = problem.GS @ v  # one product for both
+    qs = problem.GS.dot(v)  # one product for both (dot: less call overhead than @)
     q = qs[:n_q]  # eq. 4.38 through eq. 4.40, and ρ_1 of the slack
     free_speed = qs[n_q:]  # ω with ΔU = 0
     rates, d, rate = _rates(problem, state.phlegmatisation)
