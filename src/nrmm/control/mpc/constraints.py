@@ -392,7 +392,7 @@ def constraint_vectors(
         limits.isg_max_Nm - u1,
     )  # the reachable window minus u(k−1), then the soft speed rows: one compiled call
     fill_window_bounds(
-        low, high, rates.reach_lo, rates.reach_hi, free_speed, window,
+        low, high, rates.reach_lo, rates.reach_hi, np.asarray(free_speed, float), window,
         float(limits.speed_min_rad_s), float(limits.speed_max_rad_s),
     )  # fmt: skip
     return rates.lb, rates.ub, low, high
