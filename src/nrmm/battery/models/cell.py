@@ -115,16 +115,20 @@ class LmnCellModel:
         self,
         tables: pd.DataFrame | Sequence[pd.DataFrame],
         check_tables: Sequence[pd.DataFrame] | None = None,
+        record_weights: Sequence[float] | None = None,
     ) -> LmnCellModel:
         """Identify the model from contiguous, uniformly sampled measurement tables.
 
         ``check_tables`` (held-out training records) stop the refinement early; default: every
-        ``holdout_every``-th of ``tables`` (LOLIMOT still uses them all).
+        ``holdout_every``-th of ``tables`` (LOLIMOT still uses them all). ``record_weights``
+        (one per table, default all 1) weight each table's squared errors in LOLIMOT and the
+        refinement (e.g. drive cycles against pulse tests); a table of weight 0 is left out.
         """
         tables = _as_list(tables)
         n_given = len(tables)
+        tables, weights = _weighted_tables(tables, record_weights)
         if self.rest_keep_s is not None:
-            tables = trim_training_rests(tables, self.rest_keep_s)
+            tables, weights = _trimmed(tables, weights, self.rest_keep_s)
         structure = get_structure(self.structure)
         if self.n_local_models is not None:
             structure = structure.with_changes(n_local_models=int(self.n_local_models))
@@ -159,20 +163,23 @@ class LmnCellModel:
             regularization=self.regularization,
             selection=self.selection,
             stability_bound=bound,
-        ).fit(frames)
+        ).fit(frames, record_weights=weights)
         self.network_ = self.lolimot_network_ = lolimot.network_
         self.fit_cpu_s_ = {"lolimot": time.process_time() - cpu_start, "refinement": 0.0}
         self.refinement_: list[dict[str, Any]] = []
         if self.refine_iterations > 0:
             if check_tables is None:
-                fit_frames, check_frames = _holdout(frames, self.holdout_every)
+                (fit_frames, fit_w), (check_frames, check_w) = _holdout(
+                    frames, weights, self.holdout_every
+                )
             else:
                 fit_frames, check_frames = frames, [self.features(t) for t in check_tables]
+                fit_w, check_w = weights, [1.0] * len(check_frames)
             refinement = OutputErrorRefinement(
                 stability_bound=bound,
                 max_iterations=self.refine_iterations,
                 hessian_stride=self.hessian_stride,
-            ).fit(lolimot.network_, fit_frames, check_frames)
+            ).fit(lolimot.network_, fit_frames, check_frames, fit_w, check_w)
             self.network_ = refinement.network_
             self.refinement_ = refinement.history_
             self.fit_cpu_s_["refinement"] = (
@@ -381,19 +388,56 @@ def _estimate_tau(tables: list[pd.DataFrame]) -> float:
     return float(np.median(taus))
 
 
+def _weighted_tables(
+    tables: list[pd.DataFrame], record_weights: Sequence[float] | None
+) -> tuple[list[pd.DataFrame], list[float]]:
+    """The tables of positive weight and their weights (all 1 without ``record_weights``)."""
+    if record_weights is None:
+        return tables, [1.0] * len(tables)
+    weights = [float(w) for w in record_weights]
+    if len(weights) != len(tables):
+        raise ValueError(
+            f"record_weights: expected one weight per table ({len(tables)}), got {len(weights)}"
+        )
+    if not all(np.isfinite(w) and w >= 0.0 for w in weights) or max(weights) <= 0.0:
+        raise ValueError(f"record_weights: expected finite weights >= 0, not all 0, got {weights}")
+    kept = [(t, w) for t, w in zip(tables, weights, strict=True) if w > 0.0]
+    return [t for t, _ in kept], [w for _, w in kept]
+
+
+def _trimmed(
+    tables: list[pd.DataFrame], weights: list[float], rest_keep_s: float
+) -> tuple[list[pd.DataFrame], list[float]]:
+    """:func:`trim_training_rests` table by table, each piece keeping its table's weight."""
+    out_tables: list[pd.DataFrame] = []
+    out_weights: list[float] = []
+    for table, weight in zip(tables, weights, strict=True):
+        pieces = trim_training_rests([table], rest_keep_s)
+        out_tables += pieces
+        out_weights += [weight] * len(pieces)
+    return out_tables, out_weights
+
+
 def _holdout(
-    frames: list[pd.DataFrame], every: int
-) -> tuple[list[pd.DataFrame], list[pd.DataFrame]]:
-    """Split training records into refined and held-out ones (every ``every``-th held out)."""
+    frames: list[pd.DataFrame], weights: list[float], every: int
+) -> tuple[tuple[list[pd.DataFrame], list[float]], tuple[list[pd.DataFrame], list[float]]]:
+    """Split training records (and their weights) into refined and held-out ones (every
+    ``every``-th held out)."""
     if int(every) != every or every < 2:
         raise ValueError(f"holdout_every: expected an integer >= 2, got {every!r}")
     if len(frames) == 1:
         frame = frames[0]
         cut = len(frame) - len(frame) // every
-        return [frame.iloc[:cut]], [frame.iloc[cut:]]
-    held = [f for n, f in enumerate(frames) if (n + 1) % every == 0] or [frames[-1]]
-    kept = [f for n, f in enumerate(frames) if (n + 1) % every != 0 and f is not held[-1]]
-    return kept or frames, held
+        return ([frame.iloc[:cut]], weights), ([frame.iloc[cut:]], weights)
+    held = [n for n in range(len(frames)) if (n + 1) % every == 0] or [len(frames) - 1]
+    kept = [n for n in range(len(frames)) if n not in held] or list(range(len(frames)))
+    return _pick(frames, weights, kept), _pick(frames, weights, held)
+
+
+def _pick(
+    frames: list[pd.DataFrame], weights: list[float], index: list[int]
+) -> tuple[list[pd.DataFrame], list[float]]:
+    return [frames[n] for n in index], [weights[n] for n in index]
 
 
 def _median_step(table: pd.DataFrame) -> float:

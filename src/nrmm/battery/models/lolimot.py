@@ -106,8 +106,17 @@ class Lolimot:
         self.stability_bound = stability_bound
 
     # -- public ----------------------------------------------------------------------------
-    def fit(self, frames: pd.DataFrame | Sequence[pd.DataFrame]) -> Lolimot:
+    def fit(
+        self,
+        frames: pd.DataFrame | Sequence[pd.DataFrame],
+        record_weights: Sequence[float] | None = None,
+    ) -> Lolimot:
         """Construct the network from one or more contiguous, uniformly sampled tables.
+
+        ``record_weights`` (one per table, default all 1) weight each table's squared errors
+        in every least-squares fit and in the losses that choose the splits: a weight of 2
+        counts a table as if it were there twice. The ``min_weight`` support of a split counts
+        samples, unweighted.
 
         Sets ``network_`` (the :class:`LocalModelNetwork`), ``history_`` (one dict per
         iteration: ``n_local_models, split_model, split_column, one_step_rmse_V,
@@ -117,6 +126,8 @@ class Lolimot:
         self._validate(frames)
         template = self._template(frames)
         x, y, z = self._stack(template, frames)
+        fw = _record_weights(frames, record_weights)
+        w = np.repeat(fw, [len(f) - template.max_lag for f in frames])
         # the input lags and the bias: a dependence there is structural (an input that is a
         # linear filter of another's history); output lags can only be dependent on noise-free
         # data of a lower-order system, which the ridge term handles
@@ -131,22 +142,31 @@ class Lolimot:
         allowed = self._allowed_dims()
         k_sigma = np.asarray(self.k_sigma, float)
 
-        prior = _solve_wls(*_normal_equations(x, y, np.ones(y.size)), None, 0.0, self._bound())
+        prior = _solve_wls(*_normal_equations(x, y, w), None, 0.0, self._bound())
         # cached per local model: log-memberships (eq. 2.5) and local outputs (eq. 2.2)
         log_mu = log_memberships(z, *centers_and_sigmas(lower, upper, k_sigma))
         phi = _softmax(log_mu)
-        theta = np.vstack([self._wls(x, y, phi[:, i], prior) for i in range(len(lower))])
+        theta = np.vstack([self._wls(x, y, phi[:, i] * w, prior) for i in range(len(lower))])
         y_loc = x @ theta.T
         self.history_: list[dict[str, Any]] = []
         self.splits_: list[dict[str, Any]] = []
         state = _State(lower, upper, theta, log_mu, y_loc, phi)
         net = self._network(template, lower, upper, theta)
-        local_loss = self._record(net, frames, y, state, None)
+        local_loss = self._record(net, frames, (y, w, fw), state, None)
         while len(state.lower) < self.n_local_models:
             best = None
             for worst in np.argsort(local_loss)[::-1]:
                 best = self._best_split(
-                    template, frames, x, y, z, state, int(worst), allowed, prior, min_weight
+                    template,
+                    frames,
+                    x,
+                    (y, w, fw),
+                    z,
+                    state,
+                    int(worst),
+                    allowed,
+                    prior,
+                    min_weight,
                 )
                 if best is not None:
                     break
@@ -155,7 +175,7 @@ class Lolimot:
             state, info = best
             net = self._network(template, state.lower, state.upper, state.theta)
             self.splits_.append(info)
-            local_loss = self._record(net, frames, y, state, info)
+            local_loss = self._record(net, frames, (y, w, fw), state, info)
         self.network_ = net
         if not self.track_free_run:
             self.history_[-1]["free_run_rmse_V"] = self._free_run_rmse(net, frames)
@@ -254,8 +274,8 @@ class Lolimot:
             return None
         return self.output_order, float(self.stability_bound)
 
-    def _best_split(self, template, frames, x, y, z, state, worst, allowed, prior, min_weight):
-        best, best_loss = None, np.inf
+    def _best_split(self, template, frames, x, yw, z, state, worst, allowed, prior, min_weight):
+        (y, w, fw), best, best_loss = yw, None, np.inf
         k_sigma = np.asarray(self.k_sigma, float)
         for dim in allowed:
             mid = 0.5 * (state.lower[worst, dim] + state.upper[worst, dim])
@@ -273,14 +293,15 @@ class Lolimot:
             phi = _softmax(log_mu)
             if phi[:, -2:].sum(axis=0).min() < min_weight:
                 continue
-            new = np.vstack([self._wls(x, y, phi[:, -1 - h], prior) for h in (1, 0)])
+            new = np.vstack([self._wls(x, y, phi[:, -1 - h] * w, prior) for h in (1, 0)])
             theta = np.vstack([np.delete(state.theta, worst, 0), new])
             y_loc = np.hstack([np.delete(state.y_loc, worst, 1), x @ new.T])
             candidate = _State(lower, upper, theta, log_mu, y_loc, phi)
             if self.selection == "free-run":
-                loss = self._free_run_rmse(self._network(template, lower, upper, theta), frames)
+                net = self._network(template, lower, upper, theta)
+                loss = self._free_run_rmse(net, frames, fw)
             else:
-                loss = float(np.mean((y - candidate.output()) ** 2))
+                loss = float(np.mean(w * (y - candidate.output()) ** 2))
             if loss < best_loss:
                 low, high = template.scalers[self.partition_columns[dim]]
                 info = {
@@ -292,8 +313,10 @@ class Lolimot:
                 best, best_loss = (candidate, info), loss
         return best
 
-    def _record(self, net, frames, y, state, info) -> np.ndarray:
-        """Append the iteration to ``history_``; return the local losses for the next split."""
+    def _record(self, net, frames, yw, state, info) -> np.ndarray:
+        """Append the iteration to ``history_`` (unweighted errors); return the weighted local
+        losses for the next split."""
+        y, w, fw = yw
         err2 = (y - state.output()) ** 2
         low, high = net.scalers[OUTPUT_COLUMN]
         entry = {
@@ -308,19 +331,22 @@ class Lolimot:
         self.history_.append(entry)
         if self.selection == "free-run":
             losses = np.zeros(net.n_local_models)
-            for frame in frames:
+            for frame, weight in zip(frames, fw, strict=True):
                 err = (net.simulate(frame) - frame[OUTPUT_COLUMN].to_numpy(float))[net.max_lag :]
-                losses += (err**2) @ net.validities(frame)[net.max_lag :]
+                losses += weight * (err**2) @ net.validities(frame)[net.max_lag :]
             return losses
-        return err2 @ state.phi  # validity-weighted one-step loss per local model
+        return (w * err2) @ state.phi  # validity-weighted one-step loss per local model
 
     @staticmethod
-    def _free_run_rmse(net: LocalModelNetwork, frames: list[pd.DataFrame]) -> float:
-        sse, count = 0.0, 0
-        for frame in frames:
+    def _free_run_rmse(
+        net: LocalModelNetwork, frames: list[pd.DataFrame], weights: Sequence[float] | None = None
+    ) -> float:
+        sse, count = 0.0, 0.0
+        for n, frame in enumerate(frames):
+            weight = 1.0 if weights is None else float(weights[n])
             err = (net.simulate(frame) - frame[OUTPUT_COLUMN].to_numpy(float))[net.max_lag :]
-            sse += float(np.sum(err**2)) if np.isfinite(err).all() else np.inf
-            count += err.size
+            sse += weight * float(np.sum(err**2)) if np.isfinite(err).all() else np.inf
+            count += weight * err.size
         return float(np.sqrt(sse / count))
 
     def _validate(self, frames: list[pd.DataFrame]) -> None:
@@ -372,6 +398,24 @@ def _softmax(log_mu: np.ndarray) -> np.ndarray:
         np.exp(block, out=block)
         out[sl] = block / block.sum(axis=1, keepdims=True)
     return out
+
+
+def _record_weights(
+    frames: list[pd.DataFrame], record_weights: Sequence[float] | None
+) -> np.ndarray:
+    """One weight per table (default 1), checked."""
+    if record_weights is None:
+        return np.ones(len(frames))
+    weights = np.asarray(record_weights, float)
+    if weights.shape != (len(frames),):
+        raise ValueError(
+            f"record_weights: expected one weight per table ({len(frames)}), got {weights.shape}"
+        )
+    if not (np.isfinite(weights).all() and (weights >= 0.0).all() and weights.max() > 0.0):
+        raise ValueError(
+            f"record_weights: expected finite weights >= 0, not all zero, got {weights.tolist()}"
+        )
+    return weights
 
 
 def _normal_equations(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

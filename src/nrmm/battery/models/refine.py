@@ -51,15 +51,16 @@ class _Record:
     x_u: np.ndarray  # exogenous regressors, (N - L, p - n)
     y: np.ndarray  # measured output, (N,)
     lag: int
+    weight: float = 1.0  # of this record's squared errors
 
     @classmethod
-    def of(cls, net: LocalModelNetwork, frame: pd.DataFrame) -> _Record:
+    def of(cls, net: LocalModelNetwork, frame: pd.DataFrame, weight: float = 1.0) -> _Record:
         lag = net.max_lag
         mu, total = memberships(
             net.partition_matrix(frame)[lag:], net.lower, net.upper, net.k_sigma
         )
         y = net.normalise(OUTPUT_COLUMN, frame[OUTPUT_COLUMN].to_numpy(float))
-        return cls(mu / total[:, None], net.exogenous_regressors(frame), y, lag)
+        return cls(mu / total[:, None], net.exogenous_regressors(frame), y, lag, float(weight))
 
     def simulate(self, theta: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
         """Free run ``ŷ`` (N,) and the blended output coefficients ``a(k)`` (N - L, n)."""
@@ -72,7 +73,8 @@ class _Record:
 
 
 def free_run_sse(records: Sequence[_Record], theta: np.ndarray, n: int) -> float:
-    """Sum of squared free-run errors (normalised units) over the records; inf if not finite."""
+    """Weighted sum of squared free-run errors (normalised units) over the records (each
+    record's ``weight``); inf if not finite."""
     total = 0.0
     for rec in records:
         y_hat, _ = rec.simulate(theta, n)
@@ -80,7 +82,7 @@ def free_run_sse(records: Sequence[_Record], theta: np.ndarray, n: int) -> float
         value = float(err @ err)
         if not np.isfinite(value):
             return float("inf")
-        total += value
+        total += rec.weight * value
     return total
 
 
@@ -123,7 +125,7 @@ def _normal_equations(
     for rec in records:
         y_hat, a = rec.simulate(theta, n)
         err = y_hat[rec.lag :] - rec.y[rec.lag :]
-        sse += float(err @ err)
+        sse += rec.weight * float(err @ err)
         carry = np.zeros((n, size))
         for start in range(0, a.shape[0], _BLOCK):
             rows = slice(start, min(start + _BLOCK, a.shape[0]))
@@ -132,9 +134,10 @@ def _normal_equations(
             regressor = _regressor_block(rec, y_hat, n, rows)
             sensitivity_block(carry, a[rows], np.ascontiguousarray(rec.phi[rows]), regressor, block)
             jtj = dsyrk(
-                float(stride), block[::stride], beta=1.0, c=jtj, trans=1, lower=0, overwrite_c=1
-            )
-            jte += block.T @ err[rows]
+                stride * rec.weight, block[::stride], beta=1.0, c=jtj, trans=1, lower=0,
+                overwrite_c=1,
+            )  # fmt: skip
+            jte += rec.weight * (block.T @ err[rows])
     upper = np.triu(jtj)
     return upper + np.triu(upper, 1).T, jte, sse
 
@@ -184,8 +187,14 @@ class OutputErrorRefinement:
         network: LocalModelNetwork,
         frames: Sequence[pd.DataFrame],
         check_frames: Sequence[pd.DataFrame] = (),
+        record_weights: Sequence[float] | None = None,
+        check_weights: Sequence[float] | None = None,
     ) -> OutputErrorRefinement:
         """Refine ``network`` on ``frames``; ``check_frames`` (held-out) stop it early.
+
+        ``record_weights`` and ``check_weights`` (one per frame, default 1) weight each frame's
+        squared errors in the cost, its gradient and the held-out error (the RMSEs in
+        ``history_`` are weighted means).
 
         Sets ``network_`` (the refined network) and ``history_`` (one dict per accepted step:
         ``iteration, damping, train_rmse_V, check_rmse_V``).
@@ -193,15 +202,15 @@ class OutputErrorRefinement:
         if not frames:
             raise ValueError("refine: expected at least one training record")
         n = network.output_order
-        train = [_Record.of(network, f) for f in frames]
-        check = [_Record.of(network, f) for f in check_frames]
+        train = [_Record.of(network, f, w) for f, w in _weighted(frames, record_weights)]
+        check = [_Record.of(network, f, w) for f, w in _weighted(check_frames, check_weights)]
         theta0 = network.theta.copy()
         if self.stability_bound is not None:
             theta0 = project_theta(theta0, n, self.stability_bound)
         scale = network.scalers[OUTPUT_COLUMN][1] - network.scalers[OUTPUT_COLUMN][0]
-        counts = (sum(r.y.size - r.lag for r in train), sum(r.y.size - r.lag for r in check))
+        counts = tuple(sum(r.weight * (r.y.size - r.lag) for r in rs) for rs in (train, check))
 
-        def rmse(sse: float, count: int) -> float | None:
+        def rmse(sse: float, count: float) -> float | None:
             return float(np.sqrt(sse / count)) * scale if count else None
 
         theta = theta0.copy()
@@ -277,6 +286,19 @@ class OutputErrorRefinement:
                 return candidate, new_sse, max(damping / 10.0, 1e-12)
             damping *= 10.0
         return None
+
+
+def _weighted(
+    frames: Sequence[pd.DataFrame], weights: Sequence[float] | None
+) -> list[tuple[pd.DataFrame, float]]:
+    if weights is None:
+        return [(f, 1.0) for f in frames]
+    values = [float(w) for w in weights]
+    if len(values) != len(frames) or not all(np.isfinite(w) and w >= 0.0 for w in values):
+        raise ValueError(
+            f"refine: expected one finite weight >= 0 per frame ({len(frames)}), got {values}"
+        )
+    return list(zip(frames, values, strict=True))
 
 
 def _with_theta(net: LocalModelNetwork, theta: np.ndarray) -> LocalModelNetwork:
