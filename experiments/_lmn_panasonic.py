@@ -4,51 +4,51 @@ Training data: the drive cycles Cycle_1..4 at 25, 10, 0 °C (0.1 s) and each tem
 pulse test (10 s discharge pulses at 0.5-6C between 20 min rests, at 13-14 SoC levels). The
 drive cycles never rest longer than 30 s; the pulse tests bring the rested voltage at every SoC
 and temperature and the relaxation after a pulse. Their 20 min rests are cut to 900 s for the fit
-(``LmnCellModel(rest_keep_s=900)``, the default; the split measures 300 s and whole rests too).
+(``LmnCellModel(rest_keep_s=900)``, the default).
 
-Choice of settings on a split of the training data only: train on Cycle_1..3 and the HPPC
-levels of even index, check on Cycle_4 and the HPPC levels of odd index (whole, untrimmed),
+Choice of settings on two folds of the training data only (``_lmn_panasonic_selection.py``),
 never on a validation file. The chosen model and both ECM baselines are then trained on
-everything and validated on HWFET (HWFTa at 25 °C) and NN at each temperature.
+everything and validated on HWFET (HWFTa at 25 °C) and NN at each temperature. The data and the
+shared helpers are in ``_lmn_panasonic_data.py``.
 """
 
 from __future__ import annotations
 
-import functools
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _cache import cached_json
+from _lmn_panasonic_data import (
+    OUT,
+    PAN_TEMPS,
+    PANASONIC,
+    REST_KEEP_S,
+    all_cycles,
+    cached,
+    errors,
+    hppc_file,
+    make_ecm,
+    make_lmn,
+    pan_file,
+    pan_records,
+    slug,
+    training_records,
+    weighted_training,
+)
+from _lmn_panasonic_selection import candidates, choose, selection
 
-from nrmm.battery.models.cell import LmnCellModel, prepare_records, trim_training_rests
-from nrmm.battery.models.ecm import Ecm2RcModel
-from nrmm.battery.models.features import HYST_COLUMN, SOC_COLUMN
+from nrmm.battery.models.cell import trim_training_rests
+from nrmm.battery.models.features import SOC_COLUMN
 from nrmm.battery.models.interpret import lookup_tables
 from nrmm.battery.models.io import load_model, save_model
-from nrmm.battery.models.structures import PANASONIC_18650PF, PartitionTerm
 from nrmm.signals import c20_capacity_Ah, error_metrics, read_measurement
 
-OUT = Path("results/experiments/lmn")
-PANASONIC = Path(__file__).resolve().parents[2] / "shared" / "data" / "cells" / "panasonic-18650pf"
-PAN_DT = 0.1
-PAN_TEMPS = ("25degC", "10degC", "0degC")
+__all__ = ["OUT", "PANASONIC", "REST_KEEP_S", "cached", "errors", "stage_panasonic",
+           "training_records"]  # fmt: skip
+
 PAN_DEFAULT = "preset"  # the candidate the parts "lmn" uses without a selection run
 PAN_FIGURE_FILE = ("0degC", "NN")
-REST_KEEP_S = 900.0  # LmnCellModel's default; the ECM baseline with pulses gets the same pieces
-SPLIT_TRAIN, SPLIT_CHECK, FINAL = ("Cycle_1", "Cycle_2", "Cycle_3"), "Cycle_4", 4
-
-
-def cached(name: str, force: bool, compute) -> dict[str, Any]:
-    return cached_json(OUT, name, force, compute)
-
-
-def errors(model, records) -> dict[str, float]:
-    warm = model.warmup_samples
-    y = np.concatenate([r["voltage_V"].to_numpy(float)[warm:] for r in records])
-    y_hat = np.concatenate([model.simulate(r)[warm:] for r in records])
-    return error_metrics(y, y_hat)
 
 
 def _errors_whole_and_from_first_load(model, records) -> tuple[dict, dict]:
@@ -69,100 +69,6 @@ def _errors_whole_and_from_first_load(model, records) -> tuple[dict, dict]:
     return whole, error_metrics(np.concatenate(ys_load), np.concatenate(y_hats_load))
 
 
-# -- data ------------------------------------------------------------------------------------
-def _pan_file(temp: str, name: str) -> Path:
-    hits = sorted(PANASONIC.glob(f"{temp}/*/*{temp}_{name}_*.mat"))
-    if len(hits) != 1:
-        raise FileNotFoundError(f"Panasonic file {temp} {name}: found {hits}")
-    return hits[0]
-
-
-def _hppc_file(temp: str) -> Path:
-    (path,) = sorted(PANASONIC.glob(f"{temp}/5*/*HPPC*.mat"))
-    return path
-
-
-def pan_records(path: Path, capacity_Ah: float) -> list:
-    table = read_measurement(path, capacity_Ah=capacity_Ah)
-    return prepare_records(table, PAN_DT, max_gap_s=120.0)
-
-
-def _hppc_levels(temp: str, cap: float, parity: int | None) -> list:
-    """The HPPC records (one per SoC level, split at the unlogged hour between levels) of even
-    (``parity`` 0) or odd (1) index, or all (``None``)."""
-    records = pan_records(_hppc_file(temp), cap)
-    return [r for k, r in enumerate(records) if parity is None or k % 2 == parity]
-
-
-def training_records(cycles: tuple[str, ...], pulses: int | bool | None, cap: float) -> list:
-    """Drive cycles ``cycles`` at every temperature, plus HPPC levels of parity ``pulses``
-    (``None``: all levels; ``False``: none)."""
-    out = [r for t in PAN_TEMPS for n in cycles for r in pan_records(_pan_file(t, n), cap)]
-    if pulses is not False:
-        out += [r for t in PAN_TEMPS for r in _hppc_levels(t, cap, pulses)]
-    return out
-
-
-@functools.cache  # read once, scored by every candidate (the records are only read)
-def _check_sets(cap: float) -> dict[str, list]:
-    sets = {f"{t} {SPLIT_CHECK}": pan_records(_pan_file(t, SPLIT_CHECK), cap) for t in PAN_TEMPS}
-    sets |= {f"{t} HPPC odd": _hppc_levels(t, cap, 1) for t in PAN_TEMPS}
-    return sets
-
-
-# -- candidates ------------------------------------------------------------------------------
-def _pan_candidates() -> dict[str, tuple[Any, dict[str, Any], bool]]:
-    """Structures and fit settings compared on the training split
-    (name: (structure, LmnCellModel keyword arguments, trained with the pulse tests)).
-
-    The first is the default of `nrmm battery identify`; the others vary one of its choices."""
-    preset = PANASONIC_18650PF
-    soc, temp = preset.partitions
-    return {
-        "preset": (preset, {}, True),
-        "preset, drive cycles only": (preset, {}, False),
-        "preset, rests kept 300 s": (preset, {"rest_keep_s": 300.0}, True),
-        "preset, rests whole": (preset, {"rest_keep_s": None}, True),
-        "preset, k_σ 0.6": (
-            preset.with_changes(
-                partitions=(PartitionTerm(SOC_COLUMN, 0.6), PartitionTerm(temp.column, 0.6))
-            ),
-            {},
-            True,
-        ),
-        "preset + hysteresis": (
-            preset.with_changes(
-                partitions=(soc, temp, PartitionTerm(HYST_COLUMN, 0.05, (0.0,), 1, False))
-            ),
-            {},
-            True,
-        ),
-        "preset, chamber-temperature cuts": (
-            preset.with_changes(
-                partitions=(soc, PartitionTerm(temp.column, soc.k_sigma, (5.0, 17.5), 1, False))
-            ),
-            {},
-            True,
-        ),
-        "preset, chamber-temperature cuts, splittable": (
-            preset.with_changes(
-                partitions=(soc, PartitionTerm(temp.column, soc.k_sigma, (5.0, 17.5), 1, True))
-            ),
-            {},
-            True,
-        ),
-        "preset, k_σ 0.3": (
-            preset.with_changes(
-                partitions=(PartitionTerm(SOC_COLUMN, 0.3), PartitionTerm(temp.column, 0.3))
-            ),
-            {},
-            True,
-        ),
-        "preset, M 60": (preset.with_changes(n_local_models=60), {}, True),
-        "preset, ridge 1e-3 to the global model": (preset, {"regularization": 1e-3}, True),
-    }
-
-
 def _pan_info(force: bool) -> dict[str, Any]:
     from nrmm.battery.models.features import estimate_relaxation_time_constant
 
@@ -170,7 +76,7 @@ def _pan_info(force: bool) -> dict[str, Any]:
         c20 = read_measurement(PANASONIC.joinpath(*C20_FILE))
         taus = {
             temp: estimate_relaxation_time_constant(
-                read_measurement(_hppc_file(temp)), min_rest_s=60.0
+                read_measurement(hppc_file(temp)), min_rest_s=60.0
             )["time_constant_s"]
             for temp in PAN_TEMPS
         }
@@ -183,92 +89,25 @@ def _pan_info(force: bool) -> dict[str, Any]:
     return cached("panasonic_capacity", force, capacity)
 
 
-def _lmn(structure, cap: float, tau: float, **settings) -> LmnCellModel:
-    return LmnCellModel(
-        structure, dt_s=PAN_DT, capacity_Ah=cap, relaxation_time_constant_s=tau, **settings
-    )
-
-
-def _ecm(cap: float) -> Ecm2RcModel:
-    """The ecm2rc baseline (current dead time 1, nodes 0/10/25 °C)."""
-    return Ecm2RcModel(
-        dt_s=PAN_DT, capacity_Ah=cap, current_delay=1, temperature_nodes=(0.0, 10.0, 25.0)
-    )
-
-
-def _scored(model, checks: dict[str, list]) -> dict[str, Any]:
-    held = {name: errors(model, recs) for name, recs in checks.items()}
-    return {"held_out": held, "mean_nrmse": float(np.mean([e["nrmse"] for e in held.values()]))}
-
-
-def _pan_selection(force: bool, cap: float, tau: float) -> dict[str, Any]:
-    """Every candidate trained on the split's training part and scored on its check part.
-
-    Each is cached on its own (``panasonic_split_<name>.json``)."""
-
-    def candidate(name: str, structure: Any, settings: dict[str, Any], pulses: bool) -> dict:
-        train = training_records(SPLIT_TRAIN, 0 if pulses else False, cap)
-        model = _lmn(structure, cap, tau, **settings).fit(train)
-        out = _scored(model, _check_sets(cap))
-        out |= {
-            "fit_cpu_s": model.fit_cpu_s_,
-            "refinement": model.refinement_,
-            "n_train_samples": int(model.training_["n_samples"]),
-        }
-        print(f"  {name}: held-out mean NRMSE {100 * out['mean_nrmse']:.2f} %", flush=True)
-        return out
-
-    def ecm(pulses: bool) -> dict[str, Any]:
-        train = training_records(SPLIT_TRAIN, 0 if pulses else False, cap)
-        return _scored(_ecm(cap).fit(trim_training_rests(train, REST_KEEP_S)), _check_sets(cap))
-
-    candidates = {
-        name: cached(
-            f"panasonic_split_{_slug(name)}",
-            force,
-            lambda n=name, s=structure, k=settings, p=pulses: candidate(n, s, k, p),
-        )
-        for name, (structure, settings, pulses) in _pan_candidates().items()
-    }
-    baselines = {
-        "ecm2rc": cached("panasonic_split_ecm2rc", force, lambda: ecm(False)),
-        "ecm2rc + pulse tests": cached("panasonic_split_ecm2rc-pulses", force, lambda: ecm(True)),
-    }
-    return {"candidates": candidates, "baselines": baselines}
-
-
-def _choose(candidates: dict[str, Any], tie_pct: float = 0.05) -> str:
-    """The candidate with the lowest mean held-out NRMSE; the default (first) candidate stays
-    unless another beats it by more than ``tie_pct`` %-points (smaller differences are within
-    the spread between the check files)."""
-    default = next(iter(candidates))
-    best = min(candidates, key=lambda k: candidates[k]["mean_nrmse"])
-    gain = 100 * (candidates[default]["mean_nrmse"] - candidates[best]["mean_nrmse"])
-    return best if gain > tie_pct else default
-
-
-def _all_cycles() -> tuple[str, ...]:
-    return tuple(f"Cycle_{k}" for k in range(1, FINAL + 1))
-
-
 def _pan_final(force: bool, cap: float, tau: float, chosen: str) -> dict[str, Any]:
     def compute() -> dict[str, Any]:
-        structure, settings, pulses = _pan_candidates()[chosen]
-        train = training_records(_all_cycles(), None if pulses else False, cap)
+        structure, settings, pulse_weight = candidates()[chosen]
+        train, weights = weighted_training(all_cycles(), None, pulse_weight, cap)
         c0 = time.process_time()
-        lmn = _lmn(structure, cap, tau, **settings).fit(train)
+        lmn = make_lmn(structure, cap, tau, **settings).fit(train, record_weights=weights)
         fit_cpu = time.process_time() - c0
         save_model(lmn, OUT / "panasonic_lmn.json")
         return {
             "chosen": chosen,
-            "pulse_tests": pulses,
+            "pulse_tests": pulse_weight > 0.0,
+            "pulse_weight": pulse_weight,
             "n_train_samples": int(lmn.training_["n_samples"]),
             "fit_cpu_s": fit_cpu,
             "fit_cpu_parts_s": lmn.fit_cpu_s_,
             "refinement": lmn.refinement_,
         }
 
-    return cached(f"panasonic_final_lmn_{_slug(chosen)}", force, compute)
+    return cached(f"panasonic_final_lmn_{slug(chosen)}", force, compute)
 
 
 ECM_FILES = {
@@ -282,8 +121,8 @@ def _pan_ecm(force: bool, cap: float) -> dict[str, Any]:
     targets name), ``ecm2rc + pulse tests`` on the LMN's training data."""
 
     def compute(pulses: bool) -> dict[str, Any]:
-        train = training_records(_all_cycles(), None if pulses else False, cap)
-        ecm = _ecm(cap).fit(trim_training_rests(train, REST_KEEP_S))
+        train = training_records(all_cycles(), None if pulses else False, cap)
+        ecm = make_ecm(cap).fit(trim_training_rests(train, REST_KEEP_S))
         name = "ecm2rc + pulse tests" if pulses else "ecm2rc"
         save_model(ecm, OUT / ECM_FILES[name])
         return {"ecm_fit": ecm.fit_info_}
@@ -292,10 +131,6 @@ def _pan_ecm(force: bool, cap: float) -> dict[str, Any]:
         "ecm2rc": cached("panasonic_final_ecm", force, lambda: compute(False)),
         "ecm2rc + pulse tests": cached("panasonic_final_ecm_pulses", force, lambda: compute(True)),
     }
-
-
-def _slug(name: str) -> str:
-    return "".join(c if c.isalnum() else "-" for c in name.lower()).strip("-")
 
 
 def _pan_validation_files() -> list[tuple[str, str]]:
@@ -308,7 +143,7 @@ def _pan_validation(force: bool, cap: float, chosen: str) -> dict[str, Any]:
         models |= {name: load_model(OUT / path) for name, path in ECM_FILES.items()}
         rows = {}
         for temp, name in _pan_validation_files():
-            recs = pan_records(_pan_file(temp, name), cap)
+            recs = pan_records(pan_file(temp, name), cap)
             i0 = recs[0]["current_A"].to_numpy()
             t0 = recs[0]["time_s"].to_numpy()
             row: dict[str, Any] = {}
@@ -318,7 +153,7 @@ def _pan_validation(force: bool, cap: float, chosen: str) -> dict[str, Any]:
             rows[f"{temp} {name}"] = row
         return {"validation": rows}
 
-    return cached(f"panasonic_validation_{_slug(chosen)}", force, compute)
+    return cached(f"panasonic_validation_{slug(chosen)}", force, compute)
 
 
 def _pan_figure(cap: float, temp: str, name: str) -> Path:
@@ -326,7 +161,7 @@ def _pan_figure(cap: float, temp: str, name: str) -> Path:
 
     lmn = load_model(OUT / "panasonic_lmn.json")
     ecm = load_model(OUT / ECM_FILES["ecm2rc"])
-    recs = pan_records(_pan_file(temp, name), cap)
+    recs = pan_records(pan_file(temp, name), cap)
     fig = Figure(figsize=(10, 5.5), layout="constrained")
     ax_v, ax_e = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
     for rec in recs:
@@ -408,7 +243,7 @@ def _pan_lookup(force: bool, chosen: str) -> dict[str, Any]:
             "ecm_ocv_V": ecm.ocv_V_.tolist(),
         }
 
-    return cached(f"panasonic_lookup_{_slug(chosen)}", force, compute)
+    return cached(f"panasonic_lookup_{slug(chosen)}", force, compute)
 
 
 def stage_panasonic(force: bool, part: str = "all") -> dict[str, Any] | None:
@@ -416,8 +251,8 @@ def stage_panasonic(force: bool, part: str = "all") -> dict[str, Any] | None:
     cap, tau = info["c20"]["capacity_Ah"], info["tau_s"]
     sel, chosen = None, PAN_DEFAULT
     if part in ("all", "selection"):
-        sel = _pan_selection(force, cap, tau)
-        chosen = _choose(sel["candidates"])
+        sel = selection(force, cap, tau)
+        chosen = choose(sel)
     if part == "selection":
         return None
     if part in ("all", "lmn"):
@@ -465,7 +300,7 @@ def _pan_allocation(force: bool, cap: float, chosen: str) -> dict[str, Any]:
             }
         bias = {}
         for temp in PAN_TEMPS:
-            recs = [r for n in _all_cycles() for r in pan_records(_pan_file(temp, n), cap)]
+            recs = [r for n in all_cycles() for r in pan_records(pan_file(temp, n), cap)]
             soc = np.concatenate([r["soc"].to_numpy(float) for r in recs])
             y = np.concatenate([r["voltage_V"].to_numpy(float) for r in recs])
             rows = {}
@@ -480,4 +315,4 @@ def _pan_allocation(force: bool, cap: float, chosen: str) -> dict[str, Any]:
             bias[temp] = rows
         return {"models": models, "bias_mV": bias}
 
-    return cached(f"panasonic_allocation_{_slug(chosen)}", force, compute)
+    return cached(f"panasonic_allocation_{slug(chosen)}", force, compute)

@@ -1,0 +1,197 @@
+"""The choice of the Panasonic LMN's settings on two folds of the training data (``exp_lmn.py
+--stage panasonic --part selection``).
+
+Each fold trains on three of the four training drive cycles (every temperature) and the HPPC
+levels of one parity, and checks on the fourth cycle and the HPPC levels of the other parity
+(whole, untrimmed): never on a validation file.
+
+* fold 1: train Cycle_1, 2, 3 + HPPC levels of even index; check Cycle_4 + odd levels;
+* fold 2: train Cycle_1, 2, 4 + HPPC levels of odd index; check Cycle_3 + even levels.
+
+A candidate replaces the preset (the first candidate) only if its mean held-out NRMSE is lower
+on **both** folds, each time by more than the tie margin (:func:`choose`). Every fit is cached
+on its own (``panasonic_fold<k>_<candidate>.json``), keyed by the fold, the structure and the
+settings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from _lmn_panasonic_data import (
+    PAN_TEMPS,
+    REST_KEEP_S,
+    cached,
+    errors,
+    file_records,
+    hppc_levels,
+    make_ecm,
+    make_lmn,
+    slug,
+    weighted_training,
+)
+
+from nrmm.battery.models.cell import trim_training_rests
+from nrmm.battery.models.features import lowpass_column
+from nrmm.battery.models.lmn import InputTerm
+from nrmm.battery.models.structures import PANASONIC_18650PF, PartitionTerm
+
+TIE_PCT = 0.05  # %-points: smaller differences are within the spread between the check files
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One split of the training data."""
+
+    name: str
+    train_cycles: tuple[str, ...]
+    train_parity: int
+    check_cycle: str
+
+    @property
+    def check_parity(self) -> int:
+        return 1 - self.train_parity
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "train_cycles": list(self.train_cycles),
+            "train_hppc_parity": self.train_parity,
+            "check_cycle": self.check_cycle,
+            "check_hppc_parity": self.check_parity,
+        }
+
+
+FOLDS = (
+    Fold("fold 1", ("Cycle_1", "Cycle_2", "Cycle_3"), 0, "Cycle_4"),
+    Fold("fold 2", ("Cycle_1", "Cycle_2", "Cycle_4"), 1, "Cycle_3"),
+)
+PARITY = ("even", "odd")
+
+
+def check_sets(fold: Fold, cap: float) -> dict[str, list]:
+    sets = {f"{t} {fold.check_cycle}": list(file_records(t, fold.check_cycle, cap))
+            for t in PAN_TEMPS}  # fmt: skip
+    sets |= {f"{t} HPPC {PARITY[fold.check_parity]}": hppc_levels(t, cap, fold.check_parity)
+             for t in PAN_TEMPS}  # fmt: skip
+    return sets
+
+
+def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
+    """Structures and fit settings compared on the folds
+    (name: (structure, LmnCellModel keyword arguments, weight of the pulse-test records)).
+
+    The first is the preset (the default of ``nrmm battery identify``); each other varies one
+    of its choices, aimed at what the preset leaves: a bias on the drive cycles that the
+    pulse tests' rests pull one way (the pulse-test weights), slow polarisation beyond 300 s
+    (a 3000 s low pass), too few local models for the cool cell (temperature prepartitions)."""
+    preset = PANASONIC_18650PF
+    soc, temp = preset.partitions
+    slow = _with_lowpasses(preset, (3.0, 30.0, 300.0, 3000.0))
+    decades = _with_lowpasses(preset, (1.0, 10.0, 100.0, 1000.0))
+    return {
+        "preset": (preset, {}, 1.0),
+        "preset, drive cycles only": (preset, {}, 0.0),
+        "preset, pulse tests weighted 0.5": (preset, {}, 0.5),
+        "preset, pulse tests weighted 0.25": (preset, {}, 0.25),
+        "preset, low passes 3/30/300/3000 s": (slow, {}, 1.0),
+        "preset, low passes 1/10/100/1000 s": (decades, {}, 1.0),
+        "preset, temperature prepartition 4": (
+            preset.with_changes(partitions=(soc, PartitionTerm(temp.column, temp.k_sigma, (), 4))),
+            {},
+            1.0,
+        ),
+        "preset, k_σ 0.3": (
+            preset.with_changes(
+                partitions=(PartitionTerm(soc.column, 0.3), PartitionTerm(temp.column, 0.3))
+            ),
+            {},
+            1.0,
+        ),
+    }
+
+
+def _with_lowpasses(structure, taus: tuple[float, ...]):
+    fixed = [t for t in structure.inputs if not t.column.startswith("current_lp")]
+    lows = tuple(InputTerm(lowpass_column(tau), 0, delay=1) for tau in taus)
+    return structure.with_changes(inputs=(*fixed, *lows), lowpass_time_constants_s=taus)
+
+
+def _scored(model, checks: dict[str, list]) -> dict[str, Any]:
+    held = {name: errors(model, recs) for name, recs in checks.items()}
+    return {"held_out": held, "mean_nrmse": float(np.mean([e["nrmse"] for e in held.values()]))}
+
+
+def _fit_candidate(fold: Fold, name: str, cand: tuple, cap: float, tau: float) -> dict:
+    structure, settings, pulse_weight = cand
+    train, weights = weighted_training(fold.train_cycles, fold.train_parity, pulse_weight, cap)
+    model = make_lmn(structure, cap, tau, **settings).fit(train, record_weights=weights)
+    out = _scored(model, check_sets(fold, cap))
+    out |= {
+        "fit_cpu_s": model.fit_cpu_s_,
+        "refinement": model.refinement_,
+        "n_train_samples": int(model.training_["n_samples"]),
+    }
+    print(f"  {fold.name}, {name}: held-out mean NRMSE {100 * out['mean_nrmse']:.2f} %", flush=True)
+    return out
+
+
+def _fit_ecm(fold: Fold, pulses: bool, cap: float) -> dict[str, Any]:
+    train, _ = weighted_training(fold.train_cycles, fold.train_parity, float(pulses), cap)
+    model = make_ecm(cap).fit(trim_training_rests(train, REST_KEEP_S))
+    return _scored(model, check_sets(fold, cap))
+
+
+def candidate_config(fold: Fold, cand: tuple, cap: float, tau: float) -> dict[str, Any]:
+    structure, settings, pulse_weight = cand
+    return {
+        "fold": fold.describe(),
+        "structure": structure.to_dict(),
+        "settings": settings,
+        "pulse_weight": pulse_weight,
+        "capacity_Ah": cap,
+        "tau_s": tau,
+    }
+
+
+def selection(force: bool, cap: float, tau: float) -> dict[str, Any]:
+    """Every candidate and both baselines trained and scored on every fold (candidate by
+    candidate, both folds each): ``{fold name: {"candidates": ..., "baselines": ...}}``."""
+    out: dict[str, Any] = {
+        f.name: {"candidates": {}, "baselines": {}, "fold": f.describe()} for f in FOLDS
+    }
+    for name, cand in candidates().items():
+        for k, fold in enumerate(FOLDS, start=1):
+            out[fold.name]["candidates"][name] = cached(
+                f"panasonic_fold{k}_{slug(name)}",
+                force,
+                lambda f=fold, n=name, c=cand: _fit_candidate(f, n, c, cap, tau),
+                candidate_config(fold, cand, cap, tau),
+            )
+    for label, pulses in (("ecm2rc", False), ("ecm2rc + pulse tests", True)):
+        for k, fold in enumerate(FOLDS, start=1):
+            out[fold.name]["baselines"][label] = cached(
+                f"panasonic_fold{k}_{slug(label)}",
+                force,
+                lambda f=fold, p=pulses: _fit_ecm(f, p, cap),
+                {"fold": fold.describe(), "pulse_tests": pulses, "capacity_Ah": cap},
+            )
+    return out
+
+
+def choose(sel: dict[str, Any], tie_pct: float = TIE_PCT) -> str:
+    """The preset (first candidate) unless another's mean held-out NRMSE is lower on every
+    fold by more than ``tie_pct`` %-points; of several such, the lowest mean over the folds."""
+    folds = list(sel.values())
+    names = list(folds[0]["candidates"])
+    default = names[0]
+
+    def means(name: str) -> list[float]:
+        return [100 * f["candidates"][name]["mean_nrmse"] for f in folds]
+
+    base = means(default)
+    winners = [
+        n for n in names[1:] if all(b - m > tie_pct for b, m in zip(base, means(n), strict=True))
+    ]
+    return min(winners, key=lambda n: float(np.mean(means(n)))) if winners else default
