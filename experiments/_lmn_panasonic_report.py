@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from _lmn_panasonic import REST_KEEP_S, SOC_BANDS, TEMPERATURE_BANDS
+from _lmn_panasonic_selection import TIE_PCT
 from _results import markdown_table
 
 
@@ -14,15 +15,51 @@ def _pct(x: float) -> str:
     return f"{100 * x:.2f}"
 
 
-def _split_table(sel: dict[str, Any]) -> str:
-    checks = list(next(iter(sel["candidates"].values()))["held_out"])
+def _split_table(fold: dict[str, Any]) -> str:
+    checks = list(next(iter(fold["candidates"].values()))["held_out"])
     rows = []
-    for name, c in [*sel["candidates"].items(), *sel["baselines"].items()]:
+    for name, c in [*fold["candidates"].items(), *fold["baselines"].items()]:
         rows.append(
             [name, *(_pct(c["held_out"][k]["nrmse"]) for k in checks), _pct(c["mean_nrmse"])]
         )
     header = ["candidate", *(k.replace("degC", " °C") for k in checks), "mean"]
     return markdown_table(header, rows)
+
+
+def _folds_table(sel: dict[str, Any]) -> str:
+    """Each candidate's mean held-out NRMSE per fold, and whether it beats the preset on all."""
+    folds = list(sel.values())
+    names = [*folds[0]["candidates"], *folds[0]["baselines"]]
+    preset = [f["candidates"][names[0]]["mean_nrmse"] for f in folds]
+
+    def row(name: str) -> list[str]:
+        means = [{**f["candidates"], **f["baselines"]}[name]["mean_nrmse"] for f in folds]
+        gains = [100 * (p - m) for p, m in zip(preset, means, strict=True)]
+        if name == names[0]:
+            verdict = "(the preset)"
+        elif all(g > TIE_PCT for g in gains):
+            verdict = "yes"
+        else:
+            verdict = "no"
+        return [name, *(_pct(m) for m in means), *(f"{g:+.2f}" for g in gains), verdict]
+
+    header = [
+        "candidate",
+        *(f"{name} mean %" for name in sel),
+        *(f"{name} gain on the preset %-points" for name in sel),
+        f"lower on both by > {TIE_PCT:.2f}",
+    ]
+    return markdown_table(header, [row(n) for n in names])
+
+
+def _fold_text(name: str, fold: dict[str, Any]) -> str:
+    d = fold["fold"]
+    parity = ("even", "odd")
+    return (
+        f"**{name}**: trained on {', '.join(d['train_cycles'])} and the HPPC levels of "
+        f"{parity[d['train_hppc_parity']]} index, checked on {d['check_cycle']} and the HPPC "
+        f"levels of {parity[d['check_hppc_parity']]} index."
+    )
 
 
 def _validation_table(f: dict[str, Any]) -> str:
@@ -63,19 +100,28 @@ def panasonic_markdown(pan: dict[str, Any]) -> list[str]:
     worst = max(row["lmn"]["nrmse"] for row in f["validation"].values())
     wins = sum(row["lmn"]["nrmse"] <= row["ecm2rc"]["nrmse"] for row in f["validation"].values())
     return [
-        "## Panasonic 18650PF: choice on a split of the training data",
+        "## Panasonic 18650PF: choice on two folds of the training data",
         "",
-        f"Capacity {f['capacity_Ah']:.3f} Ah (C/20). Trained on Cycle_1..3 and the HPPC pulse "
-        "tests' SoC levels of even index at 25/10/0 °C (rests shortened to their first "
-        f"{REST_KEEP_S:.0f} s and last 10 s), checked on Cycle_4 and the HPPC levels of odd "
-        "index (whole rests): free-run NRMSE %, never on a validation file. The baselines get "
-        "the same split (`ecm2rc`: drive cycles only, as the targets' baseline).",
+        f"Capacity {f['capacity_Ah']:.3f} Ah (C/20). Each fold trains on three of the four "
+        "training drive cycles at 25/10/0 °C and the HPPC pulse tests' SoC levels of one parity "
+        f"(rests shortened to their first {REST_KEEP_S:.0f} s and last 10 s), and checks on the "
+        "fourth cycle and the HPPC levels of the other parity (whole rests): free-run NRMSE %, "
+        "never on a validation file. A candidate replaces the preset only if its mean is lower "
+        f"on both folds by more than {TIE_PCT:.2f} %-points. The baselines get the same folds "
+        "(`ecm2rc`: drive cycles only, as the targets' baseline).",
         "",
-        _split_table(pan["selection"]),
+        _folds_table(pan["selection"]),
         "",
+        f"Chosen: **{f['chosen']}**.",
+        "",
+        *(
+            line
+            for name, fold in pan["selection"].items()
+            for line in (_fold_text(name, fold), "", _split_table(fold), "")
+        ),
         f"## Panasonic 18650PF: {f['chosen']} (M = 30) vs ecm2rc on the validation files",
         "",
-        f"Trained on Cycle_1..4{' and all HPPC levels' if f['pulse_tests'] else ''} "
+        f"Trained on Cycle_1..4{_pulses_text(f)} "
         f"({f['n_train_samples']} samples after shortening the rests); LMN fit "
         f"{f['fit_cpu_s']:.0f} CPU s (LOLIMOT {f['fit_cpu_parts_s']['lolimot']:.0f} s, "
         f"refinement {f['fit_cpu_parts_s']['refinement']:.0f} s, "
@@ -91,6 +137,13 @@ def panasonic_markdown(pan: dict[str, Any]) -> list[str]:
         *_ocv_markdown(pan["lookup"]["ocv_check"]),
         *_allocation_markdown(pan["allocation"]),
     ]
+
+
+def _pulses_text(f: dict[str, Any]) -> str:
+    weight = f.get("pulse_weight", 1.0 if f["pulse_tests"] else 0.0)
+    if weight == 0.0:
+        return ""
+    return " and all HPPC levels" + ("" if weight == 1.0 else f" (weight {weight:g})")
 
 
 def _allocation_markdown(alloc: dict[str, Any]) -> list[str]:

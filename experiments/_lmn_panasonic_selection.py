@@ -85,7 +85,8 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
     The first is the preset (the default of ``nrmm battery identify``); each other varies one
     of its choices, aimed at what the preset leaves: a bias on the drive cycles that the
     pulse tests' rests pull one way (the pulse-test weights), slow polarisation beyond 300 s
-    (a 3000 s low pass), too few local models for the cool cell (temperature prepartitions)."""
+    (a 3000 s low pass), too few local models for the cool cell (a temperature prepartition,
+    more local models), an overfitting refinement (LOLIMOT alone)."""
     preset = PANASONIC_18650PF
     soc, temp = preset.partitions
     slow = _with_lowpasses(preset, (3.0, 30.0, 300.0, 3000.0))
@@ -109,6 +110,8 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
             {},
             1.0,
         ),
+        "preset, M 40": (preset.with_changes(n_local_models=40), {}, 1.0),
+        "preset, LOLIMOT only (no refinement)": (preset, {"refine_iterations": 0}, 1.0),
     }
 
 
