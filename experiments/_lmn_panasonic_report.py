@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from _lmn_panasonic import REST_KEEP_S, SOC_BANDS, TEMPERATURE_BANDS
-from _lmn_panasonic_selection import TIE_PCT
+from _lmn_panasonic_selection import TIE_PCT, candidates
 from _results import markdown_table
 
 
@@ -119,7 +119,8 @@ def panasonic_markdown(pan: dict[str, Any]) -> list[str]:
             for name, fold in pan["selection"].items()
             for line in (_fold_text(name, fold), "", _split_table(fold), "")
         ),
-        f"## Panasonic 18650PF: {f['chosen']} (M = 30) vs ecm2rc on the validation files",
+        f"## Panasonic 18650PF: {f['chosen']} (M = {_n_models(f['chosen'])}) vs ecm2rc on the "
+        "validation files",
         "",
         f"Trained on Cycle_1..4{_pulses_text(f)} "
         f"({f['n_train_samples']} samples after shortening the rests); LMN fit "
@@ -137,6 +138,10 @@ def panasonic_markdown(pan: dict[str, Any]) -> list[str]:
         *_ocv_markdown(pan["lookup"]["ocv_check"]),
         *_allocation_markdown(pan["allocation"]),
     ]
+
+
+def _n_models(name: str) -> int:
+    return int(candidates()[name][0].n_local_models)
 
 
 def _pulses_text(f: dict[str, Any]) -> str:
