@@ -3,11 +3,12 @@
 Stages (each cached as JSON under ``results/experiments/lmn/``; rerun a stage with ``--force``):
 
 * ``panasonic`` (``_lmn_panasonic.py``): Panasonic 18650PF (NCA) drive cycles and HPPC pulse
-  tests at 25, 10, 0 °C, 0.1 s. Settings are checked on a split of the training data only;
-  the chosen model and the ``ecm2rc`` baselines are then trained on all of it and validated on
-  HWFET (``HWFTa`` at 25 °C) and NN at each temperature: NRMSE and max absolute error per
-  file, a figure of measured vs LMN vs ECM voltage on one validation file, and the results
-  page ``cell-models``. ``--part selection|lmn|ecm`` computes one cached part alone.
+  tests at 25, 10, 0 °C, 0.1 s. Settings are checked on two folds of the training data only
+  (``_lmn_panasonic_selection.py``: a candidate must win on both); the chosen model and the
+  ``ecm2rc`` baselines are then trained on all of it and validated on HWFET (``HWFTa`` at
+  25 °C) and NN at each temperature: NRMSE and max absolute error per file, a figure of
+  measured vs LMN vs ECM voltage on one validation file, and the results page
+  ``cell-models``. ``--part selection|lmn|ecm`` computes one cached part alone.
 * ``lab``: Table 3.3 analog. Γ3, Γ4, Γ5 (and ``ecm2rc``) trained on the lab's high-dynamic random
   excitation at the ten temperatures 12.5..35 °C (2000 s each, 2·10⁶ samples in all), validated
   on the temperature validation signal and the SoC validation signals at 20, 25, 30 °C;
