@@ -141,6 +141,9 @@ def pybamm_model(config: LfpCellConfig) -> Any:
         "open-circuit potential": ("single", "one-state hysteresis"),
         "thermal": "lumped",
         "contact resistance": "true",
+        # PyBaMM's default since 26.x (false before): stated so that the cell, and the models
+        # identified on it (the shipped plant cell), do not change with the installed version
+        "heat of mixing": "true",
     }
     cls = pybamm.lithium_ion.SPMe if config.model == "spme" else pybamm.lithium_ion.DFN
     with quiet_pybamm():
