@@ -1,11 +1,12 @@
 """The onboard BMS's SoC error over one generated segment, per sensor-error variant.
 
 Isolates what makes an estimator drift in long operation (the soak): one operating session
-(``--seconds``, ``--seed``) under ``hybrid-mpc`` on the LMN plant pack, the BMS started at the
-truth, with the machine file's sensor errors (``default``), none (``ideal``), or one error at a
-time: the current sensor's noise (``current-noise``), its offset (``current-offset``, removed by
-the key-on calibration), the voltage sensor's noise (``voltage-noise``). Prints the estimate's
-error at four instants. ::
+(``--seconds``, ``--seed``) under ``--strategy`` (default ``hybrid-mpc``) on the LMN plant
+pack, the BMS started at the truth, with the machine file's sensor errors (``default``), none
+(``ideal``), or one error at a time: the current sensor's noise (``current-noise``), its offset
+(``current-offset``, removed by the key-on calibration), the voltage sensor's noise
+(``voltage-noise``). ``--fuzzy-measurement-noise`` overrides the fuzzy observer's R. Prints
+the estimate's RMSE and its error at four instants. ::
 
     python tools/bms_drift.py --soc-source fuzzy --sensors current-noise
 """
@@ -14,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
+
+import numpy as np
 
 from nrmm.control import make_strategy
 from nrmm.cycles import operating_session
@@ -48,19 +51,26 @@ def main() -> int:
     )
     parser.add_argument("--seconds", type=float, default=600.0)
     parser.add_argument("--seed", type=int, default=100_004)
+    parser.add_argument("--strategy", choices=("hybrid-mpc", "ecms", "hybrid-rule"),
+                        default="hybrid-mpc")  # fmt: skip
+    parser.add_argument("--fuzzy-measurement-noise", type=float, default=None,
+                        help="the fuzzy observer's R (default: the machine file's)")  # fmt: skip
     args = parser.parse_args()
     config = load_powertrain_config()
     config = replace(config, battery=replace(config.battery, pack_model="lmn"))
     bms_config = replace(config.bms, sensors=_sensors(args.sensors, config.bms.sensors))
+    if args.fuzzy_measurement_noise is not None:
+        bms_config = replace(bms_config, fuzzy_measurement_noise=args.fuzzy_measurement_noise)
     plant = ParallelHybridPlant(config)
     bms = make_bms(bms_config, config.battery, plant.pack_model.cell, config.dt_s, args.soc_source)
     cycle = operating_session(args.seconds, seed=args.seed)
-    table = simulate(cycle, make_strategy("hybrid-mpc"), plant, bms=bms).table
+    table = simulate(cycle, make_strategy(args.strategy), plant, bms=bms).table
     error = 100.0 * (table["soc_estimated"] - table["soc"]).to_numpy()
     n = len(error)
     marks = [round(n * f) - 1 for f in (0.1, 0.2, 0.5, 1.0)]
     print(
-        f"{args.soc_source}, sensors {args.sensors}: SoC error (%-points) "
+        f"{args.soc_source} ({args.strategy}, seed {args.seed}), sensors {args.sensors}: "
+        f"SoC RMSE {np.sqrt(np.mean(error**2)):.2f}, error (%-points) "
         + ", ".join(f"{error[k]:+.2f} at {(k + 1) * config.dt_s:.0f} s" for k in marks)
         + f"; true SoC {table['soc'].min():.3f}..{table['soc'].max():.3f}"
     )
