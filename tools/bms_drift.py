@@ -2,11 +2,11 @@
 
 Isolates what makes an estimator drift in long operation (the soak): one operating session
 (``--seconds``, ``--seed``) under ``--strategy`` (default ``hybrid-mpc``) on the LMN plant
-pack, the BMS started at the truth, with the machine file's sensor errors (``default``), none
-(``ideal``), or one error at a time: the current sensor's noise (``current-noise``), its offset
-(``current-offset``, removed by the key-on calibration), the voltage sensor's noise
-(``voltage-noise``). ``--fuzzy-measurement-noise`` overrides the fuzzy observer's R. Prints
-the estimate's RMSE and its error at four instants. ::
+pack, the BMS started at the truth (or ``--initial-soc-error`` off it), with the machine
+file's sensor errors (``default``), none (``ideal``), or one error at a time: the current
+sensor's noise (``current-noise``), its offset (``current-offset``, removed by the key-on
+calibration), the voltage sensor's noise (``voltage-noise``). ``--fuzzy-measurement-noise``
+overrides the fuzzy observer's R. Prints the estimate's RMSE and its error at four instants. ::
 
     python tools/bms_drift.py --soc-source fuzzy --sensors current-noise
 """
@@ -55,10 +55,13 @@ def main() -> int:
                         default="hybrid-mpc")  # fmt: skip
     parser.add_argument("--fuzzy-measurement-noise", type=float, default=None,
                         help="the fuzzy observer's R (default: the machine file's)")  # fmt: skip
+    parser.add_argument("--initial-soc-error", type=float, default=0.0,
+                        help="start guess minus the true SoC, %%-points")  # fmt: skip
     args = parser.parse_args()
     config = load_powertrain_config()
     config = replace(config, battery=replace(config.battery, pack_model="lmn"))
     bms_config = replace(config.bms, sensors=_sensors(args.sensors, config.bms.sensors))
+    bms_config = replace(bms_config, initial_soc_error_percent=args.initial_soc_error)
     if args.fuzzy_measurement_noise is not None:
         bms_config = replace(bms_config, fuzzy_measurement_noise=args.fuzzy_measurement_noise)
     plant = ParallelHybridPlant(config)
@@ -69,7 +72,8 @@ def main() -> int:
     n = len(error)
     marks = [round(n * f) - 1 for f in (0.1, 0.2, 0.5, 1.0)]
     print(
-        f"{args.soc_source} ({args.strategy}, seed {args.seed}), sensors {args.sensors}: "
+        f"{args.soc_source} ({args.strategy}, seed {args.seed}, start {args.initial_soc_error:+g}"
+        f" %-points), sensors {args.sensors}: "
         f"SoC RMSE {np.sqrt(np.mean(error**2)):.2f}, error (%-points) "
         + ", ".join(f"{error[k]:+.2f} at {(k + 1) * config.dt_s:.0f} s" for k in marks)
         + f"; true SoC {table['soc'].min():.3f}..{table['soc'].max():.3f}"
