@@ -156,7 +156,7 @@ class DOptimalDesign:
             n_iter += 1
             value, g_new = evaluate(u, True)
             history.append(value)
-            if g_new is None:  # an improved design with a singular FIM cannot happen; keep g
+            if g_new is None:  # not expected: the improved design's FIM is regular; stop there
                 break
             g = g_new
             eta *= 1.5
