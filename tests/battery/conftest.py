@@ -6,8 +6,27 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from nrmm.battery.models.features import lowpass_column
+from nrmm.battery.models.lmn import InputTerm
+from nrmm.battery.models.structures import LmnStructure, PartitionTerm
+
 CAPACITY_AH = 2.0
 DT = 0.1
+
+# One local equivalent circuit (OCV(SoC) + R i + one low pass, no output feedback): the smallest
+# LMN structure the cell-model tests fit on ``synthetic_cell`` records.
+LOCAL_ECM = LmnStructure(
+    "local-ecm-test",
+    inputs=(
+        InputTerm("soc_counted", 0),
+        InputTerm("current_A", 0),
+        InputTerm(lowpass_column(5.0), 0),
+    ),
+    partitions=(PartitionTerm("soc_counted", 0.6),),
+    output_order=0,
+    n_local_models=1,
+    lowpass_time_constants_s=(5.0,),
+)
 
 
 def ocv(soc):

@@ -16,22 +16,9 @@ from nrmm.battery.models.features import lowpass_column, lowpass_current
 from nrmm.battery.models.interpret import steady_state
 from nrmm.battery.models.io import load_model, save_model
 from nrmm.battery.models.lmn import InputTerm
-from nrmm.battery.models.structures import PANASONIC_18650PF, LmnStructure, PartitionTerm
+from nrmm.battery.models.structures import PANASONIC_18650PF, LmnStructure
 
-from .conftest import DT, ocv, synthetic_cell
-
-LOCAL_ECM = LmnStructure(
-    "local-ecm-test",
-    inputs=(
-        InputTerm("soc_counted", 0),
-        InputTerm("current_A", 0),
-        InputTerm(lowpass_column(5.0), 0),
-    ),
-    partitions=(PartitionTerm("soc_counted", 0.6),),
-    output_order=0,
-    n_local_models=1,
-    lowpass_time_constants_s=(5.0,),
-)
+from .conftest import DT, LOCAL_ECM, ocv, synthetic_cell
 
 
 @pytest.fixture(scope="module")

@@ -11,13 +11,11 @@ import pandas as pd
 import pytest
 
 from nrmm.battery.models.cell import LmnCellModel
-from nrmm.battery.models.features import lowpass_column
 from nrmm.battery.models.lmn import InputTerm
 from nrmm.battery.models.lolimot import Lolimot
 from nrmm.battery.models.refine import OutputErrorRefinement
-from nrmm.battery.models.structures import LmnStructure, PartitionTerm
 
-from .conftest import synthetic_cell
+from .conftest import LOCAL_ECM, synthetic_cell
 
 DT = 0.1
 
@@ -70,25 +68,14 @@ def test_refinement_weight_two_equals_the_record_given_twice():
     )
 
 
-LOCAL_ECM = LmnStructure(
-    "weights-test",
-    inputs=(
-        InputTerm("soc_counted", 0),
-        InputTerm("current_A", 0),
-        InputTerm(lowpass_column(5.0), 0),
-    ),
-    partitions=(PartitionTerm("soc_counted", 0.6),),
-    output_order=0,
-    n_local_models=2,
-    lowpass_time_constants_s=(5.0,),
-)
+TWO_LOCAL_ECMS = LOCAL_ECM.with_changes(n_local_models=2)
 
 
 def test_cell_model_weight_zero_leaves_the_table_out():
     a, b = synthetic_cell(600.0, seed=1), synthetic_cell(600.0, seed=2, r_discharge=0.04)
     kwargs = {"refine_iterations": 0, "coulombic_efficiency": 1.0}
-    weighted = LmnCellModel(LOCAL_ECM, **kwargs).fit([a, b], record_weights=[1.0, 0.0])
-    alone = LmnCellModel(LOCAL_ECM, **kwargs).fit([a])
+    weighted = LmnCellModel(TWO_LOCAL_ECMS, **kwargs).fit([a, b], record_weights=[1.0, 0.0])
+    alone = LmnCellModel(TWO_LOCAL_ECMS, **kwargs).fit([a])
     np.testing.assert_allclose(weighted.simulate(b), alone.simulate(b), atol=1e-12)
     assert weighted.training_["n_records"] == 1
 
@@ -100,6 +87,6 @@ def test_cell_model_weight_zero_leaves_the_table_out():
 def test_bad_record_weights_are_rejected(weights, message):
     a, b = synthetic_cell(60.0, seed=1), synthetic_cell(60.0, seed=2)
     with pytest.raises(ValueError, match=message):
-        LmnCellModel(LOCAL_ECM, refine_iterations=0).fit([a, b], record_weights=weights)
+        LmnCellModel(TWO_LOCAL_ECMS, refine_iterations=0).fit([a, b], record_weights=weights)
     with pytest.raises(ValueError, match=message):
         _lolimot().fit(_records(200), record_weights=weights)
