@@ -32,7 +32,8 @@ bench: $(STAMP)
 	$(BIN)/python tools/run_scripts.py benchmarks 'bench_*.py'
 
 # Hours of machine operation in one process with faults injected: resident memory flat, step
-# time in the first and last hour, fault and fallback counts (results/bench/soak.json). Not part
+# time in the first and last hour, fault and fallback counts, the onboard BMS's SoC error (the
+# fuzzy observer on the LMN pack, never reset; results/bench/soak.json). Not part
 # of `make bench` or `make test`; SOAK_HOURS=1 make soak for a shorter run.
 SOAK_HOURS ?= 8
 .PHONY: soak
