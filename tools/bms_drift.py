@@ -58,6 +58,11 @@ def main() -> int:
     parser.add_argument("--initial-soc-error", type=float, default=0.0,
                         help="start guess minus the true SoC, %%-points")  # fmt: skip
     args = parser.parse_args()
+    if not 0.0 < args.seconds < 1e6:
+        parser.error(f"--seconds: expected a duration in (0, 1e6) s, got {args.seconds}")
+    if not abs(args.initial_soc_error) < 100.0:
+        parser.error(f"--initial-soc-error: expected %-points within ±100, got "
+                     f"{args.initial_soc_error}")  # fmt: skip
     config = load_powertrain_config()
     config = replace(config, battery=replace(config.battery, pack_model="lmn"))
     bms_config = replace(config.bms, sensors=_sensors(args.sensors, config.bms.sensors))

@@ -95,6 +95,9 @@ class CurrentSurfaceFit:
             )
         self.coefficients_ = np.asarray(coefficients)
         self.fit_error_ = errors
+        # the same in floats, for current_scalar_A
+        self._scalar_levels = [float(level) for level in self.voltages_V]
+        self._scalar_rows = self.coefficients_.tolist()
         return self
 
     def _levels(self, voltage_V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -117,11 +120,9 @@ class CurrentSurfaceFit:
     def current_scalar_A(self, speed_rad_s: float, torque_Nm: float, voltage_V: float) -> float:
         """:meth:`current_A` at one point, in floats (the master's offset filter asks for one
         point every 0.25 s; the array path costs tens of microseconds in numpy overhead)."""
-        levels = self._levels_list()
+        levels, rows = self._scalar_levels, self._scalar_rows
         w, t, v = float(speed_rad_s), float(torque_Nm), float(voltage_V)
         terms = (1.0, w, t, w * w, t * t, w * t)  # eq. 4.14
-
-        rows = self._coefficient_rows()
 
         def at(level: int) -> float:
             return math.fsum(c * x for c, x in zip(rows[level], terms, strict=True))
@@ -132,15 +133,6 @@ class CurrentSurfaceFit:
         s = (v - levels[i]) / (levels[i + 1] - levels[i])  # eq. 4.16 (extrapolating outside)
         lower, upper = at(i), at(i + 1)
         return lower + s * (upper - lower)
-
-    def _levels_list(self) -> list[float]:
-        return [float(v) for v in self.voltages_V]
-
-    def _coefficient_rows(self) -> list[list[float]]:
-        rows = getattr(self, "_rows_memo", None)
-        if rows is None:
-            rows = self._rows_memo = self.coefficients_.tolist()
-        return rows
 
     def level_currents_A(self, speed_rad_s: np.ndarray, torque_Nm: np.ndarray) -> np.ndarray:
         """Eq. 4.14 at every voltage level: shape (number of points, number of levels).

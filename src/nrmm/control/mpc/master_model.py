@@ -259,7 +259,6 @@ def _interp(x: float, xp: np.ndarray, fp: np.ndarray) -> float:  # pragma: no co
         return fp[0]
     if x > xp[n - 1]:
         return fp[n - 1]
-    j = 0
     lo, hi = 0, n - 1  # bisection: xp[j] <= x < xp[j + 1]
     while hi - lo > 1:
         mid = (lo + hi) // 2
