@@ -1,7 +1,10 @@
-"""Stall protection of ``hybrid-mpc``'s demands near the speed floor (eq. 4.4, 4.24)."""
+"""Stall protection of the demands of ``hybrid-mpc`` and ``ecms`` near the speed floor
+(eq. 4.4, 4.24)."""
 
 import math
 
+import numpy as np
+import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -90,3 +93,26 @@ def test_persistence_rides_through_the_first_load_peak_of_reference_cycles(numbe
     result = simulate(reference_cycle(number), strategy, ParallelHybridPlant())
     assert not result.summary["stalled"]
     assert result.table["speed_rad_s"].min() > rpm_to_rad_s(900.0)  # held near the floor
+
+
+@pytest.mark.slow
+def test_ecms_holds_the_floor_under_a_load_beyond_the_engine():
+    # 30 kW, then a ramp within 0.5 s to 230 kW (beyond the engine's 215 kW): the phlegmatised
+    # engine lags and the speed sinks; without the protection ECMS lets it fall far below the
+    # floor (1000 rpm at this load), with it the ISG holds the shaft near the floor
+    from nrmm.control.strategies.ecms import EcmsStrategy
+    from nrmm.powertrain import ParallelHybridPlant
+    from nrmm.simulation import simulate
+
+    t = np.arange(0.0, 20.0, 0.01)
+    load = np.interp(t, [0.0, 5.0, 5.5, 20.0], [30e3, 30e3, 230e3, 230e3])
+    cycle = pd.DataFrame({"time_s": t, "load_power_W": load, "accelerator": np.full_like(t, 0.8)})
+    plant = ParallelHybridPlant()
+    lowest = {}
+    for recovery in (None, 0.5):
+        result = simulate(cycle, EcmsStrategy(floor_recovery_time_s=recovery), plant)
+        lowest[recovery] = result.table["speed_rad_s"].min()
+        assert not result.summary["stalled"]
+    assert lowest[None] < rpm_to_rad_s(800.0)  # the case needs the protection
+    assert lowest[0.5] > rpm_to_rad_s(940.0)  # held within 60 rpm of the floor
+    assert result.summary["speed_floor_steps"] > 0

@@ -48,7 +48,6 @@ from nrmm.control.forecast.base import LoadForecaster, PersistenceForecaster
 from nrmm.control.mpc.constraints import SlaveLimits, clip_split
 from nrmm.control.mpc.master import MasterMeasurement, MasterMpc, MasterMpcParameters
 from nrmm.control.mpc.qp import QpSolver
-from nrmm.control.mpc.speed_floor import SpeedFloor, floor_demands
 from nrmm.control.strategies.slave_driven import SlaveDrivenStrategy
 from nrmm.control.timing import percentiles_ms, slave_controller_stats
 
@@ -87,13 +86,14 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
     floor_recovery_time_s : float
         τ_r of the stall protection (:mod:`nrmm.control.mpc.speed_floor`): below the speed
         floor the demands are raised to return the shaft to it within this time (s).
+        ``None`` switches the protection off.
     """
 
     forecaster: LoadForecaster = field(default_factory=PersistenceForecaster)
     master: MasterMpcParameters | None = None
     master_solver: QpSolver | None = None
     forecast_stale_after_s: float = 0.5
-    floor_recovery_time_s: float = 0.5
+    floor_recovery_time_s: float | None = 0.5
     name: str = "hybrid-mpc"
 
     def _start(self, plant: HybridPlant, first: CycleInput) -> float:
@@ -114,8 +114,6 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
         self.hold_isg_ = params.cost == "economic"
         self.persistence_ = PersistenceForecaster()  # the stale forecaster's stand-in
         self.master_flags_ = 0
-        self.floor_ = SpeedFloor(c.shaft.inertia_kg_m2, self.floor_recovery_time_s).check()
-        self.floor_steps_ = 0  # samples whose demands the stall protection raised
         return w0
 
     def _master(self, obs: Observation, limits: SlaveLimits) -> None:
@@ -155,18 +153,8 @@ class HybridMpcStrategy(SlaveDrivenStrategy):
     def _demands(
         self, obs: Observation, limits: SlaveLimits, predicted_load_W: np.ndarray | None
     ) -> tuple[float, float, float]:
-        w, *split = self._planned_demands(obs, limits, predicted_load_W)
-        planned = (split[0], split[1])
-        t_ice, t_isg = floor_demands(
-            self.floor_, obs.speed_rad_s, obs.load_power_W, obs.torque_ice_Nm, planned, limits
-        )
-        self.floor_steps_ += (t_ice, t_isg) != planned
-        return w, t_ice, t_isg
-
-    def _planned_demands(
-        self, obs: Observation, limits: SlaveLimits, predicted_load_W: np.ndarray | None
-    ) -> tuple[float, float, float]:
-        """The master's demands held and split at this sample (module docstring, 3-4)."""
+        """The master's demands held and split at this sample (module docstring, 3-4); the
+        base class raises them near the speed floor."""
         if self.k_ % self.ratio_ == 0:
             self._master(obs, limits)
         self.k_ += 1

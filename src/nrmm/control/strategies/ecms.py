@@ -38,6 +38,10 @@ Choices (each measured on reference cycle 1, see docs/baselines.md):
   the ICE can reach this sample (its rate limits, phlegmatisation included); demanding the
   optimal ISG torque instead leaves the shaft short of torque while the ICE ramps, and the
   speed collapsed (stall on reference cycle 1);
+* the stall protection of ``hybrid-mpc`` (:mod:`nrmm.control.mpc.speed_floor`, τ_r 0.5 s):
+  near the speed floor the demands are raised towards the torque that returns the shaft to
+  it; without it a load ramp to 200 kW beyond the operating line's speed stalled the engine in
+  the soak (``python benchmarks/soak.py --soc-source ekf``);
 * s0 = 2.3 and k_p = 20 per unit SoC: s0 holds the charge on generated y and v cycles
   (60 s, seeds 11 and 12; ΔSoC −0.003 at 2.2, +0.017 at 2.6) with the engine's Willans part-load
   map, whose constant marginal fuel per kW makes the split sensitive to s.
@@ -255,9 +259,12 @@ class EcmsStrategy(SlaveDrivenStrategy):
         Default: Table 5.1 from the plant's configuration.
     backend : str
         QP backend of the slave.
+    floor_recovery_time_s : float, optional
+        τ_r of the stall protection (s); ``None`` switches it off.
     """
 
     ecms: EcmsParameters = field(default_factory=EcmsParameters)
+    floor_recovery_time_s: float | None = 0.5
     name: str = "ecms"
 
     def _start(self, plant: HybridPlant, first: CycleInput) -> float:

@@ -11,7 +11,9 @@ Each 10 ms sample :class:`SlaveDrivenStrategy`
 4. evaluates the structured constraints (eq. 4.24-4.33) at the measured state, the load torque
    taken at the subclass's speed guess (:meth:`SlaveDrivenStrategy._speed_guess_rad_s`);
 5. asks the subclass for the slave's demands ``(ω_dmd, T_ice,dmd, T_isg,dmd)``
-   (:meth:`SlaveDrivenStrategy._demands`);
+   (:meth:`SlaveDrivenStrategy._demands`) and, when the strategy has a stall protection
+   (``floor_recovery_time_s`` set), raises them near the speed floor
+   (:mod:`nrmm.control.mpc.speed_floor`), counting the samples so raised;
 6. runs the slave MPC (eq. 4.45) with ``ΔZ_LP`` when predicting, and times the whole step;
    :meth:`SlaveDrivenStrategy.step_flags` says whether the slave used its shifted plan.
 
@@ -43,6 +45,7 @@ from nrmm.control.mpc.constraints import (
 )
 from nrmm.control.mpc.qp import QpSolver
 from nrmm.control.mpc.slave import SlaveMpc, SlaveMpcParameters
+from nrmm.control.mpc.speed_floor import SpeedFloor, floor_demands
 from nrmm.control.timing import slave_controller_stats
 
 __all__ = ["SlaveDrivenStrategy"]
@@ -67,12 +70,17 @@ class SlaveDrivenStrategy(Strategy):
         slave without it (persistence).
     slave_solver : QpSolver, optional
         A ready QP solver object for the slave (fault injection in tests).
+    floor_recovery_time_s : float, optional
+        τ_r of the stall protection (:mod:`nrmm.control.mpc.speed_floor`): near and below the
+        speed floor the demands are raised to return the shaft to it within this time (s);
+        ``None``: no stall protection.
     """
 
     slave: SlaveMpcParameters | None = None
     backend: str = "daqp"
     load_predictor: BayesianLoadPredictor | None = None
     slave_solver: QpSolver | None = None
+    floor_recovery_time_s: float | None = None
     name: str = "slave-driven"
 
     def reset(self, plant: Plant, first: CycleInput) -> float:
@@ -92,6 +100,11 @@ class SlaveDrivenStrategy(Strategy):
         self.stalled_steps_ = 0
         self.demands_: list[tuple[float, float, float]] = []
         self.flags_ = 0
+        self.floor_ = None
+        if self.floor_recovery_time_s is not None:
+            inertia = hybrid.config.shaft.inertia_kg_m2
+            self.floor_ = SpeedFloor(inertia, self.floor_recovery_time_s).check()
+        self.floor_steps_ = 0  # samples whose demands the stall protection raised
         w0 = self._start(hybrid, first)
         self.mpc_.reset(np.array([w0, 0.0, 0.0]), first.load_power_W / w0)
         return w0
@@ -163,7 +176,7 @@ class SlaveDrivenStrategy(Strategy):
                 self.lp_state_, obs.accelerator, abs(obs.driving_speed_m_s), obs.load_power_W
             )
         limits = self._limits(obs, self._speed_guess_rad_s(obs))
-        demand = self._demands(obs, limits, z_lp)
+        demand = self._protected(obs, self._demands(obs, limits, z_lp), limits)
         self.demands_.append(demand)
         dz = None
         if z_lp is not None:
@@ -176,6 +189,20 @@ class SlaveDrivenStrategy(Strategy):
         self.step_times_s_.append(time.perf_counter() - start)
         return float(u[0]), float(u[1])
 
+    def _protected(
+        self, obs: Observation, demand: tuple[float, float, float], limits: SlaveLimits
+    ) -> tuple[float, float, float]:
+        """The demands raised near the speed floor (unchanged without stall protection)."""
+        if self.floor_ is None:
+            return demand
+        w, *planned = demand
+        split = (planned[0], planned[1])
+        t_ice, t_isg = floor_demands(
+            self.floor_, obs.speed_rad_s, obs.load_power_W, obs.torque_ice_Nm, split, limits
+        )
+        self.floor_steps_ += (t_ice, t_isg) != split
+        return w, t_ice, t_isg
+
     def step_flags(self) -> int:
         """The :class:`nrmm.control.flags.StepFlag` bits of the last step (the slave's shifted
         plan; subclasses add their own)."""
@@ -184,7 +211,10 @@ class SlaveDrivenStrategy(Strategy):
     def controller_stats(self) -> dict[str, Any]:
         """Step times (ms) of the controller and of the slave alone, fallbacks, QP backend, and
         whether the slave had the load prediction."""
-        return {
+        stats = {
             **slave_controller_stats(self.step_times_s_, self.mpc_),
             "load_prediction": self.load_predictor is not None,
         }
+        if self.floor_ is not None:
+            stats["speed_floor_steps"] = int(self.floor_steps_)
+        return stats
