@@ -100,7 +100,7 @@ class SlaveDrivenStrategy(Strategy):
         self.stalled_steps_ = 0
         self.demands_: list[tuple[float, float, float]] = []
         self.flags_ = 0
-        self.floor_ = None
+        self.floor_: SpeedFloor | None = None
         if self.floor_recovery_time_s is not None:
             inertia = hybrid.config.shaft.inertia_kg_m2
             self.floor_ = SpeedFloor(inertia, self.floor_recovery_time_s).check()
