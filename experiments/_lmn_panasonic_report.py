@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from _lmn_panasonic import REST_KEEP_S, SOC_BANDS, TEMPERATURE_BANDS
 from _lmn_panasonic_selection import TIE_PCT, candidates
 from _results import markdown_table
@@ -33,7 +34,9 @@ def _folds_table(sel: dict[str, Any]) -> str:
     preset = [f["candidates"][names[0]]["mean_nrmse"] for f in folds]
 
     def row(name: str) -> list[str]:
-        means = [{**f["candidates"], **f["baselines"]}[name]["mean_nrmse"] for f in folds]
+        runs = [{**f["candidates"], **f["baselines"]}[name] for f in folds]
+        means = [r["mean_nrmse"] for r in runs]
+        drive = [_drive_mean(r) for r in runs]
         gains = [100 * (p - m) for p, m in zip(preset, means, strict=True)]
         if name == names[0]:
             verdict = "(the preset)"
@@ -41,15 +44,27 @@ def _folds_table(sel: dict[str, Any]) -> str:
             verdict = "yes"
         else:
             verdict = "no"
-        return [name, *(_pct(m) for m in means), *(f"{g:+.2f}" for g in gains), verdict]
+        return [
+            name,
+            *(_pct(m) for m in means),
+            *(f"{g:+.2f}" for g in gains),
+            verdict,
+            *(_pct(d) for d in drive),
+        ]
 
     header = [
         "candidate",
         *(f"{name} mean %" for name in sel),
         *(f"{name} gain on the preset %-points" for name in sel),
         f"lower on both by > {TIE_PCT:.2f}",
+        *(f"{name} drive cycles mean %" for name in sel),
     ]
     return markdown_table(header, [row(n) for n in names])
+
+
+def _drive_mean(run: dict[str, Any]) -> float:
+    """Mean held-out NRMSE of a fold's check drive cycles (its check sets without the HPPC)."""
+    return float(np.mean([e["nrmse"] for k, e in run["held_out"].items() if "HPPC" not in k]))
 
 
 def _fold_text(name: str, fold: dict[str, Any]) -> str:

@@ -34,7 +34,7 @@ from _lmn_panasonic_data import (
 )
 
 from nrmm.battery.models.cell import trim_training_rests
-from nrmm.battery.models.features import lowpass_column
+from nrmm.battery.models.features import KNEE_COLUMN, knee_column, lowpass_column
 from nrmm.battery.models.lmn import InputTerm
 from nrmm.battery.models.structures import PANASONIC_18650PF, PartitionTerm
 
@@ -86,7 +86,8 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
     of its choices, aimed at what the preset leaves: a bias on the drive cycles that the
     pulse tests' rests pull one way (the pulse-test weights), slow polarisation beyond 300 s
     (a 3000 s low pass), too few local models for the cool cell (a temperature prepartition,
-    more local models), an overfitting refinement (LOLIMOT alone)."""
+    more local models), an overfitting refinement (LOLIMOT alone), the end of discharge, where
+    the drive cycles' largest errors are (Shepherd's knee terms, ``knee_soc``)."""
     preset = PANASONIC_18650PF
     soc, temp = preset.partitions
     slow = _with_lowpasses(preset, (3.0, 30.0, 300.0, 3000.0))
@@ -112,7 +113,20 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
         ),
         "preset, M 40": (preset.with_changes(n_local_models=40), {}, 1.0),
         "preset, LOLIMOT only (no refinement)": (preset, {"refine_iterations": 0}, 1.0),
+        "preset + knee terms (s_0 0.05; κ, κ·i)": (_with_knee(preset, ("current_A",)), {}, 1.0),
+        "preset + knee terms (s_0 0.05; κ, κ·i, κ·i_30s)": (
+            _with_knee(preset, ("current_A", lowpass_column(30.0))),
+            {},
+            1.0,
+        ),
     }
+
+
+def _with_knee(structure, currents: tuple[str, ...], knee_soc: float = 0.05):
+    """``structure`` with ``κ`` and ``κ ·`` each of ``currents`` in Q (current terms delayed
+    as the structure's current)."""
+    terms = (InputTerm(KNEE_COLUMN, 0), *(InputTerm(knee_column(c), 0, delay=1) for c in currents))
+    return structure.with_changes(inputs=(*structure.inputs, *terms), knee_soc=knee_soc)
 
 
 def _with_lowpasses(structure, taus: tuple[float, ...]):

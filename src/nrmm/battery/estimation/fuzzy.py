@@ -50,7 +50,14 @@ from nrmm.battery.estimation.fuzzy_kernel import (
     observer_run,
     observer_sample,
 )
-from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN, lowpass_column
+from nrmm.battery.models.features import (
+    HYST_COLUMN,
+    KNEE_COLUMN,
+    KNEE_SUFFIX,
+    RELAX_COLUMN,
+    SOC_COLUMN,
+    lowpass_column,
+)
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 
 __all__ = [
@@ -279,6 +286,11 @@ def _signal_kind(model, name: str) -> tuple[int, float]:
         return KIND_HYST, float(structure.zero_current_A)
     if name == "temperature_degC":
         return KIND_TEMPERATURE, 0.0
+    if name == KNEE_COLUMN or name.endswith(KNEE_SUFFIX):
+        raise ValueError(
+            f"the fuzzy observer needs local models affine in the SoC (its state); the knee "
+            f"term {name!r} is not: identify the model with a structure without knee terms"
+        )
     raise ValueError(
         f"the fuzzy observer cannot compute the network input {name!r} per sample; "
         "expected current_A, temperature_degC, relax_A, hyst or current_lp_*"

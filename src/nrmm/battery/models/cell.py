@@ -223,6 +223,7 @@ class LmnCellModel:
             hysteresis_start=float(table.attrs.get("hysteresis_start", -1.0)),
             coulombic_efficiency=self.coulombic_efficiency,
             lowpass_time_constants_s=self.structure_.lowpass_time_constants_s,
+            knee_soc=self.structure_.knee_soc,
         )
 
     def simulate(self, table: pd.DataFrame, y_init: np.ndarray | None = None) -> np.ndarray:

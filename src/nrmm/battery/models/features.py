@@ -17,6 +17,14 @@
   basis-like input set (Laguerre filters of order one at several poles): a local model linear
   in them holds the polarisation voltages of an RC ladder with those time constants, and needs
   no output feedback (:mod:`nrmm.battery.models.structures`, the Panasonic preset).
+* **Knee terms** (:func:`knee_factor`): the polarisation term of Shepherd's discharge model
+  (C. M. Shepherd, J. Electrochem. Soc. 112, 1965; in the form of Tremblay and Dessaint,
+  World Electric Vehicle Journal 3, 2009), ``K · Q/(Q - it) · i``, a resistance that grows
+  as the cell empties. Here ``κ = s_0/(SoC + s_0)`` (the SoC held at ``-s_0/2`` and above, so
+  κ stays bounded at and beyond a counted empty cell) and its products with the current and
+  each low-passed current (column ``<current column>_knee``): a local model linear in them
+  bends its OCV and its resistances towards the end of discharge, which local models affine
+  in the SoC can only follow by splitting there.
 
 The column names of the features are fixed here: :data:`SOC_COLUMN`, :data:`RELAX_COLUMN`,
 :data:`HYST_COLUMN`, :func:`lowpass_column`.
@@ -33,6 +41,8 @@ from numpy.typing import ArrayLike
 __all__ = [
     "DEFAULT_COULOMBIC_EFFICIENCY",
     "HYST_COLUMN",
+    "KNEE_COLUMN",
+    "KNEE_SUFFIX",
     "LOWPASS_PREFIX",
     "RELAX_COLUMN",
     "SOC_COLUMN",
@@ -40,6 +50,8 @@ __all__ = [
     "coulomb_count",
     "estimate_relaxation_time_constant",
     "hysteresis_state",
+    "knee_column",
+    "knee_factor",
     "lowpass_column",
     "lowpass_current",
     "relaxation_input",
@@ -48,6 +60,8 @@ __all__ = [
 SOC_COLUMN = "soc_counted"
 RELAX_COLUMN = "relax_A"
 HYST_COLUMN = "hyst"
+KNEE_COLUMN = "soc_knee"
+KNEE_SUFFIX = "_knee"
 DEFAULT_COULOMBIC_EFFICIENCY = 0.99  # η_cha of eq. 4.19
 LOWPASS_PREFIX = "current_lp_"  # columns of low-passed currents: current_lp_<τ>s
 
@@ -122,6 +136,20 @@ def lowpass_current(current_A: ArrayLike, dt_s: float, time_constant_s: float) -
     return lfilter([1.0 - alpha], [1.0, -alpha], i)
 
 
+def knee_factor(soc: ArrayLike, knee_soc: float) -> np.ndarray:
+    """``κ = s_0/(max(SoC, -s_0/2) + s_0)`` with ``s_0 = knee_soc`` (see the module notes):
+    1 at an empty cell, 2 at its floor, ``s_0/(1 + s_0)`` at a full one."""
+    if not knee_soc > 0.0:
+        raise ValueError(f"knee_soc: expected a positive SoC, got {knee_soc}")
+    s = _vector(soc, "soc")
+    return knee_soc / (np.maximum(s, -0.5 * knee_soc) + knee_soc)
+
+
+def knee_column(current_column: str) -> str:
+    """Column name of a current column times the knee factor, e.g. ``current_A_knee``."""
+    return f"{current_column}{KNEE_SUFFIX}"
+
+
 def hysteresis_state(
     current_A: ArrayLike, zero_current_A: float = 0.1, initial: float = -1.0
 ) -> np.ndarray:
@@ -151,9 +179,11 @@ def add_features(
     hysteresis_start: float = -1.0,
     coulombic_efficiency: float = DEFAULT_COULOMBIC_EFFICIENCY,
     lowpass_time_constants_s: tuple[float, ...] = (),
+    knee_soc: float | None = None,
 ) -> pd.DataFrame:
     """A copy of a uniformly sampled ``table`` with the columns ``soc_counted, relax_A, hyst``
-    and one low-passed current per entry of ``lowpass_time_constants_s``.
+    and one low-passed current per entry of ``lowpass_time_constants_s``; with ``knee_soc``
+    also ``soc_knee`` and the knee products of the current and of every low-passed current.
 
     ``relax_A`` is left out when ``relaxation_time_constant_s`` is None.
     """
@@ -166,6 +196,11 @@ def add_features(
     out[HYST_COLUMN] = hysteresis_state(i, zero_current_A, hysteresis_start)
     for tau in lowpass_time_constants_s:
         out[lowpass_column(tau)] = lowpass_current(i, dt_s, tau)
+    if knee_soc is not None:
+        knee = knee_factor(out[SOC_COLUMN].to_numpy(), knee_soc)
+        out[KNEE_COLUMN] = knee
+        for column in ("current_A", *(lowpass_column(tau) for tau in lowpass_time_constants_s)):
+            out[knee_column(column)] = out[column].to_numpy(float) * knee
     return out
 
 

@@ -21,6 +21,11 @@ The SoC lags of the regressor are not equal under a constant current (``soc(k-j)
 j ΔSoC``, ΔSoC from eq. 2.33); their difference is proportional to the current and is part of
 the steady-state gain (with two nearly collinear SoC lags, LS may put current information there).
 
+With knee terms (:func:`~nrmm.battery.models.features.knee_factor`) ``κ`` is taken at the
+operating point's SoC, its products with a current-like input are that input times ``κ``, and
+their coefficients add ``κ`` times to the current's gain (κ's own change with the SoC under the
+current is left out, as the SoC's).
+
 ``V0`` per hysteresis branch and their mean (the OCV "between the charge and the discharge
 curve", as the dissertation compares it) are exported.
 """
@@ -32,7 +37,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN, lowpass_column
+from nrmm.battery.models.features import (
+    HYST_COLUMN,
+    KNEE_COLUMN,
+    RELAX_COLUMN,
+    SOC_COLUMN,
+    knee_column,
+    knee_factor,
+    lowpass_column,
+)
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.validity import validity
 
@@ -96,6 +109,14 @@ def steady_state(
     current_like = {CURRENT, *lowpass}  # equal to the current in steady state
     steady_current = np.full(soc_b.size, float(current_A))
     steady_inputs = {**values, **dict.fromkeys(current_like, steady_current)}
+    gains = dict.fromkeys(current_like, np.ones(soc_b.size))  # ∂input/∂current
+    knee_soc = getattr(model.structure_, "knee_soc", None)
+    if knee_soc is not None:  # κ at the SoC; its products with the current-like inputs
+        knee = knee_factor(soc_b.ravel(), knee_soc)
+        steady_inputs[KNEE_COLUMN] = knee
+        for column in current_like:
+            steady_inputs[knee_column(column)] = steady_current * knee
+            gains[knee_column(column)] = knee
     gain_current = np.zeros(soc_b.size)
     eta = model.coulombic_efficiency if branch > 0 else 1.0
     soc_rate = eta * net.dt_s / (3600.0 * model.capacity_Ah_)  # ΔSoC per sample per A, eq. 2.33
@@ -105,8 +126,8 @@ def steady_state(
             raise ValueError(f"steady_state: no steady value for input {term.column!r}")
         numerator += b.sum(axis=1) * net.normalise(term.column, steady_inputs[term.column])
         low, high = net.scalers[term.column]
-        if term.column in current_like:
-            gain_current += b.sum(axis=1) / (high - low)
+        if term.column in gains:
+            gain_current += b.sum(axis=1) * gains[term.column] / (high - low)
         elif term.column == SOC_COLUMN:
             # under constant current the SoC lags differ: soc(k-j) = soc(k) - j ΔSoC
             lags = term.delay + np.arange(term.order + 1)

@@ -37,6 +37,8 @@ from typing import Any
 
 from nrmm.battery.models.features import (
     HYST_COLUMN,
+    KNEE_COLUMN,
+    KNEE_SUFFIX,
     LOWPASS_PREFIX,
     RELAX_COLUMN,
     SOC_COLUMN,
@@ -103,7 +105,9 @@ class LmnStructure:
     ``lowpass_time_constants_s`` the time constants of the low-passed current features
     (columns :func:`~nrmm.battery.models.features.lowpass_column`) that Q or Z may use.
     ``output_order = 0`` makes a network without output feedback: stable by construction, and
-    its equation error is its free-run error.
+    its equation error is its free-run error. ``knee_soc`` (``s_0``) provides the knee terms
+    of :func:`~nrmm.battery.models.features.knee_factor` (``soc_knee`` and the columns
+    :func:`~nrmm.battery.models.features.knee_column` of the current and the low passes).
     """
 
     name: str
@@ -115,6 +119,7 @@ class LmnStructure:
     description: str = ""
     notes: tuple[str, ...] = field(default=())
     lowpass_time_constants_s: tuple[float, ...] = ()
+    knee_soc: float | None = None
 
     def __post_init__(self) -> None:
         if not self.inputs:
@@ -135,14 +140,26 @@ class LmnStructure:
                 f"constants, got {list(taus)}"
             )
         object.__setattr__(self, "lowpass_time_constants_s", taus)
-        known = {lowpass_column(t) for t in taus}
         used = {t.column for t in self.inputs} | set(columns)
-        unknown = sorted(c for c in used if c.startswith(LOWPASS_PREFIX) and c not in known)
+        self._check_knee(used)
+        known = {lowpass_column(t) for t in taus}
+        bases = {c.removesuffix(KNEE_SUFFIX) for c in used}
+        unknown = sorted(c for c in bases if c.startswith(LOWPASS_PREFIX) and c not in known)
         if unknown:
             raise ValueError(
                 f"{self.name}: column(s) {unknown} need their time constant in "
                 f"lowpass_time_constants_s (has {list(taus)})"
             )
+
+    def _check_knee(self, used: set[str]) -> None:
+        if self.knee_soc is not None:
+            if not float(self.knee_soc) > 0.0:
+                raise ValueError(f"{self.name}: knee_soc: expected > 0, got {self.knee_soc!r}")
+            object.__setattr__(self, "knee_soc", float(self.knee_soc))
+            return
+        knee = sorted(c for c in used if c == KNEE_COLUMN or c.endswith(KNEE_SUFFIX))
+        if knee:
+            raise ValueError(f"{self.name}: column(s) {knee} need knee_soc (the knee's s_0)")
 
     @property
     def uses_relaxation(self) -> bool:
@@ -170,6 +187,8 @@ class LmnStructure:
         out["partitions"] = [asdict(p) for p in self.partitions]
         out["notes"] = list(self.notes)
         out["lowpass_time_constants_s"] = list(self.lowpass_time_constants_s)
+        if self.knee_soc is None:  # the form of the structures before the knee terms
+            del out["knee_soc"]
         return out
 
     @classmethod
@@ -189,6 +208,7 @@ class LmnStructure:
                 description=str(data.get("description", "")),
                 notes=tuple(data.get("notes", ())),
                 lowpass_time_constants_s=tuple(data.get("lowpass_time_constants_s", ())),
+                knee_soc=data.get("knee_soc"),
             )
         except (KeyError, TypeError) as err:
             raise ValueError(f"structure: malformed description ({err!r})") from None
