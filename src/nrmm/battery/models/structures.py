@@ -253,7 +253,7 @@ GAMMA5 = LmnStructure(
 # held-out error on the training data only: two folds (train three of Cycle_1..4 and the HPPC
 # levels of one parity, check the fourth cycle and the other levels); a variant replaces it
 # only if it is better on both (docs/cell-models.md, "Modelling the Panasonic data"; the
-# pulse-test weights, 4 low passes, a temperature prepartition, M 40 were not):
+# pulse-test weights, 4 low passes, a temperature prepartition, M 40, knee terms were not):
 # * no output feedback (n = 0): at 10 Hz an ARX network's output lags explain nearly everything
 #   (Σa -> 1), which leaves the steady state barely determined and the free run fragile; here
 #   the dynamics are the current low-passed at 3, 30 and 300 s (an RC ladder spanning the
