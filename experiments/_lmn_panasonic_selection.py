@@ -114,8 +114,16 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
         "preset, M 40": (preset.with_changes(n_local_models=40), {}, 1.0),
         "preset, LOLIMOT only (no refinement)": (preset, {"refine_iterations": 0}, 1.0),
         "preset + knee terms (s_0 0.05; κ, κ·i)": (_with_knee(preset, ("current_A",)), {}, 1.0),
-        "preset + knee terms (s_0 0.05; κ, κ·i, κ·i_30s)": (
-            _with_knee(preset, ("current_A", lowpass_column(30.0))),
+        **{
+            f"preset + knee terms (s_0 {s0:g}; κ, κ·i, κ·i_30s)": (
+                _with_knee(preset, ("current_A", lowpass_column(30.0)), s0),
+                {},
+                1.0,
+            )
+            for s0 in (0.05, 0.1, 0.2)
+        },
+        "preset + knee terms (s_0 0.05; κ, κ·i_300s)": (
+            _with_knee(preset, (lowpass_column(300.0),)),
             {},
             1.0,
         ),
