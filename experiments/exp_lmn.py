@@ -29,6 +29,7 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded BLAS only spins
 
 import numpy as np
+from _cache import commits_of
 from _lmn_panasonic import OUT, PANASONIC, cached, errors, stage_panasonic
 from _lmn_panasonic_report import panasonic_markdown
 from _results import write_results_page
@@ -180,6 +181,7 @@ def main() -> int:
             "\n".join(panasonic_markdown(pan)),
             "python experiments/exp_lmn.py --stage panasonic",
             [Path(pan["figure"])],
+            computed_at=commits_of(pan),
         )
     print(text)
     return 0
