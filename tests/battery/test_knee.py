@@ -91,8 +91,7 @@ def with_knee():
 @pytest.mark.slow
 def test_a_cell_with_a_knee_is_recovered_by_the_knee_terms_and_not_without(with_knee):
     table = _knee_cell()
-    settings = SETTINGS
-    without = LmnCellModel(_structure(None, knee=False), **settings).fit(table)
+    without = LmnCellModel(_structure(None, knee=False), **SETTINGS).fit(table)
     v = table["voltage_V"].to_numpy()
     assert np.max(np.abs(with_knee.simulate(table) - v)) < 1e-6
     assert np.sqrt(np.mean((without.simulate(table) - v) ** 2)) > 5e-3
