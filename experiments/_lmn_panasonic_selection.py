@@ -122,6 +122,11 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
             )
             for s0 in (0.05, 0.1, 0.2)
         },
+        "preset + knee terms (s_0 0.1; κ, κ·i, κ·i_30s), pulse tests weighted 0.5": (
+            _with_knee(preset, ("current_A", lowpass_column(30.0)), 0.1),
+            {},
+            0.5,
+        ),
         "preset + knee terms (s_0 0.05; κ, κ·i_300s)": (
             _with_knee(preset, (lowpass_column(300.0),)),
             {},
