@@ -56,6 +56,8 @@ def _structure(knee_soc=S0, knee=True):
 def test_a_knee_column_needs_the_knee_soc_and_old_dicts_stay_as_they_were():
     with pytest.raises(ValueError, match="knee_soc"):
         _structure(knee_soc=None)
+    with pytest.raises(ValueError, match="knee_soc: expected > 0, got 'lots'"):
+        _structure(knee_soc="lots")
     plain = _structure(knee_soc=None, knee=False)
     assert "knee_soc" not in plain.to_dict()
     structure = _structure()

@@ -153,7 +153,7 @@ class LmnStructure:
 
     def _check_knee(self, used: set[str]) -> None:
         if self.knee_soc is not None:
-            if not float(self.knee_soc) > 0.0:
+            if not isinstance(self.knee_soc, int | float) or not self.knee_soc > 0.0:
                 raise ValueError(f"{self.name}: knee_soc: expected > 0, got {self.knee_soc!r}")
             object.__setattr__(self, "knee_soc", float(self.knee_soc))
             return

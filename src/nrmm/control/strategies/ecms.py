@@ -40,8 +40,8 @@ Choices (each measured on reference cycle 1, see docs/baselines.md):
   speed collapsed (stall on reference cycle 1);
 * the stall protection of ``hybrid-mpc`` (:mod:`nrmm.control.mpc.speed_floor`, τ_r 0.5 s):
   near the speed floor the demands are raised towards the torque that returns the shaft to
-  it; without it a load ramp to 200 kW beyond the operating line's speed stalled the engine in
-  the soak (``python benchmarks/soak.py --soc-source ekf``);
+  it; without it a load ramp to 200 kW stalled the engine in the soak
+  (``python benchmarks/soak.py --soc-source ekf --hours 1``, fourth segment);
 * s0 = 2.3 and k_p = 20 per unit SoC: s0 holds the charge on generated y and v cycles
   (60 s, seeds 11 and 12; ΔSoC −0.003 at 2.2, +0.017 at 2.6) with the engine's Willans part-load
   map, whose constant marginal fuel per kW makes the split sensitive to s.
