@@ -19,7 +19,9 @@ TINY = {
     "cycle": [{"type": "v", "duration_s": 4, "seeds": [3]}],
     "grid": {"strategy.ecms.s0": [2.4, 2.8], "shaft.inertia_kg_m2": [9.0, 11.0]},
 }
-TIMING = {"wall_s", "cpu_s", "wall_clock_s", "realtime_factor"}
+TIMING = {
+    "wall_s", "cpu_s", "wall_clock_s", "realtime_factor", "started_at_unix_s", "worker_pid"
+}  # fmt: skip
 
 
 def _is_timing(column: str) -> bool:
@@ -331,3 +333,53 @@ def test_a_run_on_a_machine_file_simulates_that_machine(tmp_path):
     assert rows[light.name]["error"] == "" and rows[heavy.name]["error"] == ""
     assert rows[light.name]["machine"] == light.name
     assert rows[light.name]["fuel_g"] != rows[heavy.name]["fuel_g"]  # the inertia acts
+
+
+def _warm(run):
+    """Whether the worker had a strategy's modules loaded when this run started."""
+    import sys
+
+    return {"run_id": run.run_id, "warm": "nrmm.control.registry" in sys.modules}
+
+
+def test_the_warm_up_is_one_short_run_per_strategy_on_the_study_machine():
+    from nrmm.studies.runner import WARM_UP_CYCLE_S, warm_up_runs
+
+    runs = parse_study(TINY, "tiny").runs()
+    warm = warm_up_runs(runs)
+    assert [w.strategy for w in warm] == ["conventional", "ecms"]  # each once, in study order
+    assert all(w.machine == runs[0].machine and w.parameters == {} for w in warm)
+    assert all(w.cycle.duration_s == WARM_UP_CYCLE_S for w in warm)
+    assert warm_up_runs([]) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("warm_up", [False, True])
+def test_every_worker_is_warmed_up_before_its_first_run(warm_up, workers_unpickle_this_module):
+    from nrmm.studies.execute import _Executor
+    from nrmm.studies.runner import warm_up_runs
+
+    runs = parse_study(TINY, "tiny").runs()
+    with _Executor(None, 2, warm_up_runs(runs) if warm_up else []) as executor:
+        rows = list(executor.map(_warm, runs))
+    assert len(rows) == len(runs)
+    assert {row["warm"] for row in rows} == ({True} if warm_up else {False})
+
+
+def test_runs_are_submitted_longest_first_with_files_of_unknown_length_ahead(tmp_path):
+    cycle_file = tmp_path / "logged.csv"
+    cycle_file.write_text("placeholder\n")  # only hashed when the study is parsed
+    study = {
+        "study": {"strategies": ["ecms"]},
+        "cycle": [{"type": "v", "duration_s": 20, "seeds": [1]}, {"reference": "reference-3"},
+                  {"reference": "reference-1"}, {"file": str(cycle_file)}],
+    }  # fmt: skip
+    order: list[str] = []
+
+    def record(run):
+        order.append(run.cycle.label)
+        return {"run_id": run.run_id, "error": ""}
+
+    run_study(parse_study(study, "s"), tmp_path / "out", scheduler="serial", progress=False,
+              task=record)  # fmt: skip
+    assert order == ["logged.csv", "reference-3", "reference-1", "v:20s:seed1"]  # 190, 38, 20 s

@@ -13,12 +13,17 @@ table ``results.parquet`` (rewritten atomically from the rows after every finish
 restarted by its nanny and its run is tried again on a live worker; a run that takes its
 worker down every time it is tried (``distributed.scheduler.allowed-failures``, default 3
 retries) is recorded as failed with ``KilledWorker`` as its error, and the study goes on.
+
+Each worker first runs a short run of every strategy of the study (a Dask worker plugin, so a
+worker that joins or is restarted later does too): a fresh process spends about 2 s importing
+SciPy and loading numba's cached code, which is then part of the start-up, not of a run.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -26,8 +31,9 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+from distributed.diagnostics.plugin import WorkerPlugin
 
-from nrmm.studies.runner import row_header, run_one
+from nrmm.studies.runner import row_header, run_one, warm_up_runs
 from nrmm.studies.spec import RunSpec, StudySpec
 
 __all__ = ["StudyOutcome", "read_rows", "run_study"]
@@ -69,9 +75,11 @@ def run_study(
     folder = Path(out)
     rows = read_rows(folder)
     runs = spec.runs()
-    todo = [r for r in runs if r.run_id not in rows]
+    todo = _longest_first([r for r in runs if r.run_id not in rows])
     counts = {"done": 0, "failed": 0}
-    with _Executor(scheduler, n_workers if todo else 0) as executor:  # connects before writing
+    warm_up = warm_up_runs(todo) if task is run_one else []
+    # the executor connects (and warms up) before anything is written
+    with _Executor(scheduler, n_workers if todo else 0, warm_up) as executor:
         rows_dir = folder / "rows"
         rows_dir.mkdir(parents=True, exist_ok=True)
         _write_json(folder / "study.json", _study_record(spec, runs))
@@ -101,13 +109,26 @@ def read_rows(folder: str | Path) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _longest_first(runs: list[RunSpec]) -> list[RunSpec]:
+    """The runs by simulated length, longest (and files, of unknown length) first: the workers
+    then finish together instead of one waiting for another's long last run."""
+
+    def length(run: RunSpec) -> float:
+        known = run.cycle.duration_s_known
+        return math.inf if known is None else known * run.repetitions
+
+    return sorted(runs, key=length, reverse=True)  # stable: the study's order among equals
+
+
 # -- execution -------------------------------------------------------------------------------
 class _Executor:
     """Where the runs go: this process (``"serial"``), a new local cluster (``None``; no
     cluster at all for 0 workers) or an existing scheduler (an address)."""
 
-    def __init__(self, scheduler: str | None, n_workers: int | None) -> None:
-        self.scheduler, self.n_workers = scheduler, n_workers
+    def __init__(
+        self, scheduler: str | None, n_workers: int | None, warm_up: list[RunSpec] = ()
+    ) -> None:
+        self.scheduler, self.n_workers, self.warm_up = scheduler, n_workers, list(warm_up)
         self.client: Any = None
         self.cluster: Any = None
 
@@ -135,6 +156,8 @@ class _Executor:
         except OSError as exc:
             self.__exit__()
             raise ValueError(f"--scheduler {self.scheduler}: cannot connect ({exc})") from exc
+        if self.warm_up:
+            self.client.register_plugin(_WarmUp(self.warm_up), name="nrmm-warm-up")
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -159,6 +182,17 @@ class _Executor:
                 yield future.result()
             except KilledWorker as exc:  # the run took its worker down each time it was tried
                 yield _failed_row(by_key[future.key], f"KilledWorker: {exc}")
+
+
+class _WarmUp(WorkerPlugin):
+    """Dask worker plugin: the warm-up runs, once per worker process, before its first task."""
+
+    def __init__(self, runs: list[RunSpec]) -> None:
+        self.runs = runs
+
+    def setup(self, worker: Any) -> None:
+        for run in self.runs:
+            run_one(run)  # never raises: a run that fails here fails again, and is recorded
 
 
 def _failed_row(run: RunSpec, error: str) -> dict[str, Any]:

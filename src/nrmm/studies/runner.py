@@ -2,8 +2,9 @@
 
 The row holds every field of the run's summary (:func:`nrmm.simulation.summarize_repetitions`),
 the parameters by path, the run's id (the hash of its configuration), the code version, the
-SoC-corrected fuel, the CPU and wall time, and ``error`` (empty unless the run failed: a failed
-run is recorded, not retried, and does not stop the study).
+SoC-corrected fuel, the CPU and wall time, when and in which process it started, and ``error``
+(empty unless the run failed: a failed run is recorded, not retried, and does not stop the
+study).
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ from typing import Any
 
 from nrmm.studies.spec import RunSpec, machine_mapping
 
-__all__ = ["code_version", "run_one", "soc_corrected_fuel_g"]
+__all__ = ["code_version", "run_one", "soc_corrected_fuel_g", "warm_up_runs"]
+
+WARM_UP_CYCLE_S = 10.0  # long enough to call every compiled kernel of a strategy once
 
 
 def code_version() -> str:
@@ -63,6 +66,7 @@ def run_one(run: RunSpec) -> dict[str, Any]:
     """Simulate ``run``; its summary row (with ``error`` set instead of raising)."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     row = row_header(run)
+    row["started_at_unix_s"], row["worker_pid"] = time.time(), os.getpid()  # the study's timeline
     wall, cpu = time.perf_counter(), time.process_time()
     try:
         row.update(_simulate(run))
@@ -76,6 +80,19 @@ def run_one(run: RunSpec) -> dict[str, Any]:
     row["wall_s"] = time.perf_counter() - wall
     row["cpu_s"] = time.process_time() - cpu
     return row
+
+
+def warm_up_runs(runs: list[RunSpec]) -> list[RunSpec]:
+    """One short run per strategy of ``runs``, on the first run's machine: what a fresh worker
+    runs before its first real run, so that SciPy's imports and the loading of numba's cached
+    machine code (about 2 s here) are not counted in, and do not slow, any run of the study."""
+    from nrmm.studies.spec import CycleSpec
+
+    if not runs:
+        return []
+    first, cycle = runs[0], CycleSpec("generated", "v", WARM_UP_CYCLE_S, 0)
+    strategies = dict.fromkeys(r.strategy for r in runs)
+    return [RunSpec(cycle, s, {}, 1, first.soc_value_g, first.machine) for s in strategies]
 
 
 def _simulate(run: RunSpec) -> dict[str, Any]:

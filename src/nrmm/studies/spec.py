@@ -75,6 +75,17 @@ class CycleSpec:
             return f"{self.name}:{self.duration_s:g}s:seed{self.seed}"
         return Path(self.name).name if self.kind == "file" else self.name
 
+    @property
+    def duration_s_known(self) -> float | None:
+        """The cycle's length without loading it (None for a file)."""
+        if self.kind == "generated":
+            return self.duration_s
+        if self.kind == "reference":
+            from nrmm.cycles.reference import REFERENCE_CYCLES
+
+            return REFERENCE_CYCLES[int(self.name.removeprefix("reference-"))].duration_s
+        return None
+
     def load(self) -> Any:
         """The duty-cycle table."""
         from nrmm.cycles import generate_cycle, read_duty_cycle, reference_cycle
