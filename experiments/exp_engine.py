@@ -1,6 +1,7 @@
 """Experiment: the representative engine (downspeeding) and a load prediction that helps.
 
-Parts (cached in ``results/experiments/engine.json``; rerun with ``--force``):
+Parts (cached by configuration and code version in ``results/experiments/engine/``; rerun
+with ``--force``):
 
 0. **BSFC maps** before and after: *before* is the engine as shipped previously (the 3126E speed
    axis, torque-only scaling, the source's polynomial part load), *after* the similarity scaling
@@ -29,13 +30,13 @@ Run: ``python experiments/exp_engine.py [--repeat 1] [--force]``.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
+from _cache import cached_json, commits_of
 from _results import markdown_table, write_results_page
 
 from nrmm.control import (
@@ -385,39 +386,29 @@ def main() -> int:
     )
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--force", action="store_true")
-    parser.add_argument(
-        "--refresh",
-        nargs="*",
-        default=(),
-        choices=STRATEGIES,
-        help="recompute only these strategies' reference-cycle rows of the cache",
-    )
     args = parser.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
-    cache = OUT / "engine.json"
-    if cache.exists() and not args.force:
-        data = json.loads(cache.read_text())
-        print(f"cached: {cache} (rerun with --force)")
-        for name in args.refresh:
-            for number in REFERENCE_CYCLES:
-                print(f"refresh: reference-{number} {name}", flush=True)
-                data["reference"][str(number)][name], _ = _run(
-                    reference_cycle(number), name, data["repeat"]
-                )
-        if args.refresh:
-            cache.write_text(json.dumps(data) + "\n")
-    else:
-        print("part 0: BSFC maps", flush=True)
-        data = {"repeat": args.repeat, "bsfc": bsfc_part()}
-        print("part 1: LP threshold", flush=True)
-        data["lp_threshold"] = threshold_part()
-        print("part 2: reference cycles", flush=True)
-        data["reference"], tables = reference_part(args.repeat)
+    folder, config = OUT / "engine", {"repeat": args.repeat}
+
+    stored: list[dict] = []
+
+    def stage(name: str, compute) -> dict:
+        print(f"part {name}", flush=True)
+        stored.append(cached_json(folder, name, args.force, compute, {"stage": name, **config}))
+        return stored[-1]
+
+    data = {"repeat": args.repeat}
+    data["bsfc"] = stage("bsfc", lambda: {"rows": bsfc_part()})["rows"]
+    data["lp_threshold"] = stage("lp_threshold", lambda: {"rows": threshold_part()})["rows"]
+
+    def reference() -> dict:
+        rows, tables = reference_part(args.repeat)
         for name, table in tables.items():
             table.to_parquet(OUT / f"engine_ref3_{name}.parquet", index=False)
-        print("part 3: load prediction", flush=True)
-        data["lp"] = lp_part(args.repeat, data["reference"])
-        cache.write_text(json.dumps(data) + "\n")
+        return {"rows": rows}
+
+    data["reference"] = stage("reference", reference)["rows"]
+    data["lp"] = stage("lp", lambda: {"rows": lp_part(args.repeat, data["reference"])})["rows"]
     tables = {
         name: pd.read_parquet(OUT / f"engine_ref3_{name}.parquet")
         for name in ("conventional", "hybrid-mpc")
@@ -426,7 +417,7 @@ def main() -> int:
     body = markdown(data)
     command = f"python experiments/exp_engine.py --repeat {data['repeat']}"
     write_results_page("engine", "Representative engine and load prediction", body, command,
-                       [OUT / "engine_bsfc.png"])  # fmt: skip
+                       [OUT / "engine_bsfc.png"], commits_of(stored))  # fmt: skip
     print(body)
     return 0
 
