@@ -133,6 +133,8 @@ class MasterStatus(NamedTuple):
     delta_power_W: float  # last max |ΔP_ice,dmd|
     qp_iterations: int
     slack_percent: float
+    # ‖X_k − X_{k−1}‖₂ of the ICE power plan per outer iteration (nrmm.control.mpc.contraction)
+    outer_step_norms_W: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -433,7 +435,7 @@ def _outer_loop(
     if ctx.economic is not None and plan_prev is not None:
         p_ice_plan_W = float(power[0])
     inner_total, inner_ok, dp, qp_it = 0, True, math.inf, 0
-    converged, outer = False, 0
+    converged, outer, step_norms = False, 0, []
     for outer in range(1, p.outer_iterations + 1):  # noqa: B007 (reported)
         w = _speed(ctx, power, meas.speed_min_rad_s)
         z = load_W / w
@@ -454,6 +456,7 @@ def _outer_loop(
         u = u_prev + np.cumsum(np.concatenate([du, np.zeros(p.n_p - p.n_c)]))  # eq. 4.58
         power_new = clip(w * u, p.power_min_W, p_max)  # eq. 4.59
         dp = float(np.max(np.abs(power_new - power)))
+        step_norms.append(float(np.linalg.norm(power_new - power)))
         power = power_new
         soc = qp.f + qp.Phi_u @ du
         slack = float(result.x[p.n_c])
@@ -463,8 +466,9 @@ def _outer_loop(
     # the plan keeps the speeds of the last QP, so its torques meet that QP's constraints
     plan = MasterPlan(ctx.offsets_s, ctx.steps_s, w, power / w, power, load_W, soc)
     status = MasterStatus(
-        "solved", False, outer, converged, inner_total, inner_ok, dp, qp_it, max(slack, 0.0)
-    )
+        "solved", False, outer, converged, inner_total, inner_ok, dp, qp_it, max(slack, 0.0),
+        tuple(step_norms),
+    )  # fmt: skip
     return plan, status
 
 
