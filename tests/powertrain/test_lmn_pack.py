@@ -228,3 +228,47 @@ def test_controller_pack_is_the_series_resistance_model_of_the_tables(model):
     pack = LmnPack(BatteryParameters(), model)
     assert isinstance(pack.controller_pack, EquivalentCircuitPack)
     assert pack.controller_pack.cell is pack.cell
+
+
+def test_the_compiled_pack_step_equals_the_streaming_cells_class_by_class(model):
+    """The pack's compiled step against :class:`StreamingCell` stepped per class in Python
+    (the reference: the same equations one call at a time), with a spread and R_conn."""
+    from nrmm.powertrain.lmn_cell_step import StreamingCell
+
+    classes = (CellClass(100, 1.0, 1.0), CellClass(60, 0.93, 1.2), CellClass(32, 1.05, 0.85))
+    params = BatteryParameters()
+    pack = LmnPack(params, model, classes, connection_resistance_ohm=0.02, dt_s=DT)
+    cell = StreamingCell(model)
+    n_p, cap = float(params.n_parallel), cell.capacity_Ah
+    cells = [cell.at_rest(params.initial_soc, params.initial_degC) for _ in classes]
+    state = pack.initial_state()
+    rng = np.random.default_rng(5)
+    for current in np.concatenate([rng.normal(0.0, 60.0, 300), np.zeros(50), [150.0] * 30]):
+        i_cell = current / n_p
+        a_ref, b_ref = 0.0, 0.02  # A, and B from R_conn
+        for c, k in zip(cells, classes, strict=True):
+            a, r = cell.affine_voltage(c, DT, cap * k.capacity_factor, k.resistance_factor,
+                                       current > 0.0)  # fmt: skip
+            a_ref, b_ref = a_ref + k.n_series * a, b_ref + k.n_series * r / n_p
+        assert pack.affine_voltage(state, current > 0.0) == pytest.approx((a_ref, b_ref), 1e-12)
+        v_ref, heat_ref, stepped = 0.02 * current, 0.0, []
+        for c, k in zip(cells, classes, strict=True):
+            new, v = cell.advance(c, i_cell, DT, cap * k.capacity_factor, k.resistance_factor)
+            eta = cell.coulombic_efficiency if i_cell > 0.0 else 1.0
+            v0 = cell.open_circuit_voltage_V(c.soc, c.temperature_degC)
+            q = v * i_cell - v0 * eta * i_cell
+            v_ref, heat_ref = v_ref + k.n_series * v, heat_ref + k.n_series * q * n_p
+            flow = params.cell_heat_transfer_W_K * (params.ambient_degC - c.temperature_degC) + q
+            t = c.temperature_degC + DT * flow / params.cell_heat_capacity_J_K
+            stepped.append(new._replace(temperature_degC=t))
+        assert pack.voltage_V(state, current) == pytest.approx(v_ref, rel=1e-12)
+        assert pack.heat_W(state, current) == pytest.approx(
+            heat_ref + 0.02 * current**2, rel=1e-9, abs=1e-9
+        )
+        state = pack.step(state, current, DT)
+        cells = stepped
+        for got, want in zip(pack.cells, cells, strict=True):
+            assert got.soc == pytest.approx(want.soc, rel=1e-12)
+            assert got.temperature_degC == pytest.approx(want.temperature_degC, rel=1e-12)
+            assert got.hysteresis == want.hysteresis
+            np.testing.assert_allclose(got.lowpass_A, want.lowpass_A, rtol=1e-12, atol=1e-12)

@@ -36,7 +36,7 @@ from nrmm.battery.models.features import HYST_COLUMN, LOWPASS_PREFIX, SOC_COLUMN
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.validity import centers_and_sigmas
 
-__all__ = ["CellDynamics", "StreamingCell"]
+__all__ = ["CellDynamics", "StreamingCell", "blend_into"]
 
 CURRENT, TEMPERATURE = "current_A", "temperature_degC"
 _PARTITIONS = (SOC_COLUMN, TEMPERATURE, HYST_COLUMN)
@@ -97,6 +97,18 @@ class StreamingCell:
         self._low = np.array([lo for lo, _ in self._scalers])
         self._inv_span = np.array([1.0 / (hi - lo) for lo, hi in self._scalers])
         self._memo: dict[tuple[float, float, float], list[float]] = {}
+
+    @property
+    def blend_arrays(self) -> tuple[np.ndarray, ...]:
+        """What :func:`blend_into` takes after the operating point (partition dimensions,
+        their normalisation, the validities' centres and inverse widths, the coefficients)."""
+        return (self._dims, self._low, self._inv_span, self._centers, self._inv_sigmas,
+                self.coefficients)  # fmt: skip
+
+    @property
+    def has_hysteresis(self) -> bool:
+        """Whether the network partitions on the hysteresis state."""
+        return self._has_hysteresis
 
     @property
     def n_lowpass(self) -> int:
@@ -215,31 +227,53 @@ def _blend(
     inv_sigmas: np.ndarray,
     coefficients: np.ndarray,
 ) -> np.ndarray:  # pragma: no cover - compiled
-    """Validity-weighted local coefficients at one point (eq. 2.4-2.6): ``dims`` picks SoC (0),
-    temperature (1) or hysteresis (2) per partition dimension, normalised by ``low`` and
-    ``inv_span``; shifted by the largest log-membership so the validities stay exact where
-    every membership underflows."""
+    """:func:`blend_into` a new array."""
+    out = np.empty(coefficients.shape[1])
+    blend_into(out, soc, temperature, hysteresis, dims, low, inv_span, centers, inv_sigmas,
+               coefficients)  # fmt: skip
+    return out
+
+
+@njit(cache=True, nogil=True)
+def blend_into(
+    out: np.ndarray,
+    soc: float,
+    temperature: float,
+    hysteresis: float,
+    dims: np.ndarray,
+    low: np.ndarray,
+    inv_span: np.ndarray,
+    centers: np.ndarray,
+    inv_sigmas: np.ndarray,
+    coefficients: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Validity-weighted local coefficients at one point (eq. 2.4-2.6) into ``out``: ``dims``
+    picks SoC (0), temperature (1) or hysteresis (2) per partition dimension, normalised by
+    ``low`` and ``inv_span``; shifted by the largest log-membership so the validities stay exact
+    where every membership underflows."""
     n_models, n_dims = centers.shape
-    raw = np.array([soc, temperature, hysteresis])
     z = np.empty(n_dims)
     for d in range(n_dims):
-        z[d] = (raw[dims[d]] - low[d]) * inv_span[d]
-    log_mu = np.zeros(n_models)
+        raw = soc if dims[d] == 0 else (temperature if dims[d] == 1 else hysteresis)
+        z[d] = (raw - low[d]) * inv_span[d]
+    log_mu = np.empty(n_models)
+    top = -np.inf
     for i in range(n_models):
         acc = 0.0
         for d in range(n_dims):
             u = (z[d] - centers[i, d]) * inv_sigmas[i, d]
             acc -= 0.5 * u * u
         log_mu[i] = acc
-    top = log_mu.max()
-    out = np.zeros(coefficients.shape[1])
+        top = max(top, acc)
+    out[:] = 0.0
     total = 0.0
     for i in range(n_models):
         mu = math.exp(log_mu[i] - top)
         total += mu
         for j in range(coefficients.shape[1]):
             out[j] += mu * coefficients[i, j]
-    return out / total
+    for j in range(coefficients.shape[1]):
+        out[j] /= total
 
 
 def _physical_coefficients(net: Any, lowpass: list[str]) -> np.ndarray:

@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from nrmm.powertrain.lmn_cell_step import CellDynamics, StreamingCell
+from nrmm.powertrain.lmn_pack_kernel import pack_advance, pack_affine_voltage
 from nrmm.powertrain.pack import CellTables, EquivalentCircuitPack, PackState
 from nrmm.powertrain.parameters import BatteryParameters
 
@@ -203,13 +204,26 @@ class LmnPack:
         self.controller_pack = EquivalentCircuitPack(p, controller_cell)
         self._np = float(p.n_parallel)
         self._counts = np.array([c.n_series for c in classes], float)
+        self._weights = self._counts / self._counts.sum()
         self._count_list = [float(c.n_series) for c in classes]
         nominal = self.cell_step.capacity_Ah
         self._capacity = [nominal * c.capacity_factor for c in classes]
-        self._resistance = [c.resistance_factor for c in classes]
-        self._cells: list[CellDynamics] = []
+        self._capacity_As = 3600.0 * np.array(self._capacity)
+        self._resistance = np.array([c.resistance_factor for c in classes])
+        self._alpha = np.array(self.cell_step.alphas(self.dt_s))
+        n_classes, n_lowpass = len(classes), self.cell_step.n_lowpass
+        # the classes' state now and after the next step: swapped by step(), never reallocated
+        # soc, temperature, hysteresis, heat (of the step into it), low passes
+        self._now, self._next = (
+            (*(np.zeros(n_classes) for _ in range(4)), np.zeros((n_classes, n_lowpass)))
+            for _ in range(2)
+        )
+        self._blend = self.cell_step.blend_arrays
+        self._thermal = np.array(
+            [p.cell_heat_transfer_W_K, p.ambient_degC, p.cell_heat_capacity_J_K], float
+        )
         self._state: PackState | None = None
-        self._pending: tuple[PackState, float, float, list[CellDynamics], list[float]] | None = None
+        self._pending: tuple[Any, ...] | None = None
         self.restart(self.initial_state())
 
     # -- state ----------------------------------------------------------------------------
@@ -221,7 +235,11 @@ class LmnPack:
     @property
     def cells(self) -> tuple[CellDynamics, ...]:
         """The present state of each cell class."""
-        return tuple(self._cells)
+        soc, temperature, hysteresis, _, lowpass = self._now
+        return tuple(
+            CellDynamics(float(s), float(t), tuple(float(x) for x in lp), float(h))
+            for s, t, lp, h in zip(soc, temperature, lowpass, hysteresis, strict=True)
+        )
 
     def initial_state(self) -> PackState:
         """SoC and temperature from the parameters; the cells start at rest there."""
@@ -231,9 +249,10 @@ class LmnPack:
 
     def restart(self, state: PackState) -> None:
         """Every class at rest at ``state`` (SoC, temperature), hysteresis after discharge."""
-        self._cells = [
-            self.cell_step.at_rest(state.soc, state.temperature_degC) for _ in self.cell_classes
-        ]
+        rest = self.cell_step.at_rest(state.soc, state.temperature_degC)
+        soc, temperature, hysteresis, heat, lowpass = self._now
+        soc[:], temperature[:], hysteresis[:] = rest.soc, rest.temperature_degC, rest.hysteresis
+        heat[:], lowpass[:] = 0.0, 0.0
         self._state = PackState(float(state.soc), float(state.temperature_degC))
         self._pending = None
 
@@ -245,22 +264,23 @@ class LmnPack:
     def open_circuit_voltage_V(self, state: PackState) -> float:
         """``Σ_c n_c V_0(SoC_c, ϑ_c)`` of the cells as they are (``state`` syncs them)."""
         self._sync(state)
+        soc, temperature = self._now[:2]
         return sum(
-            n * self.cell_step.open_circuit_voltage_V(c.soc, c.temperature_degC)
-            for n, c in zip(self._count_list, self._cells, strict=True)
+            n * self.cell_step.open_circuit_voltage_V(float(s), float(t))
+            for n, s, t in zip(self._count_list, soc, temperature, strict=True)
         )
 
     def affine_voltage(self, state: PackState, charging: bool) -> tuple[float, float]:
         """``(A, B)``: the pack voltage over the next step is about ``A + B I``."""
         self._sync(state)
-        a_sum, b_sum = 0.0, self.connection_resistance_ohm
-        for n, cell, cap, rf in zip(
-            self._count_list, self._cells, self._capacity, self._resistance, strict=True
-        ):
-            a, r = self.cell_step.affine_voltage(cell, self.dt_s, cap, rf, charging)
-            a_sum += n * a
-            b_sum += n * r / self._np
-        return a_sum, b_sum
+        soc, temperature, hysteresis, _, lowpass = self._now
+        return pack_affine_voltage(
+            bool(charging), soc, temperature, hysteresis, lowpass,
+            self._counts, self._capacity_As, self._resistance, self._np,
+            self.connection_resistance_ohm, self.dt_s, self._alpha,
+            self.cell_step.coulombic_efficiency, self.cell_step.has_hysteresis,
+            *self._blend,
+        )  # fmt: skip
 
     def current_for_power_A(self, state: PackState, power_W: float) -> tuple[float, bool]:
         """Current delivering ``power_W`` to the DC bus (positive = discharge), linearised
@@ -275,13 +295,13 @@ class LmnPack:
 
     def voltage_V(self, state: PackState, current_A: float) -> float:
         """Terminal voltage if ``current_A`` flows over the next step (the network's output)."""
-        return self._advance(state, current_A)[0]
+        return self._advance(state, current_A)
 
     def heat_W(self, state: PackState, current_A: float) -> float:
         """Loss of the whole pack over the next step at ``current_A``: the cells' ``V I − V_0 η
         I`` and the connection's ``R_conn I²``."""
-        _, _, heats = self._advance(state, current_A)
-        cells = sum(n * q for n, q in zip(self._count_list, heats, strict=True)) * self._np
+        self._advance(state, current_A)
+        cells = float(self._counts @ self._next[3]) * self._np
         return cells + self.connection_resistance_ohm * current_A * current_A
 
     def step(self, state: PackState, current_A: float, dt_s: float) -> PackState:
@@ -292,45 +312,35 @@ class LmnPack:
                 f"dt_s: this pack steps by {self.dt_s} s (its dt_s), got {dt_s} s; build it "
                 "with the plant's step"
             )
-        _, cells, heats = self._advance(state, current_A)
-        p = self.params
-        new_cells = []
-        for cell, heat in zip(cells, heats, strict=True):
-            flow = p.cell_heat_transfer_W_K * (p.ambient_degC - cell.temperature_degC) + heat
-            temperature = cell.temperature_degC + dt_s * flow / p.cell_heat_capacity_J_K
-            new_cells.append(CellDynamics(cell.soc, temperature, cell.lowpass_A, cell.hysteresis))
-        self._cells = new_cells
-        if len(new_cells) == 1:
-            soc, temperature = new_cells[0].soc, new_cells[0].temperature_degC
+        self._advance(state, current_A)
+        self._now, self._next = self._next, self._now
+        soc, temperature = self._now[:2]
+        if len(soc) == 1:
+            mean_soc, mean_temperature = float(soc[0]), float(temperature[0])
         else:
-            weights = self._counts / self._counts.sum()
-            soc = float(weights @ np.array([c.soc for c in new_cells]))
-            temperature = float(weights @ np.array([c.temperature_degC for c in new_cells]))
-        self._state = PackState(soc, temperature)
+            mean_soc = float(self._weights @ soc)
+            mean_temperature = float(self._weights @ temperature)
+        self._state = PackState(mean_soc, mean_temperature)
         self._pending = None
         return self._state
 
     # -- helpers --------------------------------------------------------------------------
-    def _advance(
-        self, state: PackState, current_A: float
-    ) -> tuple[float, list[CellDynamics], list[float]]:
-        """The next step at ``current_A``: pack voltage, the classes after it (temperature not
-        yet moved), each cell's loss in W. Cached for the step that follows."""
+    def _advance(self, state: PackState, current_A: float) -> float:
+        """The next step at ``current_A`` into ``self._next``: the classes after it, each
+        cell's loss in W; returns the pack voltage. Cached for the step that follows."""
         self._sync(state)
         cached = self._pending
         if cached is not None and cached[0] == state and cached[1] == current_A:
-            return cached[2], cached[3], cached[4]
-        i_cell = current_A / self._np
-        eta = self.cell_step.coulombic_efficiency if i_cell > 0.0 else 1.0
-        voltage = self.connection_resistance_ohm * current_A
-        cells, heats = [], []
-        for n, cell, cap, rf in zip(
-            self._count_list, self._cells, self._capacity, self._resistance, strict=True
-        ):
-            new, v = self.cell_step.advance(cell, i_cell, self.dt_s, cap, rf)
-            v0 = self.cell_step.open_circuit_voltage_V(cell.soc, cell.temperature_degC)
-            voltage += n * v
-            cells.append(new)
-            heats.append(v * i_cell - v0 * eta * i_cell)
-        self._pending = (state, current_A, voltage, cells, heats)
-        return voltage, cells, heats
+            return float(cached[2])
+        soc, temperature, hysteresis, _, lowpass = self._now
+        soc_out, temperature_out, hysteresis_out, heat_out, lowpass_out = self._next
+        voltage = pack_advance(  # type: ignore[call-arg]
+            float(current_A), soc, temperature, hysteresis, lowpass,
+            self._counts, self._capacity_As, self._resistance, self._np,
+            self.connection_resistance_ohm, self.dt_s, self._alpha,
+            self.cell_step.coulombic_efficiency, self.cell_step.has_hysteresis,
+            self.cell_step.zero_current_A, self._thermal, *self._blend,
+            soc_out, temperature_out, hysteresis_out, lowpass_out, heat_out,
+        )  # fmt: skip
+        self._pending = (state, current_A, voltage)
+        return voltage
