@@ -1,4 +1,4 @@
-"""Experiment: the contraction of the master's outer loop (section 4.3.5, Fig. 4.7 analog).
+"""Experiment: the contraction of the master's two loops (section 4.3.5, Fig. 4.6/4.7 analogs).
 
 The outer loop is a fixed-point iteration on the ICE power plan (``nrmm.control.mpc.master``):
 Theorem 1 (Banach) needs ``‖X_{k+1} − X_k‖ ≤ L ‖X_k − X_{k−1}‖`` with ``L < 1``. The
@@ -10,6 +10,10 @@ tolerance of 1e-3 W, so each master step shows its iterates until they settle, a
 four reference cycles and three generated cycles of 90 s (``v``, ``y``, ``load-carry``, seeds
 601-603, used for nothing else), under both master costs (``economic``, the default, and
 ``tracking``, eq. 4.50), with the cycle-detection forecast.
+
+The inner loop (the voltage relaxation of ``nrmm.control.mpc.master_model.linearize``, Fig. 4.6)
+is measured in the same runs, its budget kept at 10 passes and its tolerance lowered to 1e-9 V:
+an estimate per outer iteration.
 
 Reported per cost and cycle: master steps, steps with at least two nonzero iterations (the
 others settle at once or are fallbacks), the share of those with ``L < 1``, the median, 95th
@@ -45,6 +49,8 @@ COSTS = ("economic", "tracking")
 GENERATED = (("v", 601), ("y", 602), ("load-carry", 603))
 GENERATED_S = 90.0
 SETTLED_W = 1.0
+SETTLED_V = 1e-3
+INNER_ITERATIONS = 10  # the shipped budget; its tolerance 0.1 V is lowered to 1e-9 V here
 
 
 def _cycles() -> dict:
@@ -61,21 +67,21 @@ def run(load_cycle, cost: str, iterations: int) -> dict:
     strategy = make_strategy(
         "hybrid-mpc", cycle=cycle, forecaster="cycle-detection", cost=cost,
         outer_iterations=iterations, outer_tolerance_W=1e-3,
+        inner_iterations=INNER_ITERATIONS, inner_tolerance_V=1e-9,
     )  # fmt: skip
     simulate(cycle, strategy, ParallelHybridPlant())
     statuses = strategy.master_.statuses_
     return {
         "norms": [list(s.outer_step_norms_W) for s in statuses],
+        "inner_norms": [list(n) for s in statuses for n in s.inner_step_norms_V],
         "fallbacks": int(sum(s.fallback for s in statuses)),
     }
 
 
-def summarize(result: dict) -> dict:
-    norms = result["norms"]
+def summarize(result: dict, key: str = "norms", settled: float = SETTLED_W) -> dict:
+    norms = result[key]
     estimates = np.array([lipschitz_estimate(n) for n in norms if len(contraction_ratios(n))])
-    settle = [
-        next((k + 1 for k, v in enumerate(n) if v < SETTLED_W), len(n) + 1) for n in norms if n
-    ]
+    settle = [next((k + 1 for k, v in enumerate(n) if v < settled), len(n) + 1) for n in norms if n]
     return {
         "steps": len(norms),
         "estimated": int(estimates.size),
@@ -88,27 +94,31 @@ def summarize(result: dict) -> dict:
     }
 
 
+def _pairs(norm_lists) -> np.ndarray:
+    pairs = [(a, b) for n in norm_lists for a, b in itertools.pairwise(n) if a > 0.0 and b > 0.0]
+    return np.array(pairs).reshape(-1, 2)
+
+
 def plot(results: dict, path: Path) -> None:
-    fig, axes = plt.subplots(1, len(COSTS), figsize=(10, 4.4), sharex=True, sharey=True)
-    for ax, cost in zip(np.atleast_1d(axes), COSTS, strict=True):
-        pairs = np.array(
-            [
-                (a, b)
-                for result in results[cost].values()
-                for n in result["norms"]
-                for a, b in itertools.pairwise(n)
-                if a > 0.0 and b > 0.0
-            ]
-        ).reshape(-1, 2)
+    panels = [
+        (f"outer loop, {cost} cost", "W", [n for r in results[cost].values() for n in r["norms"]])
+        for cost in COSTS
+    ]
+    inner = [n for cost in COSTS for r in results[cost].values() for n in r["inner_norms"]]
+    panels.append(("inner loop (voltage), both costs", "V", inner))
+    fig, axes = plt.subplots(1, len(panels), figsize=(14, 4.4))
+    for ax, (title, unit, norm_lists) in zip(axes, panels, strict=True):
+        pairs = _pairs(norm_lists)
         ax.loglog(pairs[:, 0], pairs[:, 1], ".", ms=2, alpha=0.4)
-        lo, hi = 1e-4, max(1e6, float(pairs.max()) if pairs.size else 1e6)
-        ax.plot([lo, hi], [lo, hi], "k--", lw=1, label="L = 1")
-        ax.set_title(f"{cost} master cost")
-        ax.set_xlabel("‖X_k − X_{k−1}‖₂ [W]")
+        if pairs.size:
+            lo, hi = float(pairs.min()), float(pairs.max())
+            ax.plot([lo, hi], [lo, hi], "k--", lw=1, label="L = 1")
+        ax.set_title(title)
+        ax.set_xlabel(f"‖X_k − X_{{k−1}}‖₂ [{unit}]")
+        ax.set_ylabel(f"‖X_{{k+1}} − X_k‖₂ [{unit}]")
         ax.grid(True, which="major", alpha=0.3)
-    np.atleast_1d(axes)[0].set_ylabel("‖X_{k+1} − X_k‖₂ [W]")
-    np.atleast_1d(axes)[0].legend(loc="upper left")
-    fig.suptitle("Outer loop of the master MPC: successive steps of the ICE power plan")
+        ax.legend(loc="upper left")
+    fig.suptitle("Master MPC: successive steps of the fixed-point iterations (Fig. 4.6/4.7 analog)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -118,28 +128,37 @@ def _f(x: float, digits: int = 2) -> str:
     return "—" if not np.isfinite(x) else f"{x:.{digits}f}"
 
 
-def markdown(results: dict, iterations: int) -> str:
+def _table(results: dict, key: str, settled: float, unit: str) -> str:
     rows = []
     for cost in COSTS:
         for label, result in results[cost].items():
-            s = summarize(result)
+            s = summarize(result, key, settled)
             rows.append([
                 cost, label, s["steps"], s["estimated"], _f(100 * s["share_below_1"], 1),
                 _f(s["median"]), _f(s["p95"]), _f(s["max"]), _f(s["settle_mean"], 1),
                 s["fallbacks"],
             ])  # fmt: skip
-    table = markdown_table(
-        ["cost", "cycle", "master steps", "with an L estimate", "L < 1 [%]", "median L",
-         "p95 L", "max L", f"iterations to < {SETTLED_W:g} W", "fallbacks"],
+    return markdown_table(
+        ["cost", "cycle", "iterations" if key == "inner_norms" else "master steps",
+         "with an L estimate", "L < 1 [%]", "median L", "p95 L", "max L",
+         f"iterations to < {settled:g} {unit}", "fallbacks"],
         rows,
     )  # fmt: skip
+
+
+def markdown(results: dict, iterations: int) -> str:
     return "\n\n".join([
         f"`hybrid-mpc` with the cycle-detection forecast, the outer budget raised from 3 to "
-        f"{iterations} iterations and its tolerance to 1e-3 W. *L* per master step: the largest "
-        "ratio of successive step norms of the ICE power plan (eq. 4.74). A step has an "
-        "estimate when it took at least two nonzero steps.",
-        table,
-        "![Successive steps of the outer loop](img/contraction.png)",
+        f"{iterations} iterations and its tolerance to 1e-3 W, the inner (voltage relaxation) "
+        f"budget {INNER_ITERATIONS} passes with its tolerance lowered from 0.1 V to 1e-9 V. *L*: "
+        "the largest ratio of successive step norms (eq. 4.74), per master step for the outer "
+        "loop (the ICE power plan), per outer iteration for the inner loop (the voltage "
+        "trajectory). A sequence has an estimate when it took at least two nonzero steps.",
+        "### Outer loop (Fig. 4.7)",
+        _table(results, "norms", SETTLED_W, "W"),
+        "### Inner loop (Fig. 4.6)",
+        _table(results, "inner_norms", SETTLED_V, "V"),
+        "![Successive steps of both loops](img/contraction.png)",
     ])  # fmt: skip
 
 
@@ -154,7 +173,8 @@ def main() -> int:
     for cost in COSTS:
         for label, load in _cycles().items():
             print(f"{cost}: {label}", flush=True)
-            config = {"cycle": label, "cost": cost, "iterations": args.iterations}
+            config = {"cycle": label, "cost": cost, "iterations": args.iterations,
+                      "inner_iterations": INNER_ITERATIONS, "inner_tolerance_V": 1e-9}  # fmt: skip
             name = "".join(c if c.isalnum() else "_" for c in f"{cost}_{label}")
             results[cost][label] = cached_json(
                 OUT, name, args.force, lambda ld=load, c=cost: run(ld, c, args.iterations), config

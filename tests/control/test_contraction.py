@@ -75,6 +75,10 @@ def test_a_master_step_records_one_norm_per_outer_iteration():
     norms = status.outer_step_norms_W
     assert len(norms) == status.outer_iterations
     assert norms[-1] >= status.delta_power_W - 1e-9  # the 2-norm bounds the max-norm
+    inner = status.inner_step_norms_V  # the voltage relaxation's passes, per outer iteration
+    assert len(inner) == status.outer_iterations
+    assert sum(len(passes) for passes in inner) == status.inner_iterations
+    assert all(n >= 0.0 for passes in inner for n in passes)
     broken = meas._replace(soc=math.nan)
     _plan, fallback = master_step(ctx, make_qp_solver("daqp"), None, broken, load, 0.0)
     assert fallback.fallback and fallback.outer_step_norms_W == ()  # no iterations to report

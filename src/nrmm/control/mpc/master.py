@@ -135,6 +135,8 @@ class MasterStatus(NamedTuple):
     slack_percent: float
     # ‖X_k − X_{k−1}‖₂ of the ICE power plan per outer iteration (nrmm.control.mpc.contraction)
     outer_step_norms_W: tuple[float, ...] = ()
+    # ‖V_j − V_{j−1}‖₂ of the voltage relaxation per pass, for each outer iteration
+    inner_step_norms_V: tuple[tuple[float, ...], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -435,7 +437,7 @@ def _outer_loop(
     if ctx.economic is not None and plan_prev is not None:
         p_ice_plan_W = float(power[0])
     inner_total, inner_ok, dp, qp_it = 0, True, math.inf, 0
-    converged, outer, step_norms = False, 0, []
+    converged, outer, step_norms, inner_norms = False, 0, [], []
     for outer in range(1, p.outer_iterations + 1):  # noqa: B007 (reported)
         w = _speed(ctx, power, meas.speed_min_rad_s)
         z = load_W / w
@@ -446,6 +448,7 @@ def _outer_loop(
             p.inner_iterations,
         )  # fmt: skip
         inner_total += lin.iterations
+        inner_norms.append(lin.step_norms_V)
         inner_ok = inner_ok and lin.converged
         qp = build_master_qp(ctx, lin, table, meas.soc, z, z_prev, u_prev)
         result = solve_master_qp(solver, qp, p.n_c)
@@ -467,7 +470,7 @@ def _outer_loop(
     plan = MasterPlan(ctx.offsets_s, ctx.steps_s, w, power / w, power, load_W, soc)
     status = MasterStatus(
         "solved", False, outer, converged, inner_total, inner_ok, dp, qp_it, max(slack, 0.0),
-        tuple(step_norms),
+        tuple(step_norms), tuple(inner_norms),
     )  # fmt: skip
     return plan, status
 

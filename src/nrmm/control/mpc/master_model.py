@@ -130,6 +130,7 @@ class MasterLinearization(NamedTuple):
     iterations: int
     converged: bool
     max_delta_V: float
+    step_norms_V: tuple[float, ...] = ()  # ‖V_j − V_{j−1}‖₂ per pass (Fig. 4.6's contraction)
 
 
 def _coulomb(current_A: np.ndarray, steps_s: np.ndarray, capacity_As: float, eta: tuple) -> tuple:
@@ -161,11 +162,12 @@ def linearize(
     v = np.full(steps_s.shape, float(voltage0_V))  # V_init: the actual voltage
     w, t = np.broadcast_arrays(np.asarray(speed_rad_s, float), np.asarray(torque_isg_Nm, float))
     per_level = fit.level_currents_A(w, t)  # eq. 4.14 at each level; only V changes below
+    norms = np.empty(max(int(max_iterations), 0))
     iterations, converged, dv = _relax(
         v, np.ascontiguousarray(per_level, float), np.asarray(fit.voltages_V, float),
         float(current_offset_A), np.asarray(steps_s, float), q_As, float(efficiencies[0]),
         float(efficiencies[1]), float(soc0), table.soc, table.ocv_V, table.resistance_ohm,
-        float(tolerance_V), int(max_iterations),
+        float(tolerance_V), int(max_iterations), norms,
     )  # fmt: skip
     current = fit.between_levels_A(per_level, v) + current_offset_A
     k_batt, _ = _coulomb(current, steps_s, q_As, efficiencies)
@@ -173,7 +175,7 @@ def linearize(
     soc = soc0 + np.cumsum(k_batt * current)
     return MasterLinearization(
         np.asarray(speed_rad_s, float), np.asarray(torque_isg_Nm, float), current, v, soc,
-        k_I, k_batt, iterations, converged, dv,
+        k_I, k_batt, iterations, converged, dv, tuple(norms[:iterations].tolist()),
     )  # fmt: skip
 
 
@@ -197,8 +199,10 @@ def _relax(
     table_r_ohm: np.ndarray,
     tolerance_V: float,
     max_iterations: int,
+    norms: np.ndarray,
 ) -> tuple[int, bool, float]:  # pragma: no cover - compiled
-    """The voltage relaxation in place on ``v``: ``(iterations, converged, max |ΔV|)``.
+    """The voltage relaxation in place on ``v``: ``(iterations, converged, max |ΔV|)``; the
+    2-norm of each pass's change into ``norms``.
 
     Per pass: ``I = I_fit(V) + δI`` between the voltage levels (eq. 4.14, 4.16), the SoC by
     coulomb counting from ``soc0`` (eq. 4.11, 4.19), ``V = V_0(SoC) + R(SoC) I`` at the SoC at
@@ -210,7 +214,7 @@ def _relax(
     for it in range(1, max_iterations + 1):
         iterations = it
         soc_start, cumulative = soc0, 0.0
-        dv = 0.0
+        dv, squares = 0.0, 0.0
         for step in range(n):
             current = _between_levels(per_level, step, levels_V, v[step]) + offset_A
             eta = eta_charge if current > 0 else eta_discharge
@@ -222,8 +226,10 @@ def _relax(
             cumulative += k_batt * current
             soc_start = soc0 + cumulative  # eq. 4.11, 4.21: SoC at the start of the next step
             change = abs(v_new[step] - v[step])
+            squares += change * change
             if change > dv or change != change:  # np.max: NaN propagates
                 dv = change
+        norms[it - 1] = math.sqrt(squares)
         v[:] = v_new
         if dv < tolerance_V:
             converged = True
