@@ -102,8 +102,10 @@ def markdown(results: dict) -> str:
         bound = r["bound"]["fine"]["fuel_g"]
         replay = corrected(r["replay"], lam)
         for label, b in r["bound"].items():
-            bound_rows.append([number, label, f"{b['fuel_g']:.2f}", f"{b['soc_value_g']:.0f}",
-                               f"{b['mean_rpm']:.0f}", b["relaxed_steps"], f"{b['solve_s']:.1f}"])  # fmt: skip
+            bound_rows.append([
+                number, label, f"{b['fuel_g']:.2f}", f"{b['soc_value_g']:.0f}",
+                f"{b['mean_rpm']:.0f}", b["relaxed_steps"], f"{b['solve_s']:.1f}",
+            ])  # fmt: skip
         entries = [("optimum: bound (model, fine grid)", bound, r["bound"]["fine"]["mean_rpm"]),
                    ("optimum: replay", replay, r["replay"]["mean_rpm"])]  # fmt: skip
         entries += [(name, corrected(run, lam), run["mean_rpm"]) for name, run in r["runs"].items()]
@@ -112,11 +114,12 @@ def markdown(results: dict) -> str:
                          f"{100 * (fuel / replay - 1):+.2f} %", f"{rpm:.0f}"])  # fmt: skip
     return "\n\n".join(
         [
-            "Fuel SoC-corrected with the bound's λ of the cycle (fine grid), one pass from SoC 0.5.",
+            "Fuel SoC-corrected with the bound's λ of the cycle (fine grid), one pass from SoC "
+            "0.5.",
             markdown_table(
                 ["cycle", "run", "fuel corr. [g]", "vs bound", "vs replay", "mean speed [rpm]"],
                 rows,
-            ),  # fmt: skip
+            ),
             "The bound at two grids (its convergence): model fuel, λ, mean speed of the plan, "
             "steps where no pair kept the ISG inside its limits, solve time.",
             markdown_table(
@@ -130,7 +133,7 @@ def markdown(results: dict) -> str:
                     "solve [s]",
                 ],
                 bound_rows,
-            ),  # fmt: skip
+            ),
             "![Speed of the optimum and of hybrid-mpc](img/optimum_speed.png)",
         ]
     )
