@@ -44,14 +44,16 @@ soak: $(STAMP)
 # version (experiments/_cache.py), so a rerun resumes and recomputes only what went stale.
 # exp-ocv, exp-soc and exp-doe use the cell models of exp-lmn.
 EXPERIMENTS := exp-conventional exp-master exp-economic exp-baselines exp-slave exp-cycle-detection \
-	exp-engine exp-bms exp-contraction exp-stability exp-lab exp-lmn exp-ocv exp-soc exp-doe exp-reliability
+	exp-engine exp-bms exp-contraction exp-stability exp-optimum exp-lab exp-lmn exp-ocv exp-soc \
+	exp-doe exp-reliability
 .PHONY: docs readme $(EXPERIMENTS)
 
 experiments: $(EXPERIMENTS)
 	$(MAKE) readme
 
 exp-conventional exp-master exp-economic exp-baselines exp-slave exp-cycle-detection \
-	exp-engine exp-bms exp-contraction exp-stability exp-lab exp-lmn exp-reliability: $(STAMP)
+	exp-engine exp-bms exp-contraction exp-stability exp-optimum exp-lab exp-lmn \
+	exp-reliability: $(STAMP)
 	$(BIN)/python experiments/$(subst -,_,$@).py
 
 exp-ocv exp-soc exp-doe: exp-lmn

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from nrmm.control.base import HybridPlant
 from nrmm.control.mpc.constraints import SlaveConstraintParameters, driver_min_speed_rad_s
 from nrmm.control.strategies.dp import (
     _BIG,
@@ -46,7 +47,6 @@ from nrmm.control.strategies.dp import (
     _steps,
 )
 from nrmm.control.strategies.ecms import pack_v0_r
-from nrmm.powertrain.plants import ParallelHybridPlant
 
 __all__ = ["SpeedDpSolution", "solve_speed_dp"]
 
@@ -68,7 +68,7 @@ class SpeedDpSolution:
     grid: DpGrid
     soc_start: float
 
-    def replay_plan(self, cycle: pd.DataFrame, plant: ParallelHybridPlant) -> DpSolution:
+    def replay_plan(self, cycle: pd.DataFrame, plant: HybridPlant) -> DpSolution:
         """The plan as :class:`~nrmm.control.strategies.dp.DpReplayStrategy` replays it: the
         speed demand the optimum's speed levels (held per step), the ICE torque its levels,
         the shaft torque the load at the measured speed (no planned acceleration torque: the
@@ -91,7 +91,7 @@ class SpeedDpSolution:
         )  # fmt: skip
 
 
-def _speed_floor(cycle: pd.DataFrame, plant: ParallelHybridPlant) -> np.ndarray:
+def _speed_floor(cycle: pd.DataFrame, plant: HybridPlant) -> np.ndarray:
     shaft = plant.config.shaft
     params = SlaveConstraintParameters()
     acc = cycle["accelerator"].to_numpy(float) if "accelerator" in cycle else None
@@ -101,7 +101,7 @@ def _speed_floor(cycle: pd.DataFrame, plant: ParallelHybridPlant) -> np.ndarray:
 
 
 def _stage(
-    plant: ParallelHybridPlant, load_W: np.ndarray, floor: np.ndarray, weight: np.ndarray,
+    plant: HybridPlant, load_W: np.ndarray, floor: np.ndarray, weight: np.ndarray,
     speeds: np.ndarray, torques: np.ndarray, voltage_V: float, dt: float, m: int, b: int,
 ) -> _Stage:  # fmt: skip
     """Fuel, admissibility and the ISG's DC power per sub-step of every (speed, torque) pair."""
@@ -127,7 +127,7 @@ def _stage(
 
 def solve_speed_dp(
     cycle: pd.DataFrame,
-    plant: ParallelHybridPlant | None = None,
+    plant: HybridPlant | None = None,
     soc_start: float = 0.5,
     grid: DpGrid | None = None,
     n_speeds: int = 21,
@@ -139,7 +139,10 @@ def solve_speed_dp(
     :class:`~nrmm.control.strategies.dp.DpGrid` (its rate limits and emission weights are not
     used); ``n_speeds`` speed levels evenly over the shaft's window.
     """
-    plant = plant if plant is not None else ParallelHybridPlant()
+    if plant is None:
+        from nrmm.powertrain.plants import ParallelHybridPlant
+
+        plant = ParallelHybridPlant()
     grid = grid if grid is not None else DpGrid()
     if "load_power_W" not in cycle:
         raise ValueError("cycle: expected a load_power_W column (a duty-cycle table)")
