@@ -13,7 +13,8 @@ For each reference cycle (one pass, SoC 0.5 at the start):
    cycle detection: the shipped defaults).
 
 All fuel SoC-corrected with the bound's λ of that cycle (fine grid): ``m − λ ΔSoC``. Reported:
-each run's corrected fuel and its distance to the bound and to the replay. The targets (the
+each run's corrected fuel and its distance to the bound, to the replay and to the physical
+floor (the cycle's net load energy at the engine map's best BSFC). The targets (the
 issue's): ``hybrid-mpc`` within 1 % of the replay on every cycle and never below the bound.
 
 Run: ``python experiments/exp_optimum.py [--force]`` (about 3 min; cached per cycle by
@@ -62,9 +63,25 @@ def _run(cycle, name: str) -> dict:
     }
 
 
+def physical_floor_g(cycle, plant: ParallelHybridPlant) -> tuple[float, float]:
+    """The fuel no strategy can go below: the cycle's positive load energy at the engine map's
+    best BSFC, less what a lossless ISG and battery could recuperate from its negative load;
+    and that best BSFC (g/kWh) over the map's region inside the full-load curve."""
+    speeds = np.linspace(plant.config.shaft.speed_min_rad_s, plant.config.shaft.speed_max_rad_s,
+                         41)  # fmt: skip
+    best = np.inf
+    for w in speeds:
+        torques = np.linspace(0.05, 1.0, 60) * float(plant.engine.max_torque_Nm(w))
+        best = min(best, float(np.min(plant.engine.bsfc_g_kWh(np.full(60, w), torques))))
+    load = cycle["load_power_W"].to_numpy(float) * plant.dt_s
+    net_kWh = (np.clip(load, 0.0, None).sum() - np.clip(-load, 0.0, None).sum()) / 3.6e6
+    return best * max(net_kWh, 0.0), best
+
+
 def compute(number: int) -> dict:
     cycle = reference_cycle(number)
     out: dict = {"bound": {}}
+    out["floor_g"], out["best_bsfc_g_kWh"] = physical_floor_g(cycle, ParallelHybridPlant())
     fine = None
     for label, (grid, n_speeds) in GRIDS.items():
         sol = solve_speed_dp(cycle, ParallelHybridPlant(), grid=grid, n_speeds=n_speeds)
@@ -109,15 +126,27 @@ def markdown(results: dict) -> str:
         entries = [("optimum: bound (model, fine grid)", bound, r["bound"]["fine"]["mean_rpm"]),
                    ("optimum: replay", replay, r["replay"]["mean_rpm"])]  # fmt: skip
         entries += [(name, corrected(run, lam), run["mean_rpm"]) for name, run in r["runs"].items()]
+        floor = r["floor_g"]
         for name, fuel, rpm in entries:
             rows.append([number, name, f"{fuel:.2f}", f"{100 * (fuel / bound - 1):+.2f} %",
-                         f"{100 * (fuel / replay - 1):+.2f} %", f"{rpm:.0f}"])  # fmt: skip
+                         f"{100 * (fuel / replay - 1):+.2f} %",
+                         f"{100 * (fuel / floor - 1):+.1f} %", f"{rpm:.0f}"])  # fmt: skip
     return "\n\n".join(
         [
             "Fuel SoC-corrected with the bound's λ of the cycle (fine grid), one pass from SoC "
-            "0.5.",
+            "0.5. *vs floor*: above the physical floor, the cycle's net load energy (positive "
+            "less what a lossless ISG and battery could recuperate) at the engine map's best "
+            f"BSFC ({next(iter(results.values()))['best_bsfc_g_kWh']:.1f} g/kWh).",
             markdown_table(
-                ["cycle", "run", "fuel corr. [g]", "vs bound", "vs replay", "mean speed [rpm]"],
+                [
+                    "cycle",
+                    "run",
+                    "fuel corr. [g]",
+                    "vs bound",
+                    "vs replay",
+                    "vs floor",
+                    "mean speed [rpm]",
+                ],
                 rows,
             ),
             "The bound at two grids (its convergence): model fuel, λ, mean speed of the plan, "
