@@ -16,8 +16,6 @@ Set-points are N·m, speeds rad/s, powers W, SoC 0-1, times s:
 * ``DpReplayStrategy``: the DP's ICE torque (N·m) replayed through the slave MPC
 * ``solve_dp``: dynamic programming of the ICE torque (N·m) on a known cycle; fuel in g
 * ``DpGrid``: DP step (s), SoC nodes, torque levels, terminal penalty (g per unit SoC)
-* ``solve_speed_dp``: the optimum over shaft speed (rad/s) and ICE torque on a relaxed plant,
-  a lower bound on the fuel (g) of any run on the cycle
 * ``EcmsParameters``: equivalence factor ``s0`` (1), SoC feedback gains (1, 1/s)
 * ``MasterMpcParameters``: Table 5.1 master tuning: step (s), horizon, weights Q_m, R_m
 * ``SlaveMpcParameters``: Table 5.1 slave tuning: horizons, weights, constraint parameters
@@ -48,7 +46,6 @@ from nrmm.control.registry import STRATEGY_NAMES, make_strategy
 from nrmm.control.strategies.cascaded_mpc import HybridMpcStrategy
 from nrmm.control.strategies.conventional import ConventionalStrategy
 from nrmm.control.strategies.dp import DpGrid, DpReplayStrategy, solve_dp
-from nrmm.control.strategies.dp_speed import solve_speed_dp
 from nrmm.control.strategies.ecms import EcmsParameters, EcmsStrategy
 from nrmm.control.strategies.rule import HybridRuleStrategy
 
@@ -68,5 +65,4 @@ __all__ = [
     "Strategy",
     "make_strategy",
     "solve_dp",
-    "solve_speed_dp",
 ]

@@ -21,6 +21,7 @@ SciPy and loading numba's cached code, which is then part of the start-up, not o
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import math
@@ -190,7 +191,13 @@ class _WarmUp(WorkerPlugin):
     def __init__(self, runs: list[RunSpec]) -> None:
         self.runs = runs
 
-    def setup(self, worker: Any) -> None:
+    async def setup(self, worker: Any) -> None:
+        # in a thread: the worker's event loop keeps answering the scheduler meanwhile (a
+        # blocked loop misses heartbeats on a loaded machine); the worker awaits it before
+        # its first task
+        await asyncio.to_thread(self._warm)
+
+    def _warm(self) -> None:
         for run in self.runs:
             run_one(run)  # never raises: a run that fails here fails again, and is recorded
 
