@@ -26,7 +26,7 @@ import json
 import logging
 import math
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -127,7 +127,7 @@ class _Executor:
     cluster at all for 0 workers) or an existing scheduler (an address)."""
 
     def __init__(
-        self, scheduler: str | None, n_workers: int | None, warm_up: list[RunSpec] = ()
+        self, scheduler: str | None, n_workers: int | None, warm_up: Sequence[RunSpec] = ()
     ) -> None:
         self.scheduler, self.n_workers, self.warm_up = scheduler, n_workers, list(warm_up)
         self.client: Any = None
