@@ -383,3 +383,23 @@ def test_runs_are_submitted_longest_first_with_files_of_unknown_length_ahead(tmp
     run_study(parse_study(study, "s"), tmp_path / "out", scheduler="serial", progress=False,
               task=record)  # fmt: skip
     assert order == ["logged.csv", "reference-3", "reference-1", "v:20s:seed1"]  # 190, 38, 20 s
+
+
+def _plugin_names(dask_worker):
+    return sorted(dask_worker.plugins)
+
+
+@pytest.mark.slow
+def test_a_study_on_an_existing_cluster_warms_its_workers_and_leaves_no_plugin(
+    tmp_path, workers_unpickle_this_module
+):
+    from distributed import Client, LocalCluster
+
+    spec = parse_study(TINY, "tiny")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:  # fmt: skip
+        outcome = run_study(spec, tmp_path, scheduler=cluster.scheduler_address, progress=False)
+        assert (outcome.done, outcome.failed) == (len(spec.runs()), 0)
+        with Client(cluster) as client:
+            names = next(iter(client.run(_plugin_names).values()))
+    assert "nrmm-warm-up" not in names  # the cluster outlives the study, its warm-up does not

@@ -22,6 +22,7 @@ SciPy and loading numba's cached code, which is then part of the start-up, not o
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
 import math
@@ -40,6 +41,7 @@ from nrmm.studies.spec import RunSpec, StudySpec
 __all__ = ["StudyOutcome", "read_rows", "run_study"]
 
 TABLE = "results.parquet"
+_WARM_UP = "nrmm-warm-up"  # the worker plugin's name on the cluster
 
 
 @dataclass(frozen=True)
@@ -158,11 +160,14 @@ class _Executor:
             self.__exit__()
             raise ValueError(f"--scheduler {self.scheduler}: cannot connect ({exc})") from exc
         if self.warm_up:
-            self.client.register_plugin(_WarmUp(self.warm_up), name="nrmm-warm-up")
+            self.client.register_plugin(_WarmUp(self.warm_up), name=_WARM_UP)
         return self
 
     def __exit__(self, *exc: object) -> None:
         if self.client is not None:
+            if self.warm_up and self.cluster is None:  # an existing cluster outlives the study
+                with contextlib.suppress(Exception):  # gone already: nothing to take back
+                    self.client.unregister_worker_plugin(_WARM_UP)
             self.client.close()
         if self.cluster is not None:
             self.cluster.close()
