@@ -13,6 +13,8 @@ Targets: 2 workers >= 1.7x the throughput of 1 on this 2-core machine (needs an 
 machine: the load average is printed), overhead <= 5 % of a run of reference cycle 1.
 
 Each configuration runs ``--repeat`` times (default 3), interleaved; the medians are reported.
+``--bare`` adds the control without Dask: the same runs in one plain process and split over two
+side by side, each process warmed up first (what the cores cost each other).
 
 Run: ``python benchmarks/bench_sweep.py`` (writes ``results/bench/sweep.json``).
 """
@@ -91,6 +93,28 @@ def measure(n_workers: int) -> dict[str, float]:
     }
 
 
+def _warm_then_time(runs: list) -> list[float]:
+    """In a fresh process: one untimed warm-up run, then each run's wall time."""
+    from nrmm.studies.runner import run_one
+
+    run_one(runs[0])
+    return [run_one(r)["wall_s"] for r in runs]
+
+
+def bare_processes() -> dict[str, float]:
+    """The control without Dask: the study's runs in one plain process, then split over two
+    side by side (each warmed up first): how much two runs slow each other on the cores."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    runs = parse_study(STUDY, "bench").runs()
+    with ProcessPoolExecutor(1) as pool:
+        alone = pool.submit(_warm_then_time, runs).result()
+    with ProcessPoolExecutor(2) as pool:
+        halves = [pool.submit(_warm_then_time, runs[k::2]) for k in (0, 1)]
+        beside = [t for h in halves for t in h.result()]
+    return {"mean_run_s_alone": float(np.mean(alone)), "mean_run_s_beside": float(np.mean(beside))}
+
+
 def median_by_field(trials: list[dict[str, float]]) -> dict[str, float]:
     """Each field's median over the repeated trials of one configuration."""
     return {k: statistics.median(t[k] for t in trials) for k in trials[0]}
@@ -99,6 +123,9 @@ def median_by_field(trials: list[dict[str, float]]) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="trials per worker count")
+    parser.add_argument(
+        "--bare", action="store_true", help="also time the runs in 1 and 2 plain processes"
+    )
     args = parser.parse_args()
     load = os.getloadavg()[0]
     trials: dict[int, list[dict[str, float]]] = {1: [], 2: []}
@@ -138,6 +165,13 @@ def main() -> None:
         f"{', '.join(f'{x:.2f}' for x in speed_ups)}), "
         f"{result['speed_up_after_start_up']:.2f}x after the start-up (target >= 1.7)"
     )
+    if args.bare:
+        result["bare"] = bare = bare_processes()
+        print(
+            f"without Dask: a run takes {bare['mean_run_s_alone']:.2f} s alone and "
+            f"{bare['mean_run_s_beside']:.2f} s beside a second process "
+            f"({100 * (bare['mean_run_s_beside'] / bare['mean_run_s_alone'] - 1):+.1f} %)"
+        )
     path = Path("results/bench/sweep.json")
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1))

@@ -40,9 +40,10 @@ def test_a_rotation_cuts_the_box_to_the_states_that_stay_inside():
 def test_the_set_is_invariant_and_maximal(seed):
     rng = np.random.default_rng(seed)
     A = rng.normal(size=(3, 3))
-    A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))  # asymptotically stable
-    H = rng.normal(size=(6, 3))
-    h = rng.uniform(0.5, 2.0, 6)
+    A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))  # asymptotically stable, not normal
+    box, _ = np.linalg.qr(rng.normal(size=(3, 3)))  # a rotated box and two more cuts: bounded
+    H = np.vstack([box, -box, rng.normal(size=(2, 3))])
+    h = rng.uniform(0.5, 2.0, 8)
     terminal, k_star = maximal_admissible_set(A, H, h)
     points = rng.uniform(-3.0, 3.0, (400, 3))
     for x in points:

@@ -48,13 +48,24 @@ class Polytope:
 
 
 def _max_over(H: np.ndarray, h: np.ndarray, row: np.ndarray) -> float:
-    """``max row·x`` over ``H x ≤ h`` (inf if unbounded)."""
-    res = linprog(-row, A_ub=H, b_ub=h, bounds=(None, None), method="highs")
-    if res.status == 3:
-        return np.inf
-    if res.status != 0:
-        raise ValueError(f"maximal admissible set: LP failed ({res.message})")
-    return float(-res.fun)
+    """``max row·x`` over ``H x ≤ h`` (inf if unbounded); the dual simplex, then the interior
+    point method if the first reports numerical trouble."""
+    for method in ("highs-ds", "highs-ipm"):
+        res = linprog(-row, A_ub=H, b_ub=h, bounds=(None, None), method=method)
+        if res.status == 3:
+            return np.inf
+        if res.status == 0:
+            return float(-res.fun)
+    raise ValueError(f"maximal admissible set: LP failed ({res.message})")
+
+
+def _normalised(H: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rows scaled to unit norm (the same half-spaces): a non-normal ``A_cl`` makes
+    ``H A_cl^k`` grow by orders of magnitude before it decays, which the LP solver does not
+    take well. Rows that vanish hold everywhere (their bound is positive) and are dropped."""
+    norms = np.linalg.norm(H, axis=1)
+    keep = norms > 1e-12 * max(1.0, float(norms.max(initial=0.0)))
+    return H[keep] / norms[keep, None], h[keep] / norms[keep]
 
 
 def maximal_admissible_set(
@@ -71,8 +82,9 @@ def maximal_admissible_set(
     ``invariant``: rows ``G x ≤ g`` of quantities that the dynamics leave unchanged
     (``G A_cl = G``), which then hold at every step if they hold at the first (Gilbert and
     Tan's steady-state constraint; tighten ``g`` slightly inside the limits so that ``k*`` is
-    finite). The origin must lie strictly inside (``h > 0``). ValueError otherwise, or beyond
-    ``max_steps``.
+    finite). The origin must lie strictly inside (``h > 0``) and ``{H x ≤ h}`` should be
+    bounded (as the slave's windows are): for an unbounded set of random rows the LPs can fail
+    numerically. ValueError otherwise, or beyond ``max_steps``.
     """
     A_cl, H, h = (np.asarray(a, float) for a in (A_cl, H, h))
     if invariant is None and np.max(np.abs(np.linalg.eigvals(A_cl))) >= 1.0:
@@ -89,12 +101,13 @@ def maximal_admissible_set(
     power = A_cl.copy()
     for k in range(1, max_steps + 1):
         H_all, h_all = np.vstack(rows), np.concatenate(bounds)
-        step = H @ power
-        if all(_max_over(H_all, h_all, r) <= b + _TOL * (1.0 + abs(b))
-               for r, b in zip(step, h, strict=True)):  # fmt: skip
+        step, step_h = _normalised(H @ power, h)
+        binding = [_max_over(H_all, h_all, r) > b + _TOL * (1.0 + abs(b))
+                   for r, b in zip(step, step_h, strict=True)]  # fmt: skip
+        if not any(binding):
             return Polytope(H_all, h_all), k - 1
-        rows.append(step)
-        bounds.append(h)
+        rows.append(step[binding])  # the redundant rows add nothing but LP work
+        bounds.append(step_h[binding])
         power = A_cl @ power
     raise ValueError(f"maximal admissible set: not determined within {max_steps} steps")
 
