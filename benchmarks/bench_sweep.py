@@ -49,7 +49,7 @@ def start_up_s(n_workers: int, spec) -> float:
     """Wall seconds to start, warm up and stop a local cluster as the study does (no runs)."""
     start = time.perf_counter()
     with _Executor(None, n_workers, warm_up_runs(spec.runs())):
-        pass
+        pass  # entering starts and warms the cluster, leaving stops it: that is what is timed
     return time.perf_counter() - start
 
 

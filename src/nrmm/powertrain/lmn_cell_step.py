@@ -140,10 +140,9 @@ class StreamingCell:
         found = self._memo.get(key)
         if found is not None:
             return found
-        out = _blend(
-            soc, temperature_degC, hysteresis, self._dims, self._low, self._inv_span,
-            self._centers, self._inv_sigmas, self.coefficients,
-        ).tolist()  # fmt: skip
+        coef = np.empty(self.coefficients.shape[1])
+        blend_into(coef, soc, temperature_degC, hysteresis, *self.blend_arrays)
+        out = coef.tolist()
         if len(self._memo) >= 8:
             self._memo.clear()
         self._memo[key] = out
@@ -213,25 +212,6 @@ class StreamingCell:
             over += r_tau * x
         voltage = coef[0] + coef[1] * soc + resistance_factor * over
         return CellDynamics(soc, cell.temperature_degC, lowpass, hyst), voltage
-
-
-@njit(cache=True, nogil=True)
-def _blend(
-    soc: float,
-    temperature: float,
-    hysteresis: float,
-    dims: np.ndarray,
-    low: np.ndarray,
-    inv_span: np.ndarray,
-    centers: np.ndarray,
-    inv_sigmas: np.ndarray,
-    coefficients: np.ndarray,
-) -> np.ndarray:  # pragma: no cover - compiled
-    """:func:`blend_into` a new array."""
-    out = np.empty(coefficients.shape[1])
-    blend_into(out, soc, temperature, hysteresis, dims, low, inv_span, centers, inv_sigmas,
-               coefficients)  # fmt: skip
-    return out
 
 
 @njit(cache=True, nogil=True)
