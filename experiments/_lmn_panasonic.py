@@ -36,7 +36,7 @@ from _lmn_panasonic_data import (
     training_records,
     weighted_training,
 )
-from _lmn_panasonic_selection import candidates, choose, selection
+from _lmn_panasonic_selection import candidates, choose, held_out_bias, selection
 
 from nrmm.battery.models.cell import trim_training_rests
 from nrmm.battery.models.features import SOC_COLUMN
@@ -267,6 +267,7 @@ def stage_panasonic(force: bool, part: str = "all") -> dict[str, Any] | None:
         "final": {**fin, "ecm": ecm, **_pan_validation(force, cap, chosen), "capacity_Ah": cap},
         "lookup": _pan_lookup(force, chosen),
         "allocation": _pan_allocation(force, cap, chosen),
+        "held_out_bias": held_out_bias(force, cap, tau, SOC_BANDS),
         "figure": str(_pan_figure(cap, *PAN_FIGURE_FILE)),
     }
 

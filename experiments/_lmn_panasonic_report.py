@@ -152,6 +152,7 @@ def panasonic_markdown(pan: dict[str, Any]) -> list[str]:
         "",
         *_ocv_markdown(pan["lookup"]["ocv_check"]),
         *_allocation_markdown(pan["allocation"]),
+        *_held_out_bias_markdown(pan["held_out_bias"]),
     ]
 
 
@@ -218,3 +219,34 @@ def _ocv_markdown(ocv: dict[str, Any]) -> list[str]:
         markdown_table(header, rows),
         "",
     ]
+
+
+def _held_out_bias_markdown(bias: dict[str, Any]) -> list[str]:
+    bands = [f"{a:g}-{min(b, 1.0):g}" for a, b in SOC_BANDS]
+
+    def cell(stats: dict[str, Any] | None) -> str:
+        return "-" if stats is None else f"{stats['mean_mV']:+.0f} / {stats['rms_mV']:.0f}"
+
+    lines = [
+        "## Panasonic 18650PF: where the held-out drive cycles go wrong",
+        "",
+        "The preset and ecm2rc as trained in each fold, on the fold's held-out drive cycle: "
+        "mean / RMS free-run error (model − measured, mV) by counted-SoC band, and the lowest "
+        "SoC the fold's training drive cycles reach at that temperature. "
+        "`python experiments/exp_lmn.py --stage panasonic`.",
+        "",
+    ]
+    for fold, rows in bias.items():
+        table = [
+            [temp.replace("degC", " °C"), f"{r['train_min_soc']:.2f}", name,
+             *(cell(s) for s in r[name])]
+            for temp, r in rows.items()
+            for name in ("lmn", "ecm2rc")
+        ]  # fmt: skip
+        lines += [
+            f"**{fold}**:",
+            "",
+            markdown_table(["chamber", "training min SoC", "model", *bands], table),
+            "",
+        ]
+    return lines

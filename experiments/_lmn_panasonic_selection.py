@@ -34,7 +34,13 @@ from _lmn_panasonic_data import (
 )
 
 from nrmm.battery.models.cell import trim_training_rests
-from nrmm.battery.models.features import KNEE_COLUMN, knee_column, lowpass_column
+from nrmm.battery.models.features import (
+    HYST_COLUMN,
+    KNEE_COLUMN,
+    SOC_COLUMN,
+    knee_column,
+    lowpass_column,
+)
 from nrmm.battery.models.lmn import InputTerm
 from nrmm.battery.models.structures import PANASONIC_18650PF, PartitionTerm
 
@@ -87,7 +93,10 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
     pulse tests' rests pull one way (the pulse-test weights), slow polarisation beyond 300 s
     (a 3000 s low pass), too few local models for the cool cell (a temperature prepartition,
     more local models), an overfitting refinement (LOLIMOT alone), the end of discharge, where
-    the drive cycles' largest errors are (Shepherd's knee terms, ``knee_soc``)."""
+    the drive cycles' largest errors are (Shepherd's knee terms, ``knee_soc``), SoC
+    resolution at every temperature (a SoC prepartition, as the ECM's grid has), a state
+    that separates charge from discharge (the hysteresis state in Q), local models that
+    interpolate between temperatures (the cell temperature in Q)."""
     preset = PANASONIC_18650PF
     soc, temp = preset.partitions
     slow = _with_lowpasses(preset, (3.0, 30.0, 300.0, 3000.0))
@@ -132,7 +141,36 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
             {},
             1.0,
         ),
+        "preset, SoC prepartition 5": (_grid(preset, 5, 1), {}, 1.0),
+        "preset, SoC prepartition 5 × temperature 3": (_grid(preset, 5, 3), {}, 1.0),
+        "preset + hysteresis state": (_with_terms(preset, InputTerm(HYST_COLUMN, 0)), {}, 1.0),
+        "preset + cell temperature": (_with_terms(preset, InputTerm(temp.column, 0)), {}, 1.0),
+        "preset + cell temperature + knee terms (s_0 0.1; κ, κ·i, κ·i_30s)": (
+            _with_knee(
+                _with_terms(preset, InputTerm(temp.column, 0)),
+                ("current_A", lowpass_column(30.0)),
+                0.1,
+            ),
+            {},
+            1.0,
+        ),
     }
+
+
+def _grid(structure, n_soc: int, n_temperature: int):
+    """``structure`` with its SoC and temperature ranges prepartitioned into equal parts."""
+    soc, temp = structure.partitions
+    return structure.with_changes(
+        partitions=(
+            PartitionTerm(soc.column, soc.k_sigma, (), n_soc),
+            PartitionTerm(temp.column, temp.k_sigma, (), n_temperature),
+        )
+    )
+
+
+def _with_terms(structure, *terms: InputTerm):
+    """``structure`` with ``terms`` added to Q."""
+    return structure.with_changes(inputs=(*structure.inputs, *terms))
 
 
 def _with_knee(structure, currents: tuple[str, ...], knee_soc: float = 0.05):
@@ -225,3 +263,52 @@ def choose(sel: dict[str, Any], tie_pct: float = TIE_PCT) -> str:
         n for n in names[1:] if all(b - m > tie_pct for b, m in zip(base, means(n), strict=True))
     ]
     return min(winners, key=lambda n: float(np.mean(means(n)))) if winners else default
+
+
+def held_out_bias(force: bool, cap: float, tau: float, soc_bands) -> dict[str, Any]:
+    """Where on the fold's held-out drive cycle the preset and ``ecm2rc`` (trained as in the
+    selection) err: mean and RMS free-run error (mV) by counted-SoC band, per temperature, and
+    the lowest SoC the fold's training drive cycles reach there (``{fold name: ...}``)."""
+    out = {}
+    for k, fold in enumerate(FOLDS, start=1):
+
+        def compute(fold: Fold = fold) -> dict[str, Any]:
+            structure, settings, weight = candidates()["preset"]
+            train, weights = weighted_training(fold.train_cycles, fold.train_parity, weight, cap)
+            lmn = make_lmn(structure, cap, tau, **settings).fit(train, record_weights=weights)
+            drive, _ = weighted_training(fold.train_cycles, fold.train_parity, 0.0, cap)
+            ecm = make_ecm(cap).fit(trim_training_rests(drive, REST_KEEP_S))
+            rows = {}
+            for temp in PAN_TEMPS:
+                recs = file_records(temp, fold.check_cycle, cap)
+                soc = np.concatenate([lmn.features(r)[SOC_COLUMN].to_numpy(float) for r in recs])
+                trained = [lmn.features(r)[SOC_COLUMN].min() for n in fold.train_cycles
+                           for r in file_records(temp, n, cap)]  # fmt: skip
+                rows[temp] = {"train_min_soc": float(min(trained))}
+                for name, model in (("lmn", lmn), ("ecm2rc", ecm)):
+                    err = 1e3 * np.concatenate([_tail_error(model, r) for r in recs])
+                    rows[temp][name] = [_band_stats(err, soc, a, b) for a, b in soc_bands]
+            return rows
+
+        out[fold.name] = cached(
+            f"panasonic_fold{k}_held_out_bias",
+            force,
+            compute,
+            {"fold": fold.describe(), "capacity_Ah": cap, "tau_s": tau, "bands": soc_bands},
+        )
+    return out
+
+
+def _tail_error(model, record) -> np.ndarray:
+    """Free-run error of ``record``, NaN over the model's warm-up samples."""
+    err = model.simulate(record) - record["voltage_V"].to_numpy(float)
+    err[: model.warmup_samples] = np.nan
+    return err
+
+
+def _band_stats(err: np.ndarray, soc: np.ndarray, lo: float, hi: float) -> dict | None:
+    inside = (soc >= lo) & (soc < hi) & np.isfinite(err)
+    if inside.sum() <= 100:
+        return None
+    e = err[inside]
+    return {"mean_mV": float(e.mean()), "rms_mV": float(np.sqrt(np.mean(e**2))), "n": int(e.size)}
