@@ -236,6 +236,8 @@ def test_cli_writes_a_profile_the_lab_can_read(tmp_path, capsys):
     assert payload["ok"] and 0.3 <= payload["soc_min"] and payload["soc_max"] <= 0.7 + 1e-9
     signal = read_profile(str(out), payload["initial_soc"])
     assert signal.dt_s == pytest.approx(0.01)
+    # without --initial-soc the lab starts the profile at its planned SoC (one 10 ms step on)
+    assert read_profile(str(out)).initial_soc == pytest.approx(payload["initial_soc"], abs=1e-4)
     bad = [*argv[:5], "x.txt", *argv[6:]]
     assert main(bad) == 2
     assert "x.txt" in capsys.readouterr().err

@@ -163,8 +163,9 @@ def run_doe(args: argparse.Namespace) -> int:
                 f"{lv['log_det']:.2f} ({lv['n_iter']} steps)"
                 for lv in design.levels
             ),
-            f"measure it: nrmm lab run --signal {args.out} --initial-soc {design.initial_soc:g} "
-            f"--temperature {args.temperature:g} --out measured.parquet",
+            f"measure it: nrmm lab run --signal {args.out} --temperature {args.temperature:g} "
+            "--out measured.parquet (it starts at the planned SoC "
+            f"{design.initial_soc:g})",
         ]
     )
     emit(payload, args.json, "" if args.json else text)

@@ -11,9 +11,10 @@ import numpy as np
 from nrmm.cli.common import command, emit, fail
 from nrmm.cli.outputs import guard_output_file
 
-__all__ = ["MAX_DURATION_S", "add_parser", "read_profile"]
+__all__ = ["DEFAULT_INITIAL_SOC", "MAX_DURATION_S", "add_parser", "read_profile"]
 
 MAX_DURATION_S = 7 * 86_400.0  # a week on the bench: longer is a slip
+DEFAULT_INITIAL_SOC = 0.5  # a signal file without --initial-soc or a soc_planned column
 
 NAMED = (
     "capacity-check",
@@ -51,8 +52,10 @@ def add_parser(subparsers: Any) -> None:
     run.add_argument(
         "--initial-soc",
         type=float,
-        default=0.5,
-        help="SoC before a signal FILE starts (named signals bring their own)",
+        default=None,
+        help="SoC before a signal FILE starts (default: the file's first soc_planned value, "
+        f"as `nrmm battery doe` writes it, else {DEFAULT_INITIAL_SOC:g}; named signals bring "
+        "their own)",
     )
     run.add_argument("--duration", type=float, default=None, help="cut the signal to S seconds")
     run.add_argument("--seed", type=int, default=0, help="seed of the signal and sensor noise")
@@ -83,8 +86,12 @@ def add_parser(subparsers: Any) -> None:
     run.set_defaults(func=run_lab)
 
 
-def read_profile(path: str, initial_soc: float) -> Any:
-    """A current profile file as a :class:`nrmm.lab.Signal` (uniform sampling required)."""
+def read_profile(path: str, initial_soc: float | None = None) -> Any:
+    """A current profile file as a :class:`nrmm.lab.Signal` (uniform sampling required).
+
+    ``initial_soc`` None: the profile's planned SoC at its first sample (column
+    ``soc_planned``, as ``nrmm battery doe`` writes it), else :data:`DEFAULT_INITIAL_SOC`.
+    """
     import pandas as pd
 
     from nrmm.lab import Signal
@@ -124,6 +131,8 @@ def read_profile(path: str, initial_soc: float) -> Any:
             f"{path}: column 'time_s' must increase in uniform steps "
             "(resample it first: nrmm.signals.resample_uniform)"
         )
+    if initial_soc is None:
+        initial_soc = _planned_start_soc(frame, path)
     if not 0.0 <= initial_soc <= 1.0:
         raise ValueError(f"--initial-soc: expected 0..1, got {initial_soc}")
     ambient = frame["ambient_degC"].to_numpy(float) if "ambient_degC" in frame.columns else None
@@ -135,6 +144,19 @@ def read_profile(path: str, initial_soc: float) -> Any:
         ambient,
         params={"file": str(file.resolve())},
     )
+
+
+def _planned_start_soc(frame: Any, path: str) -> float:
+    """The first ``soc_planned`` value of a profile, else :data:`DEFAULT_INITIAL_SOC`."""
+    if "soc_planned" not in frame.columns:
+        return DEFAULT_INITIAL_SOC
+    first = float(frame["soc_planned"].iloc[0])
+    if not 0.0 <= first <= 1.0:
+        raise ValueError(
+            f"{path}: column 'soc_planned' starts at {first:g}, expected 0..1 "
+            "(or give --initial-soc)"
+        )
+    return first
 
 
 @command
@@ -156,7 +178,7 @@ def run_lab(args: argparse.Namespace) -> int:
     findings = temperature_findings(args.temperature, "--temperature")
     if args.duration is not None:
         findings += duration_findings(args.duration, "--duration", MAX_DURATION_S)
-    if fraction_findings(args.initial_soc, "--initial-soc"):
+    if args.initial_soc is not None and fraction_findings(args.initial_soc, "--initial-soc"):
         return fail(fraction_findings(args.initial_soc, "--initial-soc")[0], args.json)
     try:
         warnings = enforce(findings, args.accept_implausible)
