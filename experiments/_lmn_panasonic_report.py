@@ -241,6 +241,7 @@ def _held_out_bias_markdown(bias: dict[str, Any]) -> list[str]:
             [temp.replace("degC", " °C"), f"{r['train_min_soc']:.2f}", name,
              *(cell(s) for s in r[name])]
             for temp, r in rows.items()
+            if temp.endswith("degC")  # not the cache's wall_s and provenance
             for name in ("lmn", "ecm2rc")
         ]  # fmt: skip
         lines += [

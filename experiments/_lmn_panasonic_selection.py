@@ -96,7 +96,11 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
     the drive cycles' largest errors are (Shepherd's knee terms, ``knee_soc``), SoC
     resolution at every temperature (a SoC prepartition, as the ECM's grid has), a state
     that separates charge from discharge (the hysteresis state in Q), local models that
-    interpolate between temperatures (the cell temperature in Q)."""
+    interpolate between temperatures (the cell temperature in Q), and a stronger ridge of
+    every local model towards the global linear one (``regularization``, per sample of the
+    local model; the default 1e-6 only keeps the normal equations regular): narrow local
+    models at low SoC hold the knee terms nearly collinear with their affine SoC and current
+    terms, and the ridge damps those directions."""
     preset = PANASONIC_18650PF
     soc, temp = preset.partitions
     slow = _with_lowpasses(preset, (3.0, 30.0, 300.0, 3000.0))
@@ -141,6 +145,15 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
             {},
             1.0,
         ),
+        **{
+            f"preset + knee terms (s_0 0.1; κ, κ·i, κ·i_30s), ridge {lam:g}": (
+                _with_knee(preset, ("current_A", lowpass_column(30.0)), 0.1),
+                {"regularization": lam},
+                1.0,
+            )
+            for lam in (3e-5, 1e-4, 1e-3)
+        },
+        "preset, ridge 1e-4": (preset, {"regularization": 1e-4}, 1.0),
         "preset, SoC prepartition 5": (_grid(preset, 5, 1), {}, 1.0),
         "preset, SoC prepartition 5 × temperature 3": (_grid(preset, 5, 3), {}, 1.0),
         "preset + hysteresis state": (_with_terms(preset, InputTerm(HYST_COLUMN, 0)), {}, 1.0),
