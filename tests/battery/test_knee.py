@@ -105,8 +105,17 @@ def test_a_cell_with_a_knee_is_recovered_by_the_knee_terms_and_not_without(with_
 
 
 @pytest.mark.slow
-def test_the_fuzzy_observer_refuses_knee_terms_by_name(with_knee):
+def test_the_fuzzy_observer_runs_the_knee_terms_free_run_exactly_and_corrects_a_wrong_start(
+    with_knee,
+):
     from nrmm.battery.estimation.fuzzy import FuzzySocObserver
 
-    with pytest.raises(ValueError, match="knee term 'soc_knee'"):
-        FuzzySocObserver(with_knee)
+    table = _knee_cell(seed=1)  # not the training signal
+    observer = FuzzySocObserver(with_knee)
+    free = observer.estimate(table, soc_init=0.45, correct=False)
+    np.testing.assert_allclose(free.voltage_hat_V, with_knee.simulate(table), atol=1e-9)
+    truth = with_knee.features(table)["soc_counted"].to_numpy()
+    np.testing.assert_allclose(free.soc_internal, truth, atol=1e-12)
+    wrong = observer.estimate(table, soc_init=0.30)  # 15 %-points off
+    assert abs(wrong.soc[0] - truth[0]) > 0.1
+    assert np.max(np.abs(wrong.soc[-1000:] - truth[-1000:])) < 0.01

@@ -7,6 +7,12 @@ calls per sample; :meth:`FuzzySocObserver.estimate` runs the same compiled step 
 so both agree sample for sample. Every input feature of the network is updated recursively
 from the measured current and temperature (the SoC is the observer's own state).
 
+**Knee terms** (``κ(SoC)`` and its products with the current and the low-passed currents,
+:func:`~nrmm.battery.models.features.knee_factor`) are computed from the a-priori SoC, as
+the validities are, so the uncorrected observer reproduces the network's free run exactly.
+The local gains are designed on each local model's affine SoC slope (``C_i``, the knee's
+SoC derivative left out of the linearisation): the knee bends the prediction, not the gain.
+
 **Validities.** ``validity_at="prior"`` (default) evaluates ``Φ_i`` at the partition point of
 sample k with the a-priori SoC ``ŝ(k-1) + Δ(k)``: known before ``y(k)`` is measured, and exactly
 what :meth:`LocalModelNetwork.simulate` does, so without correction the observer reproduces the
@@ -43,6 +49,8 @@ from nrmm.battery.estimation.fuzzy_design import (
 from nrmm.battery.estimation.fuzzy_kernel import (
     KIND_CURRENT,
     KIND_HYST,
+    KIND_KNEE,
+    KIND_KNEE_PRODUCT,
     KIND_LOWPASS,
     KIND_RELAX,
     KIND_TEMPERATURE,
@@ -237,6 +245,7 @@ class FuzzySocObserver:
             3600.0 * self.model.capacity_Ah_, float(self.model.coulombic_efficiency), net.dt_s,
             low, high - low, low - margin, high + margin, d.soc_low, d.soc_span, d.R,
             self.soc_margin, self.handover_ratio, -self.voltage_margin, 1.0 + self.voltage_margin,
+            float(self.model.structure_.knee_soc or 0.0),
         ])  # fmt: skip
         previous = int(d.validity_at == "previous")
         startup = int(self.startup_gain)
@@ -271,7 +280,7 @@ class SignalBank:
     part_sig: np.ndarray
 
 
-def _signal_kind(model, name: str) -> tuple[int, float]:
+def _signal_kind(model, name: str, names: tuple[str, ...]) -> tuple[int, float]:
     structure = model.structure_
     lowpass = {lowpass_column(t): t for t in structure.lowpass_time_constants_s}
     if name == "current_A":
@@ -286,22 +295,41 @@ def _signal_kind(model, name: str) -> tuple[int, float]:
         return KIND_HYST, float(structure.zero_current_A)
     if name == "temperature_degC":
         return KIND_TEMPERATURE, 0.0
-    if name == KNEE_COLUMN or name.endswith(KNEE_SUFFIX):
-        raise ValueError(
-            f"the fuzzy observer needs local models affine in the SoC (its state); the knee "
-            f"term {name!r} is not: identify the model with a structure without knee terms"
-        )
+    if name == KNEE_COLUMN:
+        return KIND_KNEE, 0.0
+    if name.endswith(KNEE_SUFFIX):
+        return KIND_KNEE_PRODUCT, float(names.index(_knee_base(name)))
     raise ValueError(
         f"the fuzzy observer cannot compute the network input {name!r} per sample; "
         "expected current_A, temperature_degC, relax_A, hyst or current_lp_*"
     )
 
 
+def _knee_base(name: str) -> str:
+    """The signal a knee product multiplies (``current_A_knee`` → ``current_A``)."""
+    return name[: -len(KNEE_SUFFIX)]
+
+
+def _signal_names(net) -> tuple[str, ...]:
+    """The signals the network reads, each knee product after the signal it multiplies (which
+    is computed even where the network does not read it by itself)."""
+    names: list[str] = []
+    for column in [t.column for t in net.inputs] + list(net.partition_columns):
+        if column == SOC_COLUMN or column in names:
+            continue
+        if column != KNEE_COLUMN and column.endswith(KNEE_SUFFIX):
+            base = _knee_base(column)
+            if base not in names:
+                names.append(base)
+        names.append(column)
+    return tuple(names)
+
+
 def _signal_bank(model) -> SignalBank:
     net = model.network_
-    columns = [t.column for t in net.inputs] + list(net.partition_columns)
-    names = tuple(dict.fromkeys(c for c in columns if c != SOC_COLUMN))
-    kinds = [_signal_kind(model, name) for name in names]
+    names = _signal_names(net)
+    kinds = [_signal_kind(model, name, names) for name in names]
+    scale = {c: net.scalers.get(c, (0.0, 1.0)) for c in names}  # a base alone: raw units
     reg_sig, reg_lag = [], []
     for term in net.inputs:
         if term.column == SOC_COLUMN:
@@ -314,8 +342,8 @@ def _signal_bank(model) -> SignalBank:
         names=names,
         kind=np.array([k for k, _ in kinds], np.int64),
         param=np.array([p for _, p in kinds], float),
-        low=np.array([net.scalers[c][0] for c in names]),
-        span=np.array([net.scalers[c][1] - net.scalers[c][0] for c in names]),
+        low=np.array([scale[c][0] for c in names]),
+        span=np.array([scale[c][1] - scale[c][0] for c in names]),
         reg_sig=np.array(reg_sig, np.int64),
         reg_lag=np.array(reg_lag, np.int64),
         part_sig=np.array(part_sig, np.int64),

@@ -3,7 +3,8 @@ r"""The per-sample arithmetic of the fuzzy SoC observer, compiled (numba).
 One call of :func:`observer_sample` takes one measured sample ``(I, V, T, Δt)``, updates the
 network's input features recursively (the SoC, the current lags, the low-passed currents
 ``i_τ(k) = α i_τ(k-1) + (1-α) I(k)``, the relaxation input's three stages, the hysteresis
-state, the held temperature), and runs the filter step of eq. 2.42-2.44:
+state, the held temperature, the knee factor ``κ`` of the a-priori SoC and its products with
+current-like signals), and runs the filter step of eq. 2.42-2.44:
 
 .. math::
     x^*(k) = \bar A\, \hat x(k-1) + B\,Δ(k),\qquad
@@ -49,6 +50,8 @@ from numba import njit
 __all__ = [
     "KIND_CURRENT",
     "KIND_HYST",
+    "KIND_KNEE",
+    "KIND_KNEE_PRODUCT",
     "KIND_LOWPASS",
     "KIND_RELAX",
     "KIND_TEMPERATURE",
@@ -58,10 +61,14 @@ __all__ = [
 ]
 
 KIND_CURRENT, KIND_LOWPASS, KIND_RELAX, KIND_HYST, KIND_TEMPERATURE = range(5)
+# the knee factor κ of the a-priori SoC (param unused), and κ times the signal whose index is
+# the param (a signal of lower index, so it is already updated when the product is formed)
+KIND_KNEE, KIND_KNEE_PRODUCT = 5, 6
 
 # entries of the float configuration vector ``cfg``
 CFG_CAPACITY_AS, CFG_ETA, CFG_DT, CFG_V_LOW, CFG_V_SPAN, CFG_V_MIN, CFG_V_MAX = range(7)
 CFG_SOC_LOW, CFG_SOC_SPAN, CFG_R, CFG_SOC_MARGIN, CFG_HANDOVER, CFG_Y_MIN, CFG_Y_MAX = range(7, 14)
+CFG_KNEE_SOC = 14  # s_0 of the knee factor (features.knee_factor); 0 without knee terms
 # entries of the integer configuration vector ``icfg``
 ICFG_N_OUTPUT, ICFG_SOC_INDEX, ICFG_MAX_LAG, ICFG_PREVIOUS, ICFG_STARTUP, ICFG_ITERATIONS = range(6)
 # entries of the scalar state ``scal``
@@ -72,10 +79,15 @@ FLAG_SOC_OUTSIDE, FLAG_VOLTAGE_IMPLAUSIBLE, FLAG_CURRENT_MISSING, FLAG_TIME_IRRE
 
 @njit(cache=True, nogil=True)
 def _update_features(
-    hist, filt, sig_kind, sig_param, sig_low, sig_span, current, temperature, dt, dt_model, irr
-):
-    """Shift the normalised signal history one sample and add this sample's values."""
+    hist, filt, sig_kind, sig_param, sig_low, sig_span, current, temperature, dt, dt_model, irr,
+    soc, knee_soc,
+):  # fmt: skip
+    """Shift the normalised signal history one sample and add this sample's values (``soc``:
+    the a-priori SoC of the sample, for the knee terms)."""
     n_sig, width = hist.shape
+    knee = 0.0
+    if knee_soc > 0.0:  # features.knee_factor
+        knee = knee_soc / (max(soc, -0.5 * knee_soc) + knee_soc)
     for s in range(n_sig):
         for j in range(width - 1, 0, -1):
             hist[s, j] = hist[s, j - 1]
@@ -99,6 +111,11 @@ def _update_features(
             if abs(current) > sig_param[s]:
                 filt[s, 0] = 1.0 if current > 0.0 else -1.0
             value = filt[s, 0]
+        elif kind == KIND_KNEE:
+            value = knee
+        elif kind == KIND_KNEE_PRODUCT:
+            base = int(sig_param[s])
+            value = knee * (hist[base, 0] * sig_span[base] + sig_low[base])
         else:  # temperature, held while missing
             if math.isfinite(temperature):
                 filt[s, 0] = temperature
@@ -173,7 +190,7 @@ def observer_sample(
         delta = dt / cfg[CFG_CAPACITY_AS] * eta * current  # eq. 2.33
     _update_features(
         hist, filt, sig_kind, sig_param, sig_low, sig_span, current, temperature, dt, dt_model,
-        irregular,
+        irregular, x[s_idx] + delta, cfg[CFG_KNEE_SOC],
     )  # fmt: skip
     y_meas = (voltage - cfg[CFG_V_LOW]) / cfg[CFG_V_SPAN] if plausible else 0.0
     x_prior = _matvec(shared, x)
