@@ -119,3 +119,15 @@ def test_the_fuzzy_observer_runs_the_knee_terms_free_run_exactly_and_corrects_a_
     wrong = observer.estimate(table, soc_init=0.30)  # 15 %-points off
     assert abs(wrong.soc[0] - truth[0]) > 0.1
     assert np.max(np.abs(wrong.soc[-1000:] - truth[-1000:])) < 0.01
+
+
+def test_the_observer_computes_a_knee_products_base_even_where_the_network_does_not_read_it():
+    from types import SimpleNamespace
+
+    from nrmm.battery.estimation.fuzzy import _signal_names
+
+    inputs = [InputTerm(c, 0) for c in ("soc_counted", KNEE_COLUMN, knee_column("current_lp_30s"))]
+    net = SimpleNamespace(inputs=inputs, partition_columns=["soc_counted", "temperature_degC"])
+    assert _signal_names(net) == (
+        KNEE_COLUMN, "current_lp_30s", knee_column("current_lp_30s"), "temperature_degC",
+    )  # fmt: skip
