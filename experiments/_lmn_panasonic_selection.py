@@ -126,28 +126,28 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
         ),
         "preset, M 40": (preset.with_changes(n_local_models=40), {}, 1.0),
         "preset, LOLIMOT only (no refinement)": (preset, {"refine_iterations": 0}, 1.0),
-        "preset + knee terms (s_0 0.05; κ, κ·i)": (_with_knee(preset, ("current_A",)), {}, 1.0),
+        "preset + knee terms (s_0 0.05; κ, κ·i)": (with_knee(preset, ("current_A",)), {}, 1.0),
         **{
             f"preset + knee terms (s_0 {s0:g}; κ, κ·i, κ·i_30s)": (
-                _with_knee(preset, ("current_A", lowpass_column(30.0)), s0),
+                with_knee(preset, ("current_A", lowpass_column(30.0)), s0),
                 {},
                 1.0,
             )
             for s0 in (0.05, 0.1, 0.2)
         },
         "preset + knee terms (s_0 0.1; κ, κ·i, κ·i_30s), pulse tests weighted 0.5": (
-            _with_knee(preset, ("current_A", lowpass_column(30.0)), 0.1),
+            with_knee(preset, ("current_A", lowpass_column(30.0)), 0.1),
             {},
             0.5,
         ),
         "preset + knee terms (s_0 0.05; κ, κ·i_300s)": (
-            _with_knee(preset, (lowpass_column(300.0),)),
+            with_knee(preset, (lowpass_column(300.0),)),
             {},
             1.0,
         ),
         **{
             f"preset + knee terms (s_0 0.1; κ, κ·i, κ·i_30s), ridge {lam:g}": (
-                _with_knee(preset, ("current_A", lowpass_column(30.0)), 0.1),
+                with_knee(preset, ("current_A", lowpass_column(30.0)), 0.1),
                 {"regularization": lam},
                 1.0,
             )
@@ -159,7 +159,7 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
         "preset + hysteresis state": (_with_terms(preset, InputTerm(HYST_COLUMN, 0)), {}, 1.0),
         "preset + cell temperature": (_with_terms(preset, InputTerm(temp.column, 0)), {}, 1.0),
         "preset + cell temperature + knee terms (s_0 0.1; κ, κ·i, κ·i_30s)": (
-            _with_knee(
+            with_knee(
                 _with_terms(preset, InputTerm(temp.column, 0)),
                 ("current_A", lowpass_column(30.0)),
                 0.1,
@@ -186,7 +186,7 @@ def _with_terms(structure, *terms: InputTerm):
     return structure.with_changes(inputs=(*structure.inputs, *terms))
 
 
-def _with_knee(structure, currents: tuple[str, ...], knee_soc: float = 0.05):
+def with_knee(structure, currents: tuple[str, ...], knee_soc: float = 0.05):
     """``structure`` with ``κ`` and ``κ ·`` each of ``currents`` in Q (current terms delayed
     as the structure's current)."""
     terms = (InputTerm(KNEE_COLUMN, 0), *(InputTerm(knee_column(c), 0, delay=1) for c in currents))

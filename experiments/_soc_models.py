@@ -1,9 +1,9 @@
 """The Panasonic cell models of the SoC experiment, fitted once and kept as model files.
 
-Two pairs of models (the ``panasonic18650pf`` LMN preset and the ``ecm2rc`` baseline, fitted as
-``experiments/exp_lmn.py`` does: the LMN with the HPPC pulse tests, the ECM on the drive cycles
-alone): one on Cycle_1..3 of 0/10/25 °C (and the HPPC levels of even index), on which the
-observers are *tuned* with Cycle_4 as the check; one on Cycle_1..4 (and every HPPC level),
+Two pairs of models (the observer's LMN, :data:`OBSERVER_LMN`, and the ``ecm2rc`` baseline,
+fitted as ``experiments/exp_lmn.py`` does: the LMN with the HPPC pulse tests, the ECM on the
+drive cycles alone): one on Cycle_1..3 of 0/10/25 °C (and the HPPC levels of even index), on
+which the observers are *tuned* with Cycle_4 as the check; one on Cycle_1..4 (and every HPPC level),
 which the validation files (HWFET/HWFTa, NN) are estimated with. The files live in
 ``results/experiments/soc/``; a file is reused while the configuration written next to it
 (``<name>.config.json``) is unchanged (not keyed on the library's code: the estimators change
@@ -23,8 +23,11 @@ from typing import Any
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from _lmn_panasonic_selection import with_knee
+
 from nrmm.battery.models.cell import LmnCellModel, prepare_records
 from nrmm.battery.models.ecm import Ecm2RcModel
+from nrmm.battery.models.features import lowpass_column
 from nrmm.battery.models.io import load_model, save_model
 from nrmm.battery.models.structures import PANASONIC_18650PF
 from nrmm.signals import read_measurement
@@ -34,6 +37,13 @@ PANASONIC = Path(__file__).resolve().parents[2] / "shared" / "data" / "cells" / 
 PAN_DT = 0.1
 PAN_TEMPS = ("25degC", "10degC", "0degC")
 CAPACITY_AH = 2.794  # the C/20 capacity exp_lmn.py measures at 25 °C
+# The observer's cell model: the panasonic18650pf preset with Shepherd's knee terms (s_0 0.1;
+# κ, κ·i, κ·i_30s). Chosen on the two folds of exp_lmn.py's selection, by the SoC estimate on
+# each fold's held-out drive cycle (`python tools/soc_knee_trial.py --fold 1|2`: with the
+# tuned settings, RMSE after entry 0.38/0.53/0.69 % and 0.31/0.77/1.93 % at 25/10/0 °C against
+# the preset's 0.58/0.48/0.90 % and 0.95/1.07/2.14 %); the voltage model's own choice (the
+# preset, exp_lmn.py) weighs the held-out pulse levels, where the knee terms lose.
+OBSERVER_LMN = with_knee(PANASONIC_18650PF, ("current_A", lowpass_column(30.0)), 0.1)
 TUNING_CYCLES = ("Cycle_1", "Cycle_2", "Cycle_3")
 CHECK_CYCLE = "Cycle_4"
 FINAL_CYCLES = ("Cycle_1", "Cycle_2", "Cycle_3", "Cycle_4")
@@ -64,7 +74,7 @@ def _pulse_levels(kind: str, cycles: tuple[str, ...]) -> str | None:
 
 
 def _config(kind: str, cycles: tuple[str, ...]) -> dict[str, Any]:
-    structure = PANASONIC_18650PF.to_dict() if kind == "lmn" else None
+    structure = OBSERVER_LMN.to_dict() if kind == "lmn" else None
     return {"kind": kind, "cycles": list(cycles), "temperatures": list(PAN_TEMPS),
             "capacity_Ah": CAPACITY_AH, "dt_s": PAN_DT, "structure": structure,
             "pulse_tests": _pulse_levels(kind, cycles)}  # fmt: skip
@@ -76,7 +86,7 @@ def _fit(kind: str, cycles: tuple[str, ...]):
 
         levels = {"all": None, "even": 0}[_pulse_levels(kind, cycles) or "all"]
         train = training_records(cycles, levels, CAPACITY_AH)
-        return LmnCellModel(PANASONIC_18650PF, dt_s=PAN_DT, capacity_Ah=CAPACITY_AH).fit(train)
+        return LmnCellModel(OBSERVER_LMN, dt_s=PAN_DT, capacity_Ah=CAPACITY_AH).fit(train)
     train = pan_load(cycles)
     return Ecm2RcModel(
         dt_s=PAN_DT, capacity_Ah=CAPACITY_AH, current_delay=1, temperature_nodes=(0.0, 10.0, 25.0)

@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 
 from _lmn_panasonic import REST_KEEP_S, _pan_info
 from _lmn_panasonic_data import errors, file_records, make_ecm, make_lmn, weighted_training
-from _lmn_panasonic_selection import FOLDS, _with_knee
+from _lmn_panasonic_selection import FOLDS, with_knee
 from _soc_panasonic import WRONG_INIT, ekf, fuzzy, run, voltage_sigma_V
 
 from nrmm.battery.models.cell import trim_training_rests
@@ -44,7 +44,7 @@ def main() -> None:
     cap, tau = info["c20"]["capacity_Ah"], info["tau_s"]
     fold = FOLDS[args.fold - 1]
     train, weights = weighted_training(fold.train_cycles, fold.train_parity, 1.0, cap)
-    knee = _with_knee(PANASONIC_18650PF, ("current_A", lowpass_column(30.0)), 0.1)
+    knee = with_knee(PANASONIC_18650PF, ("current_A", lowpass_column(30.0)), 0.1)
     lmns = {
         "preset": make_lmn(PANASONIC_18650PF, cap, tau).fit(train, record_weights=weights),
         "knee": make_lmn(knee, cap, tau, regularization=args.ridge).fit(
