@@ -7,7 +7,7 @@ configuration and code together, so a cached result is reused only for the same 
 same code: after a change to the settings or to what ``src/nrmm`` computes, the stage is
 recomputed and the script says why. Set ``NRMM_ALLOW_STALE=1`` to reuse a result computed by
 other code anyway (it is then reported as stale on every read, and the results page carries the
-commit it came from).
+commit it came from); a result of another configuration is recomputed even then.
 
 The key covers ``src/nrmm`` only, not the experiment scripts: a change to how a script *reports*
 does not discard hours of computation, a change to what it *computes* must change the
@@ -73,15 +73,24 @@ def cache_key(config: Mapping[str, Any]) -> str:
     return hashlib.sha256(f"{text}\0{source_hash()}".encode()).hexdigest()[:16]
 
 
-def _stale_reason(stored: dict[str, Any], config: Mapping[str, Any]) -> str | None:
+def _canonical(config: Any) -> str:
+    return json.dumps(config, sort_keys=True, default=str)
+
+
+def _stale_reason(stored: dict[str, Any], config: Mapping[str, Any]) -> tuple[str | None, bool]:
+    """Why a stored result is not this stage's on this code (None: it is), and whether
+    ``NRMM_ALLOW_STALE`` may reuse it: only when the configuration is the same and the code
+    alone differs (a result of other settings is never this stage's)."""
     prov = stored.get(PROVENANCE)
     if not isinstance(prov, dict):
-        return "no provenance recorded (written before results were keyed)"
+        return "no provenance recorded (written before results were keyed)", True
     if prov.get("cache_key") == cache_key(config):
-        return None
+        return None, True
+    if "config" in prov and _canonical(prov["config"]) != _canonical(config):
+        return "computed with another configuration", False
     if prov.get("source_hash") != source_hash():
-        return f"computed by other code (commit {prov.get('commit', '?')})"
-    return "computed with another configuration"
+        return f"computed by other code (commit {prov.get('commit', '?')})", True
+    return "computed with another configuration", False
 
 
 def cached_json(
@@ -104,10 +113,10 @@ def cached_json(
     path = folder / f"{name}.json"
     if path.exists() and not force:
         stored = json.loads(path.read_text())
-        reason = _stale_reason(stored, config)
+        reason, reusable = _stale_reason(stored, config)
         if reason is None:
             return stored
-        if os.environ.get("NRMM_ALLOW_STALE") == "1":
+        if reusable and os.environ.get("NRMM_ALLOW_STALE") == "1":
             print(f"STALE {path}: {reason}; reused (NRMM_ALLOW_STALE=1)", file=sys.stderr)
             stored.setdefault(PROVENANCE, {})["stale"] = reason
             return stored
