@@ -23,11 +23,8 @@ from typing import Any
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from _lmn_panasonic_selection import with_knee
-
 from nrmm.battery.models.cell import LmnCellModel, prepare_records
 from nrmm.battery.models.ecm import Ecm2RcModel
-from nrmm.battery.models.features import lowpass_column
 from nrmm.battery.models.io import load_model, save_model
 from nrmm.battery.models.structures import PANASONIC_18650PF
 from nrmm.signals import read_measurement
@@ -37,13 +34,14 @@ PANASONIC = Path(__file__).resolve().parents[2] / "shared" / "data" / "cells" / 
 PAN_DT = 0.1
 PAN_TEMPS = ("25degC", "10degC", "0degC")
 CAPACITY_AH = 2.794  # the C/20 capacity exp_lmn.py measures at 25 °C
-# The observer's cell model: the panasonic18650pf preset with Shepherd's knee terms (s_0 0.1;
-# κ, κ·i, κ·i_30s). Chosen on the two folds of exp_lmn.py's selection, by the SoC estimate on
-# each fold's held-out drive cycle (`python tools/soc_knee_trial.py --fold 1|2`: with the
-# tuned settings, RMSE after entry 0.38/0.53/0.69 % and 0.31/0.77/1.93 % at 25/10/0 °C against
-# the preset's 0.58/0.48/0.90 % and 0.95/1.07/2.14 %); the voltage model's own choice (the
-# preset, exp_lmn.py) weighs the held-out pulse levels, where the knee terms lose.
-OBSERVER_LMN = with_knee(PANASONIC_18650PF, ("current_A", lowpass_column(30.0)), 0.1)
+# The observer's cell model: the panasonic18650pf preset. With knee terms (s_0 0.1; κ, κ·i,
+# κ·i_30s) the observer did better on the held-out drive cycle of both training folds
+# (`python tools/soc_knee_trial.py --fold 1|2`, from 50 % on records that start full), but a
+# tuning run with that structure (interrupted after 29 of the 72 settings) was worse than the
+# preset's on the tuning cycles at every setting it reached, and under a ±1 % current offset
+# some record never entered the 2 % band within 300 s: the gains ignore the knee's SoC slope,
+# which is largest where a record starts near empty. The preset until the gains see the knee.
+OBSERVER_LMN = PANASONIC_18650PF
 TUNING_CYCLES = ("Cycle_1", "Cycle_2", "Cycle_3")
 CHECK_CYCLE = "Cycle_4"
 FINAL_CYCLES = ("Cycle_1", "Cycle_2", "Cycle_3", "Cycle_4")
