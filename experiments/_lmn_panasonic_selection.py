@@ -307,7 +307,13 @@ def held_out_bias(force: bool, cap: float, tau: float, soc_bands) -> dict[str, A
             f"panasonic_fold{k}_held_out_bias",
             force,
             compute,
-            {"fold": fold.describe(), "capacity_Ah": cap, "tau_s": tau, "bands": soc_bands},
+            {
+                "fold": fold.describe(),
+                "capacity_Ah": cap,
+                "tau_s": tau,
+                "bands": soc_bands,
+                "preset": PANASONIC_18650PF.to_dict(),
+            },
         )
     return out
 
