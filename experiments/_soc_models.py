@@ -37,10 +37,11 @@ CAPACITY_AH = 2.794  # the C/20 capacity exp_lmn.py measures at 25 °C
 # The observer's cell model: the panasonic18650pf preset. With knee terms (s_0 0.1; κ, κ·i,
 # κ·i_30s) the observer did better on the held-out drive cycle of both training folds
 # (`python tools/soc_knee_trial.py --fold 1|2`, from 50 % on records that start full), but a
-# tuning run with that structure (interrupted after 29 of the 72 settings) was worse than the
-# preset's on the tuning cycles at every setting it reached, and under a ±1 % current offset
-# some record never entered the 2 % band within 300 s: the gains ignore the knee's SoC slope,
-# which is largest where a record starts near empty. The preset until the gains see the knee.
+# tuning run with that structure (exp_soc.py at commit 7825f9b, interrupted after 29 of the 72
+# settings) was worse than the preset's on the tuning cycles at every setting it reached, and
+# under a ±1 % current offset some record never entered the 2 % band within 300 s: the gains
+# ignore the knee's SoC slope, which is largest where a record starts near empty. The preset
+# until the gains see the knee.
 OBSERVER_LMN = PANASONIC_18650PF
 TUNING_CYCLES = ("Cycle_1", "Cycle_2", "Cycle_3")
 CHECK_CYCLE = "Cycle_4"
