@@ -56,9 +56,9 @@ def _model():
     if path.exists():
         return load_model(path), str(path)
     from nrmm.battery.models.cell import LmnCellModel
-    from nrmm.battery.models.structures import PANASONIC_18650PF, PartitionTerm
+    from nrmm.battery.models.structures import PANASONIC_18650PF_SOC, PartitionTerm
 
-    structure = PANASONIC_18650PF.with_changes(
+    structure = PANASONIC_18650PF_SOC.with_changes(
         name="bench", partitions=(PartitionTerm("soc_counted", 0.6),)
     )
     table = _table(None, 60000, 0.1, seed=5, capacity_Ah=2.9)

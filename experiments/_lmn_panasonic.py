@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 from _lmn_panasonic_data import (
+    C20_FILE,
     OUT,
     PAN_TEMPS,
     PANASONIC,
@@ -42,7 +43,7 @@ from nrmm.battery.models.cell import trim_training_rests
 from nrmm.battery.models.features import SOC_COLUMN
 from nrmm.battery.models.interpret import lookup_tables
 from nrmm.battery.models.io import load_model, save_model
-from nrmm.signals import c20_capacity_Ah, error_metrics, read_measurement
+from nrmm.signals import c20_capacity_Ah, c20_ocv_branches, error_metrics, read_measurement
 
 __all__ = ["OUT", "PANASONIC", "REST_KEEP_S", "cached", "errors", "stage_panasonic",
            "training_records"]  # fmt: skip
@@ -185,28 +186,14 @@ def _pan_figure(cap: float, temp: str, name: str) -> Path:
     return path
 
 
-C20_FILE = (
-    "25degC",
-    "C20 OCV and 1C discharge tests_start_of_tests",
-    "05-08-17_13.26 C20 OCV Test_C20_25dC.mat",
-)
 OCV_SOC = np.round(np.arange(0.1, 0.91, 0.1), 2)
 
 
 def _c20_branches(table) -> dict[str, list[float]]:
-    """The C/20 discharge and charge voltage at ``OCV_SOC``, SoC counted from full with the
-    offset-corrected current (:func:`nrmm.signals.c20_capacity_Ah`). Their mean cancels the
-    IR drop at C/20 and the mean hysteresis: the cell's OCV, measured independently of any
-    model (a test dated after the 25 and 10 °C drive cycles)."""
-    c20 = c20_capacity_Ah(table)
-    t, i = table["time_s"].to_numpy(float), table["current_A"].to_numpy(float)
-    v = table["voltage_V"].to_numpy(float)
-    charge = np.cumsum((i - c20["offset_A"]) * np.diff(t, prepend=t[0])) / 3600.0
-    dis, ch = i < -0.05, i > 0.05
-    soc = 1.0 + (charge - charge[np.argmax(dis)]) / c20["capacity_Ah"]
-    v_dis = np.interp(OCV_SOC, soc[dis][::-1], v[dis][::-1])
-    v_ch = np.interp(OCV_SOC, soc[ch], v[ch])
-    return {"discharge_V": v_dis.tolist(), "charge_V": v_ch.tolist()}
+    """The C/20 discharge and charge voltage at ``OCV_SOC`` (a test dated after the 25 and
+    10 °C drive cycles; :func:`nrmm.signals.c20_ocv_branches`)."""
+    branches = c20_ocv_branches(table, OCV_SOC)
+    return {key: branches[key].tolist() for key in ("discharge_V", "charge_V")}
 
 
 def _ocv_check(lmn_v0_25: np.ndarray, ecm) -> dict[str, Any]:

@@ -17,7 +17,7 @@ from _cache import cached_json
 
 from nrmm.battery.models.cell import LmnCellModel, prepare_records
 from nrmm.battery.models.ecm import Ecm2RcModel
-from nrmm.signals import error_metrics, read_measurement
+from nrmm.signals import c20_ocv_branches, error_metrics, read_measurement
 
 OUT = Path("results/experiments/lmn")
 PANASONIC = Path(__file__).resolve().parents[2] / "shared" / "data" / "cells" / "panasonic-18650pf"
@@ -25,6 +25,12 @@ PAN_DT = 0.1
 PAN_TEMPS = ("25degC", "10degC", "0degC")
 REST_KEEP_S = 900.0  # LmnCellModel's default; the ECM baseline with pulses gets the same pieces
 FINAL = 4  # the drive cycles Cycle_1..FINAL are the training data
+C20_FILE = (
+    "25degC",
+    "C20 OCV and 1C discharge tests_start_of_tests",
+    "05-08-17_13.26 C20 OCV Test_C20_25dC.mat",
+)
+OCV_CURVE_SOC = np.round(np.linspace(0.0, 1.0, 101), 2)  # the C/20 OCV curve's SoC points
 
 
 def cached(name: str, force: bool, compute, config: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -36,6 +42,15 @@ def errors(model, records) -> dict[str, float]:
     y = np.concatenate([r["voltage_V"].to_numpy(float)[warm:] for r in records])
     y_hat = np.concatenate([model.simulate(r)[warm:] for r in records])
     return error_metrics(y, y_hat)
+
+
+@functools.cache
+def c20_ocv_curve() -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The mean of the 25 °C C/20 test's discharge and charge branches at ``OCV_CURVE_SOC``
+    (a structure's ``ocv_curve``; not a training or validation file of the drive cycles)."""
+    table = read_measurement(PANASONIC.joinpath(*C20_FILE))
+    mean = c20_ocv_branches(table, OCV_CURVE_SOC)["mean_V"]
+    return tuple(OCV_CURVE_SOC.tolist()), tuple(np.round(mean, 5).tolist())
 
 
 def pan_file(temp: str, name: str) -> Path:

@@ -37,12 +37,17 @@ from nrmm.battery.models.cell import trim_training_rests
 from nrmm.battery.models.features import (
     HYST_COLUMN,
     KNEE_COLUMN,
+    OCV_COLUMN,
     SOC_COLUMN,
     knee_column,
     lowpass_column,
 )
 from nrmm.battery.models.lmn import InputTerm
-from nrmm.battery.models.structures import PANASONIC_18650PF, PartitionTerm
+from nrmm.battery.models.structures import (
+    PANASONIC_18650PF,
+    PANASONIC_18650PF_SOC,
+    PartitionTerm,
+)
 
 TIE_PCT = 0.05  # %-points: smaller differences are within the spread between the check files
 
@@ -88,82 +93,107 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
     """Structures and fit settings compared on the folds
     (name: (structure, LmnCellModel keyword arguments, weight of the pulse-test records)).
 
-    The first is the preset (the default of ``nrmm battery identify``); each other varies one
-    of its choices, aimed at what the preset leaves: a bias on the drive cycles that the
-    pulse tests' rests pull one way (the pulse-test weights), slow polarisation beyond 300 s
-    (a 3000 s low pass), too few local models for the cool cell (a temperature prepartition,
-    more local models), an overfitting refinement (LOLIMOT alone), the end of discharge, where
-    the drive cycles' largest errors are (Shepherd's knee terms, ``knee_soc``), SoC
-    resolution at every temperature (a SoC prepartition, as the ECM's grid has), a state
-    that separates charge from discharge (the hysteresis state in Q), local models that
-    interpolate between temperatures (the cell temperature in Q), and a stronger ridge of
-    every local model towards the global linear one (``regularization``, per sample of the
-    local model; the default 1e-6 only keeps the normal equations regular): narrow local
+    The first is the preset (the default of ``nrmm battery identify``): the C/20 OCV curve in
+    Q with the knee products. The second is the structure with the SoC itself in Q
+    (``panasonic18650pf-soc``, the fuzzy observer's form, the preset before the curve); the
+    others vary one of its choices, aimed at what it leaves: a bias on the drive cycles that
+    the pulse tests' rests pull one way (the pulse-test weights), slow polarisation beyond
+    300 s (a 3000 s low pass), too few local models for the cool cell (a temperature
+    prepartition, more local models), an overfitting refinement (LOLIMOT alone), the end of
+    discharge, where the drive cycles' largest errors are (Shepherd's knee terms,
+    ``knee_soc``), SoC resolution at every temperature (a SoC prepartition, as the ECM's grid
+    has), a state that separates charge from discharge (the hysteresis state in Q), local
+    models that interpolate between temperatures (the cell temperature in Q), a stronger
+    ridge of every local model towards the global linear one (``regularization``, per sample
+    of the local model; the default 1e-6 only keeps the normal equations regular: narrow local
     models at low SoC hold the knee terms nearly collinear with their affine SoC and current
-    terms, and the ridge damps those directions."""
-    preset = PANASONIC_18650PF
-    soc, temp = preset.partitions
-    slow = _with_lowpasses(preset, (3.0, 30.0, 300.0, 3000.0))
-    decades = _with_lowpasses(preset, (1.0, 10.0, 100.0, 1000.0))
+    terms, and the ridge damps those directions), and the OCV curve of the C/20 test in Q (in
+    place of the SoC or beside it, with and without the knee terms): local models whose SoC
+    response has the measured curve's shape, its knee included, where the drive cycles of a
+    temperature do not reach it."""
+    soc_preset = PANASONIC_18650PF_SOC
+    soc, temp = soc_preset.partitions
+    slow = _with_lowpasses(soc_preset, (3.0, 30.0, 300.0, 3000.0))
+    decades = _with_lowpasses(soc_preset, (1.0, 10.0, 100.0, 1000.0))
+    on_curve = _with_ocv_curve(soc_preset, replace_soc=True)
+    knee_currents = ("current_A", lowpass_column(30.0))
     return {
-        "preset": (preset, {}, 1.0),
-        "preset, drive cycles only": (preset, {}, 0.0),
-        "preset, pulse tests weighted 0.5": (preset, {}, 0.5),
-        "preset, pulse tests weighted 0.25": (preset, {}, 0.25),
-        "preset, low passes 3/30/300/3000 s": (slow, {}, 1.0),
-        "preset, low passes 1/10/100/1000 s": (decades, {}, 1.0),
-        "preset, temperature prepartition 4": (
-            preset.with_changes(partitions=(soc, PartitionTerm(temp.column, temp.k_sigma, (), 4))),
+        "preset": (PANASONIC_18650PF, {}, 1.0),
+        "SoC in Q": (soc_preset, {}, 1.0),
+        "SoC in Q, drive cycles only": (soc_preset, {}, 0.0),
+        "SoC in Q, pulse tests weighted 0.5": (soc_preset, {}, 0.5),
+        "SoC in Q, pulse tests weighted 0.25": (soc_preset, {}, 0.25),
+        "SoC in Q, low passes 3/30/300/3000 s": (slow, {}, 1.0),
+        "SoC in Q, low passes 1/10/100/1000 s": (decades, {}, 1.0),
+        "SoC in Q, temperature prepartition 4": (
+            soc_preset.with_changes(
+                partitions=(soc, PartitionTerm(temp.column, temp.k_sigma, (), 4))
+            ),
             {},
             1.0,
         ),
-        "preset, k_σ 0.3": (
-            preset.with_changes(
+        "SoC in Q, k_σ 0.3": (
+            soc_preset.with_changes(
                 partitions=(PartitionTerm(soc.column, 0.3), PartitionTerm(temp.column, 0.3))
             ),
             {},
             1.0,
         ),
-        "preset, M 40": (preset.with_changes(n_local_models=40), {}, 1.0),
-        "preset, LOLIMOT only (no refinement)": (preset, {"refine_iterations": 0}, 1.0),
-        "preset + knee terms (s_0 0.05; κ, κ·i)": (with_knee(preset, ("current_A",)), {}, 1.0),
+        "SoC in Q, M 40": (soc_preset.with_changes(n_local_models=40), {}, 1.0),
+        "SoC in Q, LOLIMOT only (no refinement)": (soc_preset, {"refine_iterations": 0}, 1.0),
+        "SoC in Q + knee terms (s_0 0.05; κ, κ·i)": (
+            with_knee(soc_preset, ("current_A",)),
+            {},
+            1.0,
+        ),
         **{
-            f"preset + knee terms (s_0 {s0:g}; κ, κ·i, κ·i_30s)": (
-                with_knee(preset, ("current_A", lowpass_column(30.0)), s0),
+            f"SoC in Q + knee terms (s_0 {s0:g}; κ, κ·i, κ·i_30s)": (
+                with_knee(soc_preset, knee_currents, s0),
                 {},
                 1.0,
             )
             for s0 in (0.05, 0.1, 0.2)
         },
-        "preset + knee terms (s_0 0.1; κ, κ·i, κ·i_30s), pulse tests weighted 0.5": (
-            with_knee(preset, ("current_A", lowpass_column(30.0)), 0.1),
+        "SoC in Q + knee terms (s_0 0.1; κ, κ·i, κ·i_30s), pulse tests weighted 0.5": (
+            with_knee(soc_preset, knee_currents, 0.1),
             {},
             0.5,
         ),
-        "preset + knee terms (s_0 0.05; κ, κ·i_300s)": (
-            with_knee(preset, (lowpass_column(300.0),)),
+        "SoC in Q + knee terms (s_0 0.05; κ, κ·i_300s)": (
+            with_knee(soc_preset, (lowpass_column(300.0),)),
             {},
             1.0,
         ),
         **{
-            f"preset + knee terms (s_0 0.1; κ, κ·i, κ·i_30s), ridge {lam:g}": (
-                with_knee(preset, ("current_A", lowpass_column(30.0)), 0.1),
+            f"SoC in Q + knee terms (s_0 0.1; κ, κ·i, κ·i_30s), ridge {lam:g}": (
+                with_knee(soc_preset, knee_currents, 0.1),
                 {"regularization": lam},
                 1.0,
             )
             for lam in (3e-5, 1e-4, 1e-3)
         },
-        "preset, ridge 1e-4": (preset, {"regularization": 1e-4}, 1.0),
-        "preset, SoC prepartition 5": (_grid(preset, 5, 1), {}, 1.0),
-        "preset, SoC prepartition 5 × temperature 3": (_grid(preset, 5, 3), {}, 1.0),
-        "preset + hysteresis state": (_with_terms(preset, InputTerm(HYST_COLUMN, 0)), {}, 1.0),
-        "preset + cell temperature": (_with_terms(preset, InputTerm(temp.column, 0)), {}, 1.0),
-        "preset + cell temperature + knee terms (s_0 0.1; κ, κ·i, κ·i_30s)": (
-            with_knee(
-                _with_terms(preset, InputTerm(temp.column, 0)),
-                ("current_A", lowpass_column(30.0)),
-                0.1,
-            ),
+        "SoC in Q, ridge 1e-4": (soc_preset, {"regularization": 1e-4}, 1.0),
+        "SoC in Q, SoC prepartition 5": (_grid(soc_preset, 5, 1), {}, 1.0),
+        "SoC in Q, SoC prepartition 5 × temperature 3": (_grid(soc_preset, 5, 3), {}, 1.0),
+        "SoC in Q + hysteresis state": (
+            _with_terms(soc_preset, InputTerm(HYST_COLUMN, 0)),
+            {},
+            1.0,
+        ),
+        "SoC in Q + cell temperature": (
+            _with_terms(soc_preset, InputTerm(temp.column, 0)),
+            {},
+            1.0,
+        ),
+        "SoC in Q + cell temperature + knee terms (s_0 0.1; κ, κ·i, κ·i_30s)": (
+            with_knee(_with_terms(soc_preset, InputTerm(temp.column, 0)), knee_currents, 0.1),
+            {},
+            1.0,
+        ),
+        "C/20 OCV curve in Q (in place of the SoC), no knee terms": (on_curve, {}, 1.0),
+        "SoC and C/20 OCV curve in Q": (_with_ocv_curve(soc_preset, replace_soc=False), {}, 1.0),
+        "C/20 OCV curve in Q + knee terms (s_0 0.1; κ, κ·i, κ·i_30s)": (
+            with_knee(on_curve, knee_currents, 0.1),
             {},
             1.0,
         ),
@@ -186,11 +216,21 @@ def _with_terms(structure, *terms: InputTerm):
     return structure.with_changes(inputs=(*structure.inputs, *terms))
 
 
-def with_knee(structure, currents: tuple[str, ...], knee_soc: float = 0.05):
-    """``structure`` with ``κ`` and ``κ ·`` each of ``currents`` in Q (current terms delayed
-    as the structure's current)."""
-    terms = (InputTerm(KNEE_COLUMN, 0), *(InputTerm(knee_column(c), 0, delay=1) for c in currents))
+def with_knee(structure, currents: tuple[str, ...], knee_soc: float = 0.05, factor: bool = True):
+    """``structure`` with ``κ`` (unless not ``factor``) and ``κ ·`` each of ``currents`` in Q
+    (current terms delayed as the structure's current)."""
+    products = tuple(InputTerm(knee_column(c), 0, delay=1) for c in currents)
+    terms = ((InputTerm(KNEE_COLUMN, 0),) if factor else ()) + products
     return structure.with_changes(inputs=(*structure.inputs, *terms), knee_soc=knee_soc)
+
+
+def _with_ocv_curve(structure, replace_soc: bool):
+    """``structure`` with the C/20 OCV curve (the preset's) in Q, first, in place of the SoC
+    or beside it."""
+    kept = tuple(t for t in structure.inputs if not (replace_soc and t.column == SOC_COLUMN))
+    return structure.with_changes(
+        inputs=(InputTerm(OCV_COLUMN, 0), *kept), ocv_curve=PANASONIC_18650PF.ocv_curve
+    )
 
 
 def _with_lowpasses(structure, taus: tuple[float, ...]):

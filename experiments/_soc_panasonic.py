@@ -403,7 +403,7 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
             f"Free-run voltage RMSE of the two models on these files (`{command} --stage "
             "pan-voltage`), mV:",
             "",
-            markdown_table(["file", "LMN panasonic18650pf", "ecm2rc"], rows),
+            markdown_table(["file", "LMN panasonic18650pf-soc", "ecm2rc"], rows),
             "",
         ]
     rob = results.get("pan-robustness")
@@ -531,7 +531,8 @@ def _validation_lines(val: dict[str, Any], command: str) -> list[str]:
         "### Panasonic 18650PF: validation files",
         "",
         f"`{command} --stage pan-validation`. Models fitted on Cycle_1..4; fuzzy observer on "
-        "the `panasonic18650pf` LMN with the tuned process noise, EKF on `ecm2rc`. Entry: first "
+        "the `panasonic18650pf-soc` LMN with the tuned process noise, EKF on `ecm2rc`. "
+        "Entry: first "
         "time within 2 % (s); RMSE / max after entry in % SoC. Target: fuzzy entered within "
         f"300 s, RMSE after entry ≤ the EKF's and ≤ 1 %: missed in {worse} of {len(rows)} runs.",
         "",

@@ -1,7 +1,7 @@
 """Experiment: SoC estimation on the real Panasonic 18650PF cell, the virtual cell and module.
 
 Panasonic models: this experiment's own (``experiments/_soc_models.py``): the
-``panasonic18650pf`` LMN preset (``_soc_models.OBSERVER_LMN``) and the ``ecm2rc`` baseline,
+``panasonic18650pf-soc`` LMN (``_soc_models.OBSERVER_LMN``) and the ``ecm2rc`` baseline,
 fitted once on Cycle_1..3 (to tune the observers on) and once on Cycle_1..4 (to estimate the
 validation files with), at 0/10/25 °C. Reference SoC: coulomb-counted from the
 full charge at the start of each file. The validation files (HWFET/HWFTa, NN) are never used

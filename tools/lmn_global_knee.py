@@ -1,4 +1,5 @@
-"""Trial: the Panasonic preset with *global* knee terms, on the two folds of the LMN selection.
+"""Trial: the Panasonic structure with the SoC in Q (``panasonic18650pf-soc``) and *global*
+knee terms, on the two folds of the LMN selection.
 
 The knee candidates of ``experiments/exp_lmn.py`` put ``κ, κ·i, κ·i_30s`` into every local
 model, where narrow local models at low SoC make them nearly collinear with the affine SoC and
@@ -27,7 +28,7 @@ from _lmn_panasonic_data import make_lmn, weighted_training
 from _lmn_panasonic_selection import FOLDS, check_sets
 
 from nrmm.battery.models.features import knee_factor, lowpass_column
-from nrmm.battery.models.structures import PANASONIC_18650PF
+from nrmm.battery.models.structures import PANASONIC_18650PF_SOC
 from nrmm.signals import error_metrics
 
 
@@ -57,7 +58,7 @@ def fit(fold, cap: float, tau: float, rounds: int, knee_soc: float):
             if model is not None:
                 t["voltage_V"] = t["voltage_V"] - knee_regressors(model, table, knee_soc) @ beta
             shifted.append(t)
-        model = make_lmn(PANASONIC_18650PF, cap, tau).fit(shifted, record_weights=weights)
+        model = make_lmn(PANASONIC_18650PF_SOC, cap, tau).fit(shifted, record_weights=weights)
         g = np.vstack([knee_regressors(model, t, knee_soc)[model.warmup_samples :] for t in train])
         rest = np.concatenate(
             [

@@ -1,12 +1,13 @@
 """Trial: the fuzzy observer on an LMN with knee terms, on a fold of the LMN selection.
 
-Fits, on the fold's training data (``experiments/_lmn_panasonic_selection.py``), the preset
-LMN, the preset with knee terms (s₀ 0.1; κ, κ·i, κ·i_30s; ``--ridge`` its local ridge) and
-``ecm2rc`` (drive cycles only), and runs the fuzzy observer on each LMN (the settings chosen by
-``exp_soc.py --stage pan-tuning``, R from each model's own voltage error on its training drive
-cycles) and the EKF on ``ecm2rc``, from SoC 50 %, on the fold's held-out drive cycle at every
-temperature. Prints the voltage NRMSE and the RMSE after the first entry into the 2 % band
-(% SoC) per file: training data only, never a validation file. ::
+Fits, on the fold's training data (``experiments/_lmn_panasonic_selection.py``), the LMN with
+the SoC in Q (``panasonic18650pf-soc``, "preset" below), it with knee terms (s₀ 0.1; κ, κ·i,
+κ·i_30s; ``--ridge`` its local ridge) and ``ecm2rc`` (drive cycles only), and runs the fuzzy
+observer on each LMN (the settings chosen by ``exp_soc.py --stage pan-tuning``, R from each
+model's own voltage error on its training drive cycles) and the EKF on ``ecm2rc``, from SoC 50
+%, on the fold's held-out drive cycle at every temperature. Prints the voltage NRMSE and the
+RMSE after the first entry into the 2 % band (% SoC) per file: training data only, never a
+validation file. ::
 
     python tools/soc_knee_trial.py --fold 2 [--ridge 3e-5]
 """
@@ -27,7 +28,7 @@ from _soc_panasonic import WRONG_INIT, ekf, fuzzy, run, voltage_sigma_V
 
 from nrmm.battery.models.cell import trim_training_rests
 from nrmm.battery.models.features import lowpass_column
-from nrmm.battery.models.structures import PANASONIC_18650PF
+from nrmm.battery.models.structures import PANASONIC_18650PF_SOC
 
 TUNING = Path("results/experiments/soc/pan-tuning.json")  # run from the repository root
 
@@ -44,9 +45,9 @@ def main() -> None:
     cap, tau = info["c20"]["capacity_Ah"], info["tau_s"]
     fold = FOLDS[args.fold - 1]
     train, weights = weighted_training(fold.train_cycles, fold.train_parity, 1.0, cap)
-    knee = with_knee(PANASONIC_18650PF, ("current_A", lowpass_column(30.0)), 0.1)
+    knee = with_knee(PANASONIC_18650PF_SOC, ("current_A", lowpass_column(30.0)), 0.1)
     lmns = {
-        "preset": make_lmn(PANASONIC_18650PF, cap, tau).fit(train, record_weights=weights),
+        "preset": make_lmn(PANASONIC_18650PF_SOC, cap, tau).fit(train, record_weights=weights),
         "knee": make_lmn(knee, cap, tau, regularization=args.ridge).fit(
             train, record_weights=weights
         ),

@@ -136,3 +136,21 @@ def test_identify_refuses_a_negative_rest_keep(files, capsys):
     summary = _last_json(capsys)
     assert not summary["ok"] and "--rest-keep" in summary["error"]
     assert not (root / "never.json").exists()
+
+
+@pytest.mark.slow
+def test_identify_takes_an_ocv_curve_file_for_a_structure_that_reads_one(files, capsys):
+    from nrmm.battery.models.io import load_model
+    from nrmm.battery.models.ocv_curve import write_ocv_curve
+
+    root, train, _ = files
+    curve = root / "curve.csv"
+    write_ocv_curve(curve, ((0.0, 0.5, 1.0), (3.0, 3.5, 4.1)), source="a test curve")
+    base = ["battery", "identify", "--data", str(train), "--n-local-models", "4", "--json"]
+    out = root / "on_curve.json"
+    args = [*base, "--structure", "panasonic18650pf", "--ocv-curve", str(curve), "--out", str(out)]
+    assert main(args) == 0
+    assert load_model(out).structure_.ocv_curve == ((0.0, 0.5, 1.0), (3.0, 3.5, 4.1))
+    refused = [*base, "--structure", "gamma5", "--ocv-curve", str(curve), "--out", str(out)]
+    assert main(refused) == 2
+    assert "--ocv-curve: structure gamma5 does not read an OCV curve" in _last_json(capsys)["error"]

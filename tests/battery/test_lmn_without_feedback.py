@@ -16,7 +16,11 @@ from nrmm.battery.models.features import lowpass_column, lowpass_current
 from nrmm.battery.models.interpret import steady_state
 from nrmm.battery.models.io import load_model, save_model
 from nrmm.battery.models.lmn import InputTerm
-from nrmm.battery.models.structures import PANASONIC_18650PF, LmnStructure
+from nrmm.battery.models.structures import (
+    PANASONIC_18650PF,
+    PANASONIC_18650PF_SOC,
+    LmnStructure,
+)
 
 from .conftest import DT, LOCAL_ECM, ocv, synthetic_cell
 
@@ -85,10 +89,10 @@ def test_a_filter_column_without_its_time_constant_is_refused():
         LOCAL_ECM.with_changes(lowpass_time_constants_s=(5.0, -1.0))
 
 
-def test_panasonic_preset_is_a_network_without_feedback():
-    preset = PANASONIC_18650PF
+@pytest.mark.parametrize("preset", [PANASONIC_18650PF, PANASONIC_18650PF_SOC])
+def test_panasonic_presets_are_networks_without_feedback(preset):
     assert preset.output_order == 0 and not preset.uses_relaxation
-    filters = [t.column for t in preset.inputs if t.column.startswith("current_lp_")]
+    filters = [t.column for t in preset.inputs if t.column.endswith("s")]
     assert filters == [lowpass_column(t) for t in preset.lowpass_time_constants_s]
     assert all(p.splittable for p in preset.partitions)
     round_trip = LmnStructure.from_dict(preset.to_dict())

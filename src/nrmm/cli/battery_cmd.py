@@ -30,7 +30,10 @@ from nrmm.cli.outputs import guard_output_file
 __all__ = ["STRUCTURE_CHOICES", "add_parser", "load_records", "run_identify", "run_validate"]
 
 PANASONIC_DT_S = 0.1
-STRUCTURE_CHOICES = ("gamma1", "gamma2", "gamma3", "gamma4", "gamma5", "panasonic18650pf", "ecm2rc")
+STRUCTURE_CHOICES = (
+    "gamma1", "gamma2", "gamma3", "gamma4", "gamma5", "panasonic18650pf", "panasonic18650pf-soc",
+    "ecm2rc",
+)  # fmt: skip
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -108,6 +111,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="LMN: a training rest longer than this keeps its first SECONDS and last 10 s "
         "(default 900; 0: keep every rest whole)",
         metavar="SECONDS",
+    )
+    ident.add_argument(
+        "--ocv-curve",
+        default=None,
+        metavar="CSV",
+        help="LMN: the OCV curve (columns soc, ocv_V) of a structure that reads one "
+        "(panasonic18650pf; default: its shipped C/20 curve of the Panasonic 18650PF)",
     )
     ident.add_argument(
         "--current-delay",
@@ -233,7 +243,7 @@ def run_identify(args: argparse.Namespace) -> int:
                     f"--rest-keep: expected seconds >= 0, got {args.rest_keep_s}", args.json
                 )
             model = LmnCellModel(
-                args.structure,
+                _structure_with_curve(args.structure, args.ocv_curve),
                 dt_s=dt_s,
                 capacity_Ah=args.capacity_Ah,
                 relaxation_time_constant_s=args.tau_s,
@@ -278,6 +288,20 @@ def run_identify(args: argparse.Namespace) -> int:
     )
     emit(payload, args.json, "" if args.json else text)
     return 0
+
+
+def _structure_with_curve(name: str, ocv_curve: str | None) -> Any:
+    """The structure ``name``, with the OCV curve of the file ``ocv_curve`` if one is given."""
+    from nrmm.battery.models.features import OCV_COLUMN
+    from nrmm.battery.models.ocv_curve import read_ocv_curve
+    from nrmm.battery.models.structures import get_structure
+
+    structure = get_structure(name)
+    if ocv_curve is None:
+        return structure
+    if OCV_COLUMN not in {t.column for t in structure.inputs}:
+        raise ValueError(f"--ocv-curve: structure {name} does not read an OCV curve")
+    return structure.with_changes(ocv_curve=read_ocv_curve(ocv_curve))
 
 
 @command

@@ -17,6 +17,7 @@ charging), ``voltage_V`` (V) and ``temperature_degC`` (°C), optionally ``ambien
 * ``nrmse``: normalised root-mean-square error (dimensionless)
 * ``read_panasonic_mat``: a Panasonic 18650PF ``.mat`` record -> table
 * ``c20_capacity_Ah``: capacity in Ah from a C/20 discharge record
+* ``c20_ocv_branches``: the C/20 test's discharge and charge branches and their mean (the OCV)
 * ``summarize``: duration (s), sampling (s), ranges, charge throughput (Ah)
 
 >>> import numpy as np
@@ -28,7 +29,7 @@ charging), ``voltage_V`` (V) and ``temperature_degC`` (°C), optionally ``ambien
 
 from nrmm.signals.io import read_measurement, write_parquet
 from nrmm.signals.metrics import error_metrics, nrmse
-from nrmm.signals.panasonic import c20_capacity_Ah, read_panasonic_mat
+from nrmm.signals.panasonic import c20_capacity_Ah, c20_ocv_branches, read_panasonic_mat
 from nrmm.signals.resample import resample_uniform, select_segment
 from nrmm.signals.schema import OPTIONAL_COLUMNS, REQUIRED_COLUMNS, validate_measurement
 from nrmm.signals.summary import summarize
@@ -38,6 +39,7 @@ __all__ = [
     "OPTIONAL_COLUMNS",
     "REQUIRED_COLUMNS",
     "c20_capacity_Ah",
+    "c20_ocv_branches",
     "error_metrics",
     "nrmse",
     "read_measurement",

@@ -42,6 +42,7 @@ __all__ = [
     "PANASONIC_FIELDS",
     "RATED_CAPACITY_AH",
     "c20_capacity_Ah",
+    "c20_ocv_branches",
     "read_panasonic_mat",
 ]
 
@@ -157,6 +158,25 @@ def c20_capacity_Ah(table: pd.DataFrame, threshold_A: float = 0.05) -> dict[str,
         "discharge_Ah": q_dis,
         "charge_Ah": q_ch,
     }
+
+
+def c20_ocv_branches(
+    table: pd.DataFrame, soc: np.ndarray, threshold_A: float = 0.05
+) -> dict[str, np.ndarray]:
+    """The discharge and charge voltage of a C/20 discharge + charge test at the SoC points
+    ``soc``, the SoC counted from full with the offset-corrected current
+    (:func:`c20_capacity_Ah`). Their mean cancels the IR drop at C/20 and the mean hysteresis:
+    the cell's OCV, measured independently of any model (``discharge_V``, ``charge_V``,
+    ``mean_V``)."""
+    c20 = c20_capacity_Ah(table, threshold_A)
+    t, i = table["time_s"].to_numpy(float), table["current_A"].to_numpy(float)
+    v = table["voltage_V"].to_numpy(float)
+    charge = np.cumsum((i - c20["offset_A"]) * np.diff(t, prepend=t[0])) / 3600.0
+    dis, ch = i < -threshold_A, i > threshold_A
+    counted = 1.0 + (charge - charge[np.argmax(dis)]) / c20["capacity_Ah"]
+    v_dis = np.interp(soc, counted[dis][::-1], v[dis][::-1])
+    v_ch = np.interp(soc, counted[ch], v[ch])
+    return {"discharge_V": v_dis, "charge_V": v_ch, "mean_V": 0.5 * (v_dis + v_ch)}
 
 
 def _load_meas(path: Path) -> object:

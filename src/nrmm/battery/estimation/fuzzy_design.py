@@ -153,7 +153,8 @@ def design_observer(
     if SOC_COLUMN not in terms:
         raise ValueError(
             f"the fuzzy observer needs the SoC ({SOC_COLUMN!r}) in the input space Q "
-            f"(structures gamma3..gamma5, panasonic18650pf); the model's inputs are {list(terms)}"
+            f"(structures gamma3..gamma5, panasonic18650pf-soc; an OCV curve in its place is "
+            f"not supported); the model's inputs are {list(terms)}"
         )
     if not measurement_noise > 0.0:
         raise ValueError(f"measurement_noise: expected R > 0, got {measurement_noise}")

@@ -224,6 +224,7 @@ class LmnCellModel:
             coulombic_efficiency=self.coulombic_efficiency,
             lowpass_time_constants_s=self.structure_.lowpass_time_constants_s,
             knee_soc=self.structure_.knee_soc,
+            ocv_curve=self.structure_.ocv_curve,
         )
 
     def simulate(self, table: pd.DataFrame, y_init: np.ndarray | None = None) -> np.ndarray:

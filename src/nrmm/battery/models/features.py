@@ -25,6 +25,12 @@
   each low-passed current (column ``<current column>_knee``): a local model linear in them
   bends its OCV and its resistances towards the end of discharge, which local models affine
   in the SoC can only follow by splitting there.
+* **An OCV curve** (:func:`ocv_curve_value`): a measured open-circuit voltage against SoC
+  (e.g. the mean of a C/20 test's discharge and charge branches), read at the counted SoC
+  (column :data:`OCV_COLUMN`). In Q in place of the SoC, each local model's SoC response
+  takes the curve's shape, scaled and offset, instead of a straight line: the knee at the end
+  of discharge then comes from a test that reaches it at every temperature, where a local
+  model affine in the SoC extrapolates from the lowest SoC its training data reached.
 
 The column names of the features are fixed here: :data:`SOC_COLUMN`, :data:`RELAX_COLUMN`,
 :data:`HYST_COLUMN`, :func:`lowpass_column`.
@@ -44,6 +50,7 @@ __all__ = [
     "KNEE_COLUMN",
     "KNEE_SUFFIX",
     "LOWPASS_PREFIX",
+    "OCV_COLUMN",
     "RELAX_COLUMN",
     "SOC_COLUMN",
     "add_features",
@@ -54,6 +61,7 @@ __all__ = [
     "knee_factor",
     "lowpass_column",
     "lowpass_current",
+    "ocv_curve_value",
     "relaxation_input",
 ]
 
@@ -62,6 +70,7 @@ RELAX_COLUMN = "relax_A"
 HYST_COLUMN = "hyst"
 KNEE_COLUMN = "soc_knee"
 KNEE_SUFFIX = "_knee"
+OCV_COLUMN = "ocv_curve_V"
 DEFAULT_COULOMBIC_EFFICIENCY = 0.99  # η_cha of eq. 4.19
 LOWPASS_PREFIX = "current_lp_"  # columns of low-passed currents: current_lp_<τ>s
 
@@ -145,6 +154,14 @@ def knee_factor(soc: ArrayLike, knee_soc: float) -> np.ndarray:
     return knee_soc / (np.maximum(s, -0.5 * knee_soc) + knee_soc)
 
 
+def ocv_curve_value(
+    soc: ArrayLike, curve: tuple[tuple[float, ...], tuple[float, ...]]
+) -> np.ndarray:
+    """The OCV ``curve = (soc points, volts)`` at ``soc``: linear between its points, held at
+    its end values beyond them."""
+    return np.interp(_vector(soc, "soc"), curve[0], curve[1])
+
+
 def knee_column(current_column: str) -> str:
     """Column name of a current column times the knee factor, e.g. ``current_A_knee``."""
     return f"{current_column}{KNEE_SUFFIX}"
@@ -180,10 +197,12 @@ def add_features(
     coulombic_efficiency: float = DEFAULT_COULOMBIC_EFFICIENCY,
     lowpass_time_constants_s: tuple[float, ...] = (),
     knee_soc: float | None = None,
+    ocv_curve: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
 ) -> pd.DataFrame:
     """A copy of a uniformly sampled ``table`` with the columns ``soc_counted, relax_A, hyst``
     and one low-passed current per entry of ``lowpass_time_constants_s``; with ``knee_soc``
-    also ``soc_knee`` and the knee products of the current and of every low-passed current.
+    also ``soc_knee`` and the knee products of the current and of every low-passed current;
+    with ``ocv_curve`` also the curve at the counted SoC (:data:`OCV_COLUMN`).
 
     ``relax_A`` is left out when ``relaxation_time_constant_s`` is None.
     """
@@ -201,6 +220,8 @@ def add_features(
         out[KNEE_COLUMN] = knee
         for column in ("current_A", *(lowpass_column(tau) for tau in lowpass_time_constants_s)):
             out[knee_column(column)] = out[column].to_numpy(float) * knee
+    if ocv_curve is not None:
+        out[OCV_COLUMN] = ocv_curve_value(out[SOC_COLUMN].to_numpy(), ocv_curve)
     return out
 
 

@@ -40,11 +40,13 @@ from numpy.typing import ArrayLike
 from nrmm.battery.models.features import (
     HYST_COLUMN,
     KNEE_COLUMN,
+    OCV_COLUMN,
     RELAX_COLUMN,
     SOC_COLUMN,
     knee_column,
     knee_factor,
     lowpass_column,
+    ocv_curve_value,
 )
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.validity import validity
@@ -117,6 +119,9 @@ def steady_state(
         for column in current_like:
             steady_inputs[knee_column(column)] = steady_current * knee
             gains[knee_column(column)] = knee
+    ocv_curve = getattr(model.structure_, "ocv_curve", None)
+    if ocv_curve is not None:
+        steady_inputs[OCV_COLUMN] = ocv_curve_value(soc_b.ravel(), ocv_curve)
     gain_current = np.zeros(soc_b.size)
     eta = model.coulombic_efficiency if branch > 0 else 1.0
     soc_rate = eta * net.dt_s / (3600.0 * model.capacity_Ah_)  # ΔSoC per sample per A, eq. 2.33

@@ -32,6 +32,8 @@ time, :mod:`nrmm.battery.models.regressor_rank`).
 
 from __future__ import annotations
 
+import itertools
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -40,11 +42,14 @@ from nrmm.battery.models.features import (
     KNEE_COLUMN,
     KNEE_SUFFIX,
     LOWPASS_PREFIX,
+    OCV_COLUMN,
     RELAX_COLUMN,
     SOC_COLUMN,
+    knee_column,
     lowpass_column,
 )
 from nrmm.battery.models.lmn import InputTerm
+from nrmm.battery.models.ocv_curve import PANASONIC_OCV_CURVE_FILE, read_ocv_curve
 
 __all__ = [
     "GAMMA1",
@@ -53,6 +58,7 @@ __all__ = [
     "GAMMA4",
     "GAMMA5",
     "PANASONIC_18650PF",
+    "PANASONIC_18650PF_SOC",
     "PLANT_LFP",
     "STRUCTURES",
     "LmnStructure",
@@ -108,6 +114,8 @@ class LmnStructure:
     its equation error is its free-run error. ``knee_soc`` (``s_0``) provides the knee terms
     of :func:`~nrmm.battery.models.features.knee_factor` (``soc_knee`` and the columns
     :func:`~nrmm.battery.models.features.knee_column` of the current and the low passes).
+    ``ocv_curve`` (SoC points, volts) provides the column
+    :data:`~nrmm.battery.models.features.OCV_COLUMN`, the curve at the counted SoC.
     """
 
     name: str
@@ -120,6 +128,7 @@ class LmnStructure:
     notes: tuple[str, ...] = field(default=())
     lowpass_time_constants_s: tuple[float, ...] = ()
     knee_soc: float | None = None
+    ocv_curve: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def __post_init__(self) -> None:
         if not self.inputs:
@@ -142,6 +151,7 @@ class LmnStructure:
         object.__setattr__(self, "lowpass_time_constants_s", taus)
         used = {t.column for t in self.inputs} | set(columns)
         self._check_knee(used)
+        self._check_ocv_curve(used)
         known = {lowpass_column(t) for t in taus}
         bases = {c.removesuffix(KNEE_SUFFIX) for c in used}
         unknown = sorted(c for c in bases if c.startswith(LOWPASS_PREFIX) and c not in known)
@@ -160,6 +170,27 @@ class LmnStructure:
         knee = sorted(c for c in used if c == KNEE_COLUMN or c.endswith(KNEE_SUFFIX))
         if knee:
             raise ValueError(f"{self.name}: column(s) {knee} need knee_soc (the knee's s_0)")
+
+    def _check_ocv_curve(self, used: set[str]) -> None:
+        if self.ocv_curve is None:
+            if OCV_COLUMN in used:
+                raise ValueError(f"{self.name}: column {OCV_COLUMN} needs ocv_curve")
+            return
+        try:
+            soc, volts = (tuple(float(x) for x in part) for part in self.ocv_curve)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"{self.name}: ocv_curve: expected (SoC points, volts), got {self.ocv_curve!r}"
+            ) from None
+        finite = all(math.isfinite(x) for x in (*soc, *volts))
+        increasing = all(b > a for a, b in itertools.pairwise(soc))
+        if len(soc) < 2 or len(soc) != len(volts) or not finite or not increasing:
+            raise ValueError(
+                f"{self.name}: ocv_curve: expected two equally long lists of finite numbers, "
+                f"at least two points, SoC strictly increasing (got {len(soc)} SoC points, "
+                f"{len(volts)} voltages)"
+            )
+        object.__setattr__(self, "ocv_curve", (soc, volts))
 
     @property
     def uses_relaxation(self) -> bool:
@@ -189,6 +220,10 @@ class LmnStructure:
         out["lowpass_time_constants_s"] = list(self.lowpass_time_constants_s)
         if self.knee_soc is None:  # the form of the structures before the knee terms
             del out["knee_soc"]
+        if self.ocv_curve is None:
+            del out["ocv_curve"]
+        else:
+            out["ocv_curve"] = [list(part) for part in self.ocv_curve]
         return out
 
     @classmethod
@@ -209,6 +244,7 @@ class LmnStructure:
                 notes=tuple(data.get("notes", ())),
                 lowpass_time_constants_s=tuple(data.get("lowpass_time_constants_s", ())),
                 knee_soc=data.get("knee_soc"),
+                ocv_curve=data.get("ocv_curve"),
             )
         except (KeyError, TypeError) as err:
             raise ValueError(f"structure: malformed description ({err!r})") from None
@@ -253,12 +289,13 @@ GAMMA5 = LmnStructure(
 # held-out error on the training data only: two folds (train three of Cycle_1..4 and the HPPC
 # levels of one parity, check the fourth cycle and the other levels); a variant replaces it
 # only if it is better on both (docs/cell-models.md, "Modelling the Panasonic data"; the
-# pulse-test weights, 4 low passes, a temperature prepartition, M 40, knee terms were not):
+# pulse-test weights, 4 low passes, a temperature prepartition, M 40, a SoC prepartition, a
+# stronger ridge were not):
 # * no output feedback (n = 0): at 10 Hz an ARX network's output lags explain nearly everything
 #   (Σa -> 1), which leaves the steady state barely determined and the free run fragile; here
 #   the dynamics are the current low-passed at 3, 30 and 300 s (an RC ladder spanning the
 #   cell's time constants, one coefficient each per local model), so every local model is a
-#   local equivalent circuit with its own OCV slope and resistances, the network is stable by
+#   local equivalent circuit with its own OCV and resistances, the network is stable by
 #   construction and LOLIMOT's least squares already minimise the free-run error;
 # * the voltage answers one sample after the logged current: dead time 1 on the current terms;
 # * the partition by the cell's own (measured) temperature, splittable, instead of cuts at the
@@ -268,21 +305,49 @@ GAMMA5 = LmnStructure(
 #   local models that do not blur into their neighbours);
 # * no hysteresis partition: below 10 degC the cycles have no regenerative charge, so a charge
 #   half would be empty at 0 degC; it gained nothing on the held-out cycles on average.
+# The two differ in the SoC's way into Q. PANASONIC_18650PF_SOC has the SoC itself (each local
+# model affine in it), what the fuzzy observer's design needs. PANASONIC_18650PF has the
+# measured OCV curve at the SoC instead (the mean of the C/20 test's branches, shipped as
+# package data) and Shepherd's knee products κ·i, κ·i_30s (s_0 0.1): a local model's SoC
+# response takes the curve's shape and its resistance rises towards empty, where local models
+# affine in the SoC extrapolate from the lowest SoC their temperature's data reached. On the
+# folds: 0.80 / 1.12 % mean held-out NRMSE against 1.11 / 1.50 % (PANASONIC_18650PF_SOC).
+_PANASONIC_COMMON = {
+    "partitions": (PartitionTerm(SOC_COLUMN, 0.4), PartitionTerm(TEMPERATURE, 0.4)),
+    "output_order": 0,
+    "zero_current_A": 0.1,
+    "lowpass_time_constants_s": (3.0, 30.0, 300.0),
+}
+_PANASONIC_DYNAMICS = (
+    InputTerm(CURRENT, 0, delay=1),
+    *(InputTerm(lowpass_column(tau), 0, delay=1) for tau in (3.0, 30.0, 300.0)),
+)
+PANASONIC_18650PF_SOC = LmnStructure(
+    "panasonic18650pf-soc",
+    inputs=(InputTerm(SOC_COLUMN, 0), *_PANASONIC_DYNAMICS),
+    description=(
+        "Panasonic 18650PF, SoC in Q (the fuzzy observer's form): Z = [SoC, cell temperature] "
+        "(k_σ 0.4), Q = [SoC, current (d=1), current low-passed at 3/30/300 s (d=1)], no output "
+        "feedback"
+    ),
+    **_PANASONIC_COMMON,
+)
 PANASONIC_18650PF = LmnStructure(
     "panasonic18650pf",
     inputs=(
-        InputTerm(SOC_COLUMN, 0),
-        InputTerm(CURRENT, 0, delay=1),
-        *(InputTerm(lowpass_column(tau), 0, delay=1) for tau in (3.0, 30.0, 300.0)),
+        InputTerm(OCV_COLUMN, 0),
+        *_PANASONIC_DYNAMICS,
+        InputTerm(knee_column(CURRENT), 0, delay=1),
+        InputTerm(knee_column(lowpass_column(30.0)), 0, delay=1),
     ),
-    partitions=(PartitionTerm(SOC_COLUMN, 0.4), PartitionTerm(TEMPERATURE, 0.4)),
-    output_order=0,
-    zero_current_A=0.1,
-    lowpass_time_constants_s=(3.0, 30.0, 300.0),
+    knee_soc=0.1,
+    ocv_curve=read_ocv_curve(PANASONIC_OCV_CURVE_FILE),
     description=(
-        "Panasonic 18650PF preset: Z = [SoC, cell temperature] (k_σ 0.4), Q = [SoC, current (d=1), "
-        "current low-passed at 3/30/300 s (d=1)], no output feedback"
+        "Panasonic 18650PF preset: Z = [SoC, cell temperature] (k_σ 0.4), Q = [the C/20 OCV "
+        "curve at the SoC, current (d=1), current low-passed at 3/30/300 s (d=1), knee products "
+        "κ·i, κ·i_30s (d=1, s_0 0.1)], no output feedback"
     ),
+    **_PANASONIC_COMMON,
 )
 
 # The plant's cell (nrmm.powertrain.lmn_pack): the Panasonic preset's local equivalent circuits
@@ -318,19 +383,27 @@ PLANT_LFP = LmnStructure(
     ),
 )
 
+
+def _key(name: str) -> str:
+    return name.lower().replace("γ", "gamma").replace("-", "").replace("_", "")
+
+
 STRUCTURES = {
-    s.name: s for s in (GAMMA1, GAMMA2, GAMMA3, GAMMA4, GAMMA5, PANASONIC_18650PF, PLANT_LFP)
-}
+    s.name: s
+    for s in (
+        GAMMA1, GAMMA2, GAMMA3, GAMMA4, GAMMA5, PANASONIC_18650PF, PANASONIC_18650PF_SOC, PLANT_LFP,
+    )
+}  # fmt: skip
 
 
 def get_structure(name: str | LmnStructure) -> LmnStructure:
-    """A named structure (``gamma1`` .. ``gamma5``, ``panasonic18650pf``, ``plantlfp``) or the
-    one given."""
+    """A named structure (``gamma1`` .. ``gamma5``, ``panasonic18650pf``,
+    ``panasonic18650pf-soc``, ``plantlfp``; case, ``-`` and ``_`` aside) or the one given."""
     if isinstance(name, LmnStructure):
         return name
     if not isinstance(name, str):
         raise TypeError(f"structure: expected a name or an LmnStructure, got {type(name).__name__}")
-    key = name.lower().replace("γ", "gamma").replace("-", "").replace("_", "")
-    if key not in STRUCTURES:
+    by_key = {_key(n): s for n, s in STRUCTURES.items()}
+    if _key(name) not in by_key:
         raise ValueError(f"structure: expected one of {sorted(STRUCTURES)}, got {name!r}")
-    return STRUCTURES[key]
+    return by_key[_key(name)]
