@@ -150,7 +150,9 @@ def panasonic_markdown(pan: dict[str, Any]) -> list[str]:
         "",
         f"![measured vs LMN vs ecm2rc](img/{Path(pan['figure']).name})",
         "",
-        *_ocv_markdown(pan["lookup"]["ocv_check"]),
+        *_ocv_markdown(
+            pan["lookup"]["ocv_check"], candidates()[f["chosen"]][0].ocv_curve is not None
+        ),
         *_allocation_markdown(pan["allocation"]),
         *_held_out_bias_markdown(pan["held_out_bias"]),
     ]
@@ -200,7 +202,7 @@ def _allocation_markdown(alloc: dict[str, Any]) -> list[str]:
     ]
 
 
-def _ocv_markdown(ocv: dict[str, Any]) -> list[str]:
+def _ocv_markdown(ocv: dict[str, Any], reads_curve: bool) -> list[str]:
     rows = [
         [f"{s:.1f}", *(f"{ocv[k][n]:.4f}" for k in ("discharge_V", "charge_V", "mean_V"))]
         + [f"{1e3 * (ocv[k][n] - ocv['mean_V'][n]):+.1f}" for k in ("lmn_v0_V", "ecm_ocv_V")]
@@ -214,7 +216,13 @@ def _ocv_markdown(ocv: dict[str, Any]) -> list[str]:
         "The LMN's V0 (its steady state at zero current, `interpret.lookup_tables`) and the "
         "ecm2rc's OCV table at 25 °C against the mean of the C/20 discharge and charge branches "
         f"(SoC from the offset-corrected charge). Mean absolute error over SoC 0.1-0.9: LMN "
-        f"{ocv['lmn_mean_abs_mV']:.1f} mV, ecm2rc {ocv['ecm_mean_abs_mV']:.1f} mV.",
+        f"{ocv['lmn_mean_abs_mV']:.1f} mV, ecm2rc {ocv['ecm_mean_abs_mV']:.1f} mV."
+        + (
+            " The LMN reads this very curve (each local model scales and offsets it), so for it "
+            "the comparison checks what the fit made of the curve, not an independent OCV."
+            if reads_curve
+            else ""
+        ),
         "",
         markdown_table(header, rows),
         "",

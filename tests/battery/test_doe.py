@@ -303,3 +303,48 @@ def test_a_weak_prior_makes_a_short_sequence_designable():
     assert design.log_det_ >= design.initial_log_det_
     with pytest.raises(ValueError, match="prior_information"):
         log_det_and_gradient(model, u, 0.5, prior_information=-1.0)
+
+
+def small_curve_and_knee_model() -> LmnCellModel:
+    """A hand-made LMN without output feedback on [OCV curve, current, κ, κ·i, κ·i_0.05s]
+    (every SoC-dependent feature of the Panasonic preset)."""
+    from nrmm.battery.models.features import KNEE_COLUMN, OCV_COLUMN, knee_column, lowpass_column
+    from nrmm.battery.models.structures import LmnStructure, PartitionTerm
+
+    low = lowpass_column(0.05)
+    columns = (OCV_COLUMN, "current_A", KNEE_COLUMN, knee_column("current_A"), knee_column(low))
+    inputs = tuple(InputTerm(c, 0) for c in columns)
+    soc = np.linspace(0.0, 1.0, 11)
+    structure = LmnStructure(
+        "curve-knee-test",
+        inputs=inputs,
+        partitions=(PartitionTerm("soc_counted", 0.5),),
+        output_order=0,
+        n_local_models=3,
+        lowpass_time_constants_s=(0.05,),
+        knee_soc=0.1,
+        ocv_curve=(tuple(soc), tuple(3.0 + 0.8 * soc - 0.3 * np.exp(-soc / 0.1))),
+    )
+    theta = np.random.default_rng(3).normal(0.0, 0.3, (3, len(columns) + 1))
+    lower, upper = np.array([[0.0], [0.3], [0.6]]), np.array([[0.3], [0.6], [1.0]])
+    scalers = {**SCALERS, OCV_COLUMN: (2.7, 3.8), KNEE_COLUMN: (0.0, 2.0)}
+    scalers |= {knee_column("current_A"): (-40.0, 40.0), knee_column(low): (-40.0, 40.0)}
+    net = LocalModelNetwork(inputs, ["soc_counted"], [0.5], 0, scalers, lower, upper, theta, 0.01)
+    return LmnCellModel.from_parts(net, structure, 0.0046, None, 0.99)
+
+
+@pytest.mark.slow
+def test_gradient_through_the_ocv_curve_and_the_knee_terms_matches_central_differences():
+    model = small_curve_and_knee_model()
+    u = _design(seed=6)
+    _, grad = log_det_and_gradient(model, u, 0.2, prior_information=1e-2)
+    h = 1e-4
+    samples = np.arange(0, u.size, 7)
+    fd = np.empty(samples.size)
+    for n, r in enumerate(samples):
+        d = np.zeros(u.size)
+        d[r] = h
+        plus = log_det_and_gradient(model, u + d, 0.2, gradient=False, prior_information=1e-2)[0]
+        minus = log_det_and_gradient(model, u - d, 0.2, gradient=False, prior_information=1e-2)[0]
+        fd[n] = (plus - minus) / (2 * h)
+    assert np.max(np.abs(grad[samples] - fd)) / np.max(np.abs(fd)) < 1e-5

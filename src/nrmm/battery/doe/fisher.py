@@ -46,7 +46,16 @@ from scipy.linalg import solve_triangular
 from scipy.signal import lfilter
 
 from nrmm.battery.models.cell import LmnCellModel
-from nrmm.battery.models.features import HYST_COLUMN, RELAX_COLUMN, SOC_COLUMN, lowpass_column
+from nrmm.battery.models.features import (
+    HYST_COLUMN,
+    KNEE_COLUMN,
+    KNEE_SUFFIX,
+    OCV_COLUMN,
+    RELAX_COLUMN,
+    SOC_COLUMN,
+    knee_factor,
+    lowpass_column,
+)
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.recursion import solve_ltv_recursion
 from nrmm.battery.models.validity import centers_and_sigmas, memberships
@@ -297,6 +306,16 @@ def _to_current(
         return bar
     if column in _CONSTANT_COLUMNS:
         return np.zeros_like(bar)
+    if column in (OCV_COLUMN, KNEE_COLUMN):  # functions of the SoC: through their slope
+        return _to_current(model, SOC_COLUMN, bar * _soc_slope(model, column, sens), current, sens)
+    if column.endswith(KNEE_SUFFIX):  # κ(SoC) · x: the product rule
+        base = column.removesuffix(KNEE_SUFFIX)
+        x = sens.frame[base].to_numpy(float)
+        knee = knee_factor(sens.frame[SOC_COLUMN].to_numpy(float), model.structure_.knee_soc)
+        through_soc = bar * x * _soc_slope(model, KNEE_COLUMN, sens)
+        return _to_current(model, base, bar * knee, current, sens) + _to_current(
+            model, SOC_COLUMN, through_soc, current, sens
+        )
     if column == SOC_COLUMN:  # eq. 2.33: SoC(k) = SoC(0) + Σ_{r=1..k} t_s η(I_r) I_r / Q
         eta = np.where(current > 0.0, model.coulombic_efficiency, 1.0)
         out = model.dt_s_ / (3600.0 * model.capacity_Ah_) * eta * np.cumsum(bar[::-1])[::-1]
@@ -319,10 +338,25 @@ def _to_current(
         if column == lowpass_column(tau):  # a first-order lag: its adjoint is the reversed lag
             alpha = np.exp(-model.dt_s_ / tau)
             return lfilter([1.0 - alpha], [1.0, -alpha], bar[::-1])[::-1]
+    known = [CURRENT, SOC_COLUMN, RELAX_COLUMN, OCV_COLUMN, KNEE_COLUMN, *_CONSTANT_COLUMNS]
     raise ValueError(
         f"doe: the derivative of feature {column!r} w.r.t. the current is not known; expected "
-        f"one of {[CURRENT, SOC_COLUMN, RELAX_COLUMN, *_CONSTANT_COLUMNS]}"
+        f"one of {known}, a low pass or a knee product"
     )
+
+
+def _soc_slope(model: LmnCellModel, column: str, sens: Sensitivities) -> np.ndarray:
+    """d(column)/d(SoC) per sample of a feature that is a function of the SoC: the OCV curve
+    (the slope of its segment; zero where it is held beyond its ends) or the knee factor
+    ``κ = s_0/(max(SoC, -s_0/2) + s_0)``."""
+    soc = sens.frame[SOC_COLUMN].to_numpy(float)
+    if column == OCV_COLUMN:
+        points, volts = (np.asarray(v) for v in model.structure_.ocv_curve)
+        segment = np.clip(np.searchsorted(points, soc, side="right") - 1, 0, points.size - 2)
+        slope = np.diff(volts)[segment] / np.diff(points)[segment]
+        return np.where((soc < points[0]) | (soc > points[-1]), 0.0, slope)
+    s0 = model.structure_.knee_soc
+    return np.where(soc > -0.5 * s0, -s0 / (np.maximum(soc, -0.5 * s0) + s0) ** 2, 0.0)
 
 
 def _span(net: Any, column: str) -> float:
