@@ -7,6 +7,12 @@ calls per sample; :meth:`FuzzySocObserver.estimate` runs the same compiled step 
 so both agree sample for sample. Every input feature of the network is updated recursively
 from the measured current and temperature (the SoC is the observer's own state).
 
+**An OCV curve in Q** in place of the SoC (the ``panasonic18650pf`` preset; networks without
+output feedback): the state stays the SoC, the curve is read at the a-priori SoC in the
+prediction (exact, so the free run is the network's) and linearised there for the covariance
+and the start-up gain; the fixed local gains are designed on the curve's slope at each local
+model's SoC centre (:mod:`~nrmm.battery.estimation.fuzzy_design`).
+
 **Knee terms** (``κ(SoC)`` and its products with the current and the low-passed currents,
 :func:`~nrmm.battery.models.features.knee_factor`) are computed from the a-priori SoC, as
 the validities are, so the uncorrected observer reproduces the network's free run exactly.
@@ -62,6 +68,7 @@ from nrmm.battery.models.features import (
     HYST_COLUMN,
     KNEE_COLUMN,
     KNEE_SUFFIX,
+    OCV_COLUMN,
     RELAX_COLUMN,
     SOC_COLUMN,
     lowpass_column,
@@ -83,7 +90,8 @@ class FuzzySocObserver:
     Parameters
     ----------
     model
-        A fitted :class:`~nrmm.battery.models.cell.LmnCellModel` with the SoC in its input space.
+        A fitted :class:`~nrmm.battery.models.cell.LmnCellModel` with the SoC, or an OCV curve
+        at the SoC on a network without output feedback, in its input space.
     process_noise, measurement_noise, validity_at, gain_blending
         See :func:`design_observer` (defaults: section 3.7.1, ``Q = I``, ``R = 25000``).
     voltage_margin
@@ -250,14 +258,17 @@ class FuzzySocObserver:
         previous = int(d.validity_at == "previous")
         startup = int(self.startup_gain)
         icfg = np.array(
-            [d.n_output, d.soc_index, net.max_lag, previous, startup, self.startup_iterations],
+            [
+                d.n_output, d.soc_index, net.max_lag, previous, startup, self.startup_iterations,
+                int(d.ocv_in_q),
+            ],
             np.int64,
-        )
+        )  # fmt: skip
         return tuple(
             np.ascontiguousarray(a)
             for a in (
-                d.a_row, d.b_row, d.K, d.C, d.Q, d.P[:, d.soc_index, d.soc_index], d.shared_A,
-                d.centers, d.inv_sigma2,
+                d.a_row, d.b_row, d.K, d.C_linear, d.ocv_coef, d.ocv_soc, d.ocv_norm, d.Q,
+                d.P[:, d.soc_index, d.soc_index], d.shared_A, d.centers, d.inv_sigma2,
                 bank.part_sig, bank.kind, bank.param, bank.low, bank.span,
                 bank.reg_sig, bank.reg_lag, cfg, icfg,
             )
@@ -311,11 +322,12 @@ def _knee_base(name: str) -> str:
 
 
 def _signal_names(net) -> tuple[str, ...]:
-    """The signals the network reads, each knee product after the signal it multiplies (which
-    is computed even where the network does not read it by itself)."""
+    """The signals the network reads but the SoC and the OCV curve (the kernel's state), each
+    knee product after the signal it multiplies (which is computed even where the network does
+    not read it by itself)."""
     names: list[str] = []
     for column in [t.column for t in net.inputs] + list(net.partition_columns):
-        if column == SOC_COLUMN or column in names:
+        if column in (SOC_COLUMN, OCV_COLUMN) or column in names:
             continue
         if column != KNEE_COLUMN and column.endswith(KNEE_SUFFIX):
             base = _knee_base(column)
@@ -332,7 +344,7 @@ def _signal_bank(model) -> SignalBank:
     scale = {c: net.scalers.get(c, (0.0, 1.0)) for c in names}  # a base alone: raw units
     reg_sig, reg_lag = [], []
     for term in net.inputs:
-        if term.column == SOC_COLUMN:
+        if term.column in (SOC_COLUMN, OCV_COLUMN):  # the observer's state, in the kernel
             continue
         for j in range(term.delay, term.delay + term.order + 1):
             reg_sig.append(names.index(term.column))

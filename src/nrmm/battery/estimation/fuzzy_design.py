@@ -21,9 +21,38 @@ regressors and the constant 1.
   lags only, ``L = d_s + m_s + 1``, ``A`` is the shared integrator/shift and the output
   equation is local, ``y(k) = Σ Φ_i (C_i x(k) + D_i u(k))`` with ``C_i = b_{s,i}/span`` at the
   SoC lags: the local OCV slope. The low-passed currents are exogenous inputs in ``D_i u``.
+* **An OCV curve in Q in place of the SoC** (:data:`~nrmm.battery.models.features.OCV_COLUMN`,
+  the ``panasonic18650pf`` preset; ``n = 0`` only, a network with output feedback is
+  refused): the state is the SoC and its lags as for ``n = 0`` (``L`` the largest ``d + m + 1``
+  of the SoC and curve terms), and the output equation is nonlinear in it,
+  ``y(k) = Σ Φ_i (Σ_j b_{ocv,ij} g(s(k-j)) + D_i u(k))``: ``g(s) = (OCV(s) - low)/(high - low)``
+  the curve in the network's normalised units of that column, ``b_{ocv,ij}`` the local
+  coefficients of the term (:attr:`ObserverDesign.ocv_coef`). What is exact and what is not:
 
-In both cases the one-step output is ``ŷ(k) = Σ Φ_i (a_i x̂(k-1) + b_i u_aug(k))`` with
-``a_i = C_i A_i`` and ``b_i = C_i B_i`` (:attr:`ObserverDesign.a_row`, ``b_row``).
+  - the **prediction** evaluates ``g`` exactly at the a-priori SoC (the uncorrected observer
+    is the network's free run);
+  - the **online row** (covariance propagation, start-up gain) is ``b_{ocv,i} g'(ŝ)`` at the
+    a-priori estimate, the extended Kalman filter's linearisation; the iterated start-up
+    update relinearises it at every iterate;
+  - the **fixed local gains** (the DARE, one row per local model) use
+    ``C_i = b_{ocv,i} g'(s_i)`` at the local model's SoC centre ``s_i`` (the centre of its
+    partition in the SoC, in SoC fraction; the middle of the curve without the SoC in Z): a
+    local gain does not follow the curve's slope within its partition, only the blending of
+    the gains does;
+  - the validities' and the knee terms' own SoC derivatives are left out of every row.
+
+  An SoC term next to the curve adds its affine row (:attr:`ObserverDesign.C_linear`) to
+  both. The curve is piecewise linear between its points and held beyond them (``np.interp``,
+  as the network's feature); its slope ``g'(s)`` is that of the segment ``[s_j, s_{j+1})``
+  holding ``s`` (at a breakpoint the one to its right) and, beyond the curve's ends, of the end
+  segment: the held curve is flat there, but a flat row would leave an estimate outside the
+  curve uncorrectable (:func:`ocv_slopes` here,
+  :func:`~nrmm.battery.estimation.fuzzy_kernel.ocv_value_slope` in the kernel).
+
+In every case the one-step output is ``ŷ(k) = Σ Φ_i (a_i x̂(k-1) + b_i u_aug(k))`` with
+``a_i = C_i A_i`` and ``b_i = C_i B_i`` (:attr:`ObserverDesign.a_row`, ``b_row``), plus the
+curve's term ``Σ_j b_{ocv,ij} g(x⁻_j)`` at the a-priori state ``x⁻`` with an OCV curve (then
+``a_i``, ``b_i`` hold the SoC term's part only, zero without one).
 
 **Gains** (eq. 2.45-2.46): ``K_i = A_i P_i C_iᵀ (C_i P_i C_iᵀ + R)⁻¹`` with ``P_i`` the DARE
 solution of local model ``i`` (:func:`scipy.linalg.solve_discrete_are`). With ``Q = q I`` and
@@ -42,11 +71,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nrmm.battery.models.features import SOC_COLUMN
+from nrmm.battery.models.features import OCV_COLUMN, SOC_COLUMN
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.validity import centers_and_sigmas
 
-__all__ = ["GAIN_BLENDINGS", "ObserverDesign", "ProcessNoise", "design_observer", "local_slopes"]
+__all__ = [
+    "GAIN_BLENDINGS",
+    "ObserverDesign",
+    "ProcessNoise",
+    "design_observer",
+    "local_slopes",
+    "normalised_curve",
+    "ocv_slopes",
+    "soc_centers",
+]
 
 GAIN_BLENDINGS = ("validity", "mean")
 
@@ -85,6 +123,12 @@ class ObserverDesign:
     ``a_row`` when ``n ≥ 1``); ``soc_index`` the first SoC entry of the state; ``exo_columns``
     the regressor columns (of ``x_u`` of the network) that form ``u_aug`` before ``Δ``;
     ``slopes`` the local OCV slopes (normalised voltage per SoC fraction).
+
+    With an OCV curve in Q (``ocv_in_q``): ``C`` the rows the gains are designed with, at the
+    SoC centres ``soc_centers`` (M,); ``C_linear`` (M, n_x) the part of the output row linear
+    in the state (the SoC term's, zero without one; equal to ``C`` without a curve);
+    ``ocv_coef`` (M, n_x) the curve term's coefficient at each SoC lag; ``ocv_soc``,
+    ``ocv_norm`` the curve's SoC points and normalised voltages (a flat dummy without a curve).
     """
 
     A: np.ndarray
@@ -109,6 +153,12 @@ class ObserverDesign:
     slopes: np.ndarray
     centers: np.ndarray  # (M, φ) partition centres, normalised
     inv_sigma2: np.ndarray  # (M, φ) 1/σ²
+    C_linear: np.ndarray
+    ocv_coef: np.ndarray
+    ocv_soc: np.ndarray
+    ocv_norm: np.ndarray
+    soc_centers: np.ndarray
+    ocv_in_q: bool
 
     @property
     def n_x(self) -> int:
@@ -119,14 +169,65 @@ def local_slopes(model) -> np.ndarray:
     """Static OCV slope of each local model, normalised voltage per SoC fraction, (M,).
 
     ``Σ_j b_{s,ij} / (span (1 − Σ_j a_ij))``: the steady-state change of the local model's
-    output per unit SoC (for ``n = 0`` the denominator is 1).
+    output per unit SoC (for ``n = 0`` the denominator is 1). With an OCV curve in Q its term
+    adds ``Σ_j b_{ocv,ij} g'(s_i)``, the curve's slope at the local model's SoC centre
+    (:func:`soc_centers`): the row the local gains are designed with.
     """
     net = model.network_
     slices = net.parameter_slices()
-    low, high = net.scalers[SOC_COLUMN]
-    b = net.theta[:, slices[SOC_COLUMN]].sum(axis=1) / (high - low)
+    parts = []
+    if SOC_COLUMN in slices:
+        low, high = net.scalers[SOC_COLUMN]
+        parts.append(net.theta[:, slices[SOC_COLUMN]].sum(axis=1) / (high - low))
+    if OCV_COLUMN in slices:
+        points, values = normalised_curve(model)
+        slope = ocv_slopes(soc_centers(model), points, values)
+        parts.append(net.theta[:, slices[OCV_COLUMN]].sum(axis=1) * slope)
+    if not parts:
+        raise ValueError(_missing_soc_message(net))
+    b = parts[0] if len(parts) == 1 else parts[0] + parts[1]
     a = net.theta[:, : net.output_order].sum(axis=1)
     return b / np.maximum(1.0 - a, 1e-6)
+
+
+def soc_centers(model) -> np.ndarray:
+    """Each local model's SoC centre (fraction), (M,): the centre of its partition in the SoC,
+    from the normalised partition coordinates with the network's SoC range; without the SoC in
+    Z the middle of the OCV curve (of the unit range without a curve)."""
+    net = model.network_
+    if SOC_COLUMN in net.partition_columns:
+        centers, _ = centers_and_sigmas(net.lower, net.upper, net.k_sigma)
+        low, high = net.scalers[SOC_COLUMN]
+        return low + (high - low) * centers[:, net.partition_columns.index(SOC_COLUMN)]
+    curve = model.structure_.ocv_curve
+    middle = 0.5 if curve is None else 0.5 * (curve[0][0] + curve[0][-1])
+    return np.full(net.n_local_models, middle)
+
+
+def ocv_slopes(soc: np.ndarray, points: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``g'(soc)`` of the piecewise-linear curve ``(points, values)`` for an array of SoC: the
+    slope of the segment holding each (the rule of the module notes)."""
+    j = np.clip(np.searchsorted(points, soc, side="right") - 1, 0, points.size - 2)
+    return (values[j + 1] - values[j]) / (points[j + 1] - points[j])
+
+
+def normalised_curve(model) -> tuple[np.ndarray, np.ndarray]:
+    """The SoC points of the model's OCV curve and its voltages in the network's normalised
+    units of :data:`~nrmm.battery.models.features.OCV_COLUMN`."""
+    curve = model.structure_.ocv_curve
+    if curve is None:
+        raise ValueError(f"{OCV_COLUMN} is in Q but the model's structure has no ocv_curve")
+    low, high = model.network_.scalers[OCV_COLUMN]
+    points = np.ascontiguousarray(curve[0], float)
+    return points, np.ascontiguousarray((np.asarray(curve[1], float) - low) / (high - low))
+
+
+def _missing_soc_message(net) -> str:
+    return (
+        f"the fuzzy observer needs the SoC ({SOC_COLUMN!r}) or an OCV curve at the SoC "
+        f"({OCV_COLUMN!r}) in the input space Q (structures gamma3..gamma5, panasonic18650pf, "
+        f"panasonic18650pf-soc); the model's inputs are {[t.column for t in net.inputs]}"
+    )
 
 
 def design_observer(
@@ -150,23 +251,37 @@ def design_observer(
     if gain_blending not in GAIN_BLENDINGS:
         raise ValueError(f"gain_blending: expected one of {GAIN_BLENDINGS}, got {gain_blending!r}")
     terms = {t.column: t for t in net.inputs}
-    if SOC_COLUMN not in terms:
+    has_soc, has_ocv = SOC_COLUMN in terms, OCV_COLUMN in terms
+    if not (has_soc or has_ocv):
+        raise ValueError(_missing_soc_message(net))
+    n, theta, m_models = net.output_order, net.theta, net.n_local_models
+    if has_ocv and n >= 1:
         raise ValueError(
-            f"the fuzzy observer needs the SoC ({SOC_COLUMN!r}) in the input space Q "
-            f"(structures gamma3..gamma5, panasonic18650pf-soc; an OCV curve in its place is "
-            f"not supported); the model's inputs are {list(terms)}"
+            f"the fuzzy observer runs an OCV curve in Q ({OCV_COLUMN!r}) only on a network "
+            f"without output feedback (output_order 0); the model has output_order {n}"
+        )
+    if OCV_COLUMN in net.partition_columns:
+        raise ValueError(
+            f"the fuzzy observer cannot partition by the OCV curve ({OCV_COLUMN!r} in Z); "
+            f"the model's partition space is {list(net.partition_columns)}"
         )
     if not measurement_noise > 0.0:
         raise ValueError(f"measurement_noise: expected R > 0, got {measurement_noise}")
-    n, theta, m_models = net.output_order, net.theta, net.n_local_models
     slices = net.parameter_slices()
-    d_s, m_s = terms[SOC_COLUMN].delay, terms[SOC_COLUMN].order
-    lags = max(1, d_s + m_s) if n >= 1 else d_s + m_s + 1
+    soc_terms = [terms[c] for c in (SOC_COLUMN, OCV_COLUMN) if c in terms]
+    d_s, m_s = (terms[SOC_COLUMN].delay, terms[SOC_COLUMN].order) if has_soc else (0, -1)
+    if n >= 1:
+        lags = max(1, d_s + m_s)
+    else:
+        lags = max(t.delay + t.order + 1 for t in soc_terms)
     n_x = n + lags
-    s_low, s_high = net.scalers[SOC_COLUMN]
+    s_low, s_high = net.scalers.get(SOC_COLUMN, (0.0, 1.0))  # the unit range: SoC nowhere
     span = s_high - s_low
-    b_soc = theta[:, slices[SOC_COLUMN]] / span  # b_{s,j} per physical SoC, j = d_s .. d_s+m_s
-    soc_cols = np.arange(slices[SOC_COLUMN].start, slices[SOC_COLUMN].stop) - n
+    b_soc = theta[:, slices[SOC_COLUMN]] / span if has_soc else np.zeros((m_models, 0))
+    soc_cols = np.concatenate([
+        np.arange(slices[c].start, slices[c].stop) - n for c in (SOC_COLUMN, OCV_COLUMN)
+        if c in terms
+    ])  # fmt: skip
     exo_columns = np.setdiff1d(np.arange(net.n_parameters - n), soc_cols)
     n_u = exo_columns.size + 1
     shared = _shared_transition(n, lags)
@@ -174,6 +289,7 @@ def design_observer(
     b_row[:, :-1] = theta[:, n:][:, exo_columns]  # eq. 2.37
     b_row[:, -2] -= b_soc.sum(axis=1) * s_low  # normalisation of the SoC input, in the bias
     C = np.zeros((m_models, n_x))
+    ocv_coef = np.zeros((m_models, n_x))
     if n >= 1:
         a_row = np.zeros((m_models, n_x))
         a_row[:, :n] = theta[:, :n]  # a_{1..n,i}, eq. 2.36
@@ -189,24 +305,36 @@ def design_observer(
         C[:, d_s : d_s + m_s + 1] = b_soc  # y = C_i x(k) + D_i u(k)
         a_row = C @ shared
         b_row[:, -1] = C[:, 0]  # Δ(k) enters s(k) only
+        if has_ocv:  # y = Σ_j b_{ocv,ij} g(s(k-j)) + C_i x(k) + D_i u(k)
+            d_o, m_o = terms[OCV_COLUMN].delay, terms[OCV_COLUMN].order
+            ocv_coef[:, d_o : d_o + m_o + 1] = theta[:, slices[OCV_COLUMN]]
     A = np.repeat(shared[None], m_models, axis=0)
     B = np.zeros((m_models, n_x, n_u))
     B[:, n, -1] = 1.0  # t_s/Q_c of eq. 2.37 (Δ already holds it)
     if n >= 1:
         A[:, 0, :] = a_row
         B[:, 0, :] = b_row
+    centres = soc_centers(model)
+    if has_ocv:
+        ocv_soc, ocv_norm = normalised_curve(model)
+        C_gain = C + ocv_coef * ocv_slopes(centres, ocv_soc, ocv_norm)[:, None]
+    else:
+        ocv_soc, ocv_norm = np.array([0.0, 1.0]), np.zeros(2)  # unused by the kernel
+        C_gain = C
     slopes = local_slopes(model)
     Q = _local_process_noise(process_noise, n, n_x, slopes)
     R = float(measurement_noise)
-    K, P, undetectable = _local_gains(A, C, Q, R)
+    K, P, undetectable = _local_gains(A, C_gain, Q, R)
     if gain_blending == "mean":
         K = np.repeat(K.mean(axis=0, keepdims=True), m_models, axis=0)
     centers, sigmas = centers_and_sigmas(net.lower, net.upper, net.k_sigma)
     return ObserverDesign(
-        A=A, B=B, C=C, K=K, P=P, Q=Q, R=R, a_row=a_row, b_row=b_row, shared_A=shared,
+        A=A, B=B, C=C_gain, K=K, P=P, Q=Q, R=R, a_row=a_row, b_row=b_row, shared_A=shared,
         n_output=n, soc_index=n, soc_lags=lags, soc_low=s_low, soc_span=span,
         exo_columns=exo_columns, validity_at=validity_at, gain_blending=gain_blending,
         undetectable=undetectable, slopes=slopes, centers=centers, inv_sigma2=1.0 / sigmas**2,
+        C_linear=C, ocv_coef=ocv_coef, ocv_soc=ocv_soc, ocv_norm=ocv_norm, soc_centers=centres,
+        ocv_in_q=has_ocv,
     )  # fmt: skip
 
 

@@ -31,9 +31,18 @@ on (latched until the next reset) the blended local gains. During the start-up o
 without output states the measurement update is iterated (Gauss-Newton, the iterated extended
 Kalman update, :func:`_iterated_update`): at a wrong guess where the local OCV is steep the
 linearised first correction stops short while the covariance collapses, and the estimate then
-crawls for an hour. **Bounds**: a corrected state is
-projected onto the box ``[-m, 1 + m]`` for the SoC entries and the plausible normalised voltage
-range for the output entries (estimate projection; the covariance is not changed).
+crawls for an hour. **Bounds**: a corrected state is projected onto the box ``[-m, 1 + m]``
+for the SoC entries and the plausible normalised voltage range for the output entries
+(estimate projection; the covariance is not changed).
+
+**An OCV curve in Q** (``n = 0``): each local model's output adds ``Σ_j b_{ocv,ij} g(x⁻_j)``,
+the curve at the a-priori SoC states (exact: the free run), and the output row ``C̄`` of the
+covariance propagation and of the start-up gain is the blended ``C_i + b_{ocv,i} g'(x⁻)`` at
+the a-priori estimate (the extended Kalman filter's row); the iterated update evaluates ``h``
+and its row at every iterate. The local steady-state gains stay those designed at the local
+models' SoC centres (:mod:`~nrmm.battery.estimation.fuzzy_design`). The curve's value and
+segment slope (:func:`ocv_value_slope`) are compiled here, not in a module of their own:
+numba's cache does not notice a change of a compiled function in another file.
 
 Compiled because a Python loop of these few hundred flops costs tens of microseconds per
 sample, and a BMS runs it every sample; the batch run
@@ -58,6 +67,7 @@ __all__ = [
     "SCAL_HANDED_OVER",
     "observer_run",
     "observer_sample",
+    "ocv_value_slope",
 ]
 
 KIND_CURRENT, KIND_LOWPASS, KIND_RELAX, KIND_HYST, KIND_TEMPERATURE = range(5)
@@ -71,6 +81,7 @@ CFG_SOC_LOW, CFG_SOC_SPAN, CFG_R, CFG_SOC_MARGIN, CFG_HANDOVER, CFG_Y_MIN, CFG_Y
 CFG_KNEE_SOC = 14  # s_0 of the knee factor (features.knee_factor); 0 without knee terms
 # entries of the integer configuration vector ``icfg``
 ICFG_N_OUTPUT, ICFG_SOC_INDEX, ICFG_MAX_LAG, ICFG_PREVIOUS, ICFG_STARTUP, ICFG_ITERATIONS = range(6)
+ICFG_OCV = 6  # 1: an OCV curve in Q (ocv_coef, ocv_soc, ocv_norm), 0: none (arrays unused)
 # entries of the scalar state ``scal``
 SCAL_SEEN, SCAL_V_HAT, SCAL_SOC_SD, SCAL_HANDED_OVER = range(4)
 
@@ -124,6 +135,28 @@ def _update_features(
 
 
 @njit(cache=True, nogil=True)
+def ocv_value_slope(soc, points, values):
+    """``(g(soc), g'(soc))`` of the piecewise-linear curve ``(points, values)``: the value as
+    ``np.interp`` (held at the end values beyond the points), the slope of the segment
+    ``[s_j, s_{j+1})`` holding ``soc`` (at a breakpoint the one to its right), beyond the ends
+    that of the end segment (:mod:`~nrmm.battery.estimation.fuzzy_design`)."""
+    last = points.size - 1
+    if soc <= points[0]:
+        return values[0], (values[1] - values[0]) / (points[1] - points[0])
+    if soc >= points[last]:
+        return values[last], (values[last] - values[last - 1]) / (points[last] - points[last - 1])
+    low, high = 0, last  # points[low] <= soc < points[high]
+    while high - low > 1:
+        mid = (low + high) // 2
+        if points[mid] <= soc:
+            low = mid
+        else:
+            high = mid
+    slope = (values[high] - values[low]) / (points[high] - points[low])
+    return slope * (soc - points[low]) + values[low], slope
+
+
+@njit(cache=True, nogil=True)
 def _matvec(A, x):
     """``A @ x`` as plain loops: the matrices here are tiny, a BLAS call costs more."""
     out = np.zeros(A.shape[0])
@@ -159,13 +192,16 @@ def _sandwich(A, P, Q):
 @njit(cache=True, nogil=True)
 def observer_sample(
     x, P, hist, filt, scal,
-    a_row, b_row, K, C, Q, p_steady, shared, centers, inv_sigma2, part_sig,
-    sig_kind, sig_param, sig_low, sig_span, reg_sig, reg_lag, cfg, icfg,
+    a_row, b_row, K, C, ocv_coef, ocv_soc, ocv_norm, Q, p_steady, shared, centers, inv_sigma2,
+    part_sig, sig_kind, sig_param, sig_low, sig_span, reg_sig, reg_lag, cfg, icfg,
     current, voltage, temperature, dt, correct,
 ):  # fmt: skip
     """One sample; updates the state arrays in place, returns ``(soc, soc_sd, v_hat, flags)``.
 
-    ``soc`` is the internal (unbounded) SoC; ``v_hat`` the a-priori voltage in V.
+    ``soc`` is the internal (unbounded) SoC; ``v_hat`` the a-priori voltage in V. ``C`` holds
+    the output rows' part linear in the state; with an OCV curve (``icfg[ICFG_OCV]``)
+    ``ocv_coef`` (M, n_x) the curve term's coefficient at each SoC state, ``ocv_soc`` and
+    ``ocv_norm`` the curve's SoC points and normalised voltages.
     """
     n_x = x.size
     n = icfg[ICFG_N_OUTPUT]
@@ -217,6 +253,13 @@ def observer_sample(
     y_hat = p_ss = 0.0
     k_bar, c_bar, a_blend = np.zeros(n_x), np.zeros(n_x), np.zeros(n_x)
     q_bar = np.zeros((n_x, n_x))
+    has_ocv = icfg[ICFG_OCV] == 1
+    if has_ocv:  # the curve at the a-priori SoC states, its row linearised there
+        for r in range(n_x):
+            g, slope = ocv_value_slope(x_prior[r], ocv_soc, ocv_norm)
+            for i in range(m_models):
+                local[i] += ocv_coef[i, r] * g
+                c_bar[r] += phi[i] * ocv_coef[i, r] * slope
     for i in range(m_models):
         w = phi[i]
         y_hat += w * local[i]  # eq. 2.43-2.44
@@ -254,7 +297,8 @@ def observer_sample(
         if iterate:  # start-up without output states: relinearise at the estimate
             x_post, k_bar, c_bar = _iterated_update(
                 x_prior, p_prior, y_meas, C, b_row, u, hist, lag, x[s_idx], part_sig, centers,
-                inv_sigma2, cfg, s_idx, icfg[ICFG_ITERATIONS],
+                inv_sigma2, cfg, s_idx, icfg[ICFG_ITERATIONS], has_ocv, ocv_coef, ocv_soc,
+                ocv_norm,
             )  # fmt: skip
         else:
             x_post = x_prior + k_bar * (y_meas - y_hat)  # eq. 2.42
@@ -292,12 +336,15 @@ def _validities(soc, hist, lag, part_sig, centers, inv_sigma2, cfg):
 @njit(cache=True, nogil=True)
 def _iterated_update(
     x_prior, p_prior, y_meas, C, b_row, u, hist, lag, soc_previous, part_sig, centers,
-    inv_sigma2, cfg, s_idx, iterations,
+    inv_sigma2, cfg, s_idx, iterations, has_ocv, ocv_coef, ocv_soc, ocv_norm,
 ):  # fmt: skip
     """The iterated (Gauss-Newton) measurement update of a network without output states:
     ``x_{j+1} = x⁻ + K_j (y − h(x_j) − H_j (x⁻ − x_j))``, ``K_j = P⁻ H_jᵀ / (H_j P⁻ H_jᵀ + R)``
     with ``h(x) = Σ Φ_i(x) (C_i x + D_i u)`` and ``H_j = Σ Φ_i(x_j) C_i`` at the iterate (the
-    first iterate is the plain update). Returns the estimate, the last gain and output row."""
+    first iterate is the plain update); with an OCV curve ``h`` adds ``Σ Φ_i(x) b_{ocv,i} g(x)``
+    and ``H_j`` its row ``Σ Φ_i(x_j) b_{ocv,i} g'(x_j)`` (the validities' own SoC derivative is
+    left out of ``H_j``, as without a curve). Returns the estimate, the last gain and output
+    row."""
     n_x, m_models, n_u = x_prior.size, C.shape[0], b_row.shape[1]
     exo = np.zeros(m_models)  # D_i u: every regressor but the SoC's
     for i in range(m_models):
@@ -316,6 +363,13 @@ def _iterated_update(
                 local += C[i, r] * x_j[r]
                 h[r] += phi[i] * C[i, r]
             y_j += phi[i] * local
+        if has_ocv:
+            for r in range(n_x):
+                g, slope = ocv_value_slope(x_j[r], ocv_soc, ocv_norm)
+                for i in range(m_models):
+                    w = phi[i] * ocv_coef[i, r]
+                    y_j += w * g
+                    h[r] += w * slope
         pc = _matvec(p_prior, h)
         residual, s = y_meas - y_j, cfg[CFG_R]
         for r in range(n_x):
@@ -362,15 +416,16 @@ def _finish(x, P, x_new, scal, seen, s_idx, v_hat, flags):
 @njit(cache=True, nogil=True)
 def observer_run(
     x, P, hist, filt, scal,
-    a_row, b_row, K, C, Q, p_steady, shared, centers, inv_sigma2, part_sig,
-    sig_kind, sig_param, sig_low, sig_span, reg_sig, reg_lag, cfg, icfg,
+    a_row, b_row, K, C, ocv_coef, ocv_soc, ocv_norm, Q, p_steady, shared, centers, inv_sigma2,
+    part_sig, sig_kind, sig_param, sig_low, sig_span, reg_sig, reg_lag, cfg, icfg,
     current, voltage, temperature, dt, correct, out, flags,
 ):  # fmt: skip
     """:func:`observer_sample` for every row; ``out`` (N, 3): SoC, its SD, ``v_hat``."""
     for k in range(current.size):
         soc, sd, v_hat, f = observer_sample(
-            x, P, hist, filt, scal, a_row, b_row, K, C, Q, p_steady, shared, centers, inv_sigma2,
-            part_sig, sig_kind, sig_param, sig_low, sig_span, reg_sig, reg_lag, cfg, icfg,
+            x, P, hist, filt, scal, a_row, b_row, K, C, ocv_coef, ocv_soc, ocv_norm, Q, p_steady,
+            shared, centers, inv_sigma2, part_sig, sig_kind, sig_param, sig_low, sig_span,
+            reg_sig, reg_lag, cfg, icfg,
             current[k], voltage[k], temperature[k], dt[k], correct,
         )  # fmt: skip
         out[k, 0] = soc
