@@ -1,9 +1,10 @@
 """``nrmm battery estimate``: a model + a measurement file -> SoC trajectory and its error.
 
-``--method fuzzy`` (the fuzzy observer of section 2.6.2 on an LMN model with the SoC in its
-input space), ``ekf`` (extended Kalman filter on an ``ecm2rc`` model) or ``coulomb`` (coulomb
-counting with the model's capacity, optional extra sensor offset). The file is split at gaps
-and resampled to the model's ``dt_s`` (as ``battery validate``); the SoC is carried across gaps.
+``--method fuzzy`` (the fuzzy observer of section 2.6.2 on an LMN model with the SoC, or an OCV
+curve at the SoC without output feedback, in its input space), ``ekf`` (extended Kalman filter
+on an ``ecm2rc`` model) or ``coulomb`` (coulomb counting with the model's capacity, optional
+extra sensor offset). The file is split at gaps and resampled to the model's ``dt_s`` (as
+``battery validate``); the SoC is carried across gaps.
 With a reference SoC (lab tables, Panasonic files with the capacity) the errors are reported.
 """
 

@@ -306,8 +306,9 @@ GAMMA5 = LmnStructure(
 # * no hysteresis partition: below 10 degC the cycles have no regenerative charge, so a charge
 #   half would be empty at 0 degC; it gained nothing on the held-out cycles on average.
 # The two differ in the SoC's way into Q. PANASONIC_18650PF_SOC has the SoC itself (each local
-# model affine in it), what the fuzzy observer's design needs. PANASONIC_18650PF has the
-# measured OCV curve at the SoC instead (the mean of the C/20 test's branches, shipped as
+# model affine in it), the form the fuzzy observer was designed on (it runs the curve too, its
+# gains designed on the curve's slope at each local model's SoC centre). PANASONIC_18650PF has
+# the measured OCV curve at the SoC instead (the mean of the C/20 test's branches, shipped as
 # package data) and Shepherd's knee products κ·i, κ·i_30s (s_0 0.1): a local model's SoC
 # response takes the curve's shape and its resistance rises towards empty, where local models
 # affine in the SoC extrapolate from the lowest SoC their temperature's data reached. On the
