@@ -311,7 +311,7 @@ def _to_current(
     if column.endswith(KNEE_SUFFIX):  # κ(SoC) · x: the product rule
         base = column.removesuffix(KNEE_SUFFIX)
         x = sens.frame[base].to_numpy(float)
-        knee = knee_factor(sens.frame[SOC_COLUMN].to_numpy(float), model.structure_.knee_soc)
+        knee = knee_factor(sens.frame[SOC_COLUMN].to_numpy(float), _knee_soc(model))
         through_soc = bar * x * _soc_slope(model, KNEE_COLUMN, sens)
         return _to_current(model, base, bar * knee, current, sens) + _to_current(
             model, SOC_COLUMN, through_soc, current, sens
@@ -351,12 +351,22 @@ def _soc_slope(model: LmnCellModel, column: str, sens: Sensitivities) -> np.ndar
     ``κ = s_0/(max(SoC, -s_0/2) + s_0)``."""
     soc = sens.frame[SOC_COLUMN].to_numpy(float)
     if column == OCV_COLUMN:
-        points, volts = (np.asarray(v) for v in model.structure_.ocv_curve)
+        curve = model.structure_.ocv_curve
+        if curve is None:
+            raise ValueError(f"doe: the model reads {OCV_COLUMN} but has no ocv_curve")
+        points, volts = (np.asarray(v) for v in curve)
         segment = np.clip(np.searchsorted(points, soc, side="right") - 1, 0, points.size - 2)
         slope = np.diff(volts)[segment] / np.diff(points)[segment]
         return np.where((soc < points[0]) | (soc > points[-1]), 0.0, slope)
-    s0 = model.structure_.knee_soc
+    s0 = _knee_soc(model)
     return np.where(soc > -0.5 * s0, -s0 / (np.maximum(soc, -0.5 * s0) + s0) ** 2, 0.0)
+
+
+def _knee_soc(model: LmnCellModel) -> float:
+    s0 = model.structure_.knee_soc
+    if s0 is None:
+        raise ValueError("doe: the model reads knee terms but has no knee_soc")
+    return float(s0)
 
 
 def _span(net: Any, column: str) -> float:

@@ -313,42 +313,53 @@ GAMMA5 = LmnStructure(
 # response takes the curve's shape and its resistance rises towards empty, where local models
 # affine in the SoC extrapolate from the lowest SoC their temperature's data reached. On the
 # folds: 0.80 / 1.12 % mean held-out NRMSE against 1.11 / 1.50 % (PANASONIC_18650PF_SOC).
-_PANASONIC_COMMON = {
-    "partitions": (PartitionTerm(SOC_COLUMN, 0.4), PartitionTerm(TEMPERATURE, 0.4)),
-    "output_order": 0,
-    "zero_current_A": 0.1,
-    "lowpass_time_constants_s": (3.0, 30.0, 300.0),
-}
 _PANASONIC_DYNAMICS = (
     InputTerm(CURRENT, 0, delay=1),
     *(InputTerm(lowpass_column(tau), 0, delay=1) for tau in (3.0, 30.0, 300.0)),
 )
-PANASONIC_18650PF_SOC = LmnStructure(
+
+
+def _panasonic(
+    name: str,
+    inputs: tuple[InputTerm, ...],
+    description: str,
+    knee_soc: float | None = None,
+    ocv_curve: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
+) -> LmnStructure:
+    """A Panasonic structure: what both share (Z, no feedback, the low passes) and ``inputs``."""
+    return LmnStructure(
+        name,
+        inputs=inputs,
+        partitions=(PartitionTerm(SOC_COLUMN, 0.4), PartitionTerm(TEMPERATURE, 0.4)),
+        output_order=0,
+        zero_current_A=0.1,
+        description=description,
+        lowpass_time_constants_s=(3.0, 30.0, 300.0),
+        knee_soc=knee_soc,
+        ocv_curve=ocv_curve,
+    )
+
+
+PANASONIC_18650PF_SOC = _panasonic(
     "panasonic18650pf-soc",
-    inputs=(InputTerm(SOC_COLUMN, 0), *_PANASONIC_DYNAMICS),
-    description=(
-        "Panasonic 18650PF, SoC in Q (the fuzzy observer's form): Z = [SoC, cell temperature] "
-        "(k_σ 0.4), Q = [SoC, current (d=1), current low-passed at 3/30/300 s (d=1)], no output "
-        "feedback"
-    ),
-    **_PANASONIC_COMMON,
+    (InputTerm(SOC_COLUMN, 0), *_PANASONIC_DYNAMICS),
+    "Panasonic 18650PF, SoC in Q (the fuzzy observer's form): Z = [SoC, cell temperature] "
+    "(k_σ 0.4), Q = [SoC, current (d=1), current low-passed at 3/30/300 s (d=1)], no output "
+    "feedback",
 )
-PANASONIC_18650PF = LmnStructure(
+PANASONIC_18650PF = _panasonic(
     "panasonic18650pf",
-    inputs=(
+    (
         InputTerm(OCV_COLUMN, 0),
         *_PANASONIC_DYNAMICS,
         InputTerm(knee_column(CURRENT), 0, delay=1),
         InputTerm(knee_column(lowpass_column(30.0)), 0, delay=1),
     ),
+    "Panasonic 18650PF preset: Z = [SoC, cell temperature] (k_σ 0.4), Q = [the C/20 OCV "
+    "curve at the SoC, current (d=1), current low-passed at 3/30/300 s (d=1), knee products "
+    "κ·i, κ·i_30s (d=1, s_0 0.1)], no output feedback",
     knee_soc=0.1,
     ocv_curve=read_ocv_curve(PANASONIC_OCV_CURVE_FILE),
-    description=(
-        "Panasonic 18650PF preset: Z = [SoC, cell temperature] (k_σ 0.4), Q = [the C/20 OCV "
-        "curve at the SoC, current (d=1), current low-passed at 3/30/300 s (d=1), knee products "
-        "κ·i, κ·i_30s (d=1, s_0 0.1)], no output feedback"
-    ),
-    **_PANASONIC_COMMON,
 )
 
 # The plant's cell (nrmm.powertrain.lmn_pack): the Panasonic preset's local equivalent circuits
