@@ -268,13 +268,10 @@ def small_feedback_free_model() -> LmnCellModel:
     return LmnCellModel.from_parts(net, structure, 0.0046, None, 0.99)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("prior", [0.0, 1e-2])
-def test_gradient_of_a_feedback_free_model_matches_central_differences(prior):
-    model = small_feedback_free_model()
-    u = _design(seed=4)
+def _gradient_gap(model, u: np.ndarray, prior: float, h: float = 1e-4) -> float:
+    """Largest gap of the adjoint gradient of log det to central differences at every seventh
+    sample, relative to the largest difference quotient."""
     _, grad = log_det_and_gradient(model, u, 0.2, prior_information=prior)
-    h = 1e-4
     samples = np.arange(0, u.size, 7)
     fd = np.empty(samples.size)
     for n, r in enumerate(samples):
@@ -283,7 +280,15 @@ def test_gradient_of_a_feedback_free_model_matches_central_differences(prior):
         plus = log_det_and_gradient(model, u + d, 0.2, gradient=False, prior_information=prior)[0]
         minus = log_det_and_gradient(model, u - d, 0.2, gradient=False, prior_information=prior)[0]
         fd[n] = (plus - minus) / (2 * h)
-    assert np.max(np.abs(grad[samples] - fd)) / np.max(np.abs(fd)) < 1e-5
+    return float(np.max(np.abs(grad[samples] - fd)) / np.max(np.abs(fd)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("prior", [0.0, 1e-2])
+def test_gradient_of_a_feedback_free_model_matches_central_differences(prior):
+    model = small_feedback_free_model()
+    u = _design(seed=4)
+    assert _gradient_gap(model, u, prior) < 1e-5
 
 
 def test_a_weak_prior_makes_a_short_sequence_designable():
@@ -337,14 +342,4 @@ def small_curve_and_knee_model() -> LmnCellModel:
 def test_gradient_through_the_ocv_curve_and_the_knee_terms_matches_central_differences():
     model = small_curve_and_knee_model()
     u = _design(seed=6)
-    _, grad = log_det_and_gradient(model, u, 0.2, prior_information=1e-2)
-    h = 1e-4
-    samples = np.arange(0, u.size, 7)
-    fd = np.empty(samples.size)
-    for n, r in enumerate(samples):
-        d = np.zeros(u.size)
-        d[r] = h
-        plus = log_det_and_gradient(model, u + d, 0.2, gradient=False, prior_information=1e-2)[0]
-        minus = log_det_and_gradient(model, u - d, 0.2, gradient=False, prior_information=1e-2)[0]
-        fd[n] = (plus - minus) / (2 * h)
-    assert np.max(np.abs(grad[samples] - fd)) / np.max(np.abs(fd)) < 1e-5
+    assert _gradient_gap(model, u, 1e-2) < 1e-5
