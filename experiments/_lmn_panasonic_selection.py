@@ -94,7 +94,8 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
     (name: (structure, LmnCellModel keyword arguments, weight of the pulse-test records)).
 
     The first is the preset (the default of ``nrmm battery identify``): the C/20 OCV curve in
-    Q with the knee products. The second is the structure with the SoC itself in Q
+    Q with the knee products; the next vary its knee (s_0, the products of every low pass) and
+    the pulse tests' weight. Then the structure with the SoC itself in Q
     (``panasonic18650pf-soc``, the fuzzy observer's form, the preset before the curve); the
     others vary one of its choices, aimed at what it leaves: a bias on the drive cycles that
     the pulse tests' rests pull one way (the pulse-test weights), slow polarisation beyond
@@ -119,6 +120,19 @@ def candidates() -> dict[str, tuple[Any, dict[str, Any], float]]:
     knee_currents = ("current_A", lowpass_column(30.0))
     return {
         "preset": (PANASONIC_18650PF, {}, 1.0),
+        **{
+            f"preset, knee s_0 {s0:g}": (PANASONIC_18650PF.with_changes(knee_soc=s0), {}, 1.0)
+            for s0 in (0.05, 0.2)
+        },
+        "preset + κ·i_3s, κ·i_300s": (
+            _with_terms(
+                PANASONIC_18650PF,
+                *(InputTerm(knee_column(lowpass_column(t)), 0, delay=1) for t in (3.0, 300.0)),
+            ),
+            {},
+            1.0,
+        ),
+        "preset, pulse tests weighted 0.5": (PANASONIC_18650PF, {}, 0.5),
         "SoC in Q": (soc_preset, {}, 1.0),
         "SoC in Q, drive cycles only": (soc_preset, {}, 0.0),
         "SoC in Q, pulse tests weighted 0.5": (soc_preset, {}, 0.5),
