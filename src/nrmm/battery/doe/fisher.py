@@ -54,7 +54,9 @@ from nrmm.battery.models.features import (
     RELAX_COLUMN,
     SOC_COLUMN,
     knee_factor,
+    knee_factor_slope,
     lowpass_column,
+    ocv_curve_slope,
 )
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.recursion import solve_ltv_recursion
@@ -354,12 +356,9 @@ def _soc_slope(model: LmnCellModel, column: str, sens: Sensitivities) -> np.ndar
         curve = model.structure_.ocv_curve
         if curve is None:
             raise ValueError(f"doe: the model reads {OCV_COLUMN} but has no ocv_curve")
-        points, volts = (np.asarray(v) for v in curve)
-        segment = np.clip(np.searchsorted(points, soc, side="right") - 1, 0, points.size - 2)
-        slope = np.diff(volts)[segment] / np.diff(points)[segment]
-        return np.where((soc < points[0]) | (soc > points[-1]), 0.0, slope)
-    s0 = _knee_soc(model)
-    return np.where(soc > -0.5 * s0, -s0 / (np.maximum(soc, -0.5 * s0) + s0) ** 2, 0.0)
+        outside = (soc < curve[0][0]) | (soc > curve[0][-1])  # held flat there
+        return np.where(outside, 0.0, ocv_curve_slope(soc, curve))
+    return knee_factor_slope(soc, _knee_soc(model))
 
 
 def _knee_soc(model: LmnCellModel) -> float:

@@ -71,7 +71,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nrmm.battery.models.features import OCV_COLUMN, SOC_COLUMN
+from nrmm.battery.models.features import OCV_COLUMN, SOC_COLUMN, ocv_curve_slope
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.validity import centers_and_sigmas
 
@@ -207,8 +207,7 @@ def soc_centers(model) -> np.ndarray:
 def ocv_slopes(soc: np.ndarray, points: np.ndarray, values: np.ndarray) -> np.ndarray:
     """``g'(soc)`` of the piecewise-linear curve ``(points, values)`` for an array of SoC: the
     slope of the segment holding each (the rule of the module notes)."""
-    j = np.clip(np.searchsorted(points, soc, side="right") - 1, 0, points.size - 2)
-    return (values[j + 1] - values[j]) / (points[j + 1] - points[j])
+    return ocv_curve_slope(soc, (points, values))
 
 
 def normalised_curve(model) -> tuple[np.ndarray, np.ndarray]:

@@ -59,8 +59,10 @@ __all__ = [
     "hysteresis_state",
     "knee_column",
     "knee_factor",
+    "knee_factor_slope",
     "lowpass_column",
     "lowpass_current",
+    "ocv_curve_slope",
     "ocv_curve_value",
     "relaxation_input",
 ]
@@ -160,6 +162,24 @@ def ocv_curve_value(
     """The OCV ``curve = (soc points, volts)`` at ``soc``: linear between its points, held at
     its end values beyond them."""
     return np.interp(_vector(soc, "soc"), curve[0], curve[1])
+
+
+def ocv_curve_slope(soc: ArrayLike, curve: tuple[ArrayLike, ArrayLike]) -> np.ndarray:
+    """The slope of the segment of the piecewise-linear ``curve = (soc points, volts)`` that
+    holds each ``soc`` (``[s_j, s_{j+1})``, at a breakpoint the segment to its right), that of
+    the end segment beyond the points: where the curve is held flat (:func:`ocv_curve_value`)
+    its derivative is zero, and a caller that needs it says so."""
+    points, volts = (np.asarray(v, float) for v in curve)
+    j = np.clip(np.searchsorted(points, _vector(soc, "soc"), side="right") - 1, 0, points.size - 2)
+    return (volts[j + 1] - volts[j]) / (points[j + 1] - points[j])
+
+
+def knee_factor_slope(soc: ArrayLike, knee_soc: float) -> np.ndarray:
+    """``dκ/dSoC`` of :func:`knee_factor`: ``-s_0/(SoC + s_0)²``, zero where κ is held (SoC at
+    or below ``-s_0/2``)."""
+    s = _vector(soc, "soc")
+    floor = -0.5 * knee_soc
+    return np.where(s > floor, -knee_soc / (np.maximum(s, floor) + knee_soc) ** 2, 0.0)
 
 
 def knee_column(current_column: str) -> str:
