@@ -26,7 +26,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from nrmm.battery.models.cell import LmnCellModel, prepare_records
 from nrmm.battery.models.ecm import Ecm2RcModel
 from nrmm.battery.models.io import load_model, save_model
-from nrmm.battery.models.structures import PANASONIC_18650PF_SOC
+from nrmm.battery.models.structures import PANASONIC_18650PF
 from nrmm.signals import read_measurement
 
 OUT = Path("results/experiments/soc")
@@ -34,18 +34,13 @@ PANASONIC = Path(__file__).resolve().parents[2] / "shared" / "data" / "cells" / 
 PAN_DT = 0.1
 PAN_TEMPS = ("25degC", "10degC", "0degC")
 CAPACITY_AH = 2.794  # the C/20 capacity exp_lmn.py measures at 25 °C
-# The observer's cell model: the Panasonic structure with the SoC itself in Q (panasonic18650pf-
-# soc, the form the tuning below was made on; the observer also runs the panasonic18650pf preset
-# with its OCV curve in place of the SoC, its gains designed on the curve's slope at each local
-# model's SoC centre, but it has not been tuned or validated on it here). With knee terms (s_0
-# 0.1; κ, κ·i, κ·i_30s) the observer did better on the held-out drive cycle of both training
-# folds (`python tools/soc_knee_trial.py --fold 1|2`, from 50 % on records that start full), but
-# a tuning run with that structure (exp_soc.py at commit 7825f9b, interrupted after 29 of the 72
-# settings) was worse than without them on the tuning cycles at every setting it reached, and
-# under a ±1 % current offset some record never entered the 2 % band within 300 s: the gains
-# ignore the knee's SoC slope, which is largest where a record starts near empty. No knee terms
-# until the gains see the knee.
-OBSERVER_LMN = PANASONIC_18650PF_SOC
+# The observer's cell model: the Panasonic preset (the C/20 OCV curve in Q in place of the SoC,
+# and the knee products), the LMN experiment's choice. Its local gains are designed on the
+# curve's slope at each local model's SoC centre and its output row follows the curve, so the
+# knee that made the SoC form with knee terms fail its tuning (docs/soc-estimation.md) is seen.
+# On both training folds it beat the SoC form (panasonic18650pf-soc) at the SoC form's tuned
+# settings (`python tools/soc_model_trial.py --fold 1|2`).
+OBSERVER_LMN = PANASONIC_18650PF
 TUNING_CYCLES = ("Cycle_1", "Cycle_2", "Cycle_3")
 CHECK_CYCLE = "Cycle_4"
 FINAL_CYCLES = ("Cycle_1", "Cycle_2", "Cycle_3", "Cycle_4")

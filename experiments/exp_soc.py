@@ -1,7 +1,7 @@
 """Experiment: SoC estimation on the real Panasonic 18650PF cell, the virtual cell and module.
 
 Panasonic models: this experiment's own (``experiments/_soc_models.py``): the
-``panasonic18650pf-soc`` LMN (``_soc_models.OBSERVER_LMN``) and the ``ecm2rc`` baseline,
+``panasonic18650pf`` preset LMN (``_soc_models.OBSERVER_LMN``) and the ``ecm2rc`` baseline,
 fitted once on Cycle_1..3 (to tune the observers on) and once on Cycle_1..4 (to estimate the
 validation files with), at 0/10/25 °C. Reference SoC: coulomb-counted from the
 full charge at the start of each file. The validation files (HWFET/HWFTa, NN) are never used
@@ -25,14 +25,15 @@ it reads, its settings and the code version; ``--force`` recomputes):
 * ``module-soc``: Fig. 3.20/3.21 analog on the virtual module (the ``module`` stage's data):
   the fuzzy observer on the lab Γ5 through each Σ relation (cell current I / p, cell voltage
   (V − R I − V_off) / n, fitted on the random training set), Q = 0.01 .. 1 from SoC − 30 %, and
-  from SoC_init 0 % and 200 %, through the Σ chosen on the training signal. Writes
-  ``soc_extra.md`` and ``soc_module.png``.
+  from SoC_init 0 % and 200 %, through the Σ chosen on the training signal. Plot
+  ``soc_module.png``.
 * ``lab-temps``: the virtual cell at 20, 25, 30 °C (SoC validation, first 15 min), the lab Γ5
   (M = 30, ten temperatures) against the ``lab`` stage's Γ5, Q = 0.01 and 1, from SoC − 30 %.
-  Writes ``soc_extra.md`` and ``soc_lab_temps.png``.
+  Plot ``soc_lab_temps.png``.
 
-Writes ``results/experiments/soc/*.json``, the results page ``docs/results/soc.md`` and plots
-``soc_panasonic.png``, ``soc_lab.png``.
+Writes ``results/experiments/soc/*.json`` and two results pages, each rewritten only when one of
+its stages is run (with every stage of it that has a cached result): the Panasonic stages'
+``docs/results/soc.md`` and the others' ``docs/results/soc-lab.md``.
 Run: ``python experiments/exp_soc.py [--stage pan-tuning|pan-validation|pan-robustness|lab|
 module|thermal|module-soc|lab-temps|all] [--force]``.
 """
@@ -52,6 +53,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded B
 import _soc_lab_pages as pages
 import _soc_module as mod
 import _soc_panasonic as pan
+import _soc_panasonic_report as pan_report
 import numpy as np
 from _cache import cached_json, commits_of
 from _results import write_results_page
@@ -308,6 +310,16 @@ def stage_lab_temps() -> dict[str, Any]:
             "models": {k: str(v) for k, v in models.items()}, "cases": cases}  # fmt: skip
 
 
+def _write_page(slug: str, title: str, text: str, stage: str, results: dict) -> None:
+    figures = [p for p in OUT.glob("soc_*.png") if f"img/{p.name}" in text]
+    page = write_results_page(
+        slug, title, text, f"{COMMAND} --stage {stage}", figures=figures,
+        computed_at=commits_of(results),
+    )  # fmt: skip
+    print(text)
+    print(f"wrote {page}")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument(
@@ -346,22 +358,20 @@ def main() -> int:
     for name in stages:
         if name in chosen or (OUT / f"{name}.json").exists():
             results[name] = _cached(name, args.force and name in chosen, stages[name])
-    text = "\n".join(pan.report(results, COMMAND, OUT)) + "\n"
-    text += pages.report(
-        {k: v for k, v in results.items() if k not in ("module-soc", "lab-temps")}, COMMAND, OUT
-    )
-    text += "\n\n" + pages.report_extra(results, COMMAND, OUT, LAB_Q, mod.MODULE_SOC_OFFSET)
-    figures = [p for p in OUT.glob("soc_*.png") if f"img/{p.name}" in text]
-    page = write_results_page(
-        "soc",
-        "SoC estimation, thermal and module models",
-        text,
-        f"{COMMAND} --stage {args.stage}",
-        figures=figures,
-        computed_at=commits_of(results),
-    )
-    print(text)
-    print(f"wrote {page}")
+    pan_results = {k: v for k, v in results.items() if k.startswith("pan-")}
+    lab_results = {k: v for k, v in results.items() if not k.startswith("pan-")}
+    if any(k in chosen for k in pan_results):
+        text = "\n".join(pan_report.report(pan_results, COMMAND, OUT)) + "\n"
+        _write_page("soc", "SoC estimation on the Panasonic 18650PF", text, args.stage, pan_results)
+    if any(k in chosen for k in lab_results):
+        text = pages.report(
+            {k: v for k, v in lab_results.items() if k not in ("module-soc", "lab-temps")},
+            COMMAND,
+            OUT,
+        )
+        text += "\n\n" + pages.report_extra(lab_results, COMMAND, OUT, LAB_Q, mod.MODULE_SOC_OFFSET)
+        _write_page("soc-lab", "SoC estimation, thermal and module models on the virtual cells",
+                    text, args.stage, lab_results)  # fmt: skip
     return 0
 
 
