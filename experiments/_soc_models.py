@@ -1,10 +1,13 @@
 """The Panasonic cell models of the SoC experiment, fitted once and kept as model files.
 
-Two pairs of models (the observer's LMN, :data:`OBSERVER_LMN`, and the ``ecm2rc`` baseline,
+Five pairs of models (the observer's LMN, :data:`OBSERVER_LMN`, and the ``ecm2rc`` baseline,
 fitted as ``experiments/exp_lmn.py`` does: the LMN with the HPPC pulse tests, the ECM on the
-drive cycles alone): one on Cycle_1..3 of 0/10/25 °C (and the HPPC levels of even index), on
-which the observers are *tuned* with Cycle_4 as the check; one on Cycle_1..4 (and every HPPC level),
-which the validation files (HWFET/HWFTa, NN) are estimated with. The files live in
+drive cycles alone), at 0/10/25 °C: four leave-one-cycle-out pairs (split ``without-Cycle_k``:
+fitted on the other three of Cycle_1..4 and the HPPC levels of even index), on which the
+observers are *tuned*, each run on the cycle its models have not seen, so that the tuning sees
+the voltage error a model makes on data it was not fitted to, as on a validation file; and one
+pair on Cycle_1..4 (and every HPPC level, split ``final``), which the validation files
+(HWFET/HWFTa, NN) are estimated with. The files live in
 ``results/experiments/soc/``; a file is reused while the configuration written next to it
 (``<name>.config.json``) is unchanged (not keyed on the library's code: the estimators change
 far more often than the cell models, and a model file is validated on load). Delete the files
@@ -41,9 +44,8 @@ CAPACITY_AH = 2.794  # the C/20 capacity exp_lmn.py measures at 25 °C
 # On both training folds it beat the SoC form (panasonic18650pf-soc) at the SoC form's tuned
 # settings (`python tools/soc_model_trial.py --fold 1|2`).
 OBSERVER_LMN = PANASONIC_18650PF
-TUNING_CYCLES = ("Cycle_1", "Cycle_2", "Cycle_3")
-CHECK_CYCLE = "Cycle_4"
 FINAL_CYCLES = ("Cycle_1", "Cycle_2", "Cycle_3", "Cycle_4")
+HELD_OUT_SPLITS = tuple(f"without-{c}" for c in FINAL_CYCLES)  # the tuning's models
 
 
 def pan_file(temp: str, name: str) -> Path:
@@ -90,33 +92,67 @@ def _fit(kind: str, cycles: tuple[str, ...]):
     ).fit(train)
 
 
-def panasonic_model(kind: str, split: str):
-    """The ``kind`` (``lmn``/``ecm2rc``) model of ``split`` (``tuning``: Cycle_1..3,
-    ``final``: Cycle_1..4), fitted on first use."""
-    cycles = {"tuning": TUNING_CYCLES, "final": FINAL_CYCLES}[split]
-    path = OUT / f"panasonic_{kind}_{split}.json"
+def split_cycles(split: str) -> tuple[str, ...]:
+    """The drive cycles of ``split``: ``final`` (Cycle_1..4) or ``without-Cycle_k`` (the others)."""
+    if split == "final":
+        return FINAL_CYCLES
+    if split in HELD_OUT_SPLITS:
+        return tuple(c for c in FINAL_CYCLES if c != split.removeprefix("without-"))
+    raise ValueError(f"split: {split!r}; expected 'final' or one of {HELD_OUT_SPLITS}")
+
+
+def _model_path(kind: str, split: str) -> Path:
+    return OUT / f"panasonic_{kind}_{split}.json"
+
+
+def _is_current(kind: str, split: str) -> bool:
+    path = _model_path(kind, split)
     config_path = path.with_suffix(".config.json")
-    config = json.loads(json.dumps(_config(kind, cycles)))  # as stored: tuples become lists
-    if path.exists() and config_path.exists():
-        if json.loads(config_path.read_text()).get("config") == config:
-            return load_model(path)
+    config = json.loads(json.dumps(_config(kind, split_cycles(split))))  # tuples become lists
+    return (
+        path.exists()
+        and config_path.exists()
+        and json.loads(config_path.read_text()).get("config") == config
+    )
+
+
+def _fit_and_save(job: tuple[str, str]) -> None:
+    kind, split = job
+    cycles = split_cycles(split)
     OUT.mkdir(parents=True, exist_ok=True)
     c0 = time.process_time()
     model = _fit(kind, cycles)
     cpu = time.process_time() - c0
+    path = _model_path(kind, split)
     save_model(model, path)
-    config_path.write_text(json.dumps({"config": config, "fit_cpu_s": cpu}, indent=1))
+    path.with_suffix(".config.json").write_text(
+        json.dumps({"config": _config(kind, cycles), "fit_cpu_s": cpu}, indent=1)
+    )
     print(f"fitted {path} in {cpu:.0f} CPU s", flush=True)
-    return model
 
 
-def model_paths() -> list[Path]:
-    """Every Panasonic model file and its configuration, each fitted first if missing (so that
-    a stage's cache key, which hashes them, is the same before and after its first run)."""
-    for split in ("tuning", "final"):
-        for kind in ("ecm2rc", "lmn"):
-            panasonic_model(kind, split)
-    return sorted(OUT.glob("panasonic_*_*.json"))
+def panasonic_model(kind: str, split: str):
+    """The ``kind`` (``lmn``/``ecm2rc``) model of ``split`` (see :func:`split_cycles`), fitted
+    on first use."""
+    if not _is_current(kind, split):
+        _fit_and_save((kind, split))
+    return load_model(_model_path(kind, split))
+
+
+def model_paths(workers: int = 2) -> list[Path]:
+    """Every Panasonic model file and its configuration, the missing ones fitted first, on
+    ``workers`` processes (so that a stage's cache key, which hashes them, is the same before and
+    after its first run)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    jobs = [(kind, split) for split in (*HELD_OUT_SPLITS, "final") for kind in ("lmn", "ecm2rc")]
+    missing = [job for job in jobs if not _is_current(*job)]
+    if missing:
+        with ProcessPoolExecutor(min(workers, len(missing))) as pool:
+            list(pool.map(_fit_and_save, missing))
+    return sorted(_model_path(kind, split) for kind, split in jobs) + sorted(
+        _model_path(kind, split).with_suffix(".config.json") for kind, split in jobs
+    )
 
 
 if __name__ == "__main__":

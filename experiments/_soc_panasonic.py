@@ -1,14 +1,16 @@
 """SoC estimation on the Panasonic 18650PF: the fuzzy observer on the preset LMN against the EKF
 on ``ecm2rc`` (stages of ``experiments/exp_soc.py``).
 
-* ``pan-tuning``: models fitted on Cycle_1..3 of 0/10/25 °C (:mod:`_soc_models`); the fuzzy
-  observer's process noise (SoC variance ``q`` per sample, slope exponent ``p``), hand-over
-  ratio ``h`` and measurement noise (``r`` times the model's voltage error) are chosen on those
-  same cycles from 50 %: the smallest mean ``rmse_after_entry`` over the clean files and the
+* ``pan-tuning``: leave one cycle out (:mod:`_soc_models`): each of Cycle_1..4 of 0/10/25 °C
+  is estimated with the models fitted on the other three, so the tuning meets the voltage error
+  of a model on data it has not seen, as a validation file does. The fuzzy observer's process
+  noise (SoC variance ``q`` per sample, slope exponent ``p``), hand-over ratio ``h`` and
+  measurement noise (``r`` times the LMNs' pooled held-out voltage error) are chosen on these
+  twelve files from 50 %: the smallest mean ``rmse_after_entry`` over the clean files and the
   files under a current offset of ±1 % of full scale (a small ``q`` leans on coulomb counting,
   which an offset drifts), among the settings that stay within the robustness bound (2 %) on
-  every faulted file; the start-up updates per sample from 0 %; the chosen settings are checked
-  on the held-out Cycle_4 (never on a validation file). The EKF keeps its default SoC process noise.
+  every faulted file (without one, the smallest worst case); the start-up updates per sample
+  from 0 %. Never a validation file. The EKF keeps its default SoC process noise.
 * ``pan-validation``: models fitted on Cycle_1..4; HWFET (HWFTa at 25 °C) and NN at each
   temperature from 50 %, 0 % and 100 % (the true start is the full charge); the ablation of the
   blending (every local model gets the mean gain) and the dissertation's tuning (Q = I,
@@ -32,7 +34,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
-from _soc_models import CHECK_CYCLE, PAN_TEMPS, TUNING_CYCLES, pan_records, panasonic_model
+from _soc_models import FINAL_CYCLES, PAN_TEMPS, pan_records, panasonic_model
 
 from nrmm.battery.estimation.ekf import EkfSocEstimator
 from nrmm.battery.estimation.fuzzy import (
@@ -75,13 +77,17 @@ def validation_files() -> list[tuple[str, str]]:
     return [(t, n) for t in PAN_TEMPS for n in ("HWFTa" if t == "25degC" else "HWFET", "NN")]
 
 
-def voltage_sigma_V(model, records) -> float:
-    """The free-run RMSE of ``model`` over ``records``: the observer's measurement noise."""
+def voltage_errors(model, records) -> np.ndarray:
+    """The free-run voltage error of ``model`` on ``records`` after each record's warm-up (V)."""
     warm = model.warmup_samples
-    err = np.concatenate(
+    return np.concatenate(
         [(model.simulate(r) - r["voltage_V"].to_numpy(float))[warm:] for r in records]
     )
-    return float(np.sqrt(np.mean(err**2)))
+
+
+def voltage_sigma_V(model, records) -> float:
+    """The free-run RMSE of ``model`` over ``records``: the observer's measurement noise."""
+    return float(np.sqrt(np.mean(voltage_errors(model, records) ** 2)))
 
 
 def fuzzy(model, sigma_v: float, chosen: dict[str, float], blending: str = "validity"):
@@ -125,19 +131,31 @@ def _score(runs: list[dict[str, Any]]) -> float:
     return float(np.mean([r["rmse_after_entry"] for r in runs]))
 
 
-def _fault_runs(observer, files) -> list[dict[str, Any]]:
-    """The errors on every file under each of :data:`TUNING_FAULTS`."""
+def _runs(estimators, files, start: float, fault: str | None = None) -> list[dict[str, Any]]:
+    """The errors on every file, each estimated by ``estimators[cycle]`` (the one whose model has
+    not seen that cycle), with ``fault`` applied (its seed: the file's position)."""
     return [
-        run(observer, faulty(recs, fault, seed=n), WRONG_INIT)[0]
-        for fault in TUNING_FAULTS
-        for n, recs in enumerate(files.values())
+        run(estimators[c], recs if fault is None else faulty(recs, fault, seed=n), start)[0]
+        for n, ((_, c), recs) in enumerate(files.items())
     ]
+
+
+def _fault_runs(estimators, files) -> list[dict[str, Any]]:
+    """The errors on every file under each of :data:`TUNING_FAULTS`."""
+    return [r for fault in TUNING_FAULTS for r in _runs(estimators, files, WRONG_INIT, fault)]
 
 
 def _worst(runs: list[dict[str, Any]]) -> float:
     """The largest ``rmse_after_entry``; infinite when a file does not enter in time."""
     ok = all(r["entered_in_time"] and r["rmse_after_entry"] is not None for r in runs)
     return max(r["rmse_after_entry"] for r in runs) if ok else float("inf")
+
+
+def _worst_file(files, faulted: list[dict[str, Any]]) -> str:
+    """The file and fault of the largest error among ``faulted`` (in :func:`_fault_runs` order)."""
+    labels = [f"{t} {c}, {fault}" for fault in TUNING_FAULTS for t, c in files]
+    errors = [r["rmse_after_entry"] if r["entered_in_time"] else np.inf for r in faulted]
+    return labels[int(np.argmax(errors))]
 
 
 def _choose(grid: list[dict[str, Any]]) -> dict[str, Any]:
@@ -149,26 +167,34 @@ def _choose(grid: list[dict[str, Any]]) -> dict[str, Any]:
     return min(grid, key=lambda g: g["worst_fault"])
 
 
-_WORKER: dict[str, Any] = {}  # each tuning process's model, files and voltage error
+_WORKER: dict[str, Any] = {}  # each tuning process's models, files and voltage error
 
 
-def _tuning_setup() -> tuple[Any, dict, float]:
-    lmn = panasonic_model("lmn", "tuning")
-    files = {(t, c): pan_records(t, c) for t in PAN_TEMPS for c in TUNING_CYCLES}
-    sigma_v = voltage_sigma_V(lmn, [r for recs in files.values() for r in recs])
-    return lmn, files, sigma_v
+def _tuning_setup() -> tuple[dict, dict, float]:
+    """The held-out model pairs (by the cycle they have not seen), the tuning files (Cycle_1..4
+    at every temperature) and the pooled voltage error of each LMN on the cycle it has not seen."""
+    models = {c: (panasonic_model("lmn", f"without-{c}"), panasonic_model("ecm2rc", f"without-{c}"))
+              for c in FINAL_CYCLES}  # fmt: skip
+    files = {(t, c): pan_records(t, c) for t in PAN_TEMPS for c in FINAL_CYCLES}
+    errors = [voltage_errors(models[c][0], recs) for (_, c), recs in files.items()]
+    return models, files, float(np.sqrt(np.mean(np.concatenate(errors) ** 2)))
+
+
+def _observers(models, sigma_v: float, setting: dict[str, float], blending: str = "validity"):
+    return {c: fuzzy(lmn, sigma_v, setting, blending) for c, (lmn, _) in models.items()}
 
 
 def _score_setting(setting: dict[str, float]) -> dict[str, Any]:
-    """One grid point of the tuning: the clean and the offset runs of its observer."""
+    """One grid point of the tuning: the clean and the offset runs of its observers."""
     if not _WORKER:
-        _WORKER["lmn"], _WORKER["files"], _WORKER["sigma_v"] = _tuning_setup()
+        _WORKER["models"], _WORKER["files"], _WORKER["sigma_v"] = _tuning_setup()
     files = _WORKER["files"]
-    observer = fuzzy(_WORKER["lmn"], _WORKER["sigma_v"], setting)
-    runs = [run(observer, recs, WRONG_INIT)[0] for recs in files.values()]
-    faulted = _fault_runs(observer, files)
+    observers = _observers(_WORKER["models"], _WORKER["sigma_v"], setting)
+    runs = _runs(observers, files, WRONG_INIT)
+    faulted = _fault_runs(observers, files)
     return {**setting, "score": _score(runs), "score_with_faults": _score(runs + faulted),
-            "worst_fault": _worst(faulted), "runs": _brief(files, runs)}  # fmt: skip
+            "worst_fault": _worst(faulted), "worst_fault_file": _worst_file(files, faulted),
+            "runs": _brief(files, runs)}  # fmt: skip
 
 
 def _tuning_grid() -> list[dict[str, Any]]:
@@ -189,40 +215,35 @@ def _tuning_grid() -> list[dict[str, Any]]:
 
 
 def stage_tuning() -> dict[str, Any]:
-    lmn, files, sigma_v = _tuning_setup()
-    _WORKER.update(lmn=lmn, files=files, sigma_v=sigma_v)  # a forked worker starts with them
-    ecm = panasonic_model("ecm2rc", "tuning")
+    models, files, sigma_v = _tuning_setup()
+    _WORKER.update(models=models, files=files, sigma_v=sigma_v)  # a forked worker starts with them
     grid = _tuning_grid()
-    ekf_grid = []
+    ekf_grid: list[dict[str, Any]] = []
     for q_soc in EKF_Q_SOC:
-        runs = [run(ekf(ecm, q_soc), recs, WRONG_INIT)[0] for recs in files.values()]
+        runs = _runs({c: ekf(ecm, q_soc) for c, (_, ecm) in models.items()}, files, WRONG_INIT)
         ekf_grid.append({"q_soc": q_soc, "score": _score(runs), "runs": _brief(files, runs)})
         print(f"ekf q {q_soc:g}: {ekf_grid[-1]['score']:.4f}", flush=True)
     best = _choose(grid)
     chosen = {k: best[k] for k in ("q", "p", "h", "r_scale")}
-    from_empty = {}  # the start-up iterations: from 0 %, where the OCV is steepest
+    # the start-up iterations: from 0 %, where the OCV is steepest
+    from_empty: dict[int, dict[str, Any]] = {}
     for iterations in ITERATIONS:
-        observer = fuzzy(lmn, sigma_v, {**chosen, "iterations": iterations})
-        runs = [run(observer, recs, 0.0)[0] for recs in files.values()]
+        observers = _observers(models, sigma_v, {**chosen, "iterations": iterations})
+        runs = _runs(observers, files, 0.0)
         from_empty[iterations] = {"score": _score(runs), "runs": _brief(files, runs)}
         print(f"start-up iterations {iterations} from 0 %: {from_empty[iterations]['score']:.4f}")
     chosen["iterations"] = min(ITERATIONS, key=lambda n: from_empty[n]["score"])
     best_ekf = min(ekf_grid, key=lambda g: g["score"])
-    check = {}
-    for temp in PAN_TEMPS:
-        recs = pan_records(temp, CHECK_CYCLE)
-        check[temp] = {
-            "fuzzy": run(fuzzy(lmn, sigma_v, chosen), recs, WRONG_INIT)[0],
-            "fuzzy_mean_gain": run(fuzzy(lmn, sigma_v, chosen, "mean"), recs, WRONG_INIT)[0],
-            "ekf": run(ekf(ecm, best_ekf["q_soc"]), recs, WRONG_INIT)[0],
-        }
+    mean_gain = _runs(_observers(models, sigma_v, chosen, "mean"), files, WRONG_INIT)
     return {
         "sigma_v_V": sigma_v,
         "grid": grid,
         "ekf_grid": ekf_grid,
         "chosen": {**chosen, "ekf_q_soc": best_ekf["q_soc"]},
         "from_empty": {str(n): v for n, v in from_empty.items()},
-        "check": check,
+        "chosen_runs": _brief(files, _runs(_observers(models, sigma_v, chosen), files, WRONG_INIT)),
+        "mean_gain_runs": _brief(files, mean_gain),
+        "files": [f"{t} {c}" for t, c in files],
     }
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from _soc_models import OBSERVER_LMN
 from _soc_panasonic import ABLATION_P, ROBUST_LIMIT, SAME, SOC_MARGIN, TARGET
 
 
@@ -25,6 +26,17 @@ def _verdict(ok: bool) -> str:
     return "yes" if ok else "**no**"
 
 
+def _choice_text(grid: list[dict[str, Any]]) -> str:
+    """How the setting was chosen: among the admissible ones, or by the smallest worst case."""
+    if any(g["worst_fault"] <= ROBUST_LIMIT for g in grid):
+        return "the chosen one has the smallest mean over the clean and the offset files."
+    best = min(g["worst_fault"] for g in grid)
+    return (
+        f"**no setting is admissible** (the smallest worst case is {_score_text(best)} %), so "
+        "the chosen one has the smallest worst case."
+    )
+
+
 def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list[str]:
     """Markdown of the three Panasonic stages (those present) and the figure they refer to."""
     from _results import markdown_table
@@ -38,14 +50,16 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
         lines += [
             "### Panasonic 18650PF: tuning on training data",
             "",
-            f"`{command} --stage pan-tuning`. Models fitted on Cycle_1..3 at 0/10/25 °C; every "
-            "setting scored by the mean RMSE after the first entry into the 2 % band over those "
-            "nine files, from SoC 50 % (a file not entering within 300 s disqualifies it). "
-            "R from a multiple (r) of the model's free-run voltage RMSE on them, "
+            f"`{command} --stage pan-tuning`. Leave one cycle out: each of Cycle_1..4 at "
+            "0/10/25 °C estimated with the models fitted on the other three. Every "
+            "setting scored by the mean RMSE after the first entry into the 2 % band over these "
+            "twelve files, from SoC 50 % (a file not entering within 300 s disqualifies it). "
+            "R from a multiple (r) of the LMNs' free-run voltage RMSE on the cycles they have "
+            "not seen, "
             f"{1e3 * tun['sigma_v_V']:.1f} mV. "
             "The same files with a current offset of ±1 % of full scale: a setting is admissible "
-            f"when its RMSE after entry stays ≤ {100 * ROBUST_LIMIT:.0f} % on each; the chosen one "
-            "has the smallest mean over the clean and the offset files. "
+            f"when its RMSE after entry stays ≤ {100 * ROBUST_LIMIT:.0f} % on each; "
+            f"{_choice_text(tun['grid'])} "
             f"Chosen: fuzzy q = {ch['q']:g} per sample, slope exponent p = {ch['p']:g}, "
             f"hand-over ratio h = {ch['h']:g}, r = {ch['r_scale']:g}, {ch['iterations']} "
             "start-up updates per sample; "
@@ -59,7 +73,7 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
                 for g in tun["grid"]]  # fmt: skip
         rows += [[f"EKF {g['q_soc']:g}", "", "", "", _score_text(g["score"]), "", ""]
                  for g in tun["ekf_grid"]]  # fmt: skip
-        header = ["q", "p", "h", "r", "mean RMSE after entry, Cycle_1..3", "mean with ±1 % offset",
+        header = ["q", "p", "h", "r", "mean RMSE after entry, Cycle_1..4", "mean with ±1 % offset",
                   "worst with ±1 % offset"]  # fmt: skip
         lines += [markdown_table(header, rows), ""]
         rows = [[n, _score_text(v["score"]),
@@ -67,20 +81,20 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
                 for n, v in tun["from_empty"].items()]  # fmt: skip
         lines += [
             "Start-up measurement updates per sample at the chosen q, p, h, from SoC 0 % on "
-            f"Cycle_1..3 (the OCV is steepest there); chosen: {ch['iterations']}.",
+            f"the same files (the OCV is steepest there); chosen: {ch['iterations']}.",
             "",
             markdown_table(
                 ["updates", "mean RMSE after entry", "files not entered in 300 s"], rows
             ),
             "",
         ]
-        rows = []
-        for temp, c in tun["check"].items():
-            rows.append([f"{temp} Cycle_4", _pct(c["fuzzy"]["rmse_after_entry"]),
-                         _pct(c["fuzzy_mean_gain"]["rmse_after_entry"]),
-                         _pct(c["ekf"]["rmse_after_entry"])])  # fmt: skip
+        ekf_runs = min(tun["ekf_grid"], key=lambda g: g["score"])["runs"]
+        per_file = zip(tun["chosen_runs"], tun["mean_gain_runs"], ekf_runs, strict=True)
+        rows = [[f["file"], _pct(f["rmse_after_entry"]), _pct(m["rmse_after_entry"]),
+                 _pct(e["rmse_after_entry"])] for f, m, e in per_file]  # fmt: skip
         lines += [
-            "Held-out training cycle (the tuning models have not seen it):",
+            "Per tuning file at the chosen setting, from 50 % (each estimated with the models "
+            "that have not seen its cycle):",
             "",
             markdown_table(["file", "fuzzy", "fuzzy, mean gain", "EKF"], rows),
             "",
@@ -108,7 +122,7 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
             f"Free-run voltage RMSE of the two models on these files (`{command} --stage "
             "pan-voltage`), mV:",
             "",
-            markdown_table(["file", "LMN panasonic18650pf-soc", "ecm2rc"], rows),
+            markdown_table(["file", f"LMN {OBSERVER_LMN.name}", "ecm2rc"], rows),
             "",
         ]
     rob = results.get("pan-robustness")
@@ -236,7 +250,7 @@ def _validation_lines(val: dict[str, Any], command: str) -> list[str]:
         "### Panasonic 18650PF: validation files",
         "",
         f"`{command} --stage pan-validation`. Models fitted on Cycle_1..4; fuzzy observer on "
-        "the `panasonic18650pf-soc` LMN with the tuned process noise, EKF on `ecm2rc`. "
+        f"the `{OBSERVER_LMN.name}` LMN with the tuned process noise, EKF on `ecm2rc`. "
         "Entry: first "
         "time within 2 % (s); RMSE / max after entry in % SoC. Target: fuzzy entered within "
         f"300 s, RMSE after entry ≤ the EKF's and ≤ 1 %: missed in {worse} of {len(rows)} runs.",
