@@ -57,6 +57,7 @@ SOC_MARGIN = 0.02  # the box of the internal SoC: [-margin, 1 + margin]
 ROBUST_LIMIT = 0.02  # RMSE after entry under a sensor fault, SoC fraction
 SAME = 1e-5  # RMSEs closer than this (SoC fraction) count as equal
 TARGET = 0.01  # RMSE after entry on a validation file, SoC fraction
+MID_RANGE = (0.3, 0.9)  # the reference SoC over which pan-voltage states each model's bias
 EKF_Q_SOC = (1e-10,)  # the baseline as it is: the default of EkfSocEstimator
 EKF_DEFAULT = (1e-10, 1e-4, 1e-4)
 TRACE_POINTS = 1500
@@ -305,17 +306,28 @@ def stage_validation(tuning: dict[str, Any]) -> dict[str, Any]:
             "gains": gain_spread(lmn, sigma_v, chosen)}  # fmt: skip
 
 
+def _mid_range_bias_V(model, records) -> float:
+    """The mean free-run voltage error where the reference SoC lies in :data:`MID_RANGE`."""
+    warm = model.warmup_samples
+    soc = np.concatenate([r["soc"].to_numpy(float)[warm:] for r in records])
+    mid = (soc >= MID_RANGE[0]) & (soc <= MID_RANGE[1])
+    return float(np.mean(voltage_errors(model, records)[mid]))
+
+
 def stage_voltage() -> dict[str, Any]:
-    """Free-run voltage RMSE of the final models on the validation files: what each observer's
-    correction compares the measurement with."""
+    """Free-run voltage RMSE of the final models on the validation files (what each observer's
+    correction compares the measurement with) and their mean error over the mid-range SoC (a
+    bias the observer's correction turns into an SoC error of bias / OCV slope)."""
     lmn, ecm = panasonic_model("lmn", "final"), panasonic_model("ecm2rc", "final")
     rows = []
     for temp, name in validation_files():
         recs = pan_records(temp, name)
         rows.append({"file": f"{temp} {name}", "lmn_rmse_V": voltage_sigma_V(lmn, recs),
-                     "ecm_rmse_V": voltage_sigma_V(ecm, recs)})  # fmt: skip
+                     "ecm_rmse_V": voltage_sigma_V(ecm, recs),
+                     "lmn_bias_V": _mid_range_bias_V(lmn, recs),
+                     "ecm_bias_V": _mid_range_bias_V(ecm, recs)})  # fmt: skip
         print(rows[-1], flush=True)
-    return {"rows": rows}
+    return {"rows": rows, "mid_range": list(MID_RANGE)}
 
 
 def faulty(records, fault: str, seed: int):

@@ -116,13 +116,20 @@ def report(results: dict[str, dict[str, Any]], command: str, figure_dir) -> list
             lines += ["![SoC, Panasonic NN at 0 °C](img/soc_panasonic.png)", ""]
     volt = results.get("pan-voltage")
     if volt:
-        rows = [[r["file"], f"{1e3 * r['lmn_rmse_V']:.1f}", f"{1e3 * r['ecm_rmse_V']:.1f}"]
+        lo, hi = volt.get("mid_range", (0.3, 0.9))
+        rows = [[r["file"], f"{1e3 * r['lmn_rmse_V']:.1f}", f"{1e3 * r['ecm_rmse_V']:.1f}",
+                 f"{1e3 * r['lmn_bias_V']:+.1f}" if "lmn_bias_V" in r else "-",
+                 f"{1e3 * r['ecm_bias_V']:+.1f}" if "ecm_bias_V" in r else "-"]
                 for r in volt["rows"]]  # fmt: skip
+        header = ["file", f"LMN {OBSERVER_LMN.name} RMSE", "ecm2rc RMSE", "LMN mean",
+                  "ecm2rc mean"]  # fmt: skip
         lines += [
-            f"Free-run voltage RMSE of the two models on these files (`{command} --stage "
-            "pan-voltage`), mV:",
+            f"Free-run voltage error of the two models on these files (`{command} --stage "
+            f"pan-voltage`), mV: the RMSE, and the mean (model − measured) where the reference "
+            f"SoC lies in {100 * lo:.0f}..{100 * hi:.0f} %, a bias the fuzzy observer's "
+            "correction turns into an SoC error of bias / OCV slope:",
             "",
-            markdown_table(["file", f"LMN {OBSERVER_LMN.name}", "ecm2rc"], rows),
+            markdown_table(header, rows),
             "",
         ]
     rob = results.get("pan-robustness")
