@@ -2,9 +2,9 @@
 M = 30, so a 1 h, 100 Hz record (360 000 samples) is estimated in <= 10 s.
 
 The model is the Panasonic 18650PF preset LMN of ``experiments/exp_soc.py`` (M = 30, no output
-feedback, inputs SoC / current / current low-passed at 3, 30, 300 s;
-``results/experiments/soc/panasonic_lmn_final.json``) when present, else one with the preset's
-structure fitted here on a synthetic cell. Input: ``--samples`` of a seeded random current
+feedback; inputs the C/20 OCV curve at the SoC, the current, the current low-passed at 3, 30,
+300 s and the knee products; ``results/experiments/soc/panasonic_lmn_final.json``) when
+present, else one with the preset's structure fitted here on a synthetic cell. Input: ``--samples`` of a seeded random current
 profile with the model's own free-run voltage plus 2 mV noise, from a wrong initial SoC.
 
 * ``step``: :meth:`FuzzySocObserver.step` called from Python once per sample, as a BMS loop
@@ -56,9 +56,9 @@ def _model():
     if path.exists():
         return load_model(path), str(path)
     from nrmm.battery.models.cell import LmnCellModel
-    from nrmm.battery.models.structures import PANASONIC_18650PF_SOC, PartitionTerm
+    from nrmm.battery.models.structures import PANASONIC_18650PF, PartitionTerm
 
-    structure = PANASONIC_18650PF_SOC.with_changes(
+    structure = PANASONIC_18650PF.with_changes(
         name="bench", partitions=(PartitionTerm("soc_counted", 0.6),)
     )
     table = _table(None, 60000, 0.1, seed=5, capacity_Ah=2.9)
