@@ -14,7 +14,8 @@ Stages (each cached as JSON under ``results/experiments/lmn/``; rerun a stage wi
   on the temperature validation signal and the SoC validation signals at 20, 25, 30 °C;
   MSE and NRMSE per model and signal; Γ5's extracted V0 against the cell's OCV.
 
-Writes ``results/experiments/lmn/*.json``, ``lmn.md`` (the README tables) and plots.
+Writes ``results/experiments/lmn/*.json``, ``lmn.md``, plots and the results pages
+``docs/results/cell-models.md`` (Panasonic) and ``docs/results/cell-models-lab.md`` (virtual cell).
 Run: ``python experiments/exp_lmn.py [--stage panasonic|lab|all] [--force]``.
 """
 
@@ -182,6 +183,14 @@ def main() -> int:
             "python experiments/exp_lmn.py --stage panasonic",
             [Path(pan["figure"])],
             computed_at=commits_of(pan),
+        )
+    if lab is not None:
+        write_results_page(
+            "cell-models-lab",
+            "Battery cell models on the virtual LFP cell (Table 3.3 analog)",
+            markdown(None, lab),
+            "python experiments/exp_lmn.py --stage lab",
+            computed_at=commits_of(lab),
         )
     print(text)
     return 0
