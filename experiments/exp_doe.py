@@ -13,6 +13,10 @@ the SoC window 0.48..0.72:
 * validation: the SoC validation signal 0.7 -> 0.5 -> 0.65 (load cycles ± 1C).
 
 Both models: Table 3.1 structure (Z = [SoC, hyst], Q = [current], orders 5/5, M = 30).
+The control (``--stage random-control``, part of ``all``): Γ2 trained on the equal-budget
+random controls of the same design (seeds 0..2: the same pulses, rests and sample-wise bounds,
+uniform draws within them held 2 s, each sequence charge-neutral), so that the optimisation is
+the only difference.
 Reported: mean absolute error (dissertation: 56.25 mV Γ1, 5.44 mV Γ2), MSE, NRMSE, the
 D-criterion (log det FIM under the linear reference and under each fitted model) of both
 training signals and the parameter variance reduction.
@@ -21,7 +25,7 @@ Second part (``--stage retrain``): Γ3..Γ5 of exp_lmn's Table 3.3 analog retrai
 full-range design (SoC 0.1..0.9, 7 levels) measured at exp_lmn's ten temperatures, against
 exp_lmn's random-excitation models and an equal-budget random baseline.
 
-Run: ``python experiments/exp_doe.py [--stage all|lab|plots|free-run|retrain-lab|retrain]
+Run: ``python experiments/exp_doe.py [--stage all|lab|plots|free-run|random-control|retrain-lab|retrain]
 [--force]`` (``all``, the default, runs both parts; ``retrain-lab --parts optimal`` and
 ``--parts random,validation`` fill the lab cache from two processes); writes
 ``results/experiments/doe/*.json`` (keyed by settings and code version), the results pages
@@ -66,6 +70,7 @@ DESIGN_KW = dict(
     min_pulse_s=10.0,
     charge_neutral=True,  # each sequence stays at its SoC level (the bounds are asymmetric)
 )
+CONTROL_SEEDS = (0, 1, 2)  # the random controls of the optimal design
 LINEAR = GAMMA1.with_changes(
     name="linear-reference",
     partitions=(PartitionTerm(SOC_COLUMN, 0.75),),
@@ -136,11 +141,11 @@ def design(reference: LmnCellModel):
     )
 
 
-def measure_design(excitation):
+def measure_design(excitation, name: str = "optimal-doe"):
     from nrmm.lab import Signal, run_signal
 
     signal = Signal(
-        "optimal-doe",
+        name,
         excitation.dt_s,
         excitation.current_A,
         excitation.initial_soc,
@@ -216,6 +221,29 @@ def stage_all(force: bool) -> dict[str, Any]:
     result["d_criterion_reference"] = d
     _plots(tables, optimal, excitation, gamma1, gamma2)
     return result
+
+
+def random_control_stage() -> dict[str, Any]:
+    """Γ2 trained on the equal-budget random controls of the optimal design (the same pulses,
+    rests and sample-wise bounds; :func:`nrmm.battery.doe.random_control.random_control`), one
+    per seed of :data:`CONTROL_SEEDS`, validated on the SoC validation signal like Γ2."""
+    from nrmm.battery.doe.random_control import random_control
+
+    tables = measure_fixed()
+    ref = reference_model(tables["apriori"])
+    excitation = design(ref)
+    controls = []
+    for seed in CONTROL_SEEDS:
+        measured = measure_design(random_control(excitation, seed=seed), f"random-control-{seed}")
+        gamma2 = LmnCellModel(GAMMA2).fit(measured)
+        controls.append({
+            "seed": seed, "n_samples": len(measured),
+            "training": _errors(gamma2, measured),
+            "validation": _errors(gamma2, tables["validation"]),
+            "log_det_reference": _d_criteria(ref, measured)["log_det"],
+        })  # fmt: skip
+        print(f"random control {seed}: validation MAE {_mae_mV(controls[-1]['validation'])} mV")
+    return {"controls": controls}
 
 
 def _plots(tables, optimal, excitation, gamma1, gamma2) -> None:
@@ -529,6 +557,9 @@ def write_markdown(result: dict[str, Any]) -> str:
             ("Γ1, free-run selection", "step profile", fr["gamma1"]),
             ("Γ2, free-run selection", "optimal excitation", fr["gamma2"]),
         ]
+    controls = result.get("random_control", {}).get("controls", [])
+    rows += [(f"Γ2, random control {c['seed']}", "random, the optimal one's bounds and budget",
+              c) for c in controls]  # fmt: skip
     for name, label, r in rows:
         lines.append(
             f"| {name} | {label} | {_mae_mV(r['training'])} | {_mae_mV(r['validation'])} | "
@@ -545,6 +576,9 @@ def write_markdown(result: dict[str, Any]) -> str:
             f"| {label} | {result['signals_s'][label]:.0f} | {d[label]['log_det']:.1f} | "
             f"{d[label]['log_det_per_sample']:.1f} |"
         )
+    for c in controls:
+        lines.append(f"| random control {c['seed']} | {0.01 * c['n_samples']:.0f} | "
+                     f"{c['log_det_reference']:.1f} | - |")  # fmt: skip
     lines += [
         "",
         f"Geometric-mean parameter variance, optimal / step: "
@@ -631,7 +665,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--stage",
-        choices=("lab", "all", "plots", "free-run", "retrain-lab", "retrain-fit", "retrain"),
+        choices=(
+            "lab",
+            "all",
+            "plots",
+            "free-run",
+            "random-control",
+            "retrain-lab",
+            "retrain-fit",
+            "retrain",
+        ),
         default="all",
     )
     parser.add_argument("--force", action="store_true")
@@ -689,11 +732,15 @@ def main() -> None:
         gammas = [load_model(OUT / f"gamma{k}.json") for k in (1, 2)]
         _plots(measure_fixed(), measure_design_frame(design), _Design(), *gammas)
         return
+    if args.stage == "random-control":
+        print(json.dumps(_cached("random_control", args.force, random_control_stage), indent=1))
+        return
     if args.stage == "free-run":
         print(json.dumps(_cached("free_run", args.force, free_run_stage), indent=1))
         return
     result = _cached("doe", args.force, lambda: stage_all(args.force))
     result["variance"] = _cached("variance", args.force, variance_stage)
+    result["random_control"] = _cached("random_control", args.force, random_control_stage)
     text = write_markdown(result)
     figures = {
         "doe_fig37.png": "Fig. 3.7 analog: the optimal excitation and Γ2's output",
