@@ -25,11 +25,11 @@ Second part (``--stage retrain``): Γ3..Γ5 of exp_lmn's Table 3.3 analog retrai
 full-range design (SoC 0.1..0.9, 7 levels) measured at exp_lmn's ten temperatures, against
 exp_lmn's random-excitation models and an equal-budget random baseline.
 
-Run: ``python experiments/exp_doe.py [--stage all|lab|plots|free-run|random-control|
-retrain-lab|retrain] [--force]`` (``all``, the default, runs both parts; ``retrain-lab --parts
-optimal`` and ``--parts random,validation`` fill the lab cache from two processes); writes
-``results/experiments/doe/*.json`` (keyed by settings and code version), the results pages
-``docs/results/doe.md`` and ``docs/results/doe-retrain.md`` and the plots
+Run: ``python experiments/exp_doe.py [--stage all|first|lab|plots|free-run|random-control|
+retrain-lab|retrain] [--force]`` (``all``, the default, runs both parts, ``first`` the first;
+``retrain-lab --parts optimal`` and ``--parts random,validation`` fill the lab cache from two
+processes); writes ``results/experiments/doe/*.json`` (keyed by settings and code version), the
+results pages ``docs/results/doe.md`` and ``docs/results/doe-retrain.md`` and the plots
 ``doe_fig37.png``, ``doe_fig39.png``, ``doe_fig34.png``, ``doe_retrain_gamma5.png``.
 """
 
@@ -756,7 +756,8 @@ def main() -> None:
     )
     print(json.dumps(result, indent=1))
     print(f"wrote {page}")
-    run_retrain(args.force, True)  # `make experiments` runs both parts, the baseline too
+    if args.stage == "all":
+        run_retrain(args.force, True)  # `make experiments` runs both parts, the baseline too
 
 
 if __name__ == "__main__":
