@@ -668,6 +668,7 @@ def main() -> None:
         choices=(
             "lab",
             "all",
+            "first",
             "plots",
             "free-run",
             "random-control",
