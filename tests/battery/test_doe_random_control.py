@@ -80,3 +80,33 @@ def test_a_drifting_design_and_a_short_hold_are_refused():
         random_control(design)
     with pytest.raises(ValueError, match="hold_s"):
         random_control(_design(), hold_s=0.001)
+
+
+@pytest.mark.slow
+def test_cli_writes_the_random_control_beside_the_design(tmp_path, capsys):
+    import json
+
+    import pandas as pd
+
+    from nrmm.battery.models.io import save_model
+    from nrmm.cli.main import main
+
+    ref = save_model(small_model(n_models=1, capacity_Ah=0.05), tmp_path / "ref.json")
+    out, control = tmp_path / "excitation.parquet", tmp_path / "control.parquet"
+    argv = [
+        "battery", "doe", "--reference", str(ref), "--load-cycle", "lab-load-cycle",
+        "--soc-range", "0.3", "0.7", "--out", str(out), "--sequence", "2", "--levels", "2",
+        "--current-scale", "0.2", "--max-iter", "10", "--random-control", str(control), "--json",
+    ]  # fmt: skip
+    assert main(argv) == 2  # without --charge-neutral
+    assert "--charge-neutral" in capsys.readouterr().err
+    assert not out.exists() and not control.exists()
+    assert main([*argv, "--charge-neutral"]) == 0
+    payload = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert payload["random_control"] == str(control)
+    design, ctrl = pd.read_parquet(out), pd.read_parquet(control)
+    assert len(ctrl) == len(design)
+    np.testing.assert_array_equal(ctrl["lower_A"], design["lower_A"])
+    assert np.all(ctrl["current_A"] >= ctrl["lower_A"] - 1e-12)
+    assert np.all(ctrl["current_A"] <= ctrl["upper_A"] + 1e-12)
+    assert not np.allclose(ctrl["current_A"], design["current_A"])

@@ -60,6 +60,15 @@ def add_doe_parser(battery_subparsers: Any) -> argparse.ArgumentParser:
         action="store_true",
         help="keep each optimised sequence's net charge at zero (stays at its SoC level)",
     )
+    doe.add_argument(
+        "--random-control",
+        metavar="FILE",
+        help=(
+            "also write the design's equal-budget random control (.parquet): the same pulses, "
+            "rests and bounds, uniform draws within them in place of the optimised current "
+            "(needs --charge-neutral)"
+        ),
+    )
     doe.add_argument("--json", action="store_true", help="print one JSON summary line last")
     doe.set_defaults(func=run_doe)
     return doe
@@ -105,6 +114,14 @@ def run_doe(args: argparse.Namespace) -> int:
 
     inputs = [args.reference] + ([] if args.load_cycle == LAB_CYCLE else [args.load_cycle])
     out = guard_output_file(args.out, inputs, (".parquet",))
+    control_out = None
+    if args.random_control is not None:
+        if not args.charge_neutral:
+            return fail("--random-control: needs --charge-neutral (a drifting design has none)",
+                        args.json)  # fmt: skip
+        control_out = guard_output_file(
+            args.random_control, [*inputs, args.out], (".parquet",), "--random-control"
+        )
     low, high = args.soc_range
     problems = [
         *fraction_findings(low, "--soc-range LOW"),
@@ -140,6 +157,11 @@ def run_doe(args: argparse.Namespace) -> int:
             charge_neutral=args.charge_neutral,
         )
         atomic_write_parquet(design.to_frame(), out)
+        if control_out is not None:
+            from nrmm.battery.doe.random_control import random_control
+
+            control = random_control(design, seed=args.seed)
+            atomic_write_parquet(control.to_frame(), control_out)
     except (ValueError, TypeError) as err:
         return fail(str(err), args.json)
     soc = design.soc()
@@ -153,6 +175,7 @@ def run_doe(args: argparse.Namespace) -> int:
         "current_min_A": float(design.current_A.min()),
         "current_max_A": float(design.current_A.max()),
         "levels": design.levels,
+        "random_control": None if control_out is None else str(args.random_control),
     }
     text = "\n".join(
         [
@@ -166,6 +189,11 @@ def run_doe(args: argparse.Namespace) -> int:
             f"measure it: nrmm lab run --signal {args.out} --temperature {args.temperature:g} "
             "--out measured.parquet (it starts at the planned SoC "
             f"{design.initial_soc:g})",
+            *(
+                [f"wrote {args.random_control}: its random control (same pulses, rests, bounds)"]
+                if control_out is not None
+                else []
+            ),
         ]
     )
     emit(payload, args.json, "" if args.json else text)
