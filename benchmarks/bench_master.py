@@ -18,7 +18,9 @@ real-time target but not gating the first, runs the loop as ``nrmm simulate --st
 model, the controllers on the V0/R tables extracted from it) and the onboard BMS with the fuzzy
 SoC observer between plant and controller (only this run is timed, not the CLI's true-SoC
 comparison run). CPU time still depends on what else runs on the machine (caches,
-memory bandwidth), so the load average is recorded with the figures; best of ``--repeats``.
+memory bandwidth), so the load average is recorded with the figures; best of ``--repeats``
+within a process, and the whole in ``--processes`` fresh processes (default 3), the verdicts on
+their median: the speed of a process here varies by about ±25 % from one to the next.
 With ``--tracking`` the tracking master (eq. 4.50) with known and persistence forecasts at
 Q_m = 10 and 0.1 is timed too (wall and CPU per master step), as before the economic cost was
 the default.
@@ -27,7 +29,7 @@ One master step = the forecast over the N_p = 100 instants, up to 3 outer iterat
 voltage relaxation, QP set-up and DAQP solve).
 
 Prints a table and writes ``results/bench/master.json``. Run:
-``python benchmarks/bench_master.py [--repeats 2] [--cycle 3] [--tracking]``.
+``python benchmarks/bench_master.py [--repeats 2] [--cycle 3] [--tracking] [--processes 3]``.
 """
 
 from __future__ import annotations
@@ -36,10 +38,15 @@ import argparse
 import json
 import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
 import warnings
 from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from nrmm.control import make_strategy
 from nrmm.cycles import reference_cycle
@@ -113,13 +120,71 @@ def _verdict(ok: bool) -> str:
     return "PASS" if ok else "FAIL"
 
 
+def _across_processes(args: argparse.Namespace) -> int:
+    """The benchmark in ``args.processes`` fresh processes, one after the other: on this shared
+    machine a process's speed varies by about ±25 % from one process to the next (the same
+    code, at the same load), so one process's best of repeats is not the code's speed. The
+    verdicts use the median over the processes; every process's figures are kept."""
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in range(args.processes):
+            out = Path(tmp) / f"{n}.json"
+            cmd = [sys.executable, __file__, "--processes", "1", "--repeats", str(args.repeats),
+                   "--cycle", str(args.cycle), "--out", str(out)]  # fmt: skip
+            subprocess.run([*cmd, *(["--tracking"] if args.tracking else [])], check=True,
+                           stdout=subprocess.DEVNULL)  # fmt: skip
+            runs.append(json.loads(out.read_text()))
+            print(f"process {n + 1}/{args.processes}: " + ", ".join(
+                f"{name} {case['realtime_factor_cpu']:.1f}x"
+                for name, case in runs[-1]["cases"].items()), flush=True)  # fmt: skip
+    factors = {
+        name: sorted(r["cases"][name]["realtime_factor_cpu"] for r in runs)
+        for name in runs[0]["cases"]
+    }
+    summary = {
+        name: {"min": f[0], "median": float(np.median(f)), "max": f[-1]}
+        for name, f in factors.items()
+    }
+    main_name, lmn_name = "hybrid-mpc economic cycle-detection", "hybrid-mpc LMN pack fuzzy SoC"
+    p99 = float(np.median([r["cases"][main_name]["master_cpu_ms_p99"] for r in runs]))
+    verdicts = {
+        "realtime_factor_cpu": summary[main_name]["median"] >= REALTIME_TARGET,
+        "master_cpu_ms_p99": p99 <= MASTER_CPU_P99_TARGET_MS,
+        "lmn_fuzzy_realtime_factor_cpu": summary[lmn_name]["median"] >= REALTIME_TARGET,
+    }
+    print("| case | real time x (CPU), min | median | max |")
+    print("|---|---|---|---|")
+    for name, f in summary.items():
+        print(f"| {name} | {f['min']:.1f} | {f['median']:.1f} | {f['max']:.1f} |")
+    print(f"median over {args.processes} processes: real time x "
+          f"{summary[main_name]['median']:.1f} (target >= {REALTIME_TARGET:g}) "
+          f"{_verdict(verdicts['realtime_factor_cpu'])}; master CPU p99 {p99:.2f} ms "
+          f"{_verdict(verdicts['master_cpu_ms_p99'])}; LMN pack + fuzzy observer "
+          f"{summary[lmn_name]['median']:.1f} (not gating) "
+          f"{_verdict(verdicts['lmn_fuzzy_realtime_factor_cpu'])}")  # fmt: skip
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"processes": args.processes, "realtime_factor_cpu": summary,
+               "master_cpu_ms_p99_median": p99, "pass": verdicts, "runs": runs}  # fmt: skip
+    out.write_text(json.dumps(payload, indent=2) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--cycle", type=int, default=3)
     parser.add_argument("--tracking", action="store_true", help="time the tracking cases too")
+    parser.add_argument(
+        "--processes", type=int, default=3, help="fresh processes to run it in (median)"
+    )
     parser.add_argument("--out", default="results/bench/master.json")
     args = parser.parse_args()
+    if args.processes < 1:
+        parser.error(f"--processes: {args.processes}, expected >= 1")
+    if args.processes > 1:
+        return _across_processes(args)
     cycle = reference_cycle(args.cycle)
     load_before = os.getloadavg()
     print("running hybrid-mpc (economic master, cycle detection) ...", flush=True)

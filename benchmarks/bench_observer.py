@@ -4,8 +4,9 @@ M = 30, so a 1 h, 100 Hz record (360 000 samples) is estimated in <= 10 s.
 The model is the Panasonic 18650PF preset LMN of ``experiments/exp_soc.py`` (M = 30, no output
 feedback; inputs the C/20 OCV curve at the SoC, the current, the current low-passed at 3, 30,
 300 s and the knee products; ``results/experiments/soc/panasonic_lmn_final.json``) when
-present, else one with the preset's structure fitted here on a synthetic cell. Input: ``--samples`` of a seeded random current
-profile with the model's own free-run voltage plus 2 mV noise, from a wrong initial SoC.
+present, else one with the preset's structure fitted here on a synthetic cell. Input:
+``--samples`` of a seeded random current profile with the model's own free-run voltage plus
+2 mV noise, from a wrong initial SoC.
 
 * ``step``: :meth:`FuzzySocObserver.step` called from Python once per sample, as a BMS loop
   would (the features, the filter step and the ``SocEstimate`` it returns);
