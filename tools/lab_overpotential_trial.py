@@ -1,0 +1,107 @@
+"""Trial: Γ5 on the virtual LFP cell with an instantaneous Butler-Volmer-shaped current term,
+``I0·asinh(I/I0)`` (column ``current_asinh_A``), beside its linear current lags.
+
+Why: on the SoC validation signal the Table 3.3 Γ5 (``experiments/exp_lmn.py --stage lab``)
+errs by about -95 mV at the 20C discharge peaks (-80..-100 A) and by +8 mV at -20..-40 A: the
+cell's overpotential grows less than linearly with the current, and Γ5's local models are
+linear in it within each (SoC, hysteresis, temperature) region.
+
+Training data only for the choice: the lab's random excitation at the ten temperatures of
+``exp_lmn.py`` (2000 s each), fitted on eight and checked on the two held out (17.5 and 30 °C),
+for I0 of :data:`I0_A`; the NRMSE (% of each file's voltage range, as ``exp_lmn.py``) per held-out
+file. With ``--validate`` also the Table 3.3 validation signals for plain Γ5 and the variant of
+the I0 given. ::
+
+    python tools/lab_overpotential_trial.py [--validate I0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+
+import numpy as np
+from _lmn_panasonic_data import errors
+from exp_lmn import LAB_TEMPS
+
+from nrmm.battery.models.cell import LmnCellModel
+from nrmm.battery.models.lmn import InputTerm
+from nrmm.battery.models.structures import GAMMA5
+from nrmm.lab import run_signal
+
+I0_A = (15.0, 40.0)
+HELD_OUT = (17.5, 30.0)
+COLUMN = "current_asinh_A"
+TAU_FILE = Path("results/experiments/lmn/lab_tau.json")  # exp_lmn.py --stage lab (run first)
+TAU_S = json.loads(TAU_FILE.read_text())["time_constant_s"] if TAU_FILE.exists() else None
+
+
+def _with_asinh(table, i0: float | None):
+    if i0 is None:
+        return table
+    out = table.copy()
+    out.attrs = dict(table.attrs)
+    out[COLUMN] = i0 * np.arcsinh(out["current_A"].to_numpy(float) / i0)
+    return out
+
+
+def _structure(i0: float | None):
+    if i0 is None:
+        return GAMMA5
+    return GAMMA5.with_changes(
+        name=f"gamma5-asinh-{i0:g}", inputs=(*GAMMA5.inputs, InputTerm(COLUMN, 0))
+    )
+
+
+def _runs(temps):
+    return [
+        run_signal("random", t, seed=100 + LAB_TEMPS.index(t), duration_s=2000.0) for t in temps
+    ]
+
+
+def _trial(i0: float | None) -> dict:
+    fit_temps = [t for t in LAB_TEMPS if t not in HELD_OUT]
+    train = [_with_asinh(r, i0) for r in _runs(fit_temps)]
+    model = LmnCellModel(_structure(i0), dt_s=0.01, relaxation_time_constant_s=TAU_S).fit(train)
+    checks = {
+        t: errors(model, [_with_asinh(r, i0)])
+        for t, r in zip(HELD_OUT, _runs(HELD_OUT), strict=True)
+    }
+    return {"i0": i0, "checks": checks}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--validate", type=float, default=None, metavar="I0")
+    args = parser.parse_args()
+    if args.validate is None:
+        with ProcessPoolExecutor(2) as pool:
+            for res in pool.map(_trial, (None, *I0_A)):
+                label = "Γ5" if res["i0"] is None else f"Γ5 + I0 asinh(I/I0), I0 = {res['i0']:g} A"
+                line = ", ".join(
+                    f"{t:g} °C {100 * e['nrmse']:.3f} %" for t, e in res["checks"].items()
+                )
+                print(f"{label}: held-out {line}", flush=True)
+        return
+    train = _runs(LAB_TEMPS)
+    for i0 in (None, args.validate):
+        model = LmnCellModel(_structure(i0), dt_s=0.01, relaxation_time_constant_s=TAU_S).fit(
+            [_with_asinh(r, i0) for r in train]
+        )
+        checks = {"temperature validation": run_signal("temperature-validation", 25.0, seed=0)}
+        for t in (25.0, 20.0, 30.0):
+            checks[f"SoC validation {t:g} °C"] = run_signal("soc-validation", t, seed=0)
+        line = ", ".join(f"{k} {100 * errors(model, [_with_asinh(c, i0)])['nrmse']:.3f} %"
+                         for k, c in checks.items())  # fmt: skip
+        print(f"{'Γ5' if i0 is None else f'I0 {i0:g} A'}: {line}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
