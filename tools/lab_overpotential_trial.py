@@ -36,7 +36,7 @@ from nrmm.battery.models.lmn import InputTerm
 from nrmm.battery.models.structures import GAMMA5
 from nrmm.lab import run_signal
 
-I0_A = (15.0, 40.0)
+I0_A = (5.0, 8.0, 15.0, 40.0)
 HELD_OUT = (17.5, 30.0)
 COLUMN = "current_asinh_A"
 TAU_FILE = Path("results/experiments/lmn/lab_tau.json")  # exp_lmn.py --stage lab (run first)
@@ -80,27 +80,36 @@ def _trial(i0: float | None) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--validate", type=float, default=None, metavar="I0")
+    parser.add_argument(
+        "--i0", default="none," + ",".join(f"{i:g}" for i in I0_A),
+        help="comma list of I0 (A) to try; 'none' is Γ5 itself",
+    )  # fmt: skip
     args = parser.parse_args()
     if args.validate is None:
+        i0s = [None if x.strip() == "none" else float(x) for x in args.i0.split(",")]
         with ProcessPoolExecutor(2) as pool:
-            for res in pool.map(_trial, (None, *I0_A)):
+            for res in pool.map(_trial, i0s):
                 label = "Γ5" if res["i0"] is None else f"Γ5 + I0 asinh(I/I0), I0 = {res['i0']:g} A"
                 line = ", ".join(
                     f"{t:g} °C {100 * e['nrmse']:.3f} %" for t, e in res["checks"].items()
                 )
                 print(f"{label}: held-out {line}", flush=True)
         return
-    train = _runs(LAB_TEMPS)
-    for i0 in (None, args.validate):
-        model = LmnCellModel(_structure(i0), dt_s=0.01, relaxation_time_constant_s=TAU_S).fit(
-            [_with_asinh(r, i0) for r in train]
-        )
-        checks = {"temperature validation": run_signal("temperature-validation", 25.0, seed=0)}
-        for t in (25.0, 20.0, 30.0):
-            checks[f"SoC validation {t:g} °C"] = run_signal("soc-validation", t, seed=0)
-        line = ", ".join(f"{k} {100 * errors(model, [_with_asinh(c, i0)])['nrmse']:.3f} %"
-                         for k, c in checks.items())  # fmt: skip
-        print(f"{'Γ5' if i0 is None else f'I0 {i0:g} A'}: {line}", flush=True)
+    with ProcessPoolExecutor(2) as pool:
+        for i0, line in pool.map(_validate, (None, args.validate)):
+            print(f"{'Γ5' if i0 is None else f'I0 {i0:g} A'}: {line}", flush=True)
+
+
+def _validate(i0: float | None) -> tuple[float | None, str]:
+    """Fitted on all ten training runs, the NRMSE on the Table 3.3 validation signals."""
+    train = [_with_asinh(r, i0) for r in _runs(LAB_TEMPS)]
+    model = LmnCellModel(_structure(i0), dt_s=0.01, relaxation_time_constant_s=TAU_S).fit(train)
+    checks = {"temperature validation": run_signal("temperature-validation", 25.0, seed=0)}
+    for t in (25.0, 20.0, 30.0):
+        checks[f"SoC validation {t:g} °C"] = run_signal("soc-validation", t, seed=0)
+    return i0, ", ".join(
+        f"{k} {100 * errors(model, [_with_asinh(c, i0)])['nrmse']:.3f} %" for k, c in checks.items()
+    )
 
 
 if __name__ == "__main__":
