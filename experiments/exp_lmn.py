@@ -9,7 +9,8 @@ Stages (each cached as JSON under ``results/experiments/lmn/``; rerun a stage wi
   25 °C) and NN at each temperature: NRMSE and max absolute error per file, a figure of
   measured vs LMN vs ECM voltage on one validation file, and the results page
   ``cell-models``. ``--part selection|lmn|ecm`` computes one cached part alone.
-* ``lab``: Table 3.3 analog. Γ3, Γ4, Γ5 (and ``ecm2rc``) trained on the lab's high-dynamic random
+* ``lab``: Table 3.3 analog. Γ3, Γ4, Γ5, ``gamma5-bv`` (Γ5 with the asinh overpotential term)
+  and ``ecm2rc`` trained on the lab's high-dynamic random
   excitation at the ten temperatures 12.5..35 °C (2000 s each, 2·10⁶ samples in all), validated
   on the temperature validation signal and the SoC validation signals at 20, 25, 30 °C;
   MSE and NRMSE per model and signal; Γ5's extracted V0 against the cell's OCV.
@@ -39,7 +40,7 @@ from nrmm.battery.models.cell import LmnCellModel
 from nrmm.battery.models.ecm import Ecm2RcModel
 from nrmm.battery.models.interpret import lookup_tables
 from nrmm.battery.models.io import save_model
-from nrmm.battery.models.structures import GAMMA3, GAMMA4, GAMMA5
+from nrmm.battery.models.structures import GAMMA3, GAMMA4, GAMMA5, GAMMA5_BV
 
 LAB_TEMPS = tuple(12.5 + 2.5 * k for k in range(10))
 
@@ -58,7 +59,8 @@ def stage_lab(force: bool) -> dict[str, Any]:
         run_signal("random", temperature_degC=t, seed=100 + k, duration_s=2000.0)
         for k, t in enumerate(LAB_TEMPS)
     ]
-    structures = {"gamma3": GAMMA3, "gamma4": GAMMA4, "gamma5": GAMMA5, "ecm2rc": None}
+    structures = {"gamma3": GAMMA3, "gamma4": GAMMA4, "gamma5": GAMMA5, "gamma5-bv": GAMMA5_BV,
+                  "ecm2rc": None}  # fmt: skip
     fit_s = {}
     for name, structure in structures.items():  # fit first (resumable: one file per model)
         path = OUT / f"lab_{name}.json"

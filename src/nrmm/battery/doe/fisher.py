@@ -51,12 +51,14 @@ from nrmm.battery.models.features import (
     KNEE_COLUMN,
     KNEE_SUFFIX,
     OCV_COLUMN,
+    OVERPOTENTIAL_COLUMN,
     RELAX_COLUMN,
     SOC_COLUMN,
     knee_factor,
     knee_factor_slope,
     lowpass_column,
     ocv_curve_slope,
+    overpotential_slope,
 )
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.recursion import solve_ltv_recursion
@@ -306,6 +308,11 @@ def _to_current(
     """Chain an adjoint on a physical feature signal to the current samples."""
     if column == CURRENT:
         return bar
+    if column == OVERPOTENTIAL_COLUMN:  # I0·asinh(I/I0), pointwise in the current
+        scale = model.structure_.overpotential_scale_A
+        if scale is None:
+            raise ValueError(f"doe: the model reads {OVERPOTENTIAL_COLUMN} but has no scale")
+        return bar * overpotential_slope(current, scale)
     if column in _CONSTANT_COLUMNS:
         return np.zeros_like(bar)
     if column in (OCV_COLUMN, KNEE_COLUMN):  # functions of the SoC: through their slope

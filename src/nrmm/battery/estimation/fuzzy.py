@@ -58,6 +58,7 @@ from nrmm.battery.estimation.fuzzy_kernel import (
     KIND_KNEE,
     KIND_KNEE_PRODUCT,
     KIND_LOWPASS,
+    KIND_OVERPOTENTIAL,
     KIND_RELAX,
     KIND_TEMPERATURE,
     SCAL_HANDED_OVER,
@@ -69,6 +70,7 @@ from nrmm.battery.models.features import (
     KNEE_COLUMN,
     KNEE_SUFFIX,
     OCV_COLUMN,
+    OVERPOTENTIAL_COLUMN,
     RELAX_COLUMN,
     SOC_COLUMN,
     lowpass_column,
@@ -308,11 +310,14 @@ def _signal_kind(model, name: str, names: tuple[str, ...]) -> tuple[int, float]:
         return KIND_TEMPERATURE, 0.0
     if name == KNEE_COLUMN:
         return KIND_KNEE, 0.0
+    if name == OVERPOTENTIAL_COLUMN and structure.overpotential_scale_A is not None:
+        return KIND_OVERPOTENTIAL, float(structure.overpotential_scale_A)
     if name.endswith(KNEE_SUFFIX):
         return KIND_KNEE_PRODUCT, float(names.index(_knee_base(name)))
     raise ValueError(
         f"the fuzzy observer cannot compute the network input {name!r} per sample; "
-        "expected current_A, temperature_degC, relax_A, hyst or current_lp_*"
+        "expected current_A, temperature_degC, relax_A, hyst, current_lp_*, "
+        f"{OVERPOTENTIAL_COLUMN} or the knee terms"
     )
 
 

@@ -62,6 +62,7 @@ __all__ = [
     "KIND_KNEE",
     "KIND_KNEE_PRODUCT",
     "KIND_LOWPASS",
+    "KIND_OVERPOTENTIAL",
     "KIND_RELAX",
     "KIND_TEMPERATURE",
     "SCAL_HANDED_OVER",
@@ -74,6 +75,7 @@ KIND_CURRENT, KIND_LOWPASS, KIND_RELAX, KIND_HYST, KIND_TEMPERATURE = range(5)
 # the knee factor κ of the a-priori SoC (param unused), and κ times the signal whose index is
 # the param (a signal of lower index, so it is already updated when the product is formed)
 KIND_KNEE, KIND_KNEE_PRODUCT = 5, 6
+KIND_OVERPOTENTIAL = 7  # I0·asinh(I/I0), I0 the param (features.overpotential_current)
 
 # entries of the float configuration vector ``cfg``
 CFG_CAPACITY_AS, CFG_ETA, CFG_DT, CFG_V_LOW, CFG_V_SPAN, CFG_V_MIN, CFG_V_MAX = range(7)
@@ -124,6 +126,8 @@ def _update_features(
             value = filt[s, 0]
         elif kind == KIND_KNEE:
             value = knee
+        elif kind == KIND_OVERPOTENTIAL:
+            value = sig_param[s] * math.asinh(current / sig_param[s])
         elif kind == KIND_KNEE_PRODUCT:
             base = int(sig_param[s])
             value = knee * (hist[base, 0] * sig_span[base] + sig_low[base])

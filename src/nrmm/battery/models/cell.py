@@ -225,6 +225,7 @@ class LmnCellModel:
             lowpass_time_constants_s=self.structure_.lowpass_time_constants_s,
             knee_soc=self.structure_.knee_soc,
             ocv_curve=self.structure_.ocv_curve,
+            overpotential_scale_A=self.structure_.overpotential_scale_A,
         )
 
     def simulate(self, table: pd.DataFrame, y_init: np.ndarray | None = None) -> np.ndarray:

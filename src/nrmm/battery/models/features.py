@@ -51,6 +51,7 @@ __all__ = [
     "KNEE_SUFFIX",
     "LOWPASS_PREFIX",
     "OCV_COLUMN",
+    "OVERPOTENTIAL_COLUMN",
     "RELAX_COLUMN",
     "SOC_COLUMN",
     "add_features",
@@ -64,6 +65,8 @@ __all__ = [
     "lowpass_current",
     "ocv_curve_slope",
     "ocv_curve_value",
+    "overpotential_current",
+    "overpotential_slope",
     "relaxation_input",
 ]
 
@@ -73,6 +76,7 @@ HYST_COLUMN = "hyst"
 KNEE_COLUMN = "soc_knee"
 KNEE_SUFFIX = "_knee"
 OCV_COLUMN = "ocv_curve_V"
+OVERPOTENTIAL_COLUMN = "current_asinh_A"
 DEFAULT_COULOMBIC_EFFICIENCY = 0.99  # η_cha of eq. 4.19
 LOWPASS_PREFIX = "current_lp_"  # columns of low-passed currents: current_lp_<τ>s
 
@@ -182,6 +186,22 @@ def knee_factor_slope(soc: ArrayLike, knee_soc: float) -> np.ndarray:
     return np.where(s > floor, -knee_soc / (np.maximum(s, floor) + knee_soc) ** 2, 0.0)
 
 
+def overpotential_current(current_A: ArrayLike, scale_A: float) -> np.ndarray:
+    """``I0 · asinh(I / I0)`` with ``I0 = scale_A``: the current as a Butler-Volmer
+    overpotential sees it (linear below ``I0``, logarithmic above; column
+    :data:`OVERPOTENTIAL_COLUMN`). A local model linear in it and in the current carries a
+    charge-transfer voltage that grows less than linearly with the current, which a model linear
+    in the current alone overstates at high rates."""
+    if not scale_A > 0.0:
+        raise ValueError(f"overpotential scale: expected a positive current, got {scale_A}")
+    return scale_A * np.arcsinh(np.asarray(current_A, float) / scale_A)
+
+
+def overpotential_slope(current_A: ArrayLike, scale_A: float) -> np.ndarray:
+    """``d/dI`` of :func:`overpotential_current`: ``1/√(1 + (I/I0)²)``."""
+    return 1.0 / np.sqrt(1.0 + (np.asarray(current_A, float) / scale_A) ** 2)
+
+
 def knee_column(current_column: str) -> str:
     """Column name of a current column times the knee factor, e.g. ``current_A_knee``."""
     return f"{current_column}{KNEE_SUFFIX}"
@@ -218,11 +238,13 @@ def add_features(
     lowpass_time_constants_s: tuple[float, ...] = (),
     knee_soc: float | None = None,
     ocv_curve: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
+    overpotential_scale_A: float | None = None,
 ) -> pd.DataFrame:
     """A copy of a uniformly sampled ``table`` with the columns ``soc_counted, relax_A, hyst``
     and one low-passed current per entry of ``lowpass_time_constants_s``; with ``knee_soc``
     also ``soc_knee`` and the knee products of the current and of every low-passed current;
-    with ``ocv_curve`` also the curve at the counted SoC (:data:`OCV_COLUMN`).
+    with ``ocv_curve`` also the curve at the counted SoC (:data:`OCV_COLUMN`); with
+    ``overpotential_scale_A`` also :func:`overpotential_current` (:data:`OVERPOTENTIAL_COLUMN`).
 
     ``relax_A`` is left out when ``relaxation_time_constant_s`` is None.
     """
@@ -242,6 +264,8 @@ def add_features(
             out[knee_column(column)] = out[column].to_numpy(float) * knee
     if ocv_curve is not None:
         out[OCV_COLUMN] = ocv_curve_value(out[SOC_COLUMN].to_numpy(), ocv_curve)
+    if overpotential_scale_A is not None:
+        out[OVERPOTENTIAL_COLUMN] = overpotential_current(i, overpotential_scale_A)
     return out
 
 

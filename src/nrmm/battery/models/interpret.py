@@ -41,12 +41,15 @@ from nrmm.battery.models.features import (
     HYST_COLUMN,
     KNEE_COLUMN,
     OCV_COLUMN,
+    OVERPOTENTIAL_COLUMN,
     RELAX_COLUMN,
     SOC_COLUMN,
     knee_column,
     knee_factor,
     lowpass_column,
     ocv_curve_value,
+    overpotential_current,
+    overpotential_slope,
 )
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.validity import validity
@@ -122,6 +125,10 @@ def steady_state(
     ocv_curve = getattr(model.structure_, "ocv_curve", None)
     if ocv_curve is not None:
         steady_inputs[OCV_COLUMN] = ocv_curve_value(soc_b.ravel(), ocv_curve)
+    scale = getattr(model.structure_, "overpotential_scale_A", None)
+    if scale is not None:  # I0·asinh(I/I0) at the steady current, its slope the gain
+        steady_inputs[OVERPOTENTIAL_COLUMN] = overpotential_current(steady_current, scale)
+        gains[OVERPOTENTIAL_COLUMN] = overpotential_slope(steady_current, scale)
     gain_current = np.zeros(soc_b.size)
     eta = model.coulombic_efficiency if branch > 0 else 1.0
     soc_rate = eta * net.dt_s / (3600.0 * model.capacity_Ah_)  # ΔSoC per sample per A, eq. 2.33

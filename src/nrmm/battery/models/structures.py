@@ -43,6 +43,7 @@ from nrmm.battery.models.features import (
     KNEE_SUFFIX,
     LOWPASS_PREFIX,
     OCV_COLUMN,
+    OVERPOTENTIAL_COLUMN,
     RELAX_COLUMN,
     SOC_COLUMN,
     knee_column,
@@ -57,6 +58,7 @@ __all__ = [
     "GAMMA3",
     "GAMMA4",
     "GAMMA5",
+    "GAMMA5_BV",
     "PANASONIC_18650PF",
     "PANASONIC_18650PF_SOC",
     "PLANT_LFP",
@@ -116,6 +118,8 @@ class LmnStructure:
     :func:`~nrmm.battery.models.features.knee_column` of the current and the low passes).
     ``ocv_curve`` (SoC points, volts) provides the column
     :data:`~nrmm.battery.models.features.OCV_COLUMN`, the curve at the counted SoC.
+    ``overpotential_scale_A`` (``I0``) provides the column
+    :data:`~nrmm.battery.models.features.OVERPOTENTIAL_COLUMN`, ``I0 · asinh(I / I0)``.
     """
 
     name: str
@@ -129,6 +133,7 @@ class LmnStructure:
     lowpass_time_constants_s: tuple[float, ...] = ()
     knee_soc: float | None = None
     ocv_curve: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    overpotential_scale_A: float | None = None
 
     def __post_init__(self) -> None:
         if not self.inputs:
@@ -152,6 +157,7 @@ class LmnStructure:
         used = {t.column for t in self.inputs} | set(columns)
         self._check_knee(used)
         self._check_ocv_curve(used)
+        self._check_overpotential(used)
         known = {lowpass_column(t) for t in taus}
         bases = {c.removesuffix(KNEE_SUFFIX) for c in used}
         unknown = sorted(c for c in bases if c.startswith(LOWPASS_PREFIX) and c not in known)
@@ -170,6 +176,18 @@ class LmnStructure:
         knee = sorted(c for c in used if c == KNEE_COLUMN or c.endswith(KNEE_SUFFIX))
         if knee:
             raise ValueError(f"{self.name}: column(s) {knee} need knee_soc (the knee's s_0)")
+
+    def _check_overpotential(self, used: set[str]) -> None:
+        scale = self.overpotential_scale_A
+        if scale is None:
+            if OVERPOTENTIAL_COLUMN in used:
+                raise ValueError(
+                    f"{self.name}: column {OVERPOTENTIAL_COLUMN} needs overpotential_scale_A"
+                )
+            return
+        if isinstance(scale, bool) or not isinstance(scale, int | float) or not scale > 0.0:
+            raise ValueError(f"{self.name}: overpotential_scale_A: expected > 0, got {scale!r}")
+        object.__setattr__(self, "overpotential_scale_A", float(scale))
 
     def _check_ocv_curve(self, used: set[str]) -> None:
         if self.ocv_curve is None:
@@ -220,6 +238,8 @@ class LmnStructure:
         out["lowpass_time_constants_s"] = list(self.lowpass_time_constants_s)
         if self.knee_soc is None:  # the form of the structures before the knee terms
             del out["knee_soc"]
+        if self.overpotential_scale_A is None:
+            del out["overpotential_scale_A"]
         if self.ocv_curve is None:
             del out["ocv_curve"]
         else:
@@ -245,6 +265,7 @@ class LmnStructure:
                 lowpass_time_constants_s=tuple(data.get("lowpass_time_constants_s", ())),
                 knee_soc=data.get("knee_soc"),
                 ocv_curve=data.get("ocv_curve"),
+                overpotential_scale_A=data.get("overpotential_scale_A"),
             )
         except (KeyError, TypeError) as err:
             raise ValueError(f"structure: malformed description ({err!r})") from None
@@ -283,6 +304,18 @@ GAMMA5 = LmnStructure(
     inputs=(InputTerm(SOC_COLUMN, 0), InputTerm(CURRENT, 5), InputTerm(RELAX_COLUMN, 2)),
     partitions=(_SOC_06, _HYST, _TEMP3),
     description="Table 3.2: Z = [SoC, hyst, T], Q = [SoC, current, relax]",
+)
+# Γ5 with the current as a Butler-Volmer overpotential sees it, I0·asinh(I/I0), beside its
+# linear current lags (not in Table 3.2). On the virtual LFP cell Γ5's error at the 20C
+# discharge peaks is about -95 mV (+8 mV at 5-10C): its local models are linear in the current.
+# I0 chosen on training data only (fitted on eight of the ten training temperatures of the
+# Table 3.3 analog, checked on the other two, `python tools/lab_overpotential_trial.py`):
+# 2.5 A beat 1, 5, 8, 15 and 40 A on both (1.87 / 2.19 % against Γ5's 3.32 / 3.03 %).
+GAMMA5_BV = GAMMA5.with_changes(
+    name="gamma5-bv",
+    inputs=(*GAMMA5.inputs, InputTerm(OVERPOTENTIAL_COLUMN, 0)),
+    overpotential_scale_A=2.5,
+    description="Γ5 + I0·asinh(I/I0) in Q (I0 = 2.5 A, chosen on the virtual LFP cell)",
 )
 
 # The Panasonic 18650PF (NCA) drive-cycle data at 0, 10 and 25 degC, 0.1 s. Chosen by the
@@ -403,13 +436,14 @@ def _key(name: str) -> str:
 STRUCTURES = {
     s.name: s
     for s in (
-        GAMMA1, GAMMA2, GAMMA3, GAMMA4, GAMMA5, PANASONIC_18650PF, PANASONIC_18650PF_SOC, PLANT_LFP,
+        GAMMA1, GAMMA2, GAMMA3, GAMMA4, GAMMA5, GAMMA5_BV, PANASONIC_18650PF,
+        PANASONIC_18650PF_SOC, PLANT_LFP,
     )
 }  # fmt: skip
 
 
 def get_structure(name: str | LmnStructure) -> LmnStructure:
-    """A named structure (``gamma1`` .. ``gamma5``, ``panasonic18650pf``,
+    """A named structure (``gamma1`` .. ``gamma5``, ``gamma5-bv``, ``panasonic18650pf``,
     ``panasonic18650pf-soc``, ``plantlfp``; case, ``-`` and ``_`` aside) or the one given."""
     if isinstance(name, LmnStructure):
         return name
