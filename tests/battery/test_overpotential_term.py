@@ -82,7 +82,9 @@ def test_the_structure_field_is_checked_and_round_trips():
 
 
 @pytest.mark.slow
-def test_a_cell_with_that_overpotential_is_recovered_only_with_the_term():
+def test_a_cell_with_that_overpotential_is_recovered_only_with_the_term(tmp_path):
+    from nrmm.battery.models.io import load_model, save_model
+
     check = _cell(7)
     v = check["voltage_V"].to_numpy()
     with_term, without = _fit(True), _fit(False)
@@ -92,6 +94,9 @@ def test_a_cell_with_that_overpotential_is_recovered_only_with_the_term():
     }
     assert rmse["with"] < 1e-4  # the cell lies in the model class
     assert rmse["without"] > 20 * rmse["with"] + 1e-3
+    loaded = load_model(save_model(with_term, tmp_path / "bv.json"))
+    assert loaded.structure_.overpotential_scale_A == I0
+    np.testing.assert_array_equal(loaded.simulate(check), with_term.simulate(check))
 
 
 @pytest.mark.slow
