@@ -2,7 +2,7 @@
 ``I0·asinh(I/I0)`` (column ``current_asinh_A``), beside its linear current lags.
 
 Why: on the SoC validation signal the Table 3.3 Γ5 (``experiments/exp_lmn.py --stage lab``)
-errs by about -95 mV at the 20C discharge peaks (-80..-100 A) and by +8 mV at -20..-40 A: the
+errs by about -95 mV at the discharge peaks (-80..-100 A) and by +8 mV at -20..-40 A: the
 cell's overpotential grows less than linearly with the current, and Γ5's local models are
 linear in it within each (SoC, hysteresis, temperature) region.
 
@@ -10,14 +10,17 @@ Training data only for the choice: the lab's random excitation at the ten temper
 ``exp_lmn.py`` (2000 s each), fitted on eight and checked on the two held out (17.5 and 30 °C),
 for I0 of :data:`I0_A`; the NRMSE (% of each file's voltage range, as ``exp_lmn.py``) per held-out
 file. With ``--validate`` also the Table 3.3 validation signals for plain Γ5 and the variant of
-the I0 given. ::
+the I0 given. With ``--by-current`` the diagnosis behind it: the Table 3.3 Γ5's free-run error
+(``results/experiments/lmn/lab_gamma5.json``) on the 25 °C SoC validation signal, its slow
+(60 s moving mean) and fast parts and its mean per current range. ::
 
-    python tools/lab_overpotential_trial.py [--validate I0]
+    python tools/lab_overpotential_trial.py [--validate I0 | --by-current]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import sys
@@ -84,7 +87,11 @@ def main() -> None:
         "--i0", default="none," + ",".join(f"{i:g}" for i in I0_A),
         help="comma list of I0 (A) to try; 'none' is Γ5 itself",
     )  # fmt: skip
+    parser.add_argument("--by-current", action="store_true", help="the diagnosis (docstring)")
     args = parser.parse_args()
+    if args.by_current:
+        _by_current()
+        return
     if args.validate is None:
         i0s = [None if x.strip() == "none" else float(x) for x in args.i0.split(",")]
         with ProcessPoolExecutor(2) as pool:
@@ -98,6 +105,28 @@ def main() -> None:
     with ProcessPoolExecutor(2) as pool:
         for i0, line in pool.map(_validate, (None, args.validate)):
             print(f"{'Γ5' if i0 is None else f'I0 {i0:g} A'}: {line}", flush=True)
+
+
+CURRENT_BINS_A = (-100.0, -80.0, -60.0, -40.0, -20.0, -10.0, 10.0, 20.0, 40.0, 62.0)
+
+
+def _by_current() -> None:
+    from nrmm.battery.models.io import load_model
+
+    model = load_model("results/experiments/lmn/lab_gamma5.json")
+    check = run_signal("soc-validation", 25.0, seed=0)
+    warm = model.warmup_samples
+    err = (model.simulate(check) - check["voltage_V"].to_numpy(float))[warm:]
+    current = check["current_A"].to_numpy(float)[warm:]
+    slow = np.convolve(err, np.ones(6000) / 6000, mode="same")  # 60 s at 100 Hz
+    rms = lambda x: 1e3 * float(np.sqrt(np.mean(x**2)))  # noqa: E731
+    print(f"Γ5 on the 25 °C SoC validation: RMSE {rms(err):.1f} mV, slow part {rms(slow):.1f}, "
+          f"fast part {rms(err - slow):.1f} mV")  # fmt: skip
+    for lo, hi in itertools.pairwise(CURRENT_BINS_A):
+        mask = (current >= lo) & (current < hi)
+        if mask.any():
+            print(f"  I {lo:g}..{hi:g} A: {100 * mask.mean():.1f} % of the samples, mean error "
+                  f"{1e3 * err[mask].mean():+.1f} mV, RMS {rms(err[mask]):.1f} mV")  # fmt: skip
 
 
 def _validate(i0: float | None) -> tuple[float | None, str]:

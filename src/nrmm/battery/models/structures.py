@@ -306,8 +306,9 @@ GAMMA5 = LmnStructure(
     description="Table 3.2: Z = [SoC, hyst, T], Q = [SoC, current, relax]",
 )
 # Γ5 with the current as a Butler-Volmer overpotential sees it, I0·asinh(I/I0), beside its
-# linear current lags (not in Table 3.2). On the virtual LFP cell Γ5's error at the 20C
-# discharge peaks is about -95 mV (+8 mV at 5-10C): its local models are linear in the current.
+# linear current lags (not in Table 3.2). On the virtual LFP cell Γ5's error at the discharge
+# peaks of -80..-100 A is about -95 mV, +8 mV at -20..-40 A (`python
+# tools/lab_overpotential_trial.py --by-current`): its local models are linear in the current.
 # I0 chosen on training data only (fitted on eight of the ten training temperatures of the
 # Table 3.3 analog, checked on the other two, `python tools/lab_overpotential_trial.py`):
 # 2.5 A beat 1, 5, 8, 15 and 40 A on both (1.87 / 2.19 % against Γ5's 3.32 / 3.03 %).
