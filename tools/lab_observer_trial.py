@@ -5,7 +5,8 @@
 The SoC validation signal at 20, 25 and 30 °C (its first ``--seconds``), from the true start
 SoC − 30 %, the observer's process noise Q = 0.01 and 1 (the ``lab`` stage of
 ``experiments/exp_soc.py`` uses 0.01 at 100 Hz); prints the free-run voltage RMSE of each model
-and the RMSE after the first entry into the 2 % band (% SoC, ``entered`` within 300 s). A check
+and the RMSE after the first entry into the 2 % band (% SoC, ``entered`` within 300 s), and
+how many of each model's local steady-state SoC slopes are negative. A check
 of what a better cell model is worth to the estimator, not a tuning: Q is not chosen here. ::
 
     python tools/lab_observer_trial.py [--seconds 1800]
@@ -23,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 
 import numpy as np
 
+from nrmm.battery.estimation.fuzzy import FuzzySocObserver
 from nrmm.battery.estimation.runs import estimate_records, make_estimator, soc_errors
 from nrmm.battery.models.io import load_model
 from nrmm.lab import run_signal
@@ -36,6 +38,10 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=1800.0)
     args = parser.parse_args()
     models = {name: load_model(FOLDER / file) for name, file in MODELS.items()}
+    for name, model in models.items():  # the steady-state SoC slopes the observer corrects with
+        slopes = np.asarray(FuzzySocObserver(model).design.slopes)
+        print(f"{name}: local SoC slopes {slopes.min():.3g} .. {slopes.max():.3g}, "
+              f"{int((slopes < 0).sum())} of {slopes.size} negative")  # fmt: skip
     for temp in (20.0, 25.0, 30.0):
         check = run_signal("soc-validation", temp, seed=0, duration_s=args.seconds)
         soc0 = float(check["soc"].iloc[0])
