@@ -35,7 +35,6 @@ from nrmm.battery.models.structures import PLANT_LFP
 from nrmm.lab import run_signal, true_ocv
 
 
-
 def _structures(capacity_Ah: float) -> dict:
     soc = np.linspace(0.0, 1.0, 101)
     curve = (tuple(soc), tuple(float(v) for v in true_ocv(soc, capacity_Ah)))
