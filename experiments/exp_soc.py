@@ -2,8 +2,9 @@
 
 Panasonic models: this experiment's own (``experiments/_soc_models.py``): the
 ``panasonic18650pf`` preset LMN (``_soc_models.OBSERVER_LMN``) and the ``ecm2rc`` baseline,
-fitted once on Cycle_1..3 (to tune the observers on) and once on Cycle_1..4 (to estimate the
-validation files with), at 0/10/25 °C. Reference SoC: coulomb-counted from the
+fitted four times, each on three of Cycle_1..4 (to tune the observers on: each cycle estimated
+with the pair that has not seen it), and once on Cycle_1..4 (to estimate the validation files
+with), at 0/10/25 °C. Reference SoC: coulomb-counted from the
 full charge at the start of each file. The validation files (HWFET/HWFTa, NN) are never used
 for fitting or tuning.
 
