@@ -46,6 +46,17 @@ LAB_TEMPS = tuple(12.5 + 2.5 * k for k in range(10))
 
 
 # -- virtual LFP cell ------------------------------------------------------------------------
+def lab_training_runs(temps: tuple[float, ...] = LAB_TEMPS) -> list:
+    """The Table 3.3 analog's training runs at ``temps`` (of :data:`LAB_TEMPS`): the lab's random
+    excitation, 2000 s, seed 100 + the temperature's index (cached by the lab)."""
+    from nrmm.lab import run_signal
+
+    return [
+        run_signal("random", temperature_degC=t, seed=100 + LAB_TEMPS.index(t), duration_s=2000.0)
+        for t in temps
+    ]
+
+
 def stage_lab(force: bool) -> dict[str, Any]:
     from nrmm.battery.models.features import estimate_relaxation_time_constant
     from nrmm.lab import run_signal
@@ -55,10 +66,7 @@ def stage_lab(force: bool) -> dict[str, Any]:
         return estimate_relaxation_time_constant(step, min_rest_s=20.0)
 
     tau_s = cached("lab_tau", force, tau)["time_constant_s"]
-    train = [
-        run_signal("random", temperature_degC=t, seed=100 + k, duration_s=2000.0)
-        for k, t in enumerate(LAB_TEMPS)
-    ]
+    train = lab_training_runs()
     structures = {"gamma3": GAMMA3, "gamma4": GAMMA4, "gamma5": GAMMA5, "gamma5-bv": GAMMA5_BV,
                   "ecm2rc": None}  # fmt: skip
     fit_s = {}

@@ -24,7 +24,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 
 import numpy as np
-from exp_lmn import LAB_TEMPS
+from exp_lmn import lab_training_runs
 
 from nrmm.battery.estimation.fuzzy import FuzzySocObserver
 from nrmm.battery.estimation.runs import estimate_records, make_estimator, soc_errors
@@ -50,9 +50,7 @@ def _structures(capacity_Ah: float) -> dict:
 
 def _fit(job):
     name, structure = job
-    train = [
-        run_signal("random", t, seed=100 + k, duration_s=2000.0) for k, t in enumerate(LAB_TEMPS)
-    ]
+    train = lab_training_runs()
     return name, LmnCellModel(structure, dt_s=0.01).fit(train)
 
 
@@ -60,7 +58,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=1800.0)
     args = parser.parse_args()
-    capacity = float(run_signal("random", 25.0, seed=105, duration_s=2000.0).attrs["capacity_Ah"])
+    capacity = float(lab_training_runs((25.0,))[0].attrs["capacity_Ah"])
     with ProcessPoolExecutor(2) as pool:
         models = dict(pool.map(_fit, _structures(capacity).items()))
     for name, model in models.items():

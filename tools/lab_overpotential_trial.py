@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 
 import numpy as np
 from _lmn_panasonic_data import errors
-from exp_lmn import LAB_TEMPS
+from exp_lmn import LAB_TEMPS, lab_training_runs
 
 from nrmm.battery.models.cell import LmnCellModel
 from nrmm.battery.models.lmn import InputTerm
@@ -63,19 +63,13 @@ def _structure(i0: float | None):
     )
 
 
-def _runs(temps):
-    return [
-        run_signal("random", t, seed=100 + LAB_TEMPS.index(t), duration_s=2000.0) for t in temps
-    ]
-
-
 def _trial(i0: float | None) -> dict:
     fit_temps = [t for t in LAB_TEMPS if t not in HELD_OUT]
-    train = [_with_asinh(r, i0) for r in _runs(fit_temps)]
+    train = [_with_asinh(r, i0) for r in lab_training_runs(tuple(fit_temps))]
     model = LmnCellModel(_structure(i0), dt_s=0.01, relaxation_time_constant_s=TAU_S).fit(train)
     checks = {
         t: errors(model, [_with_asinh(r, i0)])
-        for t, r in zip(HELD_OUT, _runs(HELD_OUT), strict=True)
+        for t, r in zip(HELD_OUT, lab_training_runs(HELD_OUT), strict=True)
     }
     return {"i0": i0, "checks": checks}
 
@@ -131,7 +125,7 @@ def _by_current() -> None:
 
 def _validate(i0: float | None) -> tuple[float | None, str]:
     """Fitted on all ten training runs, the NRMSE on the Table 3.3 validation signals."""
-    train = [_with_asinh(r, i0) for r in _runs(LAB_TEMPS)]
+    train = [_with_asinh(r, i0) for r in lab_training_runs()]
     model = LmnCellModel(_structure(i0), dt_s=0.01, relaxation_time_constant_s=TAU_S).fit(train)
     checks = {"temperature validation": run_signal("temperature-validation", 25.0, seed=0)}
     for t in (25.0, 20.0, 30.0):
