@@ -1,104 +1,106 @@
-"""Experiment: the master MPC (section 4.3.5) on the four reference cycles: a Table 5.3 analog.
+"""Experiment: the Table 5.3 analog: every strategy and the offline optimum on the four
+reference cycles, ten repetitions back to back, one SoC correction.
 
-Strategies, each on ``nrmm.cycles.reference_cycle(1..4)`` repeated ``--repeat`` times back to
-back (default 3) on the shipped plant:
+Per reference cycle (``nrmm.cycles.reference_cycle(1..4)``), one table of ten repetitions,
+*identical* (the dissertation's test) or *varied* (``--variation varied``:
+:func:`nrmm.cycles.vary_repetitions`, ±10 % durations, ±15 % load, operator pauses, load noise;
+the tables of ``exp_cycle_detection.py``'s part 4). The rows (``_master_runs.STRATEGIES``):
 
 - ``conventional``: the engine alone under the speed governor;
-- ``hybrid-rule``: the rule stand-in feeding the slave MPC (no load prediction);
-- ``hybrid-mpc known Q_m``: master + slave MPC, Z_CD = the exact future of the cycle
-  (``KnownCycleForecaster``, periodic: the perfect-prediction upper bound);
-- ``hybrid-mpc persistence Q_m``: master + slave MPC, Z_CD = the last measured load held;
-- ``hybrid-mpc cycle-detection Q_m``: master + slave MPC, Z_CD from the online cycle detection
-  (``nrmm.control.forecast.cycle_detection.CycleDetector``, default parameters): it needs about two
-  cycles before it detects one, so with few repetitions it runs on its fallback (the mean load);
+- ``hybrid-rule`` and ``ecms`` (the baselines, their shipped tunings);
+- ``hybrid-mpc`` with the dissertation's tracking master cost (eq. 4.50) at Q_m = 10 and 0.1
+  with cycle detection (CD), and at Q_m = 10 with cycle detection off (the master's forecast
+  is then the measured load held: persistence);
+- ``hybrid-mpc`` with the economic master cost (the shipped default), CD on and off, and with
+  the Bayesian load prediction as well (trained on a one-hour operating session, seed 1);
+- the offline optimum: the speed-aware DP over the whole table (its model fuel a lower bound;
+  default grid, the convergence in ``exp_optimum.py``) and its plan replayed in the closed
+  loop (a feasible run).
 
-for ``Q_m`` in ``--q`` (default 10 and 0.1, Table 5.1), with the dissertation's tracking cost
-(eq. 4.50; the economic cost is compared in ``exp_economic.py``). No short-term load prediction
-anywhere.
+**One SoC correction.** Every fuel is corrected with the optimum's marginal value of charge λ
+on that table: ``m − λ ΔSoC`` (per cycle: the run's totals over the ten repetitions). Rows with
+|ΔSoC| > 0.05 % per cycle are marked ``*`` (discharge) or ``•`` (charge), as in Table 5.3.
+*Floor*: the table's net load energy at the engine map's best BSFC (``exp_optimum.py``).
 
-**SoC correction.** A hybrid run that ends with less charge than it started with has borrowed
-energy. The stored energy ``ΔE = ΔSoC · Q_c · V_0(SoC_dmd)`` is converted to fuel at the run's
-own engine efficiency ``η_ice = W_ice / (m_fuel · LHV)`` and an electrical chain efficiency
-``η_el = 0.88`` (ISG + inverter ≈ 0.91 on the shipped map around 60-120 kW, times a battery
-charge efficiency ≈ 0.97; an assumption): ``m_corr = m_fuel − ΔE / (LHV · η_ice · η_el)``.
-A discharge (ΔSoC < 0) therefore *adds* fuel. Runs with ``|ΔSoC| > 0.05 %`` per cycle are marked
-``*`` (discharge) or ``•`` (charge), as Table 5.3 does; the uncorrected figures are kept too.
+Results are cached per (cycle, variation, row) under ``results/experiments/master/``; two
+processes by default (``--workers``). The page is ``docs/results/master.md``
+(``master-varied.md`` for the varied repetitions); the per-cycle table also goes to
+``results/experiments/master/table_<variation>.json`` (read by ``tools/update_readme.py``).
 
-Results are cached per (cycle, strategy) under ``results/experiments/master/`` (JSON, keyed by
-settings and code version; rerun with ``--force``); the tables go into the results page
-``docs/results/master.md`` (``master-q<..>-x<repeat>.md`` for other settings).
-
-Run: ``python experiments/exp_master.py [--repeat 3] [--cycles 1 2 3 4] [--q 10 0.1]
-[--forecasters known persistence cycle-detection] [--force]``.
+Run: ``python experiments/exp_master.py [--variation identical|varied] [--cycles 1 2 3 4]
+[--workers 2] [--force]`` (about 15 min of CPU per variation).
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import json
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from _cache import cached_json, commits_of
-from _results import write_results_page
+import matplotlib
 
-from nrmm.control import make_strategy
-from nrmm.cycles import reference_cycle
-from nrmm.powertrain import ConventionalPlant, ParallelHybridPlant
-from nrmm.powertrain.pack import PackState
-from nrmm.simulation import simulate
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from _cache import cached_json, commits_of
+from _cycle_detection_varied import REPETITIONS
+from _master_runs import STRATEGIES, duty_table, run_optimum, run_strategy
+from _master_summary import findings
+from _results import markdown_table, write_results_page
+from exp_optimum import physical_floor_g
+
+from nrmm.powertrain import ParallelHybridPlant
 
 OUT = Path("results/experiments/master")
-ETA_EL = 0.88  # assumption: ISG + inverter (~0.91) x battery charge (~0.97)
-KEYS = (
-    "fuel_g", "co_g", "hc_g", "nox_g", "soot_g", "mean_speed_rpm", "stalled", "eec_share",
-    "engine_work_J", "time_speed_below_min_s", "realtime_factor", "wall_clock_s",
-)  # fmt: skip
-CONTROLLER_KEYS = (
-    "fallback_count", "master_fallback_count", "master_steps", "master_step_ms_p50",
-    "master_step_ms_p99", "master_cpu_ms_p50", "master_cpu_ms_p99",
-    "master_outer_iterations_mean", "master_outer_converged_share",
-    "master_inner_converged_share", "controller_step_ms_p50", "slave_step_ms_p99",
-)  # fmt: skip
+OPTIMUM = "optimum"
+REPLAY, BOUND = "optimum: replay", "optimum: bound (model)"
+STEP_TIMES = ("master_cpu_ms_p50", "master_cpu_ms_p99", "slave_step_ms_p99")
 
 
-def _strategy(name: str, cycle):
-    if name in ("conventional", "hybrid-rule"):
-        return make_strategy(name)
-    _, kind, q = name.split()  # "hybrid-mpc <forecaster> <Q_m>"
-    return make_strategy("hybrid-mpc", forecaster=kind, cycle=cycle, q_m=float(q), cost="tracking")
+def _job(number: int, variation: str, label: str, force: bool) -> dict:
+    config = {"cycle": number, "variation": variation, "row": label, "repetitions": REPETITIONS}
+    key = f"ref{number}_{variation}_{label}".replace(" ", "_").replace(",", "").replace(":", "")
+    if label == OPTIMUM:
+        return cached_json(OUT, key, force, lambda: run_optimum(number, variation), config)
+    return cached_json(OUT, key, force, lambda: run_strategy(number, variation, label), config)
 
 
-def run(number: int, name: str, n_repeats: int) -> dict:
-    """One strategy on one reference cycle (the summary averages the repetitions)."""
-    cycle = reference_cycle(number)
-    hybrid = ParallelHybridPlant()
-    plant = ConventionalPlant(engine=hybrid.engine) if name == "conventional" else hybrid
-    result = simulate(cycle, _strategy(name, cycle), plant, n_repeats)
-    s = result.summary
-    out = {k: s[k] for k in KEYS}
-    out.update({k: s[k] for k in CONTROLLER_KEYS if k in s})
-    out["n_repeats"] = n_repeats
-    if plant.has_battery:
-        soc = result.table["soc"].to_numpy()
-        out["soc_start"], out["soc_end"] = float(soc[0]), float(soc[-1])
-        out.update(_soc_correction(hybrid, s, float(soc[-1] - soc[0]), n_repeats))
-    else:
-        out["fuel_corrected_g"] = s["fuel_g"]
-    return out
+def compute(cycles: list[int], variation: str, workers: int, force: bool) -> dict:
+    """Every (cycle, row) job, in a pool of ``workers`` processes, each cached on its own."""
+    jobs = [(n, label) for n in cycles for label in (OPTIMUM, *STRATEGIES)]
+    results: dict[int, dict] = {n: {} for n in cycles}
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {job: pool.submit(_job, *job[:1], variation, job[1], force) for job in jobs}
+        for i, ((number, label), future) in enumerate(futures.items(), 1):
+            results[number][label] = future.result()
+            print(f"[{i}/{len(jobs)}] reference-{number}: {label}", flush=True)
+    return results
 
 
-def _soc_correction(plant, s: dict, delta_soc: float, n_repeats: int) -> dict:
-    """Fuel per cycle corrected for the net ΔSoC of the run (module docstring)."""
-    b = plant.config.battery
-    v0 = plant.pack.open_circuit_voltage_V(PackState(0.5, b.initial_degC))
-    lhv = plant.config.engine.fuel_lhv_J_g
-    eta_ice = s["engine_work_J"] / (s["fuel_g"] * lhv) if s["fuel_g"] > 0 else math.nan
-    energy_J = delta_soc * b.capacity_Ah * 3600.0 * v0 / n_repeats  # per cycle
-    return {
-        "delta_soc_per_cycle": delta_soc / n_repeats,
-        "eta_ice": eta_ice,
-        "fuel_corrected_g": s["fuel_g"] - energy_J / (lhv * eta_ice * ETA_EL),
-    }
+def per_cycle(results: dict, variation: str) -> dict:
+    """Per cycle and row: the figures per repetition, fuel corrected with the optimum's λ."""
+    table: dict[int, dict] = {}
+    for number, rows in results.items():
+        opt = rows[OPTIMUM]
+        lam = opt["bound"]["soc_value_g"]
+        floor, _ = physical_floor_g(duty_table(number, variation), ParallelHybridPlant())
+        out = {"_lambda": lam, "_floor": floor / REPETITIONS, "_bound": opt["bound"]}
+        for label, run in [*((k, rows[k]) for k in STRATEGIES), (REPLAY, opt["replay"])]:
+            r = {k: v / REPETITIONS if isinstance(v, float) and k.endswith("_g") else v
+                 for k, v in run.items()}  # fmt: skip
+            r["delta_soc_per_cycle"] = run["delta_soc"] / REPETITIONS
+            r["fuel_corrected_g"] = (run["fuel_g"] - lam * run["delta_soc"]) / REPETITIONS
+            r["time_speed_below_min_s"] = run["time_speed_below_min_s"] / REPETITIONS
+            out[label] = r
+        out[BOUND] = {"fuel_corrected_g": opt["bound"]["fuel_g"] / REPETITIONS,
+                      "mean_speed_rpm": opt["bound"]["mean_speed_rpm"]}  # fmt: skip
+        table[number] = out
+    return table
+
+
+def _pct(a: float, b: float) -> str:
+    return f"{100.0 * (a / b - 1.0):+.1f}"
 
 
 def _mark(r: dict) -> str:
@@ -106,106 +108,145 @@ def _mark(r: dict) -> str:
     return "*" if d < -0.0005 else ("•" if d > 0.0005 else "")
 
 
-def _pct(a: float, b: float) -> str:
-    return f"{100.0 * (a / b - 1.0):+.1f}"
+def _row_labels() -> list[str]:
+    return [*STRATEGIES, REPLAY, BOUND]
 
 
-def markdown(results: dict, names: list[str], cmd: str) -> str:
-    """Table 5.3 analog (changes vs conventional) and the absolute figures."""
-    lines = [
-        f"Changes vs conventional, % per cycle (`{cmd}`); * discharge, • charge "
-        "(|ΔSoC| > 0.05 % per cycle).",
-        "",
-        "| cycle | strategy | fuel | fuel SoC-corr. | CO | HC | NOx | soot | ΔSoC/cycle % "
-        "| SoC start → end | mean rpm | EEC | stalls | master p50/p99 ms | outer conv. |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for number in sorted(results):
-        rows = results[number]
-        c = rows["conventional"]
-        for name in names:
-            if name == "conventional":
-                continue
-            r = rows[name]
-            m = _mark(r)
-            master = (
-                f"{r['master_step_ms_p50']:.1f} / {r['master_step_ms_p99']:.1f}"
-                if "master_step_ms_p50" in r
-                else "–"
-            )
-            conv = (
-                f"{r['master_outer_converged_share']:.2f}"
-                if "master_outer_converged_share" in r
-                else "–"
-            )
-            lines.append(
-                f"| {number} | {name} | {_pct(r['fuel_g'], c['fuel_g'])}{m} | "
-                f"{_pct(r['fuel_corrected_g'], c['fuel_g'])} | {_pct(r['co_g'], c['co_g'])} | "
-                f"{_pct(r['hc_g'], c['hc_g'])} | {_pct(r['nox_g'], c['nox_g'])} | "
-                f"{_pct(r['soot_g'], c['soot_g'])} | {100 * r['delta_soc_per_cycle']:+.3f} | "
-                f"{r['soc_start']:.3f} → {r['soc_end']:.3f} | {r['mean_speed_rpm']:.0f} | "
-                f"{r['eec_share']:.2f} | {int(r['stalled'])} | {master} | {conv} |"
-            )
-    lines += ["", "Absolute figures per cycle (g):", ""]
-    lines.append("| cycle | strategy | fuel | fuel SoC-corr. | CO | HC | NOx | soot | mean rpm |")
-    lines.append("|---|---|---|---|---|---|---|---|---|")
-    for number in sorted(results):
-        for name in names:
-            r = results[number][name]
-            lines.append(
-                f"| {number} | {name} | {r['fuel_g']:.1f} | {r['fuel_corrected_g']:.1f} | "
-                f"{r['co_g']:.3f} | {r['hc_g']:.3f} | {r['nox_g']:.2f} | {r['soot_g']:.4f} | "
-                f"{r['mean_speed_rpm']:.0f} |"
-            )
-    return "\n".join(lines) + "\n"
+def relative_table(table: dict) -> str:
+    """Changes vs conventional and the distances to the optimum, % per cycle."""
+    rows = []
+    for number, t in table.items():
+        c, replay, bound = t["conventional"], t[REPLAY], t[BOUND]
+        for label in _row_labels():
+            r = t[label]
+            fuel = r["fuel_corrected_g"]
+            emis = [
+                _pct(r[k], c[k]) if k in r else "–" for k in ("co_g", "hc_g", "nox_g", "soot_g")
+            ]
+            rows.append([
+                number, label, f"{_pct(fuel, c['fuel_corrected_g'])}{_mark(r)}",
+                _pct(fuel, replay["fuel_corrected_g"]), _pct(fuel, bound["fuel_corrected_g"]),
+                _pct(fuel, t["_floor"]), *emis,
+                f"{100 * r['delta_soc_per_cycle']:+.3f}" if "delta_soc_per_cycle" in r else "–",
+                f"{r['mean_speed_rpm']:.0f}",
+                f"{r['eec_share']:.2f}" if "eec_share" in r else "–",
+                f"{r['time_speed_below_min_s']:.2f}" if "eec_share" in r else "–",
+                _stall(r),
+            ])  # fmt: skip
+    header = ["cycle", "row", "fuel corr. vs conv.", "vs replay", "vs bound", "vs floor", "CO",
+              "HC", "NOx", "soot", "ΔSoC/cycle %", "mean rpm", "EEC", "below ω_min s/cycle",
+              "stall"]  # fmt: skip
+    return markdown_table(header, rows)
+
+
+def _stall(r: dict) -> str:
+    if "stalled" not in r:
+        return "–"
+    return f"at {r['stall_time_s']:.1f} s" if r["stalled"] else "no"
+
+
+def absolute_table(table: dict) -> str:
+    """Absolute figures per cycle and the controllers' step times and fallbacks."""
+    rows = []
+    for number, t in table.items():
+        for label in [*STRATEGIES, REPLAY]:
+            r = t[label]
+            ms = [f"{r[k]:.2f}" if k in r else "–" for k in STEP_TIMES]
+            rows.append([
+                number, label, f"{r['fuel_g']:.1f}", f"{r['fuel_corrected_g']:.1f}",
+                f"{r['co_g']:.3f}", f"{r['hc_g']:.3f}", f"{r['nox_g']:.2f}", f"{r['soot_g']:.4f}",
+                f"{r['min_speed_rpm']:.0f}", *ms,
+                int(r.get("fallback_count", 0)) + int(r.get("master_fallback_count", 0)),
+            ])  # fmt: skip
+    header = ["cycle", "row", "fuel g", "fuel corr. g", "CO g", "HC g", "NOx g", "soot g",
+              "min rpm", "master CPU p50 ms", "master CPU p99 ms", "slave p99 ms",
+              "fallbacks"]  # fmt: skip
+    return markdown_table(header, rows)
+
+
+def optimum_table(table: dict) -> str:
+    rows = [
+        [n, f"{t['_bound']['fuel_g'] / REPETITIONS:.2f}", f"{t['_lambda']:.0f}",
+         f"{t['_bound']['mean_speed_rpm']:.0f}", t["_bound"]["relaxed_steps"],
+         f"{t['_bound']['solve_cpu_s']:.0f}", f"{t['_floor']:.1f}"]
+        for n, t in table.items()
+    ]  # fmt: skip
+    header = ["cycle", "bound g/cycle", "λ g/unit SoC", "plan mean rpm", "relaxed steps",
+              "solve CPU s", "floor g/cycle"]  # fmt: skip
+    return markdown_table(header, rows)
+
+
+def plot(table: dict, path: Path) -> None:
+    """Corrected fuel vs conventional per cycle and row (bars)."""
+    labels = [label for label in _row_labels() if label != "conventional"]
+    fig, ax = plt.subplots(figsize=(11, 4.2))
+    width = 0.8 / len(labels)
+    for j, label in enumerate(labels):
+        values = [100 * (t[label]["fuel_corrected_g"] / t["conventional"]["fuel_corrected_g"] - 1)
+                  for t in table.values()]  # fmt: skip
+        ax.bar(np.arange(len(table)) + (j - len(labels) / 2 + 0.5) * width, values, width,
+               label=label)  # fmt: skip
+    ax.set_xticks(np.arange(len(table)), [f"reference {n}" for n in table])
+    ax.set_ylabel("SoC-corrected fuel vs conventional [%]")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=7, ncol=3, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def markdown(table: dict, variation: str, figure: str) -> str:
+    what = "identical" if variation == "identical" else "varied (`nrmm.cycles.vary_repetitions`)"
+    return "\n\n".join([
+        f"Ten {what} repetitions of each reference cycle back to back, one closed loop over "
+        "the whole table. Per cycle: the run's totals over ten. Fuel SoC-corrected with the "
+        "offline optimum's marginal value of charge λ on that table (`m − λ ΔSoC`); "
+        "* discharge, • charge (|ΔSoC| > 0.05 % per cycle). *vs replay / vs bound*: against "
+        "the optimum's feasible replay and its model fuel (a lower bound); *vs floor*: the net "
+        "load energy at the map's best BSFC. Emissions uncorrected, vs conventional. CD: cycle "
+        "detection (off: persistence); LP: the Bayesian load prediction.",
+        "## Findings", findings(table, REPLAY, BOUND),
+        "## Changes against the conventional machine, % per cycle", relative_table(table),
+        f"![SoC-corrected fuel against conventional](img/{figure})",
+        "## Absolute figures per cycle", absolute_table(table),
+        "## The offline optimum", optimum_table(table),
+    ])  # fmt: skip
+
+
+def cmd_of(args: argparse.Namespace) -> str:
+    """The command line that reproduces the page."""
+    cmd = "python experiments/exp_master.py"
+    if args.variation != "identical":
+        cmd += f" --variation {args.variation}"
+    if args.cycles != [1, 2, 3, 4]:
+        cmd += " --cycles " + " ".join(map(str, args.cycles))
+    return cmd
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--variation", choices=("identical", "varied"), default="identical")
     parser.add_argument("--cycles", type=int, nargs="+", default=[1, 2, 3, 4])
-    parser.add_argument("--q", type=float, nargs="+", default=[10.0, 0.1])
-    parser.add_argument(
-        "--forecasters", nargs="+", default=["known", "persistence", "cycle-detection"]
-    )
+    parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
-    names = ["conventional", "hybrid-rule"]
-    for q in args.q:
-        names += [f"hybrid-mpc {f} {q:g}" for f in args.forecasters]
-    results: dict[int, dict] = {}
-    for number in args.cycles:
-        results[number] = {}
-        for name in names:
-            key = f"ref{number}_{name.replace(' ', '_')}_x{args.repeat}"
-            print(f"reference-{number}: {name}", flush=True)
-            config = {"cycle": number, "strategy": name, "n_repeats": args.repeat}
-            results[number][name] = cached_json(
-                OUT, key, args.force, lambda n=number, s=name: run(n, s, args.repeat), config
-            )
-    default = args.cycles == [1, 2, 3, 4] and args.q == [10.0, 0.1]
-    cmd = f"python experiments/exp_master.py --repeat {args.repeat}"
-    if not default:
-        cmd += " --cycles " + " ".join(map(str, args.cycles))
-        cmd += " --q " + " ".join(f"{q:g}" for q in args.q)
-    if args.forecasters != ["known", "persistence", "cycle-detection"]:
-        cmd += " --forecasters " + " ".join(args.forecasters)
-    text = markdown(results, names, cmd)
-    label = "" if default else "_q" + "_".join(f"{q:g}" for q in args.q)
-    (OUT / f"master{label}_x{args.repeat}.md").write_text(text)
-    slug = "master"  # the page of the default settings; other settings get their own page
-    if not (default and args.repeat == 3):
-        slug += "-cycles-" + "-".join(map(str, args.cycles)) + label + f"-x{args.repeat}"
-    page = write_results_page(
-        slug.replace("_", "-").replace(".", "p"),
-        f"Master MPC on the reference cycles ({args.repeat} repetitions): a Table 5.3 analog",
-        text,
-        cmd,
-        computed_at=commits_of(results),
-    )
-    print(text)
+    results = compute(args.cycles, args.variation, args.workers, args.force)
+    table = per_cycle(results, args.variation)
+    summary = {"command": cmd_of(args), "commits": commits_of(results), "table": table}
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / f"table_{args.variation}.json").write_text(json.dumps(summary, indent=1))
+    slug = "master" if args.variation == "identical" else "master-varied"
+    if args.cycles != [1, 2, 3, 4]:
+        slug += "-cycles-" + "-".join(map(str, args.cycles))
+    cmd = cmd_of(args)
+    figure = OUT / f"{slug.replace('-', '_')}_fuel.png"
+    plot(table, figure)
+    title = f"The Table 5.3 analog: every strategy and the optimum, {args.variation} repetitions"
+    body = markdown(table, args.variation, figure.name)
+    page = write_results_page(slug, title, body, cmd, [figure], commits_of(results))
+    print(body)
     print(f"wrote {page}")
     return 0
 
