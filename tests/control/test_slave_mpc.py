@@ -36,14 +36,17 @@ def _dare_by_iteration(A, B, Q, R, n=50000):
     raise AssertionError("value iteration did not converge")
 
 
-@pytest.mark.parametrize("horizon", [25, 60])
-def test_unconstrained_first_move_equals_lqr_move(horizon):
+@pytest.mark.parametrize(
+    ("horizon", "divisor"), [(25, 1.0), (60, 1.0), (25, 30.0)]
+)
+def test_unconstrained_first_move_equals_lqr_move(horizon, divisor):
     params = SlaveMpcParameters(
-        n_p=horizon, n_c=horizon, r_tilde_s=(0.0, 0.0), constraints=FREE_RATES
-    )
+        n_p=horizon, n_c=horizon, r_tilde_s=(0.0, 0.0), constraints=FREE_RATES,
+        move_weight_divisor=divisor,
+    )  # fmt: skip
     mpc = SlaveMpc(params)
     m = mpc.problem.model
-    R = np.diag(params.r_s)
+    R = np.diag(params.r_s) / divisor
     P = _dare_by_iteration(m.A_s, m.B_s, m.C_s.T @ (params.q_s * m.C_s), R)  # independent
     K = np.linalg.solve(R + m.B_s.T @ P @ m.B_s, m.B_s.T @ P @ m.A_s)
     rng = np.random.default_rng(7)

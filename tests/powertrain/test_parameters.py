@@ -92,6 +92,8 @@ def test_dataclasses_validate(cls, kwargs, match):
         ("torque_gradient_max_Nm_s = nan", "controller.torque_gradient_max_Nm_s"),
         ('torque_gradient_max_Nm_s = "fast"', "controller.torque_gradient_max_Nm_s"),
         ('phlegmatisation = "relaxed"', "controller.phlegmatisation"),
+        ("slave_move_weight_divisor = 0.0", "controller.slave_move_weight_divisor"),
+        ("slave_move_weight_divisor = nan", "controller.slave_move_weight_divisor"),
     ],
 )
 def test_bad_torque_rate_settings_are_refused_naming_the_key(tmp_path, line, match):

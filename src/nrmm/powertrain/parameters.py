@@ -393,6 +393,8 @@ class ControllerParameters:
     :data:`PHLEGMATISATION_RULES`): ``"testbed"`` (the default) is section 5.2.3's 500 N·m/s,
     relaxed to 1500 N·m/s after 15 samples at the limit; ``"constant"`` is section 5.2.2's
     simulations, a constant ``torque_gradient_max_Nm_s`` (1000 N·m/s in the shipped file).
+    ``slave_move_weight_divisor`` divides the slave's R_s and R̃_s against Q_s
+    (:class:`nrmm.control.mpc.slave.SlaveMpcParameters`).
     """
 
     dt_master_s: float = 0.25
@@ -403,6 +405,7 @@ class ControllerParameters:
     q_slave: float = 100.0
     r_slave: tuple[float, float] = (10.0, 2.0)
     r_tilde_slave: tuple[float, float] = (0.5, 1.0)
+    slave_move_weight_divisor: float = 1.0
     torque_gradient_max_Nm_s: float = 1000.0
     phlegmatisation: str = "testbed"
     ecms_s0: float = 2.3
@@ -418,6 +421,7 @@ class ControllerParameters:
             dt_master_s=self.dt_master_s,
             r_master=self.r_master,
             q_slave=self.q_slave,
+            slave_move_weight_divisor=self.slave_move_weight_divisor,
             torque_gradient_max_Nm_s=self.torque_gradient_max_Nm_s,
         )
         if self.phlegmatisation not in PHLEGMATISATION_RULES:

@@ -24,6 +24,7 @@ shifted by one sample, clipped to the rate and input windows; the status says so
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -66,7 +67,16 @@ _NO_PREDICTION = np.empty(0)  # predicted_load_increments_Nm None: persistence
 
 @dataclass(frozen=True)
 class SlaveMpcParameters:
-    """Tuning of the slave (Table 5.1 defaults) and its constraint parameters."""
+    """Tuning of the slave (Table 5.1 defaults) and its constraint parameters.
+
+    ``move_weight_divisor`` divides Table 5.1's move weights R_s and R̃_s against Q_s in the
+    SI cost of eq. 4.38 (:attr:`torque_weight_scale`). The dissertation does not state the
+    weights' units: read in SI as they stand (divisor 1), the slave takes 6-9 s to settle after
+    a speed step, where its Fig. 4.4 reaches the terminal set within about 25 samples; with the
+    speed in rpm (divisor (30/π)² ≈ 91.2) it settles in 0.8 s but its ISG moves overrun the
+    battery current limit. ``python experiments/exp_slave_tuning.py`` compares the readings and
+    scalings on generated training cycles. The slack weights ρ are this package's, per rad/s.
+    """
 
     n_p: int = 25
     n_c: int = 25
@@ -76,6 +86,7 @@ class SlaveMpcParameters:
     slack_linear: float = 1e5  # ρ_1, per rad/s: exact penalty of the soft speed limits
     slack_quadratic: float = 1e4  # ρ_2
     lag: str = "eq4.10"
+    move_weight_divisor: float = 1.0
     constraints: SlaveConstraintParameters = field(default_factory=SlaveConstraintParameters)
 
     def __post_init__(self) -> None:
@@ -94,11 +105,21 @@ class SlaveMpcParameters:
                 f"slave: expected Q_s > 0, R_s > 0, R̃_s >= 0, got {self.q_s!r}, {self.r_s!r}, "
                 f"{self.r_tilde_s!r}"
             )
+        divisor = self.move_weight_divisor
+        if not (isinstance(divisor, int | float) and math.isfinite(divisor) and divisor > 0):
+            raise ValueError(
+                f"slave: move_weight_divisor: expected a finite number > 0, got {divisor!r}"
+            )
         if not (self.slack_linear > 0 and self.slack_quadratic > 0):
             raise ValueError(
                 f"slave: expected positive slack weights, got {self.slack_linear!r}, "
                 f"{self.slack_quadratic!r}"
             )
+
+    @property
+    def torque_weight_scale(self) -> float:
+        """The factor on R_s and R̃_s in the SI cost of eq. 4.38."""
+        return 1.0 / self.move_weight_divisor
 
     @classmethod
     def from_config(cls, config: PowertrainConfig, **overrides: Any) -> SlaveMpcParameters:
@@ -112,6 +133,7 @@ class SlaveMpcParameters:
             "q_s": c.q_slave,
             "r_s": tuple(c.r_slave),
             "r_tilde_s": tuple(c.r_tilde_slave),
+            "move_weight_divisor": c.slave_move_weight_divisor,
         }
         if c.phlegmatisation == "constant":
             g = c.torque_gradient_max_Nm_s
@@ -155,7 +177,7 @@ def build_slave_problem(model: SlaveModel, params: SlaveMpcParameters) -> SlaveM
     """Prediction matrices, DARE terminal weight and the constant QP data."""
     n_p, n_c = params.n_p, params.n_c
     F, Phi_u, Phi_z = prediction_matrices(model.A_s, model.B_s, model.C_s, model.E_s, n_p, n_c)
-    R = np.diag(params.r_s)
+    R = np.diag(params.r_s) * params.torque_weight_scale
     P_s, K_s = dare_terminal_weight(model.A_s, model.B_s, model.C_s, params.q_s, R)  # eq. 4.39
     n_x = model.A_s.shape[0]
     W = np.zeros((F.shape[0], F.shape[0]))
@@ -165,7 +187,7 @@ def build_slave_problem(model: SlaveModel, params: SlaveMpcParameters) -> SlaveM
     e_r[: n_p - 1] = 1.0
     e_r[n_p - 1 + n_x - 1] = 1.0  # the y entry of x_s(k+n_p)
     R_bar = np.kron(np.eye(n_c), R)
-    Rt_bar = np.kron(np.eye(n_c), np.diag(params.r_tilde_s))
+    Rt_bar = np.kron(np.eye(n_c), np.diag(params.r_tilde_s) * params.torque_weight_scale)
     L = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(2))
     T = np.kron(np.ones((n_c, 1)), np.eye(2))
     H_u = 2.0 * (Phi_u.T @ W @ Phi_u + R_bar + L.T @ Rt_bar @ L)  # eq. 4.38
