@@ -88,8 +88,9 @@ def _problem(plant, params, soc=0.5, load_W=80e3, torque_prev=400.0):
     return ctx, lin, z, qp
 
 
-def test_qp_cost_equals_the_direct_economic_cost(plant):
-    params = dataclasses.replace(ECONOMIC, terminal_weight_g=3.0)
+@pytest.mark.parametrize("soc_weight_g", [0.0, 0.7])
+def test_qp_cost_equals_the_direct_economic_cost(plant, soc_weight_g):
+    params = dataclasses.replace(ECONOMIC, terminal_weight_g=3.0, soc_weight_g=soc_weight_g)
     ctx, lin, z, qp = _problem(plant, params)
     model, steps, n = ctx.economic, ctx.steps_s, params.n_c
     H, q = economic_cost_terms(model, params, lin.speed_rad_s, lin.voltage_V, steps, z, 400.0,
@@ -102,8 +103,10 @@ def test_qp_cost_equals_the_direct_economic_cost(plant):
         charge = np.sum(steps * scale * model.charge(lin.speed_rad_s, z - u))
         soc_end = qp.f[-1] + qp.Phi_u[-1] @ du
         terminal = params.terminal_weight_g * (100.0 * (soc_end - params.soc_target)) ** 2
+        soc = qp.f + qp.Phi_u @ du
+        along = params.soc_weight_g * np.sum(steps * (100.0 * (soc - params.soc_target)) ** 2)
         moves = params.move_weight_g * np.sum(du * du)
-        return fuel + params.charge_value_g * charge + terminal + moves
+        return fuel + params.charge_value_g * charge + terminal + along + moves
 
     rng = np.random.default_rng(5)
     base = rng.normal(0.0, 20.0, n)
@@ -158,7 +161,8 @@ def test_terminal_weight_holds_soc_and_the_plan_charges_more_the_more_charge_is_
 @pytest.mark.parametrize(
     ("field", "value"),
     [("cost", "cheapest"), ("charge_value_g", -1.0), ("terminal_weight_g", float("nan")),
-     ("move_weight_g", 0.0), ("charge_fit_fraction", 1.5), ("ool_fuel_tolerance", -0.1)],
+     ("soc_weight_g", -0.1), ("move_weight_g", 0.0), ("charge_fit_fraction", 1.5),
+     ("ool_fuel_tolerance", -0.1)],
 )  # fmt: skip
 def test_bad_tuning_is_refused_naming_the_parameter(field, value):
     with pytest.raises(ValueError, match=rf"master\.{field}"):

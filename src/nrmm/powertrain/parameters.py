@@ -413,6 +413,7 @@ class ControllerParameters:
     master_cost: str = "economic"
     master_charge_value_g: float = 1175.0
     master_terminal_weight_g: float = 5.0
+    master_soc_weight_g: float = 0.0
 
     def __post_init__(self) -> None:
         _positive(
@@ -434,7 +435,7 @@ class ControllerParameters:
                 "controller.master_cost: expected 'tracking' or 'economic', "
                 f"got {self.master_cost!r}"
             )
-        for name in ("master_charge_value_g", "master_terminal_weight_g"):
+        for name in ("master_charge_value_g", "master_terminal_weight_g", "master_soc_weight_g"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"controller.{name}: expected a finite number >= 0, got {value!r}")

@@ -11,6 +11,7 @@ speeds ``ω_i``), the same constraints and the same SoC prediction:
     J_e = \\sum_{i=0}^{N_p-1} t_i \\, \\dot m_f(\\omega_i, u_i)
         + \\lambda \\sum_{i=0}^{N_p-1} t_i \\, \\frac{V_{ref}}{V_i} \\, q(\\omega_i, z_i - u_i)
         + Q_T \\bigl(\\mathrm{SoC}(k+N_p) - \\mathrm{SoC}_{dmd}\\bigr)^2
+        + Q_S \\sum_{i=1}^{N_p} t_i \\bigl(\\mathrm{SoC}(k+i) - \\mathrm{SoC}_{dmd}\\bigr)^2
         + R_e \\sum_{i=0}^{N_c-1} \\Delta u_i^2 + \\rho_2 \\varepsilon^2 + \\rho_1 \\varepsilon
 
 * ``ṁ_f(ω, T) ≈ a_0(ω) + a_1(ω) T + a_2(ω) T²`` (g/s), ``a_2 >= 0``: a convex quadratic in the
@@ -30,7 +31,12 @@ speeds ``ω_i``), the same constraints and the same SoC prediction:
   (``experiments/exp_economic.py``);
 * ``Q_T`` (g per (% SoC)²) is a soft terminal term on the predicted SoC at the end of the horizon
   (the linearised SoC model of :mod:`nrmm.control.mpc.master_model`), so the plan is charge
-  sustaining; ``R_e`` (g per (N·m)²) is a small move weight that keeps the Hessian positive
+  sustaining; ``Q_S`` (g per (% SoC)² and second) weighs the SoC deviation along the
+  horizon. Without it the receding plan defers the recharge the terminal term asks for to the
+  end of a horizon that is never reached, and the SoC settles 1-3 %-points below SoC_dmd over
+  repeated cycles (on ten repetitions of generated training cycles, with a perfect forecast as
+  with cycle detection; the tracking master, which weighs the deviation at every step, holds
+  it); ``R_e`` (g per (N·m)²) is a small move weight that keeps the Hessian positive
   definite where the fits are flat.
 
 The fits are convex by construction (a quadratic least-squares fit whose curvature comes out
@@ -228,7 +234,8 @@ def economic_cost_terms(
     ``GᵀDG`` and ``Gᵀg`` are tail sums),
     ``T_isg = z − u`` (eq. 4.13), ``free_soc`` the SoC trajectory with ΔU = 0 and ``Phi_u`` its
     sensitivity (eq. 4.52-4.55). ``params`` supplies ``charge_value_g`` (λ, g per unit SoC),
-    ``terminal_weight_g`` (Q_T, g per (% SoC)²), ``move_weight_g`` (R_e, g per (N·m)²) and
+    ``terminal_weight_g`` (Q_T, g per (% SoC)²), ``soc_weight_g`` (Q_S, g per (% SoC)² and s),
+    ``move_weight_g`` (R_e, g per (N·m)²) and
     ``soc_target``.
     """
     n_c = Phi_u.shape[1]
@@ -246,4 +253,10 @@ def economic_cost_terms(
     H = 2.0 * (tail_curvature[_later_of(n_c)] + q_t * np.outer(phi, phi))
     H.flat[:: n_c + 1] += 2.0 * params.move_weight_g
     q = np.cumsum(slope[::-1])[::-1][:n_c] + 2.0 * q_t * end_error * phi  # Gᵀ slope + terminal
+    if params.soc_weight_g > 0.0:  # Q_S along the horizon
+        w = params.soc_weight_g * steps_s
+        sens = SOC_PERCENT * Phi_u
+        weighted = sens.T * w
+        H += 2.0 * weighted @ sens
+        q += 2.0 * weighted @ (SOC_PERCENT * (free_soc - params.soc_target))
     return H, q

@@ -46,6 +46,7 @@ class MasterMpcParameters:
     cost: str = "economic"  # "economic": fuel + value of charge; "tracking": eq. 4.50
     charge_value_g: float = 1175.0  # economic: λ, g fuel per unit SoC (the DP's)
     terminal_weight_g: float = 5.0  # economic: Q_T, g per (% SoC)² at the horizon's end
+    soc_weight_g: float = 0.0  # economic: Q_S, g per (% SoC)² and s along the horizon
     move_weight_g: float = 1e-6  # economic: R_e, g per (N·m)² of ICE torque move
     charge_fit_fraction: float = 1.0  # economic: share of the ISG torque range the loss fit covers
 
@@ -75,7 +76,7 @@ class MasterMpcParameters:
             raise ValueError(
                 f"master.cost: expected one of {list(MASTER_COSTS)}, got {self.cost!r}"
             )
-        for name in ("charge_value_g", "terminal_weight_g"):
+        for name in ("charge_value_g", "terminal_weight_g", "soc_weight_g"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"master.{name}: expected a finite number >= 0, got {value!r}")
@@ -107,7 +108,8 @@ class MasterMpcParameters:
     @classmethod
     def from_config(cls, config: PowertrainConfig, **overrides: Any) -> MasterMpcParameters:
         """Table 5.1 tuning from the ``[controller]`` section (Q_m: the larger of the two), the
-        cost (``master_cost``, ``master_charge_value_g``, ``master_terminal_weight_g``) and, with
+        cost (``master_cost``, ``master_charge_value_g``, ``master_terminal_weight_g``,
+        ``master_soc_weight_g``) and, with
         ``phlegmatisation = "constant"``, the ICE rate ``torque_gradient_max_Nm_s``."""
         c = config.controller
         kwargs: dict[str, Any] = {
@@ -119,6 +121,7 @@ class MasterMpcParameters:
             "cost": c.master_cost,
             "charge_value_g": c.master_charge_value_g,
             "terminal_weight_g": c.master_terminal_weight_g,
+            "soc_weight_g": c.master_soc_weight_g,
         }
         if c.phlegmatisation == "constant":  # the plan's rate as the slave's (section 5.2.2)
             kwargs["ice_rate_max_Nm_s"] = c.torque_gradient_max_Nm_s
