@@ -413,7 +413,7 @@ class ControllerParameters:
     master_cost: str = "economic"
     master_charge_value_g: float = 1175.0
     master_terminal_weight_g: float = 5.0
-    master_soc_weight_g: float = 0.0
+    master_soc_weight_g: float = 0.03
 
     def __post_init__(self) -> None:
         _positive(
