@@ -179,7 +179,7 @@ def optimum_table(table: dict) -> str:
 def plot(table: dict, path: Path) -> None:
     """Corrected fuel vs conventional per cycle and row (bars)."""
     labels = [label for label in _row_labels() if label != "conventional"]
-    fig, ax = plt.subplots(figsize=(11, 4.2))
+    fig, ax = plt.subplots(figsize=(11, 5.0))
     width = 0.8 / len(labels)
     for j, label in enumerate(labels):
         values = [100 * (t[label]["fuel_corrected_g"] / t["conventional"]["fuel_corrected_g"] - 1)
@@ -189,7 +189,7 @@ def plot(table: dict, path: Path) -> None:
     ax.set_xticks(np.arange(len(table)), [f"reference {n}" for n in table])
     ax.set_ylabel("SoC-corrected fuel vs conventional [%]")
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize=7, ncol=3, loc="lower left")
+    ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
