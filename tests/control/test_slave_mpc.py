@@ -36,9 +36,7 @@ def _dare_by_iteration(A, B, Q, R, n=50000):
     raise AssertionError("value iteration did not converge")
 
 
-@pytest.mark.parametrize(
-    ("horizon", "divisor"), [(25, 1.0), (60, 1.0), (25, 30.0)]
-)
+@pytest.mark.parametrize(("horizon", "divisor"), [(25, 1.0), (60, 1.0), (25, 30.0)])
 def test_unconstrained_first_move_equals_lqr_move(horizon, divisor):
     params = SlaveMpcParameters(
         n_p=horizon, n_c=horizon, r_tilde_s=(0.0, 0.0), constraints=FREE_RATES,
