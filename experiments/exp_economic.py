@@ -5,8 +5,9 @@ code; rerun with ``--force``):
 
 1. **tuning** on generated *training* cycles (``generate_cycle``, 90 s, types v, y and
    load-carry, seeds 21 and 22, one repetition): the economic master (cycle detection) at its
-   defaults (λ = 1175 g per unit SoC, Q_T = 5 g per (% SoC)², operating-line tolerance 0.5 %)
-   and with one setting changed at a time (λ 900 / 1400, Q_T 0.5 / 50, tolerance 0 / 2 %);
+   defaults (λ = 1175 g per unit SoC, Q_T = 5 g per (% SoC)², operating-line tolerance 0.5 %;
+   Q_S = 0.03, chosen over ten repetitions in ``exp_economic_repeated.py``) and with one setting
+   changed at a time (λ 900 / 1400, Q_T 0.5 / 50, tolerance 0 / 2 %);
    ``hybrid-rule``, ECMS and the tracking master for reference. The defaults of the package are
    the ones this table supports; the reference and held-out cycles below never enter a choice.
 2. **reference**: the four reference cycles, ``--repeat`` repetitions back to back (default 3).

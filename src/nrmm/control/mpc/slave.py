@@ -73,9 +73,10 @@ class SlaveMpcParameters:
     SI cost of eq. 4.38 (:attr:`torque_weight_scale`). The dissertation does not state the
     weights' units: read in SI as they stand (divisor 1), the slave takes 6-9 s to settle after
     a speed step, where its Fig. 4.4 reaches the terminal set within about 25 samples; with the
-    speed in rpm (divisor (30/π)² ≈ 91.2) it settles in 0.8 s but its ISG moves overrun the
-    battery current limit. ``python experiments/exp_slave_tuning.py`` compares the readings and
-    scalings on generated training cycles. The slack weights ρ are this package's, per rad/s.
+    speed in rpm (divisor (30/π)² ≈ 91.2) it settles in 0.8 s, but ECMS, whose speed demands
+    lie on the floor, then runs below it, and the ISG's faster moves overrun the battery current
+    limit. ``python experiments/exp_slave_tuning.py`` compares the readings and scalings on
+    generated training cycles. The slack weights ρ are this package's, per rad/s.
     """
 
     n_p: int = 25
