@@ -43,17 +43,17 @@ soak: $(STAMP)
 # Experiments in dependency order; each stage is cached by its configuration and the code
 # version (experiments/_cache.py), so a rerun resumes and recomputes only what went stale.
 # exp-ocv, exp-soc and exp-doe use the cell models of exp-lmn.
-EXPERIMENTS := exp-conventional exp-master exp-master-varied exp-economic exp-baselines exp-slave \
-	exp-slave-tuning exp-cycle-detection exp-engine exp-bms exp-contraction exp-stability exp-optimum exp-lab \
-	exp-lmn exp-ocv exp-soc exp-doe exp-reliability
+EXPERIMENTS := exp-conventional exp-master exp-master-varied exp-economic exp-economic-repeated \
+	exp-baselines exp-slave exp-slave-tuning exp-cycle-detection exp-engine exp-bms exp-contraction \
+	exp-stability exp-optimum exp-lab exp-lmn exp-ocv exp-soc exp-doe exp-reliability
 .PHONY: docs readme $(EXPERIMENTS)
 
 experiments: $(EXPERIMENTS)
 	$(MAKE) readme
 
-exp-conventional exp-master exp-economic exp-baselines exp-slave exp-slave-tuning \
-	exp-cycle-detection exp-engine exp-bms exp-contraction exp-stability exp-optimum exp-lab exp-lmn \
-	exp-reliability: $(STAMP)
+exp-conventional exp-master exp-economic exp-economic-repeated exp-baselines exp-slave \
+	exp-slave-tuning exp-cycle-detection exp-engine exp-bms exp-contraction exp-stability \
+	exp-optimum exp-lab exp-lmn exp-reliability: $(STAMP)
 	$(BIN)/python experiments/$(subst -,_,$@).py
 
 exp-master-varied: $(STAMP)
