@@ -11,6 +11,7 @@ is the one SoC correction of every row of that table: ``m − λ ΔSoC``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -28,7 +29,8 @@ from nrmm.simulation import simulate
 DT = 0.01
 RPM = 60.0 / (2.0 * math.pi)
 LP_TRAINING = {"duration_s": 3600.0, "seed": 1}  # as `nrmm simulate --load-prediction`
-#: Row label → (strategy name, its parameters; ``lp``: with the Bayesian load prediction).
+#: Row label → (strategy name, its parameters; ``lp``: with the Bayesian load prediction;
+#: ``constant``: section 5.2.2's constant ICE torque-rate limit instead of the testbed's rule).
 STRATEGIES: dict[str, tuple[str, dict]] = {
     "conventional": ("conventional", {}),
     "hybrid-rule": ("hybrid-rule", {}),
@@ -47,6 +49,9 @@ STRATEGIES: dict[str, tuple[str, dict]] = {
     "mpc economic, CD + LP": (
         "hybrid-mpc", {"cost": "economic", "forecaster": "cycle-detection", "lp": True}
     ),
+    "mpc economic, CD, constant rate": (
+        "hybrid-mpc", {"cost": "economic", "forecaster": "cycle-detection", "constant": True}
+    ),
 }  # fmt: skip
 SUMMARY_KEYS = (
     "fuel_g", "co_g", "hc_g", "nox_g", "soot_g", "eec_share", "time_speed_below_min_s",
@@ -63,9 +68,22 @@ def duty_table(number: int, variation: str) -> pd.DataFrame:
     return tables(number)[variation]
 
 
-def _strategy(label: str):
+def _plant(label: str) -> ParallelHybridPlant:
+    """The shipped plant; with ``phlegmatisation = "constant"`` for a ``constant`` row (the
+    slave and the master read the rate rule from the plant's configuration)."""
+    plant = ParallelHybridPlant()
+    if not STRATEGIES[label][1].get("constant"):
+        return plant
+    c = plant.config
+    controller = dataclasses.replace(c.controller, phlegmatisation="constant")
+    return ParallelHybridPlant(dataclasses.replace(c, controller=controller))
+
+
+def _strategy(label: str, plant: ParallelHybridPlant):
     name, params = STRATEGIES[label]
     params = dict(params)
+    if params.pop("constant", False):  # the master's rate from the same configuration
+        params["config"] = plant.config
     if params.pop("lp", False):
         session = operating_session(LP_TRAINING["duration_s"], seed=LP_TRAINING["seed"])
         params["load_predictor"] = BayesianLoadPredictor(dt_s=DT).fit(session)
@@ -89,12 +107,12 @@ def _record(result, table: pd.DataFrame, has_battery: bool) -> dict:
 def run_strategy(number: int, variation: str, label: str) -> dict:
     """One row's closed loop over the whole table (totals, not per cycle)."""
     table = duty_table(number, variation)
-    hybrid = ParallelHybridPlant()
+    hybrid = _plant(label)
     if label == "conventional":
         plant = ConventionalPlant(engine=hybrid.engine)
     else:
         plant = hybrid
-    result = simulate(table, _strategy(label), plant)
+    result = simulate(table, _strategy(label, hybrid), plant)
     return _record(result, table, plant.has_battery)
 
 

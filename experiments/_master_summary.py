@@ -1,7 +1,8 @@
 """The findings of the Table 5.3 analog (``exp_master.py``), measured against the targets the
 project set the cascaded MPC: SoC-corrected fuel below both baselines, within 1 % of the
 optimum's replay and never below its bound, every hybrid's mean speed below the conventional
-machine's (downspeeding), cycle detection and load prediction that help."""
+machine's (downspeeding), cycle detection and load prediction that help; and the ICE rate rule
+of section 5.2.2's simulations against the testbed's."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ ECONOMIC, RULE, ECMS = "mpc economic, CD", "hybrid-rule", "ecms"
 CD_PAIRS = (("mpc economic, CD", "mpc economic, no CD"),
             ("mpc tracking Q_m 10, CD", "mpc tracking Q_m 10, no CD"))  # fmt: skip
 LP_PAIR = ("mpc economic, CD + LP", "mpc economic, CD")
+RATE_PAIR = ("mpc economic, CD, constant rate", "mpc economic, CD")
 
 
 def _fuel(t: dict, label: str) -> float:
@@ -82,6 +84,7 @@ def findings(table: dict, replay: str, bound: str) -> str:
         _downspeeding(table, hybrids),
         *(_pair(table, on, off, "Cycle detection on/off") for on, off in CD_PAIRS),
         _pair(table, *LP_PAIR, "Load prediction on/off"),
+        _pair(table, *RATE_PAIR, "Section 5.2.2's constant 1000 N·m/s against the testbed's rule"),
         _stalls(table, [k for k in rows if k != bound]),
     ]
     return "\n".join(lines)

@@ -11,8 +11,10 @@ the tables of ``exp_cycle_detection.py``'s part 4). The rows (``_master_runs.STR
 - ``hybrid-mpc`` with the dissertation's tracking master cost (eq. 4.50) at Q_m = 10 and 0.1
   with cycle detection (CD), and at Q_m = 10 with cycle detection off (the master's forecast
   is then the measured load held: persistence);
-- ``hybrid-mpc`` with the economic master cost (the shipped default), CD on and off, and with
-  the Bayesian load prediction as well (trained on a one-hour operating session, seed 1);
+- ``hybrid-mpc`` with the economic master cost (the shipped default), CD on and off, with
+  the Bayesian load prediction as well (trained on a one-hour operating session, seed 1), and
+  with section 5.2.2's constant ICE torque-rate limit (1000 N·m/s, ``phlegmatisation =
+  "constant"``) instead of the testbed's 500 → 1500 N·m/s rule;
 - the offline optimum: the speed-aware DP over the whole table (its model fuel a lower bound;
   default grid, the convergence in ``exp_optimum.py``) and its plan replayed in the closed
   loop (a feasible run).
