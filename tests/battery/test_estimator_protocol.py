@@ -67,7 +67,7 @@ def test_ekf_steps_equal_filterpy_on_the_same_model(ecm, table):
         out = est.step(i[k], v[k], temp[k], 0.0 if k == 0 else DT)
         i_d = i[max(k - d, 0)]
         if k > 0:
-            eta = ecm.coulombic_efficiency if i[k] > 0.0 else 1.0
+            eta = ecm.coulombic_efficiency_ if i[k] > 0.0 else 1.0
             delta = DT / (3600.0 * ecm.capacity_Ah_) * eta * i[k]
             ref.predict(u=np.array([delta, (1 - a[0]) * i_d, (1 - a[1]) * i_d]))
         tabs = est._tables_at_temperature(temp[k])

@@ -151,7 +151,7 @@ def test_soc_follows_coulomb_counting_of_the_pack_current(model):
     pack = LmnPack(params, model)
     run = _drive(pack, _power_profile(2000, seed=3))
     i = run["current"]
-    eta = np.where(i > 0, model.coulombic_efficiency, 1.0)
+    eta = np.where(i > 0, model.coulombic_efficiency_, 1.0)
     capacity_As = params.n_parallel * model.capacity_Ah_ * 3600.0
     expected = params.initial_soc + np.cumsum(eta * i * DT) / capacity_As  # eq. 4.11/4.19
     np.testing.assert_allclose(run["soc"], expected, rtol=0, atol=1e-12)
@@ -190,7 +190,7 @@ def test_equal_classes_equal_one_class_and_the_spread_acts_per_class(model):
     run = _drive(spread, power)
     strong, weak = spread.cells
     q0 = model.capacity_Ah_
-    moved = np.sum(np.where(run["current"] > 0, model.coulombic_efficiency, 1.0) * run["current"])
+    moved = np.sum(np.where(run["current"] > 0, model.coulombic_efficiency_, 1.0) * run["current"])
     moved_Ah = moved * DT / 3600.0 / params.n_parallel
     assert strong.soc - params.initial_soc == pytest.approx(moved_Ah / q0, rel=1e-9)
     assert weak.soc - params.initial_soc == pytest.approx(moved_Ah / (0.9 * q0), rel=1e-9)

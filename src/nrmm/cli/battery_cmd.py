@@ -69,6 +69,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="capacity for coulomb counting (default: stated by the tables)",
     )
     ident.add_argument(
+        "--coulombic-efficiency",
+        type=float,
+        default=None,
+        dest="coulombic_efficiency",
+        help="charge efficiency η for coulomb counting, 0 < η <= 1 (eq. 4.19; default: stated "
+        "by the tables, as the virtual lab's are, else 0.99)",
+    )
+    ident.add_argument(
         "--max-gap",
         type=float,
         default=120.0,
@@ -224,9 +232,15 @@ def run_identify(args: argparse.Namespace) -> int:
             records += recs
             notes.append(note)
         _require_capacity(args.capacity_Ah, records, args.data)
+        eta = args.coulombic_efficiency
+        if eta is not None and not 0.0 < eta <= 1.0:
+            return fail(f"--coulombic-efficiency: expected 0 < η <= 1, got {eta:g}", args.json)
         if args.structure == "ecm2rc":
             model: Any = Ecm2RcModel(
-                dt_s=dt_s, capacity_Ah=args.capacity_Ah, current_delay=args.current_delay or 0
+                dt_s=dt_s,
+                capacity_Ah=args.capacity_Ah,
+                current_delay=args.current_delay or 0,
+                coulombic_efficiency=eta,
             ).fit(records)
             train_rmse = model.fit_info_["rmse_V"]
             summary = {"tau1_s": model.tau1_s_, "tau2_s": model.tau2_s_}
@@ -246,6 +260,7 @@ def run_identify(args: argparse.Namespace) -> int:
                 _structure_with_curve(args.structure, args.ocv_curve),
                 dt_s=dt_s,
                 capacity_Ah=args.capacity_Ah,
+                coulombic_efficiency=eta,
                 relaxation_time_constant_s=args.tau_s,
                 n_local_models=args.n_local_models,
                 selection=args.selection,
@@ -274,6 +289,7 @@ def run_identify(args: argparse.Namespace) -> int:
         "structure": args.structure,
         "dt_s": dt_s,
         "capacity_Ah": model.capacity_Ah_,
+        "coulombic_efficiency": float(model.coulombic_efficiency_),
         "n_training_samples": int(sum(len(r) for r in records)),
         "training_free_run_rmse_V": train_rmse,
         "files": notes,

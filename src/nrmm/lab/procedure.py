@@ -62,6 +62,12 @@ class CapacityCheck:
         """As a plain dict."""
         return asdict(self)
 
+    @property
+    def coulombic_efficiency(self) -> float:
+        """The mean charge efficiency of the cycles, at most 1 (η_cha of eq. 4.19 for this
+        cell; the solver's tolerance leaves it a few 1e-7 above 1)."""
+        return min(1.0, float(np.mean(self.charge_efficiency)))
+
 
 def full_charge_steps(config: LfpCellConfig, procedure: ProcedureConfig) -> list[str]:
     """PyBaMM steps of the CC-CV full charge and the rest after it."""

@@ -201,6 +201,9 @@ def run_signal(
         )
         table.attrs["cache_key"] = key
         cache.store_table(key, table)
+    # what the check measured, for the models' coulomb counting (the ``soc`` column counts the
+    # true current at 1); not part of the stored table, so older cache entries get it too
+    table.attrs["coulombic_efficiency"] = check.coulombic_efficiency
     return table
 
 

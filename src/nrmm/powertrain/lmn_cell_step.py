@@ -80,7 +80,7 @@ class StreamingCell:
         if unknown:
             raise ValueError(f"cell model: cannot step partition column(s) {unknown}")
         self.capacity_Ah = float(model.capacity_Ah_)
-        self.coulombic_efficiency = float(model.coulombic_efficiency)
+        self.coulombic_efficiency = float(model.coulombic_efficiency_)
         self.zero_current_A = float(model.structure_.zero_current_A)
         self.source = str(model.training_.get("sources", "")) if model.training_ else ""
         lowpass = [t.column for t in net.inputs if t.column.startswith(LOWPASS_PREFIX)]

@@ -326,7 +326,7 @@ def _to_current(
             model, SOC_COLUMN, through_soc, current, sens
         )
     if column == SOC_COLUMN:  # eq. 2.33: SoC(k) = SoC(0) + Σ_{r=1..k} t_s η(I_r) I_r / Q
-        eta = np.where(current > 0.0, model.coulombic_efficiency, 1.0)
+        eta = np.where(current > 0.0, model.coulombic_efficiency_, 1.0)
         out = model.dt_s_ / (3600.0 * model.capacity_Ah_) * eta * np.cumsum(bar[::-1])[::-1]
         out[0] = 0.0
         return out

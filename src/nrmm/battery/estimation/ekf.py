@@ -150,7 +150,7 @@ class EkfSocEstimator:
             self._currents.append(current_A)
         i_d = self._currents[0]  # the current ``current_delay`` samples ago
         if not first:
-            eta = m.coulombic_efficiency if current_A > 0.0 else 1.0
+            eta = m.coulombic_efficiency_ if current_A > 0.0 else 1.0
             delta = dt_s / (3600.0 * m.capacity_Ah_) * eta * current_A  # eq. 2.33
             a = self.alphas_
             u = np.array([delta, (1 - a[0]) * i_d, (1 - a[1]) * i_d])

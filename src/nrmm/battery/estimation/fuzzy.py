@@ -252,7 +252,7 @@ class FuzzySocObserver:
         low, high = self._v_range
         margin = self.voltage_margin * (high - low)
         cfg = np.array([
-            3600.0 * self.model.capacity_Ah_, float(self.model.coulombic_efficiency), net.dt_s,
+            3600.0 * self.model.capacity_Ah_, float(self.model.coulombic_efficiency_), net.dt_s,
             low, high - low, low - margin, high + margin, d.soc_low, d.soc_span, d.R,
             self.soc_margin, self.handover_ratio, -self.voltage_margin, 1.0 + self.voltage_margin,
             float(self.model.structure_.knee_soc or 0.0),

@@ -35,7 +35,13 @@ from nrmm.battery.models.refine import OutputErrorRefinement
 from nrmm.battery.models.stability import default_stability_bound
 from nrmm.battery.models.structures import LmnStructure, get_structure
 
-__all__ = ["LmnCellModel", "prepare_records", "record_capacity_Ah", "record_soc_start"]
+__all__ = [
+    "LmnCellModel",
+    "prepare_records",
+    "record_capacity_Ah",
+    "record_coulombic_efficiency",
+    "record_soc_start",
+]
 
 
 class LmnCellModel:
@@ -53,7 +59,11 @@ class LmnCellModel:
         ``τ`` of the relaxation input; default: estimated from the rests after pulses in the
         training tables (:func:`~nrmm.battery.models.features.estimate_relaxation_time_constant`).
     coulombic_efficiency
-        ``η_cha`` of eq. 4.19.
+        ``η_cha`` of eq. 4.19; default (None): ``attrs["coulombic_efficiency"]`` of the tables
+        (the virtual lab states what its capacity check measured, 1 for PyBaMM's cell), else
+        eq. 4.19's 0.99 (:func:`record_coulombic_efficiency`); fitted: ``coulombic_efficiency_``.
+        Over a three-hour validation signal of the virtual cell 0.99 drifts the counted SoC by
+        11 %.
     n_local_models
         Overrides the structure's ``M``.
     regularization, selection
@@ -87,7 +97,7 @@ class LmnCellModel:
         dt_s: float | None = None,
         capacity_Ah: float | None = None,
         relaxation_time_constant_s: float | None = None,
-        coulombic_efficiency: float = DEFAULT_COULOMBIC_EFFICIENCY,
+        coulombic_efficiency: float | None = None,
         n_local_models: int | None = None,
         regularization: float = 1e-6,
         selection: str = "one-step",
@@ -139,6 +149,10 @@ class LmnCellModel:
             except ValueError as err:
                 raise ValueError(f"training table {n}: {err}") from None
         capacity = self.capacity_Ah if self.capacity_Ah is not None else record_capacity_Ah(tables)
+        eta = self.coulombic_efficiency
+        self.coulombic_efficiency_ = float(
+            record_coulombic_efficiency(tables) if eta is None else eta
+        )
         tau = self.relaxation_time_constant_s
         if structure.uses_relaxation and tau is None:
             tau = _estimate_tau(tables)
@@ -221,7 +235,7 @@ class LmnCellModel:
             relaxation_time_constant_s=self.relaxation_time_constant_s_,
             zero_current_A=self.structure_.zero_current_A,
             hysteresis_start=float(table.attrs.get("hysteresis_start", -1.0)),
-            coulombic_efficiency=self.coulombic_efficiency,
+            coulombic_efficiency=self.coulombic_efficiency_,
             lowpass_time_constants_s=self.structure_.lowpass_time_constants_s,
             knee_soc=self.structure_.knee_soc,
             ocv_curve=self.structure_.ocv_curve,
@@ -267,6 +281,7 @@ class LmnCellModel:
         model.structure_ = structure
         model.dt_s_ = network.dt_s
         model.capacity_Ah_ = float(capacity_Ah)
+        model.coulombic_efficiency_ = float(coulombic_efficiency)
         model.relaxation_time_constant_s_ = relaxation_time_constant_s
         model.network_ = network
         extra = extra or {}
@@ -374,6 +389,24 @@ def record_capacity_Ah(tables: Sequence[pd.DataFrame]) -> float:
     if max(values) - min(values) > 1e-9 * max(values):
         raise ValueError(f"capacity_Ah: the tables state different capacities {sorted(values)}")
     return values.pop()
+
+
+def record_coulombic_efficiency(tables: Sequence[pd.DataFrame]) -> float:
+    """The charge efficiency the tables state in ``attrs["coulombic_efficiency"]`` (they must
+    agree), else :data:`~nrmm.battery.models.features.DEFAULT_COULOMBIC_EFFICIENCY` (eq. 4.19)."""
+    values = {
+        float(t.attrs["coulombic_efficiency"]) for t in tables if "coulombic_efficiency" in t.attrs
+    }
+    if not values:
+        return DEFAULT_COULOMBIC_EFFICIENCY
+    if max(values) - min(values) > 1e-9:
+        raise ValueError(
+            f"coulombic_efficiency: the tables state different values {sorted(values)}"
+        )
+    value = values.pop()
+    if not 0.0 < value <= 1.0:
+        raise ValueError(f"coulombic_efficiency: expected 0 < η <= 1 in the tables, got {value}")
+    return value
 
 
 def _estimate_tau(tables: list[pd.DataFrame]) -> float:

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from nrmm.battery.models.features import DEFAULT_COULOMBIC_EFFICIENCY, coulomb_count
+from nrmm.battery.models.features import coulomb_count
 
 __all__ = ["Ecm2RcModel"]
 
@@ -50,6 +50,10 @@ class Ecm2RcModel:
         Start values of ``τ_1, τ_2``.
     smoothing
         Weight of the second-difference penalty, relative to the number of samples.
+    coulombic_efficiency
+        ``η_cha`` of eq. 4.19; default (None): the tables' ``attrs["coulombic_efficiency"]``,
+        else 0.99 (as :class:`~nrmm.battery.models.cell.LmnCellModel`); fitted:
+        ``coulombic_efficiency_``.
     """
 
     kind = "ecm2rc"
@@ -63,7 +67,7 @@ class Ecm2RcModel:
         current_delay: int = 0,
         tau_init_s: tuple[float, float] = (2.0, 60.0),
         smoothing: float = 1e-4,
-        coulombic_efficiency: float = DEFAULT_COULOMBIC_EFFICIENCY,
+        coulombic_efficiency: float | None = None,
     ) -> None:
         self.dt_s = dt_s
         self.capacity_Ah = capacity_Ah
@@ -78,7 +82,12 @@ class Ecm2RcModel:
         """Identify tables and time constants from contiguous, uniform measurement tables."""
         from scipy.optimize import least_squares
 
-        from nrmm.battery.models.cell import _as_list, _median_step, record_capacity_Ah
+        from nrmm.battery.models.cell import (
+            _as_list,
+            _median_step,
+            record_capacity_Ah,
+            record_coulombic_efficiency,
+        )
         from nrmm.battery.models.lmn import check_sampling
 
         tables = _as_list(tables)
@@ -89,6 +98,10 @@ class Ecm2RcModel:
             check_sampling(table, self.dt_s_)
         self.capacity_Ah_ = float(
             self.capacity_Ah if self.capacity_Ah is not None else record_capacity_Ah(tables)
+        )
+        eta = self.coulombic_efficiency  # as LmnCellModel: given, the tables' or eq. 4.19's
+        self.coulombic_efficiency_ = float(
+            record_coulombic_efficiency(tables) if eta is None else eta
         )
         self.current_delay_ = int(self.current_delay)
         socs = [self._soc(t) for t in tables]
@@ -171,7 +184,7 @@ class Ecm2RcModel:
         return {
             "dt_s": self.dt_s_,
             "capacity_Ah": self.capacity_Ah_,
-            "coulombic_efficiency": float(self.coulombic_efficiency),
+            "coulombic_efficiency": self.coulombic_efficiency_,
             "current_delay": self.current_delay_,
             "soc_grid": self.soc_grid_.tolist(),
             "temperature_grid_degC": self.temperature_grid_.tolist(),
@@ -192,6 +205,7 @@ class Ecm2RcModel:
                 coulombic_efficiency=float(p["coulombic_efficiency"]),
             )
             model.dt_s_, model.capacity_Ah_ = float(p["dt_s"]), float(p["capacity_Ah"])
+            model.coulombic_efficiency_ = float(p["coulombic_efficiency"])
             model.current_delay_ = int(p["current_delay"])
             model.soc_grid_ = np.asarray(p["soc_grid"], float)
             model.temperature_grid_ = np.asarray(p["temperature_grid_degC"], float)
@@ -220,7 +234,7 @@ class Ecm2RcModel:
             self.dt_s_,
             self.capacity_Ah_,
             record_soc_start(table),
-            self.coulombic_efficiency,
+            self.coulombic_efficiency_,
         )
 
     def _current(self, table: pd.DataFrame) -> np.ndarray:

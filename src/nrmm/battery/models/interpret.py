@@ -130,7 +130,7 @@ def steady_state(
         steady_inputs[OVERPOTENTIAL_COLUMN] = overpotential_current(steady_current, scale)
         gains[OVERPOTENTIAL_COLUMN] = overpotential_slope(steady_current, scale)
     gain_current = np.zeros(soc_b.size)
-    eta = model.coulombic_efficiency if branch > 0 else 1.0
+    eta = model.coulombic_efficiency_ if branch > 0 else 1.0
     soc_rate = eta * net.dt_s / (3600.0 * model.capacity_Ah_)  # ΔSoC per sample per A, eq. 2.33
     for term in net.inputs:
         b = theta[:, slices[term.column]]

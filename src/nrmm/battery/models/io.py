@@ -49,7 +49,7 @@ def model_to_dict(model: LmnCellModel | Ecm2RcModel) -> dict[str, Any]:
         body = {
             "dt_s": net.dt_s,
             "capacity_Ah": model.capacity_Ah_,
-            "coulombic_efficiency": float(model.coulombic_efficiency),
+            "coulombic_efficiency": float(model.coulombic_efficiency_),
             "relaxation_time_constant_s": model.relaxation_time_constant_s_,
             "stability_bound": getattr(model, "stability_bound_", None),
             "structure": model.structure_.to_dict(),
