@@ -24,7 +24,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 
 import numpy as np
-from exp_lmn import lab_training_runs
+from _lmn_lab import lab_training_runs
 
 from nrmm.battery.estimation.fuzzy import FuzzySocObserver
 from nrmm.battery.estimation.runs import estimate_records, make_estimator, soc_errors

@@ -31,8 +31,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 
 import numpy as np
+from _lmn_lab import LAB_TEMPS, lab_training_runs
 from _lmn_panasonic_data import errors
-from exp_lmn import LAB_TEMPS, lab_training_runs
 
 from nrmm.battery.models.cell import LmnCellModel
 from nrmm.battery.models.lmn import InputTerm

@@ -31,8 +31,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 
 import numpy as np
+from _lmn_lab import LAB_TEMPS, lab_training_runs
 from _lmn_panasonic_data import errors
-from exp_lmn import LAB_TEMPS, lab_training_runs
 
 from nrmm.battery.models.cell import LmnCellModel
 from nrmm.battery.models.features import (
@@ -60,25 +60,29 @@ def _with_lowpasses(name: str, taus: tuple[float, ...]):
     )
 
 
-def _feedback_free(name: str, taus: tuple[float, ...], asinh: bool = True, relax: bool = False):
+def _feedback_free(
+    name: str, taus: tuple[float, ...], asinh: bool = True, relax: bool = False, i0: float = 2.5
+):
     inputs = (InputTerm(SOC_COLUMN, 0), InputTerm("current_A", 0), *_lowpasses(taus),
               *((InputTerm(OVERPOTENTIAL_COLUMN, 0),) if asinh else ()),
               *((InputTerm(RELAX_COLUMN, 2),) if relax else ()))  # fmt: skip
     return GAMMA5_BV.with_changes(
         name=name, inputs=inputs, output_order=0, lowpass_time_constants_s=taus,
-        overpotential_scale_A=GAMMA5_BV.overpotential_scale_A if asinh else None,
+        overpotential_scale_A=i0 if asinh else None,
     )  # fmt: skip
 
 
 _LOWPASSES_AND_FEEDBACK = {"bv+lp100": (100.0,), "bv+lp30-300": (30.0, 300.0),
                            "bv+lp100-1000": (100.0, 1000.0)}  # fmt: skip
-_FEEDBACK_FREE = {  # name: (low passes, with the asinh term, with the relaxation input)
+_FEEDBACK_FREE = {  # name: (low passes, the asinh term, the relaxation input[, I0 in A])
     "bv-nofb-lp0.3-3-30-300": ((0.3, 3.0, 30.0, 300.0), True, False),
     "bv-nofb-lp1-10-100-1000": ((1.0, 10.0, 100.0, 1000.0), True, False),
     "nofb-lp0.3-3-30-300": ((0.3, 3.0, 30.0, 300.0), False, False),
     "bv-nofb-lp0.1-1-10-100-1000": ((0.1, 1.0, 10.0, 100.0, 1000.0), True, False),
     "bv-nofb-lp0.3-3-30-300+relax": ((0.3, 3.0, 30.0, 300.0), True, True),
     "bv-nofb-lp3-30-300": ((3.0, 30.0, 300.0), True, False),
+    "bv-nofb-lp0.3-3-30-300-I0-1": ((0.3, 3.0, 30.0, 300.0), True, False, 1.0),
+    "bv-nofb-lp0.3-3-30-300-I0-5": ((0.3, 3.0, 30.0, 300.0), True, False, 5.0),
 }
 CANDIDATES = {
     "gamma5-bv": GAMMA5_BV,

@@ -114,3 +114,33 @@ def test_the_doe_gradient_through_the_term_matches_central_differences():
     model = _fit(True)
     model.capacity_Ah_ = 0.0046  # a small cell: the SoC moves within the short sequence
     assert _gradient_gap(model, _design(seed=6), prior=1e-2) < 1e-5
+
+
+def _lowpass_cell(seed: int, n: int = 20_000, temperature_degC: float = 25.0) -> pd.DataFrame:
+    """``v = 3.3 + 0.4 s + R0 i + Rct·I0·asinh(i/I0) + Σ R_τ i_τ``, τ = 0.3/3/30/300 s."""
+    from nrmm.battery.models.features import lowpass_current
+
+    table = _cell(seed, n)
+    i = table["current_A"].to_numpy()
+    resistances = {0.3: 0.004, 3.0: 0.006, 30.0: 0.008, 300.0: 0.01}
+    table["voltage_V"] += sum(r * lowpass_current(i, DT, tau) for tau, r in resistances.items())
+    table["temperature_degC"] = temperature_degC
+    return table
+
+
+@pytest.mark.slow
+def test_gamma5_lowpass_recovers_a_cell_in_its_class_and_the_observer_runs_it():
+    from nrmm.battery.estimation.fuzzy import FuzzySocObserver
+    from nrmm.battery.models.structures import GAMMA5_LOWPASS
+
+    train = [_lowpass_cell(0, temperature_degC=15.0), _lowpass_cell(1, temperature_degC=35.0)]
+    model = LmnCellModel(
+        GAMMA5_LOWPASS.with_changes(n_local_models=6),
+        refine_iterations=0, regularization=0.0, coulombic_efficiency=1.0,
+    ).fit(train)  # fmt: skip
+    assert model.network_.output_order == 0  # no feedback: stable by construction
+    check = _lowpass_cell(7, 5_000, temperature_degC=25.0)
+    err = model.simulate(check) - check["voltage_V"].to_numpy()
+    assert np.max(np.abs(err)) < 1e-6
+    free = FuzzySocObserver(model).estimate(check, soc_init=0.8, correct=False)
+    np.testing.assert_allclose(free.voltage_hat_V, model.simulate(check), rtol=0.0, atol=1e-9)

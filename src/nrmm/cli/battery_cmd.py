@@ -31,8 +31,8 @@ __all__ = ["STRUCTURE_CHOICES", "add_parser", "load_records", "run_identify", "r
 
 PANASONIC_DT_S = 0.1
 STRUCTURE_CHOICES = (
-    "gamma1", "gamma2", "gamma3", "gamma4", "gamma5", "gamma5-bv", "panasonic18650pf",
-    "panasonic18650pf-soc", "ecm2rc",
+    "gamma1", "gamma2", "gamma3", "gamma4", "gamma5", "gamma5-bv", "gamma5-lowpass",
+    "panasonic18650pf", "panasonic18650pf-soc", "ecm2rc",
 )  # fmt: skip
 
 

@@ -59,6 +59,7 @@ __all__ = [
     "GAMMA4",
     "GAMMA5",
     "GAMMA5_BV",
+    "GAMMA5_LOWPASS",
     "PANASONIC_18650PF",
     "PANASONIC_18650PF_SOC",
     "PLANT_LFP",
@@ -319,6 +320,35 @@ GAMMA5_BV = GAMMA5.with_changes(
     description="Γ5 + I0·asinh(I/I0) in Q (I0 = 2.5 A, chosen on the virtual LFP cell)",
 )
 
+# Γ5's partition space with local equivalent circuits in place of its output feedback and its
+# one relaxation input: Q = [SoC, current, the current low-passed at 0.3, 3, 30 and 300 s,
+# I0·asinh(I/I0)], no voltage lags. Five voltage lags at 100 Hz explain nearly everything
+# (Σa -> 1), which leaves the slow polarisation barely determined, and one relaxation input of a
+# single τ cannot hold the cell's spread of time constants. Chosen on training data only (the
+# Table 3.3 analog's random excitation, fitted at eight of its ten temperatures, checked at
+# 17.5 and 30 °C, the SoC counted at the capacity check's η = 1; `python
+# tools/lab_relaxation_trial.py`): held-out NRMSE 0.55 / 0.58 % against gamma5-bv's
+# 1.85 / 2.18 %. Not better: low passes at 3/30/300 s (0.59 / 0.62 %), 1/10/100/1000 s
+# (0.62 / 0.65 %), 0.1/1/10/100/1000 s (0.59 / 0.67 %); I0 1 A (0.60 / 0.74 %), 5 A
+# (0.73 / 0.65 %); gamma5-bv with low passes at 30 and 300 s beside its feedback (0.63 /
+# 0.77 %); the relaxation input added (0.55 / 0.57 %: lower, by less than the 0.05 %-points a
+# change must gain on both). Without the asinh term it is far worse (3.01 / 2.65 %).
+GAMMA5_LOWPASS = GAMMA5_BV.with_changes(
+    name="gamma5-lowpass",
+    inputs=(
+        InputTerm(SOC_COLUMN, 0),
+        InputTerm(CURRENT, 0),
+        *(InputTerm(lowpass_column(tau), 0) for tau in (0.3, 3.0, 30.0, 300.0)),
+        InputTerm(OVERPOTENTIAL_COLUMN, 0),
+    ),
+    output_order=0,
+    lowpass_time_constants_s=(0.3, 3.0, 30.0, 300.0),
+    description=(
+        "Γ5's Z = [SoC, hyst, T]; Q = [SoC, current, current low-passed at 0.3/3/30/300 s, "
+        "I0·asinh(I/I0) (I0 = 2.5 A)], no output feedback (local equivalent circuits)"
+    ),
+)
+
 # The Panasonic 18650PF (NCA) drive-cycle data at 0, 10 and 25 degC, 0.1 s. Chosen by the
 # held-out error on the training data only: two folds (train three of Cycle_1..4 and the HPPC
 # levels of one parity, check the fourth cycle and the other levels); a variant replaces it
@@ -437,14 +467,15 @@ def _key(name: str) -> str:
 STRUCTURES = {
     s.name: s
     for s in (
-        GAMMA1, GAMMA2, GAMMA3, GAMMA4, GAMMA5, GAMMA5_BV, PANASONIC_18650PF,
+        GAMMA1, GAMMA2, GAMMA3, GAMMA4, GAMMA5, GAMMA5_BV, GAMMA5_LOWPASS, PANASONIC_18650PF,
         PANASONIC_18650PF_SOC, PLANT_LFP,
     )
 }  # fmt: skip
 
 
 def get_structure(name: str | LmnStructure) -> LmnStructure:
-    """A named structure (``gamma1`` .. ``gamma5``, ``gamma5-bv``, ``panasonic18650pf``,
+    """A named structure (``gamma1`` .. ``gamma5``, ``gamma5-bv``, ``gamma5-lowpass``,
+    ``panasonic18650pf``,
     ``panasonic18650pf-soc``, ``plantlfp``; case, ``-`` and ``_`` aside) or the one given."""
     if isinstance(name, LmnStructure):
         return name
