@@ -42,10 +42,10 @@ soak: $(STAMP)
 
 # Experiments in dependency order; each stage is cached by its configuration and the code
 # version (experiments/_cache.py), so a rerun resumes and recomputes only what went stale.
-# exp-ocv, exp-soc and exp-doe use the cell models of exp-lmn.
+# exp-soc and exp-doe use the cell models of exp-lmn.
 EXPERIMENTS := exp-conventional exp-master exp-master-varied exp-economic exp-economic-repeated \
 	exp-baselines exp-slave exp-slave-tuning exp-cycle-detection exp-engine exp-bms exp-contraction \
-	exp-stability exp-optimum exp-lab exp-lmn exp-ocv exp-soc exp-doe exp-reliability
+	exp-stability exp-optimum exp-lab exp-lmn exp-soc exp-doe exp-reliability
 .PHONY: docs readme $(EXPERIMENTS)
 
 experiments: $(EXPERIMENTS)
@@ -59,7 +59,7 @@ exp-conventional exp-master exp-economic exp-economic-repeated exp-baselines exp
 exp-master-varied: $(STAMP)
 	$(BIN)/python experiments/exp_master.py --variation varied
 
-exp-ocv exp-soc exp-doe: exp-lmn
+exp-soc exp-doe: exp-lmn
 	$(BIN)/python experiments/$(subst -,_,$@).py
 
 # The README's headline table, generated from the results (between its headline markers).

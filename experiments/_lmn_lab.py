@@ -124,28 +124,35 @@ def stage_lab(force: bool) -> dict[str, Any]:
             "ocv": ocv,
             "fits": fits,
             "n_train_samples": next(iter(fits.values()))["n_samples"],
-            "figure": str(_figure(models, checks["temperature validation"], ocv)),
         }
 
-    return cached("lab_table33", force, table33, {"stage": "lab-table33", "tau_s": tau_s,
+    lab = cached("lab_table33", force, table33, {"stage": "lab-table33", "tau_s": tau_s,
                                                   "models": sorted(STRUCTURES)})  # fmt: skip
+    return {**lab, "figure": str(_figure(lab["ocv"]))}  # a few seconds: drawn on every run
 
 
-def _figure(models: dict[str, Any], check: Any, ocv: dict[str, Any]) -> Path:
+def _figure(ocv: dict[str, Any]) -> Path:
+    """Free-run errors on the temperature validation signal (30 s moving RMS, so the slow
+    drift and the load's spread both show) and the V0 curves against the true OCV."""
     from matplotlib.figure import Figure
 
+    check = _validation_signals()["temperature validation"]
     fig = Figure(figsize=(10, 7), layout="constrained")
     ax_e, ax_v = fig.subplots(2, 1, height_ratios=[1, 1])
     t = check["time_s"].to_numpy(float) / 3600.0
     y = check["voltage_V"].to_numpy(float)
-    step = max(1, t.size // 20000)
-    for n, name in enumerate(("gamma5", "gamma5-lowpass", "ecm2rc")):
-        err = 1e3 * (models[name].simulate(check) - y)
-        ax_e.plot(t[::step], err[::step], lw=0.5, color=f"C{n}", label=name)
+    window = np.ones(3000) / 3000  # 30 s at 100 Hz
+    for name, color in (("ecm2rc", "C2"), ("gamma5", "C0"), ("gamma5-lowpass", "C1")):
+        err = load_model(OUT / f"lab_{name}.json").simulate(check) - y
+        mean = np.convolve(err, window, mode="same")
+        rms = np.sqrt(np.convolve(err**2, window, mode="same"))
+        ax_e.plot(t[::100], 1e3 * mean[::100], lw=1.0, color=color, label=f"{name}: 30 s mean")
+        ax_e.plot(t[::100], 1e3 * rms[::100], lw=0.6, ls=":", color=color, label="30 s RMS")
+    ax_e.axhline(0.0, color="k", lw=0.5)
     ax_e.set_ylabel("free-run error / mV")
     ax_e.set_xlabel("time / h")
     ax_e.set_title("virtual LFP cell, temperature validation signal")
-    ax_e.legend(loc="lower left", fontsize=8)
+    ax_e.legend(loc="upper left", fontsize=7, ncol=3)
     for n, name in enumerate(("gamma5", "gamma5-lowpass")):
         for branch, style in (("discharge", "--"), ("charge", ":")):
             curve = ocv[name]["curves_25"][branch]

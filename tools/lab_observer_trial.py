@@ -1,6 +1,6 @@
-"""Trial: the fuzzy SoC observer on the virtual LFP cell through the Table 3.3 Γ5 and through
-``gamma5-bv`` (Γ5 with the asinh overpotential term), both from ``python experiments/exp_lmn.py
---stage lab`` (ten temperatures, random excitation).
+"""Trial: the fuzzy SoC observer on the virtual LFP cell through the Table 3.3 Γ5, ``gamma5-bv``
+(Γ5 with the asinh overpotential term) and ``gamma5-lowpass`` (local equivalent circuits), all
+from ``python experiments/exp_lmn.py --stage lab`` (ten temperatures, random excitation).
 
 The SoC validation signal at 20, 25 and 30 °C (its first ``--seconds``), from the true start
 SoC − 30 %, the observer's process noise Q = 0.01 and 1 (the ``lab`` stage of
@@ -29,7 +29,8 @@ from nrmm.battery.estimation.runs import estimate_records, make_estimator, soc_e
 from nrmm.battery.models.io import load_model
 from nrmm.lab import run_signal
 
-MODELS = {"Γ5": "lab_gamma5.json", "gamma5-bv": "lab_gamma5-bv.json"}
+MODELS = {"Γ5": "lab_gamma5.json", "gamma5-bv": "lab_gamma5-bv.json",
+          "gamma5-lowpass": "lab_gamma5-lowpass.json"}  # fmt: skip
 FOLDER = Path("results/experiments/lmn")
 
 
