@@ -1,19 +1,21 @@
 """Trial: slow dynamics for ``gamma5-bv`` on the virtual LFP cell, chosen on training data only.
 
 Why: on the Table 3.3 validation signals (``experiments/exp_lmn.py --stage lab``) the error of
-``gamma5-bv`` is mostly slow: on the 25 °C SoC validation signal 28 of its 33 mV RMS are in the
-30 s moving mean, a bias of about -25 mV that grows as the SoC walks, and on the temperature
-validation signal -106 mV mean at the SoC 0.2 level after the one-hour 1C move there
-(``--diagnose``). One relaxation input of τ = 11.2 s and five voltage lags at 100 Hz leave the
-slow polarisation barely determined (the dissertation's remark on Fig. 3.10: a changing
-relaxation time constant the fixed filter does not hold).
+``gamma5-bv`` was mostly slow (on the 25 °C SoC validation signal most of its RMS error in the
+30 s moving mean, a bias that grew as the SoC walked). Two causes: the models counted the SoC at
+eq. 4.19's η = 0.99 while the virtual cell has none of the side reactions behind it (its
+capacity check measures η = 1, which the models now take from the tables), and one relaxation
+input of τ = 11.2 s with five voltage lags at 100 Hz leaves the slow polarisation barely
+determined (the dissertation's remark on Fig. 3.10: a changing relaxation time constant the
+fixed filter does not hold). ``--diagnose`` shows both on the Table 3.3 models: the counted
+SoC's drift at 0.99 against the lab's reference, and the model's slow and fast error per SoC.
 
 Candidates: ``gamma5-bv`` itself; with first-order low passes of the current (the inputs of the
-Panasonic preset) beside its relaxation input, with the output feedback kept; and two
-feedback-free forms (current, low passes, the asinh term; every local model a local equivalent
-circuit). Each is fitted on eight of the ten training temperatures of ``exp_lmn.py`` and
-checked on the two held out (17.5 and 30 °C), free-run NRMSE %. ``--validate NAME`` fits one
-candidate on all ten and gives its Table 3.3 figures. ::
+Panasonic preset) beside its relaxation input, with the output feedback kept; and feedback-free
+forms (current, low passes, the asinh term; every local model a local equivalent circuit). Each
+is fitted on eight of the ten training temperatures of ``exp_lmn.py`` with the capacity check's
+η and checked on the two held out (17.5 and 30 °C), free-run NRMSE %. ``--validate NAME`` fits
+one candidate on all ten and gives its Table 3.3 figures. ::
 
     python tools/lab_relaxation_trial.py [--only NAME,...] [--validate NAME | --diagnose]
 """
@@ -124,12 +126,19 @@ def _validate(name: str) -> None:
 
 def _diagnose(name: str = "gamma5-bv") -> None:
     """The Table 3.3 model's free-run error: slow (30 s mean) and fast parts, mean per SoC."""
+    from nrmm.battery.models.features import coulomb_count
     from nrmm.battery.models.io import load_model
 
     model = load_model(f"results/experiments/lmn/lab_{name}.json")
     rms = lambda x: 1e3 * float(np.sqrt(np.mean(x**2)))  # noqa: E731
     for signal in ("soc-validation", "temperature-validation"):
         check = run_signal(signal, 25.0, seed=0)
+        soc_ref = check["soc"].to_numpy(float)
+        counted = coulomb_count(check["current_A"].to_numpy(float), 0.01, model.capacity_Ah_,
+                                soc_ref[0], 0.99)  # fmt: skip
+        drift, eta = 100 * (counted - soc_ref)[-1], check.attrs["coulombic_efficiency"]
+        print(f"{signal} 25 °C: the SoC counted at η = 0.99 ends {drift:+.1f} %-points off "
+              f"the reference (η measured: {eta:.6f})")  # fmt: skip
         warm = model.warmup_samples
         err = (model.simulate(check) - check["voltage_V"].to_numpy(float))[warm:]
         soc = check["soc"].to_numpy(float)[warm:]
