@@ -2,7 +2,7 @@
 
 A stage's result is stored as ``folder/name.json`` together with its *provenance*: the stage's
 configuration, a hash of the library's code (every ``src/nrmm/**.py`` file, docstrings and
-comments left out), the commit and the date it was computed. The cache key is the hash of
+comments left out, and the package data under ``src/nrmm/data``), the commit and the date it was computed. The cache key is the hash of
 configuration and code together, so a cached result is reused only for the same settings on the
 same code: after a change to the settings or to what ``src/nrmm`` computes, the stage is
 recomputed and the script says why. Set ``NRMM_ALLOW_STALE=1`` to reuse a result computed by
@@ -53,16 +53,25 @@ def _code_of(path: Path) -> str:
 
 @cache
 def source_hash() -> str:
-    """SHA-256 (first 16 hex digits) over the paths and the code of ``src/nrmm/**.py``.
+    """SHA-256 (first 16 hex digits) over the paths and the code of ``src/nrmm/**.py`` and the
+    bytes of the package data (``src/nrmm/data/**``: maps, the shipped cell model, curves).
 
     Hashes each module's syntax tree without docstrings, so editing documentation does not
-    discard results while any change to what the code does makes them stale.
+    discard results while any change to what the code does, or to the data it reads, makes
+    them stale.
     """
     digest = hashlib.sha256()
     for path in sorted(SOURCE.rglob("*.py")):
         digest.update(path.relative_to(SOURCE).as_posix().encode())
         digest.update(b"\0")
         digest.update(_code_of(path).encode())
+        digest.update(b"\0")
+    for path in sorted(p for p in (SOURCE / "data").rglob("*") if p.is_file()):
+        if path.suffix in (".py", ".pyc", ".md"):  # code above; licence notices
+            continue
+        digest.update(path.relative_to(SOURCE).as_posix().encode())
+        digest.update(b"\0")
+        digest.update(path.read_bytes())
         digest.update(b"\0")
     return digest.hexdigest()[:16]
 
