@@ -2,12 +2,13 @@
 
 A stage's result is stored as ``folder/name.json`` together with its *provenance*: the stage's
 configuration, a hash of the library's code (every ``src/nrmm/**.py`` file, docstrings and
-comments left out, and the package data under ``src/nrmm/data``), the commit and the date it was computed. The cache key is the hash of
-configuration and code together, so a cached result is reused only for the same settings on the
-same code: after a change to the settings or to what ``src/nrmm`` computes, the stage is
-recomputed and the script says why. Set ``NRMM_ALLOW_STALE=1`` to reuse a result computed by
-other code anyway (it is then reported as stale on every read, and the results page carries the
-commit it came from); a result of another configuration is recomputed even then.
+comments left out, and the package data under ``src/nrmm/data``), the commit and the date it
+was computed. The cache key is the hash of configuration and code together, so a cached result
+is reused only for the same settings on the same code: after a change to the settings or to
+what ``src/nrmm`` computes, the stage is recomputed and the script says why. Set
+``NRMM_ALLOW_STALE=1`` to reuse a result computed by other code anyway (it is then reported as
+stale on every read, and the results page carries the commit it came from); a result of
+another configuration is recomputed even then.
 
 The key covers ``src/nrmm`` only, not the experiment scripts: a change to how a script *reports*
 does not discard hours of computation, a change to what it *computes* must change the

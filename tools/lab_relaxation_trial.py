@@ -44,7 +44,7 @@ from nrmm.battery.models.features import (
     lowpass_column,
 )
 from nrmm.battery.models.lmn import InputTerm
-from nrmm.battery.models.structures import GAMMA5_BV
+from nrmm.battery.models.structures import GAMMA5_BV, GAMMA5_LOWPASS
 from nrmm.lab import run_signal
 from nrmm.lab.runs import cached_capacity_check
 
@@ -88,6 +88,7 @@ _FEEDBACK_FREE = {  # name: (low passes, the asinh term, the relaxation input[, 
 }
 CANDIDATES = {
     "gamma5-bv": GAMMA5_BV,
+    "gamma5-lowpass": GAMMA5_LOWPASS,  # bv-nofb-lp0.3-3-30-300 with monotone_soc
     **{name: _with_lowpasses(name, taus) for name, taus in _LOWPASSES_AND_FEEDBACK.items()},
     **{name: _feedback_free(name, *spec) for name, spec in _FEEDBACK_FREE.items()},
 }

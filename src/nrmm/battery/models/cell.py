@@ -25,6 +25,7 @@ import pandas as pd
 
 from nrmm.battery.models.features import (
     DEFAULT_COULOMBIC_EFFICIENCY,
+    SOC_COLUMN,
     add_features,
     estimate_relaxation_time_constant,
     hysteresis_state,
@@ -177,6 +178,7 @@ class LmnCellModel:
             regularization=self.regularization,
             selection=self.selection,
             stability_bound=bound,
+            nonnegative_columns=[SOC_COLUMN] if structure.monotone_soc else [],
         ).fit(frames, record_weights=weights)
         self.network_ = self.lolimot_network_ = lolimot.network_
         self.fit_cpu_s_ = {"lolimot": time.process_time() - cpu_start, "refinement": 0.0}
@@ -193,6 +195,7 @@ class LmnCellModel:
                 stability_bound=bound,
                 max_iterations=self.refine_iterations,
                 hessian_stride=self.hessian_stride,
+                nonnegative=_soc_position(lolimot.network_) if structure.monotone_soc else (),
             ).fit(lolimot.network_, fit_frames, check_frames, fit_w, check_w)
             self.network_ = refinement.network_
             self.refinement_ = refinement.history_
@@ -389,6 +392,10 @@ def record_capacity_Ah(tables: Sequence[pd.DataFrame]) -> float:
     if max(values) - min(values) > 1e-9 * max(values):
         raise ValueError(f"capacity_Ah: the tables state different capacities {sorted(values)}")
     return values.pop()
+
+
+def _soc_position(network: LocalModelNetwork) -> tuple[int]:
+    return (network.parameter_slices()[SOC_COLUMN].start,)
 
 
 def record_coulombic_efficiency(tables: Sequence[pd.DataFrame]) -> float:

@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from nrmm.battery.models.lmn import OUTPUT_COLUMN, InputTerm, LocalModelNetwork, check_sampling
+from nrmm.battery.models.monotone import nonnegative_least_squares
 from nrmm.battery.models.regressor_rank import check_regressor_rank
 from nrmm.battery.models.stability import constrained_least_squares
 from nrmm.battery.models.validity import centers_and_sigmas, log_memberships
@@ -71,6 +72,9 @@ class Lolimot:
     stability_bound
         ``ρ_max < 1``: every local model is estimated under ``Σ_j |a_ij| ≤ ρ_max``
         (:mod:`nrmm.battery.models.stability`); ``None``: unconstrained.
+    nonnegative_columns
+        Inputs of order 0 whose coefficient every local model keeps ``≥ 0``
+        (:mod:`nrmm.battery.models.monotone`; a network without output feedback only).
     """
 
     def __init__(
@@ -89,6 +93,7 @@ class Lolimot:
         min_weight: float | None = None,
         track_free_run: bool = True,
         stability_bound: float | None = None,
+        nonnegative_columns: Sequence[str] = (),
     ) -> None:
         self.inputs = inputs
         self.partition_columns = partition_columns
@@ -104,6 +109,7 @@ class Lolimot:
         self.min_weight = min_weight
         self.track_free_run = track_free_run
         self.stability_bound = stability_bound
+        self.nonnegative_columns = nonnegative_columns
 
     # -- public ----------------------------------------------------------------------------
     def fit(
@@ -142,7 +148,8 @@ class Lolimot:
         allowed = self._allowed_dims()
         k_sigma = np.asarray(self.k_sigma, float)
 
-        prior = _solve_wls(*_normal_equations(x, y, w), None, 0.0, self._bound())
+        self._nonnegative = _indices(template, self.nonnegative_columns)
+        prior = _solve_wls(*_normal_equations(x, y, w), None, 0.0, self._bound(), self._nonnegative)
         # cached per local model: log-memberships (eq. 2.5) and local outputs (eq. 2.2)
         log_mu = log_memberships(z, *centers_and_sigmas(lower, upper, k_sigma))
         phi = _softmax(log_mu)
@@ -267,7 +274,7 @@ class Lolimot:
         """Regularised weighted least squares of one local model (validities ``w``)."""
         gram, rhs = _normal_equations(x, y, w)
         lam = self.regularization * max(float(w.sum()), 1.0)
-        return _solve_wls(gram, rhs, prior, lam, self._bound())
+        return _solve_wls(gram, rhs, prior, lam, self._bound(), self._nonnegative)
 
     def _bound(self) -> tuple[int, float] | None:
         if self.stability_bound is None:
@@ -432,16 +439,32 @@ def _solve_wls(
     prior: np.ndarray | None,
     lam: float,
     bound: tuple[int, float] | None = None,
+    nonnegative: Sequence[int] = (),
 ) -> np.ndarray:
     """``argmin Σ w e² + lam ‖ϑ - prior‖²`` from the normal equations, optionally under the
-    stability bound ``(n, ρ_max)``: ``Σ_{j<n} |ϑ_j| ≤ ρ_max``."""
+    stability bound ``(n, ρ_max)``: ``Σ_{j<n} |ϑ_j| ≤ ρ_max``, or with the coefficients
+    ``nonnegative`` kept ``≥ 0``."""
     p = gram.shape[0]
     prior = np.zeros(p) if prior is None else prior
     lam = max(lam, 1e-12 * float(np.trace(gram)) / p, 1e-12)
     hessian, target = gram + lam * np.eye(p), rhs + lam * prior
-    if bound is None:
-        return np.linalg.solve(hessian, target)
+    if bound is None or bound[0] == 0:  # no output coefficients: nothing to bound
+        return nonnegative_least_squares(hessian, target, nonnegative)
     return constrained_least_squares(hessian, target, bound[0], bound[1])
+
+
+def _indices(template: LocalModelNetwork, columns: Sequence[str]) -> list[int]:
+    """The regressor positions of the order-0 inputs ``columns``."""
+    slices = template.parameter_slices()
+    out = []
+    for column in columns:
+        sl = slices.get(column)
+        if sl is None or sl.stop - sl.start != 1:
+            raise ValueError(f"nonnegative_columns: {column!r} is not an input of order 0 in Q")
+        out.append(sl.start)
+    if out and template.output_order > 0:
+        raise ValueError("nonnegative_columns: only for a network without output feedback")
+    return out
 
 
 def _blocks(n: int) -> list[slice]:

@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from nrmm.battery.models.lmn import OUTPUT_COLUMN, LocalModelNetwork
+from nrmm.battery.models.monotone import project_nonnegative
 from nrmm.battery.models.recursion import sensitivity_block, solve_ltv_recursion
 from nrmm.battery.models.stability import project_theta
 from nrmm.battery.models.validity import memberships
@@ -158,6 +159,9 @@ class OutputErrorRefinement:
     hessian_stride
         Estimate ``JᵀJ`` from every ``hessian_stride``-th sample (see :func:`_normal_equations`);
         the gradient and the accepted costs always use every sample.
+    nonnegative
+        Positions in ``ϑ`` kept ``≥ 0`` in every local model (projected after each step;
+        :mod:`nrmm.battery.models.monotone`).
     """
 
     def __init__(
@@ -167,6 +171,7 @@ class OutputErrorRefinement:
         regularization: float = 1e-7,
         patience: int = 3,
         hessian_stride: int = 1,
+        nonnegative: Sequence[int] = (),
     ) -> None:
         if stability_bound is not None and not 0.0 < stability_bound < 1.0:
             raise ValueError(f"stability_bound: expected 0 < ρ_max < 1, got {stability_bound}")
@@ -181,6 +186,7 @@ class OutputErrorRefinement:
         if int(hessian_stride) != hessian_stride or hessian_stride < 1:
             raise ValueError(f"hessian_stride: expected an integer >= 1, got {hessian_stride}")
         self.hessian_stride = int(hessian_stride)
+        self.nonnegative = tuple(int(i) for i in nonnegative)
 
     def fit(
         self,
@@ -205,8 +211,7 @@ class OutputErrorRefinement:
         train = [_Record.of(network, f, w) for f, w in _weighted(frames, record_weights)]
         check = [_Record.of(network, f, w) for f, w in _weighted(check_frames, check_weights)]
         theta0 = network.theta.copy()
-        if self.stability_bound is not None:
-            theta0 = project_theta(theta0, n, self.stability_bound)
+        theta0 = self._project(theta0, n)
         scale = network.scalers[OUTPUT_COLUMN][1] - network.scalers[OUTPUT_COLUMN][0]
         counts = tuple(sum(r.weight * (r.y.size - r.lag) for r in rs) for rs in (train, check))
 
@@ -260,6 +265,12 @@ class OutputErrorRefinement:
         self.network_ = _with_theta(network, best[1])
         return self
 
+    def _project(self, theta: np.ndarray, n: int) -> np.ndarray:
+        """Onto the stability bound and the sign constraints."""
+        if self.stability_bound is not None:
+            theta = project_theta(theta, n, self.stability_bound)
+        return project_nonnegative(theta, self.nonnegative)
+
     def _step(self, jtj, jte, theta, theta0, weights, damping, sse, train, start_sse, n):
         """One LM step: raise the damping until a step is accepted (or give up: None)."""
         lam = self.regularization
@@ -275,8 +286,7 @@ class OutputErrorRefinement:
                 damping *= 10.0
                 continue
             candidate = (flat + delta).reshape(theta.shape)
-            if self.stability_bound is not None:
-                candidate = project_theta(candidate, n, self.stability_bound)
+            candidate = self._project(candidate, n)
             new_sse = free_run_sse(train, candidate, n)
             new_penalty = lam * float(weights @ (candidate.reshape(-1) - flat0) ** 2)
             if new_sse + new_penalty < sse + penalty and new_sse <= start_sse:

@@ -121,6 +121,9 @@ class LmnStructure:
     :data:`~nrmm.battery.models.features.OCV_COLUMN`, the curve at the counted SoC.
     ``overpotential_scale_A`` (``I0``) provides the column
     :data:`~nrmm.battery.models.features.OVERPOTENTIAL_COLUMN`, ``I0 · asinh(I / I0)``.
+    ``monotone_soc`` keeps every local model's SoC coefficient ``≥ 0`` in the fit (an OCV rises
+    with the SoC; :mod:`~nrmm.battery.models.monotone`): for the SoC in Q as one term and no
+    output feedback.
     """
 
     name: str
@@ -135,6 +138,7 @@ class LmnStructure:
     knee_soc: float | None = None
     ocv_curve: tuple[tuple[float, ...], tuple[float, ...]] | None = None
     overpotential_scale_A: float | None = None
+    monotone_soc: bool = False
 
     def __post_init__(self) -> None:
         if not self.inputs:
@@ -159,6 +163,7 @@ class LmnStructure:
         self._check_knee(used)
         self._check_ocv_curve(used)
         self._check_overpotential(used)
+        self._check_monotone()
         known = {lowpass_column(t) for t in taus}
         bases = {c.removesuffix(KNEE_SUFFIX) for c in used}
         unknown = sorted(c for c in bases if c.startswith(LOWPASS_PREFIX) and c not in known)
@@ -177,6 +182,16 @@ class LmnStructure:
         knee = sorted(c for c in used if c == KNEE_COLUMN or c.endswith(KNEE_SUFFIX))
         if knee:
             raise ValueError(f"{self.name}: column(s) {knee} need knee_soc (the knee's s_0)")
+
+    def _check_monotone(self) -> None:
+        if not isinstance(self.monotone_soc, bool):
+            raise ValueError(f"{self.name}: monotone_soc: expected true or false")
+        soc_terms = [t for t in self.inputs if t.column == SOC_COLUMN]
+        if self.monotone_soc and (self.output_order != 0 or [t.order for t in soc_terms] != [0]):
+            raise ValueError(
+                f"{self.name}: monotone_soc needs the SoC in Q as one term of order 0 and no "
+                f"output feedback (output_order 0, has {self.output_order})"
+            )
 
     def _check_overpotential(self, used: set[str]) -> None:
         scale = self.overpotential_scale_A
@@ -241,6 +256,8 @@ class LmnStructure:
             del out["knee_soc"]
         if self.overpotential_scale_A is None:
             del out["overpotential_scale_A"]
+        if not self.monotone_soc:
+            del out["monotone_soc"]
         if self.ocv_curve is None:
             del out["ocv_curve"]
         else:
@@ -267,6 +284,7 @@ class LmnStructure:
                 knee_soc=data.get("knee_soc"),
                 ocv_curve=data.get("ocv_curve"),
                 overpotential_scale_A=data.get("overpotential_scale_A"),
+                monotone_soc=data.get("monotone_soc", False),
             )
         except (KeyError, TypeError) as err:
             raise ValueError(f"structure: malformed description ({err!r})") from None
@@ -332,7 +350,11 @@ GAMMA5_BV = GAMMA5.with_changes(
 # (0.62 / 0.65 %), 0.1/1/10/100/1000 s (0.59 / 0.67 %); I0 1 A (0.60 / 0.74 %), 5 A
 # (0.73 / 0.65 %); gamma5-bv with low passes at 30 and 300 s beside its feedback (0.63 /
 # 0.77 %); the relaxation input added (0.55 / 0.57 %: lower, by less than the 0.05 %-points a
-# change must gain on both). Without the asinh term it is far worse (3.01 / 2.65 %).
+# change must gain on both). Without the asinh term it is far worse (3.01 / 2.65 %). Every
+# local SoC slope is kept >= 0 (monotone_soc): an OCV rises with the SoC, and the fuzzy
+# observer corrects through these slopes; unconstrained, the refinement left 11 of 30 local
+# models with a negative one (`python tools/lab_observer_trial.py`), constrained the split
+# gives 0.55 / 0.57 % (`python tools/lab_relaxation_trial.py --only gamma5-lowpass`).
 GAMMA5_LOWPASS = GAMMA5_BV.with_changes(
     name="gamma5-lowpass",
     inputs=(
@@ -343,9 +365,11 @@ GAMMA5_LOWPASS = GAMMA5_BV.with_changes(
     ),
     output_order=0,
     lowpass_time_constants_s=(0.3, 3.0, 30.0, 300.0),
+    monotone_soc=True,
     description=(
         "Γ5's Z = [SoC, hyst, T]; Q = [SoC, current, current low-passed at 0.3/3/30/300 s, "
-        "I0·asinh(I/I0) (I0 = 2.5 A)], no output feedback (local equivalent circuits)"
+        "I0·asinh(I/I0) (I0 = 2.5 A)], no output feedback (local equivalent circuits), every "
+        "local SoC slope >= 0"
     ),
 )
 
