@@ -36,7 +36,8 @@ Writes ``results/experiments/soc/*.json`` and two results pages, each rewritten 
 its stages is run (with every stage of it that has a cached result): the Panasonic stages'
 ``docs/results/soc.md`` and the others' ``docs/results/soc-lab.md``.
 Run: ``python experiments/exp_soc.py [--stage pan-tuning|pan-validation|pan-robustness|lab|
-module|thermal|module-soc|lab-temps|all] [--force]``.
+module|thermal|module-soc|lab-temps|all] [--force] [--partial-page]``; a page is written only
+when every stage it shows has a result here (else it would lose sections), unless ``--partial-page``.
 """
 
 from __future__ import annotations
@@ -340,6 +341,11 @@ def main() -> int:
         default="all",
     )
     parser.add_argument("--force", action="store_true")
+    parser.add_argument(
+        "--partial-page",
+        action="store_true",
+        help="write a results page even when some of its stages have no result here",
+    )
     args = parser.parse_args()
     stages = {
         "pan-tuning": pan.stage_tuning,
@@ -364,7 +370,11 @@ def main() -> int:
     if any(k in chosen for k in pan_results):
         text = "\n".join(pan_report.report(pan_results, COMMAND, OUT)) + "\n"
         _write_page("soc", "SoC estimation on the Panasonic 18650PF", text, args.stage, pan_results)
-    if any(k in chosen for k in lab_results):
+    missing = [k for k in stages if not k.startswith("pan-") and k not in lab_results]
+    if any(k in chosen for k in lab_results) and missing and not args.partial_page:
+        print(f"docs/results/soc-lab.md not written: the stages {missing} have no result in {OUT}, "
+              "so their sections would be lost; run them or pass --partial-page")  # fmt: skip
+    elif any(k in chosen for k in lab_results):
         text = pages.report(
             {k: v for k, v in lab_results.items() if k not in ("module-soc", "lab-temps")},
             COMMAND,
