@@ -37,7 +37,8 @@ its stages is run (with every stage of it that has a cached result): the Panason
 ``docs/results/soc.md`` and the others' ``docs/results/soc-lab.md``.
 Run: ``python experiments/exp_soc.py [--stage pan-tuning|pan-validation|pan-robustness|lab|
 module|thermal|module-soc|lab-temps|all] [--force] [--partial-page]``; a page is written only
-when every stage it shows has a result here (else it would lose sections), unless ``--partial-page``.
+when every stage it shows has a result here (else it would lose sections), unless
+``--partial-page``.
 """
 
 from __future__ import annotations
