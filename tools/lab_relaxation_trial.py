@@ -88,7 +88,13 @@ _FEEDBACK_FREE = {  # name: (low passes, the asinh term, the relaxation input[, 
 }
 CANDIDATES = {
     "gamma5-bv": GAMMA5_BV,
-    "gamma5-lowpass": GAMMA5_LOWPASS,  # bv-nofb-lp0.3-3-30-300 with monotone_soc
+    "gamma5-lowpass": GAMMA5_LOWPASS,
+    # the same with the sign hysteresis state, and with other charge spans (% of the capacity)
+    "gamma5-lowpass-sign": GAMMA5_LOWPASS.with_changes(hysteresis_soc_span=None),
+    **{
+        f"gamma5-lowpass-span-{100 * f:g}": GAMMA5_LOWPASS.with_changes(hysteresis_soc_span=f)
+        for f in (0.0032, 0.0129, 0.0258, 0.0516)
+    },
     **{name: _with_lowpasses(name, taus) for name, taus in _LOWPASSES_AND_FEEDBACK.items()},
     **{name: _feedback_free(name, *spec) for name, spec in _FEEDBACK_FREE.items()},
 }

@@ -79,6 +79,11 @@ class StreamingCell:
         unknown = [c for c in net.partition_columns if c not in _PARTITIONS]
         if unknown:
             raise ValueError(f"cell model: cannot step partition column(s) {unknown}")
+        if model.structure_.hysteresis_soc_span is not None:
+            raise ValueError(
+                "cell model: the plant pack steps the sign hysteresis state only, not one driven "
+                f"by the charge (structure {model.structure_.name!r}: hysteresis_soc_span)"
+            )
         self.capacity_Ah = float(model.capacity_Ah_)
         self.coulombic_efficiency = float(model.coulombic_efficiency_)
         self.zero_current_A = float(model.structure_.zero_current_A)

@@ -98,6 +98,12 @@ def design_frame(
 ) -> pd.DataFrame:
     """The model's feature table for a current profile (``time_s, current_A, temperature_degC``)."""
     model._check_fitted()
+    if model.structure_.hysteresis_soc_span is not None:
+        raise ValueError(
+            f"doe: structure {model.structure_.name!r} has a hysteresis state driven by the "
+            "charge, whose derivative w.r.t. the current this design leaves out; use a "
+            "reference with the sign state (hysteresis_soc_span None)"
+        )
     current_A = np.asarray(current_A, float)
     if current_A.ndim != 1 or current_A.size <= model.network_.max_lag + 1:
         raise ValueError(

@@ -55,6 +55,7 @@ from nrmm.battery.estimation.fuzzy_design import (
 from nrmm.battery.estimation.fuzzy_kernel import (
     KIND_CURRENT,
     KIND_HYST,
+    KIND_HYST_CHARGE,
     KIND_KNEE,
     KIND_KNEE_PRODUCT,
     KIND_LOWPASS,
@@ -178,7 +179,7 @@ class FuzzySocObserver:
         filt = np.zeros((len(bank.names), 4))
         hyst = self.hysteresis_start if hysteresis_start is None else float(hysteresis_start)
         for s, kind in enumerate(bank.kind):
-            if kind == KIND_HYST:
+            if kind in (KIND_HYST, KIND_HYST_CHARGE):
                 filt[s, 0] = hyst
             elif kind == KIND_TEMPERATURE:
                 filt[s, 0] = bank.low[s] + 0.5 * bank.span[s]  # until one is measured
@@ -304,6 +305,8 @@ def _signal_kind(model, name: str, names: tuple[str, ...]) -> tuple[int, float]:
         if model.relaxation_time_constant_s_ is None:
             raise ValueError(f"{RELAX_COLUMN}: the model has no relaxation time constant")
         return KIND_RELAX, float(model.relaxation_time_constant_s_)
+    if name == HYST_COLUMN and structure.hysteresis_soc_span is not None:
+        return KIND_HYST_CHARGE, structure.hysteresis_soc_span * 3600.0 * model.capacity_Ah_
     if name == HYST_COLUMN:
         return KIND_HYST, float(structure.zero_current_A)
     if name == "temperature_degC":

@@ -59,6 +59,7 @@ from numba import njit
 __all__ = [
     "KIND_CURRENT",
     "KIND_HYST",
+    "KIND_HYST_CHARGE",
     "KIND_KNEE",
     "KIND_KNEE_PRODUCT",
     "KIND_LOWPASS",
@@ -76,6 +77,7 @@ KIND_CURRENT, KIND_LOWPASS, KIND_RELAX, KIND_HYST, KIND_TEMPERATURE = range(5)
 # the param (a signal of lower index, so it is already updated when the product is formed)
 KIND_KNEE, KIND_KNEE_PRODUCT = 5, 6
 KIND_OVERPOTENTIAL = 7  # I0·asinh(I/I0), I0 the param (features.overpotential_current)
+KIND_HYST_CHARGE = 8  # the hysteresis state driven by the charge, its span in As the param
 
 # entries of the float configuration vector ``cfg``
 CFG_CAPACITY_AS, CFG_ETA, CFG_DT, CFG_V_LOW, CFG_V_SPAN, CFG_V_MIN, CFG_V_MAX = range(7)
@@ -123,6 +125,12 @@ def _update_features(
         elif kind == KIND_HYST:
             if abs(current) > sig_param[s]:
                 filt[s, 0] = 1.0 if current > 0.0 else -1.0
+            value = filt[s, 0]
+        elif kind == KIND_HYST_CHARGE:  # features.hysteresis_state with a charge span
+            step = dt if irr else dt_model
+            rate = min(1.0, abs(current) * step / sig_param[s])
+            target = 1.0 if current > 0.0 else (-1.0 if current < 0.0 else 0.0)
+            filt[s, 0] += rate * (target - filt[s, 0])
             value = filt[s, 0]
         elif kind == KIND_KNEE:
             value = knee

@@ -243,6 +243,7 @@ class LmnCellModel:
             knee_soc=self.structure_.knee_soc,
             ocv_curve=self.structure_.ocv_curve,
             overpotential_scale_A=self.structure_.overpotential_scale_A,
+            hysteresis_soc_span=self.structure_.hysteresis_soc_span,
         )
 
     def simulate(self, table: pd.DataFrame, y_init: np.ndarray | None = None) -> np.ndarray:

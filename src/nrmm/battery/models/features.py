@@ -10,7 +10,12 @@
 * **Relaxation time constant** ``τ`` from the rest-voltage convergence after a pulse
   (:func:`estimate_relaxation_time_constant`): an exponential fitted to every rest that follows
   a current pulse, the median taken.
-* **Hysteresis state**: ``sign(i)``, held at its last value while ``|i| <= zero_current_A``.
+* **Hysteresis state**: ``sign(i)``, held at its last value while ``|i| <= zero_current_A``;
+  or, with a charge span ``q_h`` (:func:`hysteresis_state`), a state that moves towards
+  ``sign(i)`` with the charge passed, ``h(k) = h(k-1) + min(1, |i| t_s/q_h) (sign(i) - h(k-1))``:
+  the one-state hysteresis of an OCV that takes a charge of about ``q_h`` to change branch
+  (the one-state model of G. L. Plett, *Battery Management Systems*, vol. I, 2015, ch. 2) where
+  the sign would flip with every short pulse.
 * **Low-passed currents** ``i_τ`` (:func:`lowpass_current`): the current through a first-order
   lag of time constant ``τ``, from rest, ``i_τ(k) = α i_τ(k-1) + (1-α) i(k)``,
   ``α = e^{-t_s/τ}``. A set of them spanning the cell's time constants is an orthonormal-
@@ -42,6 +47,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from numba import njit
 from numpy.typing import ArrayLike
 
 __all__ = [
@@ -208,9 +214,14 @@ def knee_column(current_column: str) -> str:
 
 
 def hysteresis_state(
-    current_A: ArrayLike, zero_current_A: float = 0.1, initial: float = -1.0
+    current_A: ArrayLike,
+    zero_current_A: float = 0.1,
+    initial: float = -1.0,
+    dt_s: float | None = None,
+    charge_span_As: float | None = None,
 ) -> np.ndarray:
-    """``sign(i)``, held at its last value while ``|i| <= zero_current_A`` (section 2.2.3).
+    """``sign(i)``, held at its last value while ``|i| <= zero_current_A`` (section 2.2.3); with
+    ``charge_span_As`` (and ``dt_s``) the throughput-driven state of the module notes.
 
     ``initial`` (+1 or -1) is the state before the record: -1 after the procedure of section
     3.1.1 (charge, then discharge to the start SoC).
@@ -220,10 +231,28 @@ def hysteresis_state(
         raise ValueError(f"zero_current_A: expected a threshold >= 0, got {zero_current_A}")
     if initial not in (-1.0, 1.0):
         raise ValueError(f"initial: expected +1 or -1, got {initial}")
+    if charge_span_As is not None:
+        if not charge_span_As > 0.0 or dt_s is None or not dt_s > 0.0:
+            raise ValueError(
+                f"charge_span_As, dt_s: expected positive values, got {charge_span_As}, {dt_s}"
+            )
+        return _throughput_hysteresis(i, float(dt_s), float(charge_span_As), float(initial))
     active = np.abs(i) > zero_current_A
     index = np.where(active, np.arange(i.size), -1)
     last = np.maximum.accumulate(index)
     return np.where(last >= 0, np.sign(i[np.maximum(last, 0)]), float(initial))
+
+
+@njit(cache=True, nogil=True)
+def _throughput_hysteresis(i: np.ndarray, dt_s: float, span_As: float, h0: float) -> np.ndarray:
+    # a nonlinear recursion (the step saturates at 1): a compiled loop, no library has it
+    out = np.empty(i.size)
+    h = h0
+    for k in range(i.size):
+        step = min(1.0, abs(i[k]) * dt_s / span_As)
+        h += step * (np.sign(i[k]) - h)
+        out[k] = h
+    return out
 
 
 def add_features(
@@ -239,6 +268,7 @@ def add_features(
     knee_soc: float | None = None,
     ocv_curve: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
     overpotential_scale_A: float | None = None,
+    hysteresis_soc_span: float | None = None,
 ) -> pd.DataFrame:
     """A copy of a uniformly sampled ``table`` with the columns ``soc_counted, relax_A, hyst``
     and one low-passed current per entry of ``lowpass_time_constants_s``; with ``knee_soc``
@@ -254,7 +284,8 @@ def add_features(
     out[SOC_COLUMN] = coulomb_count(i, dt_s, capacity_Ah, soc_start, coulombic_efficiency)
     if relaxation_time_constant_s is not None:
         out[RELAX_COLUMN] = relaxation_input(i, dt_s, relaxation_time_constant_s)
-    out[HYST_COLUMN] = hysteresis_state(i, zero_current_A, hysteresis_start)
+    span = None if hysteresis_soc_span is None else hysteresis_soc_span * 3600.0 * capacity_Ah
+    out[HYST_COLUMN] = hysteresis_state(i, zero_current_A, hysteresis_start, dt_s, span)
     for tau in lowpass_time_constants_s:
         out[lowpass_column(tau)] = lowpass_current(i, dt_s, tau)
     if knee_soc is not None:
