@@ -32,7 +32,7 @@ STRUCTURES = {"gamma3": GAMMA3, "gamma4": GAMMA4, "gamma5": GAMMA5, "gamma5-bv":
 OCV_SOC = np.round(np.arange(0.1, 0.901, 0.05), 3)
 OCV_TEMPS = (15.0, 25.0, 35.0)
 BRANCHES = {"discharge": "v0_discharge_V", "charge": "v0_charge_V", "mean": "v0_V"}
-TARGET_MV = {"mean": 10.0, "discharge": 20.0, "charge": 20.0}  # issue's V0 targets, MAE
+TARGET_MV = {"mean": 10.0, "discharge": 20.0, "charge": 20.0}  # V0 targets, MAE in mV
 
 
 def lab_training_runs(temps: tuple[float, ...] = LAB_TEMPS) -> list:

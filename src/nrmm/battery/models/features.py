@@ -221,7 +221,8 @@ def hysteresis_state(
     charge_span_As: float | None = None,
 ) -> np.ndarray:
     """``sign(i)``, held at its last value while ``|i| <= zero_current_A`` (section 2.2.3); with
-    ``charge_span_As`` (and ``dt_s``) the throughput-driven state of the module notes.
+    ``charge_span_As`` (and ``dt_s``) the throughput-driven state of the module notes, which
+    needs no threshold (a small current moves it little) and ignores ``zero_current_A``.
 
     ``initial`` (+1 or -1) is the state before the record: -1 after the procedure of section
     3.1.1 (charge, then discharge to the start SoC).
