@@ -21,9 +21,9 @@ Reported: mean absolute error (dissertation: 56.25 mV Γ1, 5.44 mV Γ2), MSE, NR
 D-criterion (log det FIM under the linear reference and under each fitted model) of both
 training signals and the parameter variance reduction.
 
-Second part (``--stage retrain``): Γ3..Γ5 of exp_lmn's Table 3.3 analog retrained on a second,
-full-range design (SoC 0.1..0.9, 7 levels) measured at exp_lmn's ten temperatures, against
-exp_lmn's random-excitation models and an equal-budget random baseline.
+Second part (``--stage retrain``): Γ3..Γ5 and gamma5-lowpass of exp_lmn's Table 3.3 analog
+retrained on a second, full-range design (SoC 0.1..0.9, 7 levels) measured at exp_lmn's ten
+temperatures, against exp_lmn's random-excitation models and an equal-budget random baseline.
 
 Run: ``python experiments/exp_doe.py [--stage all|first|lab|plots|free-run|random-control|
 retrain-lab|retrain] [--force]`` (``all``, the default, runs both parts, ``first`` the first;
@@ -47,6 +47,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores
 
 import numpy as np
 from _cache import cached_json, commits_of
+from _lmn_lab import LAB_TEMPS, STRUCTURES
 from _results import write_results_page
 
 from nrmm.battery.models.cell import LmnCellModel
@@ -89,7 +90,7 @@ SETTINGS = {
 }
 # The exp_lmn results the retrain stage reads: their contents are part of its cache key.
 LMN_INPUTS = ("lab_tau.json", "lab_table33.json", "lab_gamma3.json", "lab_gamma4.json",
-              "lab_gamma5.json")  # fmt: skip
+              "lab_gamma5.json", "lab_gamma5-lowpass.json")  # fmt: skip
 
 
 def _lmn_inputs() -> dict[str, str | None]:
@@ -326,7 +327,7 @@ RETRAIN_DESIGN_KW = dict(
     min_pulse_s=10.0,
     charge_neutral=True,
 )
-RETRAIN_MODELS = ("gamma3", "gamma4", "gamma5")
+RETRAIN_MODELS = ("gamma3", "gamma4", "gamma5", "gamma5-lowpass")
 RETRAIN_CHECKS = {
     "temperature validation": ("temperature-validation", 25.0),
     **{f"SoC validation {t:g} °C": ("soc-validation", t) for t in (25.0, 20.0, 30.0)},
@@ -381,7 +382,6 @@ def retrain_lab(parts: tuple[str, ...], only_temps: tuple[float, ...] = ()) -> d
     random excitation: exp_lmn's signal and seeds, as long as the optimal one) and
     ``validation`` (exp_lmn's validation runs, same arguments); ``only_temps`` restricts the
     first two to some of LAB_TEMPS (to split them between processes)."""
-    from exp_lmn import LAB_TEMPS
 
     from nrmm.lab import run_signal
 
@@ -407,18 +407,16 @@ def retrain_lab(parts: tuple[str, ...], only_temps: tuple[float, ...] = ()) -> d
 
 
 def retrain_fit(label: str, name: str, train: list, force: bool = False) -> float:
-    """Fit ``name`` (Γ3..Γ5) on ``train`` with exp_lmn's lab settings (dt 0.01 s, τ from its
-    cached lab_tau) into ``retrain_full_<label>_<name>.json``, its CPU seconds beside it in
+    """Fit ``name`` (of RETRAIN_MODELS) on ``train`` with exp_lmn's lab settings (dt 0.01 s, τ
+    from its cached lab_tau) into ``retrain_full_<label>_<name>.json``, its CPU seconds beside it in
     ``.fit.json``; resumable (an existing model is kept unless ``force``). Returns the CPU s."""
     import exp_lmn
-
-    from nrmm.battery.models.structures import GAMMA3, GAMMA4, GAMMA5
 
     path = OUT / f"retrain_full_{label}_{name}.json"
     record = path.with_suffix(".fit.json")
     if path.exists() and record.exists() and not force:
         return float(json.loads(record.read_text())["fit_cpu_s"])
-    structure = {"gamma3": GAMMA3, "gamma4": GAMMA4, "gamma5": GAMMA5}[name]
+    structure = STRUCTURES[name]
     tau_s = json.loads((exp_lmn.OUT / "lab_tau.json").read_text())["time_constant_s"]
     t0 = time.process_time()
     model = LmnCellModel(structure, dt_s=0.01, relaxation_time_constant_s=tau_s).fit(train)
@@ -430,7 +428,7 @@ def retrain_fit(label: str, name: str, train: list, force: bool = False) -> floa
 
 
 def retrain_stage(force: bool, with_random: bool) -> dict[str, Any]:
-    """Γ3..Γ5 trained on the optimal excitation at the ten temperatures (and, if
+    """RETRAIN_MODELS trained on the optimal excitation at the ten temperatures (and, if
     ``with_random``, on equal-budget random excitation), validated on exp_lmn's validation runs
     (same run_signal arguments), beside exp_lmn's own random-excitation models."""
     import exp_lmn
@@ -468,7 +466,7 @@ def retrain_stage(force: bool, with_random: bool) -> dict[str, Any]:
         for sig in RETRAIN_CHECKS
     )
     return {
-        "temperatures": list(exp_lmn.LAB_TEMPS),
+        "temperatures": list(LAB_TEMPS),
         "n_train_samples": {k: int(sum(len(t) for t in v)) for k, v in sets.items()}
         | {"random-table33": table33["n_train_samples"]},
         "soc_range_optimal": [lo, hi],
@@ -645,7 +643,7 @@ def _retrain_plots() -> None:
     from nrmm.reporting.doe_plots import plot_excitation_temperatures, plot_validation_zoom
 
     runs = retrain_lab(("optimal", "validation"))
-    temps = exp_lmn.LAB_TEMPS
+    temps = LAB_TEMPS
     measured = {f"{temps[k]:g} °C": runs["optimal"][k] for k in (0, len(temps) - 1)}
     plot_excitation_temperatures(measured, retrain_design(), OUT.parent / "doe_fig34.png")
     val = runs["validation"][list(RETRAIN_CHECKS).index("SoC validation 25 °C")]
