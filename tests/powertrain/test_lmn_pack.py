@@ -8,7 +8,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from nrmm.battery.models.features import HYST_COLUMN, SOC_COLUMN, lowpass_column
+from nrmm.battery.models.features import (
+    HYST_COLUMN,
+    OVERPOTENTIAL_COLUMN,
+    SOC_COLUMN,
+    lowpass_column,
+    overpotential_current,
+)
 from nrmm.battery.models.interpret import lookup_tables, steady_state
 from nrmm.powertrain.lmn_pack import (
     DEFAULT_CELL_MODEL,
@@ -43,6 +49,9 @@ def _steady_free_run(model, soc, temperature, hyst, current):
             **{lowpass_column(t): np.full(n, current) for t in (3.0, 30.0, 300.0)},
         }
     )
+    scale = model.structure_.overpotential_scale_A
+    if scale is not None:
+        frame[OVERPOTENTIAL_COLUMN] = overpotential_current(frame["current_A"], scale)
     return float(net.simulate(frame, np.zeros(net.max_lag))[-1])
 
 
@@ -245,12 +254,14 @@ def test_the_compiled_pack_step_equals_the_streaming_cells_class_by_class(model)
     rng = np.random.default_rng(5)
     for current in np.concatenate([rng.normal(0.0, 60.0, 300), np.zeros(50), [150.0] * 30]):
         i_cell = current / n_p
-        a_ref, b_ref = 0.0, 0.02  # A, and B from R_conn
+        a_ref, b_ref, g_ref = 0.0, 0.02, 0.0  # A, B from R_conn, G
         for c, k in zip(cells, classes, strict=True):
-            a, r = cell.affine_voltage(c, DT, cap * k.capacity_factor, k.resistance_factor,
-                                       current > 0.0)  # fmt: skip
+            a, r, g = cell.affine_voltage(c, DT, cap * k.capacity_factor, k.resistance_factor,
+                                          current > 0.0)  # fmt: skip
             a_ref, b_ref = a_ref + k.n_series * a, b_ref + k.n_series * r / n_p
-        assert pack.affine_voltage(state, current > 0.0) == pytest.approx((a_ref, b_ref), 1e-12)
+            g_ref += k.n_series * g
+        expected = (a_ref, b_ref, g_ref)
+        assert pack.affine_voltage(state, current > 0.0) == pytest.approx(expected, 1e-12)
         v_ref, heat_ref, stepped = 0.02 * current, 0.0, []
         for c, k in zip(cells, classes, strict=True):
             new, v = cell.advance(c, i_cell, DT, cap * k.capacity_factor, k.resistance_factor)
@@ -272,3 +283,33 @@ def test_the_compiled_pack_step_equals_the_streaming_cells_class_by_class(model)
             assert got.temperature_degC == pytest.approx(want.temperature_degC, rel=1e-12)
             assert got.hysteresis == want.hysteresis
             np.testing.assert_allclose(got.lowpass_A, want.lowpass_A, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("g", [0.0, 0.4, 2.0, -0.3])
+def test_current_for_power_solves_the_asinh_voltage_against_brentq(g):
+    """``pack_current_for_power`` against a bracketed root of ``−I V(I) = P`` (scipy's brentq
+    on the branch nearer zero) and the maximum discharge power found on a fine grid."""
+    from scipy.optimize import brentq
+
+    from nrmm.powertrain.lmn_pack_kernel import pack_current_for_power
+
+    a, b, n_p, scale = 620.0, 0.35, 2.0, 2.5
+
+    def voltage(i):
+        return a + b * i + g * scale * np.arcsinh(i / (n_p * scale))
+
+    x = np.linspace(0.0, a / (2.0 * (b + min(g, 0.0) / n_p)), 200001)
+    power_max = float(np.max(x * voltage(-x)))
+    for power in (-4e5, -5e4, -1.0, 0.0, 1.0, 3e4, 0.6 * power_max, 0.999 * power_max):
+        current, ok = pack_current_for_power(a, b, g, n_p, scale, power)
+        assert ok
+        if power == 0.0:
+            assert current == 0.0
+            continue
+        x_top = x[np.argmax(x * voltage(-x))]
+        lo, hi = (-x_top, 0.0) if power > 0.0 else (0.0, 1e5)
+        expected = brentq(lambda i, p=power: -i * voltage(i) - p, lo, hi, xtol=1e-12)
+        assert current == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    current, ok = pack_current_for_power(a, b, g, n_p, scale, 1.01 * power_max)
+    assert not ok
+    assert -current * voltage(current) == pytest.approx(power_max, rel=1e-6)

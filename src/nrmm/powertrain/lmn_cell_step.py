@@ -5,16 +5,18 @@ A network without output feedback (``n = 0``) whose current terms are all undela
 
 .. math::
     V(k) = \sum_i \Phi_i(z(k)) \Big( c_i + b_i\,\mathrm{SoC}(k) + R_{0,i}\, I(k)
-        + \sum_\tau R_{\tau,i}\, I_\tau(k) \Big),
+        + \sum_\tau R_{\tau,i}\, I_\tau(k) + g_i I_0 \operatorname{asinh}(I(k)/I_0) \Big),
     \qquad I_\tau(k) = \alpha_\tau I_\tau(k-1) + (1 - \alpha_\tau) I(k),
     \quad \alpha_\tau = e^{-t_s/\tau}
 
-with ``z = [SoC, ϑ, hyst]`` (whichever of them the network partitions on). The low passes are
+with ``z = [SoC, ϑ, hyst]`` (whichever of them the network partitions on) and the
+Butler-Volmer term ``g_i`` only where the network has the overpotential input
+(:data:`~nrmm.battery.models.features.OVERPOTENTIAL_COLUMN`). The low passes are
 the exact zero-order-hold discretisation of a first-order lag and the coulomb count the exact
 integral of a held current, so the model holds at any sampling interval ``t_s``, not only at
 the one it was identified at: the pack steps it at the plant's 0.01 s. Within a step the voltage
-is affine in the step's current at frozen validities, which the pack uses to solve for the
-current of a requested power.
+is affine in the step's current at frozen validities, plus the asinh term where there is one,
+which the pack uses to solve for the current of a requested power.
 
 :class:`StreamingCell` holds the network's local models as physical coefficients (volts, V per
 unit SoC, ohms) and evaluates the validities of one operating point; :class:`CellDynamics` is
@@ -32,7 +34,12 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit
 
-from nrmm.battery.models.features import HYST_COLUMN, LOWPASS_PREFIX, SOC_COLUMN
+from nrmm.battery.models.features import (
+    HYST_COLUMN,
+    LOWPASS_PREFIX,
+    OVERPOTENTIAL_COLUMN,
+    SOC_COLUMN,
+)
 from nrmm.battery.models.lmn import OUTPUT_COLUMN
 from nrmm.battery.models.validity import centers_and_sigmas
 
@@ -58,8 +65,9 @@ class StreamingCell:
     ----------
     model
         A fitted :class:`~nrmm.battery.models.cell.LmnCellModel` with ``output_order = 0``,
-        every input of order 0 and dead time 0, inputs among SoC, current and low-passed
-        currents, partitions among SoC, temperature and the hysteresis state.
+        every input of order 0 and dead time 0, inputs among SoC, current, low-passed currents
+        and the overpotential current, partitions among SoC, temperature and the hysteresis
+        state (the sign hysteresis: not one driven by the charge).
     """
 
     def __init__(self, model: Any) -> None:
@@ -91,6 +99,8 @@ class StreamingCell:
         lowpass = [t.column for t in net.inputs if t.column.startswith(LOWPASS_PREFIX)]
         self.time_constants_s = tuple(float(c[len(LOWPASS_PREFIX) : -1]) for c in lowpass)
         self.coefficients = _physical_coefficients(net, lowpass)
+        scale = model.structure_.overpotential_scale_A
+        self.overpotential_scale_A = 1.0 if scale is None else float(scale)
         self._partition_columns = net.partition_columns
         self._scalers = [net.scalers[c] for c in net.partition_columns]
         centers, sigmas = centers_and_sigmas(net.lower, net.upper, net.k_sigma)
@@ -106,7 +116,8 @@ class StreamingCell:
     @property
     def blend_arrays(self) -> tuple[np.ndarray, ...]:
         """What :func:`blend_into` takes after the operating point (partition dimensions,
-        their normalisation, the validities' centres and inverse widths, the coefficients)."""
+        their normalisation, the validities' centres and inverse widths, the coefficients
+        ``[c, b_SoC, R_0, R_τ …, g]``)."""
         return (self._dims, self._low, self._inv_span, self._centers, self._inv_sigmas,
                 self.coefficients)  # fmt: skip
 
@@ -173,6 +184,19 @@ class StreamingCell:
         eta = self.coulombic_efficiency if current_A > 0.0 else 1.0
         return eta * current_A * dt_s / (3600.0 * capacity_Ah)
 
+    def overpotential_V(
+        self, coef: list[float], current_A: float, lowpass_A: tuple[float, ...] | list[float]
+    ) -> float:
+        """``R_0 I + Σ R_τ I_τ + g I_0 asinh(I/I_0)`` of blended coefficients ``coef``."""
+        n = self.n_lowpass
+        over = coef[2] * current_A
+        for r_tau, x in zip(coef[3 : 3 + n], lowpass_A, strict=True):
+            over += r_tau * x
+        if coef[3 + n] != 0.0:
+            scale = self.overpotential_scale_A
+            over += coef[3 + n] * scale * math.asinh(current_A / scale)
+        return over
+
     def affine_voltage(
         self,
         cell: CellDynamics,
@@ -180,20 +204,21 @@ class StreamingCell:
         capacity_Ah: float,
         resistance_factor: float,
         charging: bool,
-    ) -> tuple[float, float]:
-        """``(a, r)`` with ``V ≈ a + r I`` over the next step, validities frozen at the
-        present SoC and temperature and the branch the current's sign will select."""
+    ) -> tuple[float, float, float]:
+        """``(a, r, g)`` with ``V ≈ a + r I + g I_0 asinh(I/I_0)`` over the next step,
+        validities frozen at the present SoC and temperature and the branch the current's sign
+        will select (``g = 0`` without the overpotential input)."""
         branch = (1.0 if charging else -1.0) if self._has_hysteresis else cell.hysteresis
         coef = self.blend(cell.soc, cell.temperature_degC, branch)
-        alpha = self.alphas(dt_s)
+        alpha, n = self.alphas(dt_s), self.n_lowpass
         held, fresh = 0.0, coef[2]
-        for r_tau, a_tau, x in zip(coef[3:], alpha, cell.lowpass_A, strict=True):
+        for r_tau, a_tau, x in zip(coef[3 : 3 + n], alpha, cell.lowpass_A, strict=True):
             held += r_tau * a_tau * x
             fresh += r_tau * (1.0 - a_tau)
         eta = self.coulombic_efficiency if charging else 1.0
         a = coef[0] + coef[1] * cell.soc + resistance_factor * held
         r = coef[1] * eta * dt_s / (3600.0 * capacity_Ah) + resistance_factor * fresh
-        return a, r
+        return a, r, resistance_factor * coef[3 + n]
 
     def advance(
         self,
@@ -212,9 +237,7 @@ class StreamingCell:
         soc = cell.soc + self.soc_increment(current_A, dt_s, capacity_Ah)
         hyst = self.next_hysteresis(cell.hysteresis, current_A)
         coef = self.blend(soc, cell.temperature_degC, hyst)
-        over = coef[2] * current_A
-        for r_tau, x in zip(coef[3:], lowpass, strict=True):
-            over += r_tau * x
+        over = self.overpotential_V(coef, current_A, lowpass)
         voltage = coef[0] + coef[1] * soc + resistance_factor * over
         return CellDynamics(soc, cell.temperature_degC, lowpass, hyst), voltage
 
@@ -262,14 +285,16 @@ def blend_into(
 
 
 def _physical_coefficients(net: Any, lowpass: list[str]) -> np.ndarray:
-    """Per local model ``[c, b_SoC, R_0, R_τ …]`` in V, V, Ω, Ω from the normalised ``ϑ``."""
+    """Per local model ``[c, b_SoC, R_0, R_τ …, g]`` in V, V, Ω, Ω, Ω from the normalised
+    ``ϑ`` (``g`` multiplies ``I_0 asinh(I/I_0)``; zero without the overpotential input)."""
     slices = net.parameter_slices()
     v_low, v_high = net.scalers[OUTPUT_COLUMN]
     span = v_high - v_low
     theta = net.theta
-    out = np.zeros((theta.shape[0], 3 + len(lowpass)))
+    out = np.zeros((theta.shape[0], 4 + len(lowpass)))
     offset = theta[:, slices["bias"]].sum(axis=1)
     columns = {SOC_COLUMN: 1, CURRENT: 2, **{c: 3 + n for n, c in enumerate(lowpass)}}
+    columns[OVERPOTENTIAL_COLUMN] = 3 + len(lowpass)
     for term in net.inputs:
         if term.column not in columns:
             raise ValueError(f"cell model: cannot step input column {term.column!r}")

@@ -26,9 +26,12 @@ The pack, per step of ``t_s`` (the plant's 0.01 s) at pack current ``I`` (positi
 * the reported pack SoC and temperature are the means over the series positions.
 
 The current that delivers a requested DC power solves ``P = −V(I) I`` with the pack voltage
-linearised around the present state, ``V ≈ A + B I`` (validities frozen at the start-of-step SoC
-and temperature, the hysteresis branch of the power's sign): a quadratic, the root nearer zero;
-beyond ``A²/(4B)`` the maximum-power current with ``feasible = False`` (as the ECM pack). The
+over the next step at frozen validities (the start-of-step SoC and temperature, the hysteresis
+branch of the power's sign), ``V ≈ A + B I`` plus ``G I_0 asinh(I / (n_p I_0))`` where the cell
+model has the overpotential input: a quadratic without it, else a safeguarded Newton on each
+monotone branch (:func:`~nrmm.powertrain.lmn_pack_kernel.pack_current_for_power`); the root
+nearer zero, beyond the maximum power the maximum-power current with ``feasible = False`` (as
+the ECM pack). The
 step's voltage is then the network's own output at that current (validities at the end-of-step
 SoC), so the power delivered differs from the request by the validities' change over one 10 ms
 step (below 1e-4 relative on the shipped model).
@@ -52,7 +55,11 @@ from typing import Any
 import numpy as np
 
 from nrmm.powertrain.lmn_cell_step import CellDynamics, StreamingCell
-from nrmm.powertrain.lmn_pack_kernel import pack_advance, pack_affine_voltage
+from nrmm.powertrain.lmn_pack_kernel import (
+    pack_advance,
+    pack_affine_voltage,
+    pack_current_for_power,
+)
 from nrmm.powertrain.pack import CellTables, EquivalentCircuitPack, PackState
 from nrmm.powertrain.parameters import BatteryParameters
 
@@ -270,8 +277,9 @@ class LmnPack:
             for n, s, t in zip(self._count_list, soc, temperature, strict=True)
         )
 
-    def affine_voltage(self, state: PackState, charging: bool) -> tuple[float, float]:
-        """``(A, B)``: the pack voltage over the next step is about ``A + B I``."""
+    def affine_voltage(self, state: PackState, charging: bool) -> tuple[float, float, float]:
+        """``(A, B, G)``: the pack voltage over the next step is about
+        ``A + B I + G I_0 asinh(I / (n_p I_0))`` (``G = 0`` without the overpotential input)."""
         self._sync(state)
         soc, temperature, hysteresis, _, lowpass = self._now
         return pack_affine_voltage(
@@ -285,7 +293,12 @@ class LmnPack:
     def current_for_power_A(self, state: PackState, power_W: float) -> tuple[float, bool]:
         """Current delivering ``power_W`` to the DC bus (positive = discharge), linearised
         (see the module notes); beyond the maximum power the maximum-power current, False."""
-        a, b = self.affine_voltage(state, charging=power_W < 0.0)
+        a, b, g = self.affine_voltage(state, charging=power_W < 0.0)
+        if g != 0.0:
+            current, feasible = pack_current_for_power(
+                a, b, g, self._np, self.cell_step.overpotential_scale_A, float(power_W)
+            )
+            return float(current), bool(feasible)
         if b <= 0.0:  # no resistance left in the linearisation: P = −A I
             return -power_W / a, True
         disc = a * a - 4.0 * b * power_W
@@ -339,7 +352,8 @@ class LmnPack:
             self._counts, self._capacity_As, self._resistance, self._np,
             self.connection_resistance_ohm, self.dt_s, self._alpha,
             self.cell_step.coulombic_efficiency, self.cell_step.has_hysteresis,
-            self.cell_step.zero_current_A, self._thermal, *self._blend,
+            self.cell_step.zero_current_A, self._thermal,
+            self.cell_step.overpotential_scale_A, *self._blend,
             soc_out, temperature_out, hysteresis_out, lowpass_out, heat_out,
         )  # fmt: skip
         self._pending = (state, current_A, voltage)

@@ -11,17 +11,20 @@ The classes' state arrays: ``soc (n_c)``, ``temperature (n_c)``, ``hysteresis (n
 ``lowpass (n_c, n_τ)``; per class ``counts`` (series positions), ``capacity_As`` (capacity in
 A·s) and ``resistance`` (the resistance factor). ``blend`` is the tuple of arrays of
 :func:`nrmm.powertrain.lmn_cell_step.blend_into`: the validity-weighted local coefficients
-``[c, b_SoC, R_0, R_τ …]`` at one operating point.
+``[c, b_SoC, R_0, R_τ …, g]`` at one operating point, ``g`` the coefficient of
+``I_0 asinh(I/I_0)`` (``scale`` = ``I_0``; zero without the overpotential input).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
 
 from nrmm.powertrain.lmn_cell_step import blend_into
 
-__all__ = ["pack_advance", "pack_affine_voltage"]
+__all__ = ["pack_advance", "pack_affine_voltage", "pack_current_for_power"]
 
 
 @njit(cache=True, nogil=True)
@@ -30,10 +33,11 @@ def pack_affine_voltage(
     n_parallel, r_connection, dt, alpha, eta_charge, has_hysteresis,
     dims, low, inv_span, centers, inv_sigmas, coefficients,
 ):  # fmt: skip  # pragma: no cover - compiled
-    """``(A, B)``: the pack voltage over the next step is about ``A + B I`` (validities frozen
-    at the present SoC and temperature, the branch of the current's sign)."""
+    """``(A, B, G)``: the pack voltage over the next step is about
+    ``A + B I + G I_0 asinh(I / (n_p I_0))`` (validities frozen at the present SoC and
+    temperature, the branch of the current's sign)."""
     coef = np.empty(coefficients.shape[1])
-    a_sum, b_sum = 0.0, r_connection
+    a_sum, b_sum, g_sum = 0.0, r_connection, 0.0
     eta = eta_charge if charging else 1.0
     for c in range(soc.size):
         branch = hysteresis[c]
@@ -49,14 +53,15 @@ def pack_affine_voltage(
         r = coef[1] * eta * dt / capacity_As[c] + resistance[c] * fresh
         a_sum += counts[c] * a
         b_sum += counts[c] * r / n_parallel
-    return a_sum, b_sum
+        g_sum += counts[c] * resistance[c] * coef[3 + alpha.size]
+    return a_sum, b_sum, g_sum
 
 
 @njit(cache=True, nogil=True)
 def pack_advance(
     current, soc, temperature, hysteresis, lowpass, counts, capacity_As, resistance,
     n_parallel, r_connection, dt, alpha, eta_charge, has_hysteresis, zero_current, thermal,
-    dims, low, inv_span, centers, inv_sigmas, coefficients,
+    scale, dims, low, inv_span, centers, inv_sigmas, coefficients,
     soc_out, temperature_out, hysteresis_out, lowpass_out, heat_out,
 ):  # fmt: skip  # pragma: no cover - compiled
     """One step at pack current ``current``: every class's SoC, temperature, hysteresis and low
@@ -81,6 +86,8 @@ def pack_advance(
         over = coef[2] * i_cell
         for j in range(alpha.size):
             over += coef[3 + j] * lowpass_out[c, j]
+        if coef[3 + alpha.size] != 0.0:
+            over += coef[3 + alpha.size] * scale * math.asinh(i_cell / scale)
         v = coef[0] + coef[1] * new_soc + resistance[c] * over
         # V_0 at the start of the step: the mean of both branches where the network has them
         blend_into(coef, soc[c], temperature[c], -1.0, dims, low, inv_span, centers,
@@ -97,3 +104,72 @@ def pack_advance(
         temperature_out[c] = temperature[c] + dt * flow / thermal[2]
         voltage += counts[c] * v
     return voltage
+
+
+@njit(cache=True, nogil=True)
+def pack_current_for_power(a, b, g, n_parallel, scale, power):  # pragma: no cover - compiled
+    """The current ``I`` with ``−I V(I) = power`` for ``V(I) = a + b I + g I_0 asinh(I/(n_p
+    I_0))`` (``scale`` = ``I_0``), the root nearer zero, and whether it exists; beyond the
+    maximum discharge power the maximum-power current and False.
+
+    Solved on the discharge side over ``x = −I >= 0`` and on the charge side over ``I >= 0``,
+    each a monotone branch of ``I V(I)``: safeguarded Newton (a bisection step wherever Newton
+    leaves the bracket). ``b_lo = b + min(g, 0)/n_p`` bounds ``|dV/dI|`` from below; without
+    resistance left (``b_lo <= 0``) the voltage is taken as ``a``, as the ECM pack does.
+    """
+    b_lo = b + min(g, 0.0) / n_parallel
+    if b_lo <= 0.0:
+        return -power / a, True
+    sign = 1.0 if power > 0.0 else -1.0  # discharge: x = -I, the power delivered is x V(-x)
+    target = abs(power)
+    lo, hi = 0.0, 0.0
+    if sign > 0.0:
+        # the maximum of x V(-x) lies below a / (2 b_lo) (there d/dx <= a - 2 b_lo x <= 0)
+        top_lo, top_hi = 0.0, a / (2.0 * b_lo)
+        for _ in range(60):  # bisection on the derivative: its root is the maximum's place
+            mid = 0.5 * (top_lo + top_hi)
+            if _power_slope(mid, sign, a, b, g, n_parallel, scale) > 0.0:
+                top_lo = mid
+            else:
+                top_hi = mid
+        x_max = 0.5 * (top_lo + top_hi)
+        if _power(x_max, sign, a, b, g, n_parallel, scale) < target:
+            return -x_max, False
+        hi = x_max
+    else:
+        hi = 1.0  # x V(x) >= x (a + b_lo x) grows without bound
+        for _ in range(200):
+            if _power(hi, sign, a, b, g, n_parallel, scale) >= target:
+                break
+            hi *= 2.0
+    x = 0.0
+    for _ in range(60):
+        f = _power(x, sign, a, b, g, n_parallel, scale) - target
+        if f < 0.0:
+            lo = x
+        else:
+            hi = x
+        if abs(f) <= 1e-12 * max(target, 1.0) or hi - lo <= 1e-12 * max(hi, 1.0):
+            break
+        slope = _power_slope(x, sign, a, b, g, n_parallel, scale)
+        step = x - f / slope if slope > 0.0 else 0.5 * (lo + hi)
+        x = step if lo < step < hi else 0.5 * (lo + hi)
+    return -sign * x, True
+
+
+@njit(cache=True, nogil=True)
+def _power(x, sign, a, b, g, n_parallel, scale):  # pragma: no cover - compiled
+    """``x V(−sign x)``: the power's magnitude at ``|I| = x`` on the side ``sign`` (+1
+    discharge, −1 charge)."""
+    current = -sign * x
+    return x * (a + b * current + g * scale * math.asinh(current / (n_parallel * scale)))
+
+
+@njit(cache=True, nogil=True)
+def _power_slope(x, sign, a, b, g, n_parallel, scale):  # pragma: no cover - compiled
+    """``d/dx`` of :func:`_power`."""
+    current = -sign * x
+    u = current / (n_parallel * scale)
+    v = a + b * current + g * scale * math.asinh(u)
+    dv_dcurrent = b + g / (n_parallel * math.sqrt(1.0 + u * u))
+    return v - sign * x * dv_dcurrent

@@ -11,7 +11,8 @@ currents, the hysteresis state) and are propagated from it, as the fuzzy observe
     s^-(k) = s(k-1) + \frac{\eta\, t_s}{3600\, Q_c} I(k), \qquad P^- = P + q
 
     \hat v(k) = \sum_i \Phi_i(z) \Big(c_i + b_i s^- + R_{0,i} I(k)
-        + \sum_\tau R_{\tau,i} I_\tau(k)\Big), \qquad H = \partial \hat v / \partial s
+        + \sum_\tau R_{\tau,i} I_\tau(k) + g_i I_0 \operatorname{asinh}(I(k)/I_0)\Big),
+    \qquad H = \partial \hat v / \partial s
 
 ``H`` by a central difference of the network (its validities move with the SoC). The voltage
 is the one the plant's cell gives for the same state and current, so with exact sensors and a
@@ -188,9 +189,7 @@ class LmnEkfSocEstimator:
         """The terminal voltage (of ``n_series`` cells) at ``soc`` and the cell current
         ``current_A`` with the present dynamic features: the network's output."""
         coef = self.cell.blend(soc, self.temperature_degC, self.hysteresis)
-        over = coef[2] * current_A
-        for r_tau, x in zip(coef[3:], self.lowpass, strict=True):
-            over += r_tau * x
+        over = self.cell.overpotential_V(coef, current_A, self.lowpass)
         return self._ns * (coef[0] + coef[1] * soc + over)
 
     def _emit(self, voltage_hat_V: float, flags: int) -> SocEstimate:

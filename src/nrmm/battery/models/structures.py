@@ -473,21 +473,28 @@ PANASONIC_18650PF = _panasonic(
 )
 
 # The plant's cell (nrmm.powertrain.lmn_pack): the Panasonic preset's local equivalent circuits
-# without its dead time. With no output feedback and every current term undelayed, a local
-# model is a continuous-time circuit sampled exactly (the low passes are the zero-order-hold
-# discretisation of a first-order lag, the SoC the exact integral of a held current), so the
-# network holds at any sampling interval; and the terminal voltage of a step is affine in that
-# step's current, which makes the current for a requested power a quadratic (the pack's
-# ``current_for_power_A``). The hysteresis halves (the virtual cell has one-state OCV
-# hysteresis): on a split of the training runs (fit at 15/25/35 °C, check 20/30 °C) they took
-# the free-run NRMSE from 4.57 % to 2.75 %; M = 30 (2.72 %), filters at 1/10/100/1000 s (2.76 %)
-# and Z without temperature (2.96 %) were no better.
+# without its dead time, and gamma5-lowpass's Butler-Volmer term. With no output feedback and
+# every current term undelayed, a local model is a continuous-time circuit sampled exactly (the
+# low passes are the zero-order-hold discretisation of a first-order lag, the SoC the exact
+# integral of a held current), so the network holds at any sampling interval; within a step the
+# terminal voltage is affine in that step's current plus g·I0·asinh(I/I0), monotone in it, which
+# the pack solves for the current of a requested power (``current_for_power_A``). Chosen on a
+# split of the training runs (fit at 15/25/35 °C, check 20/30 °C, free-run NRMSE; `python
+# tools/plant_cell_trial.py`): the hysteresis halves (the virtual cell has one-state OCV
+# hysteresis) took it from 4.57 % to 2.75 %, and at the capacity check's η = 1 the asinh term
+# (I0 = 2.5 A, gamma5-lowpass's) from 2.95 / 2.66 % to 0.99 / 0.62 %. Not taken: M = 30, filters
+# at 1/10/100/1000 s, Z without temperature (no better than 2.72 %, before the asinh term); a
+# 0.3 s low pass (0.98 / 0.61 %); the hysteresis state driven by the charge (0.68 / 0.60 %: it
+# gains on one check only, and the pack steps the sign state). Every local SoC slope >= 0
+# (monotone_soc, as gamma5-lowpass: the BMS's observers correct through them) costs nothing on
+# the split (0.98 / 0.61 % with the 0.3 s low pass, either way).
 PLANT_LFP = LmnStructure(
     "plantlfp",
     inputs=(
         InputTerm(SOC_COLUMN, 0),
         InputTerm(CURRENT, 0),
         *(InputTerm(lowpass_column(tau), 0) for tau in (3.0, 30.0, 300.0)),
+        InputTerm(OVERPOTENTIAL_COLUMN, 0),
     ),
     partitions=(
         PartitionTerm(SOC_COLUMN, 0.4),
@@ -498,10 +505,12 @@ PLANT_LFP = LmnStructure(
     n_local_models=20,
     zero_current_A=0.1,
     lowpass_time_constants_s=(3.0, 30.0, 300.0),
+    overpotential_scale_A=2.5,
+    monotone_soc=True,
     description=(
         "plant cell preset: Z = [SoC, cell temperature (k_σ 0.4), hyst (charge/discharge "
-        "halves)], Q = [SoC, current, current low-passed at 3/30/300 s], all undelayed, no "
-        "output feedback"
+        "halves)], Q = [SoC, current, current low-passed at 3/30/300 s, I0·asinh(I/I0) "
+        "(I0 = 2.5 A)], all undelayed, no output feedback, every local SoC slope >= 0"
     ),
 )
 
