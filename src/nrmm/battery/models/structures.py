@@ -484,10 +484,10 @@ PANASONIC_18650PF = _panasonic(
 # hysteresis) took it from 4.57 % to 2.75 %, and at the capacity check's η = 1 the asinh term
 # (I0 = 2.5 A, gamma5-lowpass's) from 2.95 / 2.66 % to 0.99 / 0.62 %. Not taken: M = 30, filters
 # at 1/10/100/1000 s, Z without temperature (no better than 2.72 %, before the asinh term); a
-# 0.3 s low pass (0.98 / 0.61 %); the hysteresis state driven by the charge (0.68 / 0.60 %: it
+# 0.3 s low pass (0.98 / 0.61 %); the hysteresis state driven by the charge (0.70 / 0.62 %: it
 # gains on one check only, and the pack steps the sign state). Every local SoC slope >= 0
 # (monotone_soc, as gamma5-lowpass: the BMS's observers correct through them) costs nothing on
-# the split (0.98 / 0.61 % with the 0.3 s low pass, either way).
+# the split (0.99 / 0.62 % either way).
 PLANT_LFP = LmnStructure(
     "plantlfp",
     inputs=(
