@@ -17,6 +17,7 @@ from nrmm.battery.models.features import (
 )
 from nrmm.battery.models.interpret import lookup_tables, steady_state
 from nrmm.powertrain.lmn_pack import (
+    CONTROLLER_RESISTANCE_CRATE,
     DEFAULT_CELL_MODEL,
     CellClass,
     LmnPack,
@@ -65,7 +66,7 @@ def test_from_lookup_reproduces_the_models_steady_state_at_its_nodes(model):
             nodes.append(s)
     assert len(nodes) >= 3
     tables = CellTables.from_lookup(lookup_tables(model, nodes, temps), ocv_temperature_degC=25.0)
-    small = 0.5  # A, a small constant current
+    small = 1e-3  # A: R_int is the tangent at zero current (the asinh term bends V(I))
     for i, soc in enumerate(tables.soc):
         v0 = np.mean([_steady_free_run(model, soc, 25.0, h, 0.0) for h in (1.0, -1.0)])
         assert tables.ocv_V[i] == pytest.approx(v0, abs=1e-9)
@@ -74,7 +75,7 @@ def test_from_lookup_reproduces_the_models_steady_state_at_its_nodes(model):
             for h in (1.0, -1.0):
                 rest = _steady_free_run(model, soc, temp, h, 0.0)
                 r.append((_steady_free_run(model, soc, temp, h, h * small) - rest) / (h * small))
-            assert tables.resistance_ohm[i][j] == pytest.approx(np.mean(r), rel=1e-9)
+            assert tables.resistance_ohm[i][j] == pytest.approx(np.mean(r), rel=1e-6)
 
 
 def test_from_lookup_refuses_a_falling_ocv_and_names_it():
@@ -95,9 +96,26 @@ def test_from_lookup_refuses_a_falling_ocv_and_names_it():
         CellTables.from_lookup({k: v for k, v in lookup.items() if k != "v0_V"})
 
 
+def test_lookup_chord_resistance_is_the_free_runs_steady_voltage_difference(model):
+    """R_int with ``resistance_current_A``: (V(±I) − V(0)) / ±I of the network's own steady
+    free run on each branch; at zero current the tangent differs (the asinh term bends V)."""
+    current = 25.0
+    look = lookup_tables(model, [0.3, 0.6], (25.0,), resistance_current_A=current)
+    tangent = lookup_tables(model, [0.3, 0.6], (25.0,))
+    for i, soc in enumerate((0.3, 0.6)):
+        for h, key in ((1.0, "r_int_charge_ohm"), (-1.0, "r_int_discharge_ohm")):
+            rest = _steady_free_run(model, soc, 25.0, h, 0.0)
+            loaded = _steady_free_run(model, soc, 25.0, h, h * current)
+            assert look[key][i][0] == pytest.approx((loaded - rest) / (h * current), rel=1e-9)
+            assert look[key][i][0] < 0.8 * tangent[key][i][0]
+    with pytest.raises(ValueError, match="resistance_current_A"):
+        lookup_tables(model, [0.5], (25.0,), resistance_current_A=0.0)
+
+
 def test_controller_tables_are_those_of_the_lookup(model):
     tables = controller_tables(model, (20.0, 30.0), ocv_temperature_degC=25.0)
-    look = lookup_tables(model, tables.soc, (20.0, 30.0))
+    chord_A = CONTROLLER_RESISTANCE_CRATE * model.capacity_Ah_
+    look = lookup_tables(model, tables.soc, (20.0, 30.0), resistance_current_A=chord_A)
     v0 = np.asarray(look["v0_V"]).mean(axis=1)  # 25 °C lies midway between 20 and 30
     rising = np.all(np.diff(v0) >= 0)
     if rising:

@@ -40,14 +40,16 @@ def config():
 
 
 def _drive(pack: LmnPack, n_steps: int, seed: int = 3):
-    """Pack current, voltage, temperature and true SoC under a seeded random current."""
+    """Pack current, voltage, temperature and true SoC under a seeded random current (the
+    temperature the step's voltage was computed at: the start-of-step one)."""
     state = pack.initial_state()
     rng = np.random.default_rng(seed)
     rows, current = [], 0.0
     for _ in range(n_steps):
         voltage = pack.voltage_V(state, current)
+        temperature = state.temperature_degC
         state = pack.step(state, current, DT)
-        rows.append((current, voltage, state.temperature_degC, state.soc))
+        rows.append((current, voltage, temperature, state.soc))
         current = float(rng.choice([-1.0, 1.0]) * rng.uniform(5.0, 60.0))
     return np.array(rows)
 
@@ -74,8 +76,7 @@ def test_lmn_ekf_on_exact_signals_reproduces_the_plant_cells_soc(model, config):
         model, measurement_noise_V=0.005 * n_s, n_series=n_s, n_parallel=n_p
     )  # the same filter as the cell-level one (default 5 mV per cell)
     pack_level = _estimate(pack_filter, rows, 0.3)
-    # the plant's cell temperature within a step is the start-of-step one: a few mK apart
-    np.testing.assert_allclose(cell_level, rows[:, 3], atol=1e-7)
+    np.testing.assert_allclose(cell_level, rows[:, 3], atol=1e-9)
     np.testing.assert_allclose(pack_level, cell_level, atol=1e-9)
 
 

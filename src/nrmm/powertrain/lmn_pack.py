@@ -75,6 +75,10 @@ __all__ = [
 
 DEFAULT_CELL_MODEL = "nrmm:cells/lfp_virtual_cell_lmn.json"
 CONTROLLER_SOC_GRID = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 0.05 .. 0.95
+# The least-squares line of the plant cell's asinh term over the cell currents of hybrid-rule on
+# generated Y cycles (training seeds): 6.1 / 6.3C with the tables at 6.3C (`python
+# tools/controller_resistance_crate.py`).
+CONTROLLER_RESISTANCE_CRATE = 6.3
 
 
 @dataclass(frozen=True)
@@ -128,6 +132,7 @@ def controller_tables(
     model: Any,
     temperatures_degC: tuple[float, ...] | None = None,
     ocv_temperature_degC: float = 25.0,
+    resistance_crate: float = CONTROLLER_RESISTANCE_CRATE,
 ) -> CellTables:
     """V0(SoC) and R(SoC, ϑ) of a cell model for the controllers (section 2.4, eq. 4.17).
 
@@ -135,7 +140,12 @@ def controller_tables(
     range (outside it the network extrapolates; the tables hold their end values there);
     ``temperatures_degC`` default: the model's training temperature range in 5 steps. Where
     the network's V0 dips with SoC the OCV table is made non-decreasing (its ``source`` says by
-    how much): a controller and an EKF need a monotone OCV; the plant keeps the network.
+    how much): a controller and an EKF need a monotone OCV; the plant keeps the network. R is
+    the steady-state chord from zero to ``resistance_crate`` times the capacity (the mean of
+    both branches): for a model linear in the current the steady-state gain of section 2.4
+    itself; with the Butler-Volmer term, whose tangent at zero current is several times the
+    resistance a loaded cell shows, the linear model ``V_0 + R I`` the controllers need over
+    the currents they command.
     """
     from nrmm.battery.models.features import SOC_COLUMN
     from nrmm.battery.models.interpret import lookup_tables
@@ -147,9 +157,13 @@ def controller_tables(
             f"cell model: its training SoC range {low:.3f}..{high:.3f} holds fewer than two of "
             f"the controller table's SoC nodes {CONTROLLER_SOC_GRID}"
         )
-    lookup = lookup_tables(model, soc, temperatures_degC)
+    current = resistance_crate * float(model.capacity_Ah_)
+    lookup = lookup_tables(model, soc, temperatures_degC, resistance_current_A=current)
     n_records = len(model.training_.get("sources", ()))
-    source = f"V0 and R_int extracted from a cell LMN (section 2.4; {n_records} training sources)"
+    source = (
+        f"V0 and R_int extracted from a cell LMN (section 2.4; {n_records} training sources; "
+        f"R_int the steady-state chord to {resistance_crate:g}C)"
+    )
     return CellTables.from_lookup(lookup, ocv_temperature_degC, source, monotone_ocv=True)
 
 

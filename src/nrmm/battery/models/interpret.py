@@ -157,11 +157,15 @@ def lookup_tables(
     soc_grid: ArrayLike | None = None,
     temperature_grid_degC: ArrayLike | None = None,
     partition_current_A: float | None = None,
+    resistance_current_A: float | None = None,
 ) -> dict[str, Any]:
     """R_int(SoC, T, current sign) and V0(SoC, T) lookup tables in physical units.
 
     Defaults: SoC 0.05..0.95 in steps of 0.05, the temperature range of the training data in
-    5 steps. Arrays are indexed ``[soc, temperature]``.
+    5 steps. Arrays are indexed ``[soc, temperature]``. R_int is the steady-state gain at zero
+    current (section 2.4), or with ``resistance_current_A`` the chord from zero to that current
+    magnitude on each branch (``(V(±I) − V(0)) / ±I``), which differs where the model is
+    nonlinear in the current (the asinh term of ``overpotential_scale_A``).
 
     Returns
     -------
@@ -179,6 +183,17 @@ def lookup_tables(
     s, t = np.meshgrid(soc, temps, indexing="ij")
     charge = steady_state(model, s, t, 1.0, partition_current_A=partition_current_A)
     discharge = steady_state(model, s, t, -1.0, partition_current_A=partition_current_A)
+    if resistance_current_A is not None:
+        if not resistance_current_A > 0.0:
+            raise ValueError(
+                f"resistance_current_A: expected a positive current, got {resistance_current_A!r}"
+            )
+        for branch, table in ((1.0, charge), (-1.0, discharge)):
+            current = branch * float(resistance_current_A)
+            loaded = steady_state(
+                model, s, t, branch, current, partition_current_A=partition_current_A
+            )
+            table["r_int_ohm"] = (loaded["voltage_V"] - table["voltage_V"]) / current
     return {
         "soc": soc.tolist(),
         "temperature_degC": temps.tolist(),
