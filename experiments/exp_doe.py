@@ -448,12 +448,14 @@ def retrain_stage(force: bool, with_random: bool) -> dict[str, Any]:
     hi = max(float(t["soc"].max()) for t in sets["optimal"])
     out: dict[str, Any] = {}
     inside: dict[str, Any] = {}
+    stability: dict[str, Any] = {}
     for label in ["random-table33", *sets]:
         for name in RETRAIN_MODELS:
             if label == "random-table33":  # exp_lmn's models, recomputed for the SoC mask
                 model = load_model(exp_lmn.OUT / f"lab_{name}.json")
             else:
                 model = load_model(OUT / f"retrain_full_{label}_{name}.json")
+            stability.setdefault(label, {})[name] = _stability(model)
             for sig, tab in tables.items():
                 full, part = _window_errors(model, tab, lo, hi)
                 out.setdefault(label, {}).setdefault(name, {})[sig] = full
@@ -475,8 +477,50 @@ def retrain_stage(force: bool, with_random: bool) -> dict[str, Any]:
         "design": json.loads((OUT / "design_full.json").read_text()),
         "errors": out,
         "errors_inside_soc_window": inside,
+        "stability": stability,
         "max_nrmse_diff_vs_lab_table33": float(check_diff),
     }
+
+
+def _stability(model: Any) -> dict[str, Any]:
+    """The stored bound on Σ_j |a_ij|, the largest sum over the local models, the margin and the
+    largest local pole radius (no output feedback: nothing to bound)."""
+    from nrmm.battery.models.stability import stability_margin
+
+    net = model.network_
+    if net.output_order == 0:
+        return {"output_order": 0}
+    bound = model.stability_bound_
+    largest = float(np.abs(net.theta[:, : net.output_order]).sum(axis=1).max())
+    return {
+        "output_order": int(net.output_order),
+        "bound": bound,
+        "largest_l1": largest,
+        "margin": None if bound is None else stability_margin(net.theta, net.output_order, bound),
+        "largest_pole_radius": float(net.local_spectral_radii().max()),
+    }
+
+
+def stability_markdown(res: dict[str, Any]) -> str:
+    """Every retrained model against its stability bound (section "Stable by construction")."""
+    head = {"random-table33": "random (Table 3.3 analog)", "random-equal": "random, equal budget",
+            "optimal": "optimal DoE"}  # fmt: skip
+    lines = [
+        "| training | model | bound ρ_max | largest Σ_j abs(a_ij) | margin | largest local pole "
+        "radius |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, models in res["stability"].items():
+        for name, st in models.items():
+            if st["output_order"] == 0:
+                lines.append(f"| {head[label]} | {name} | no output feedback | - | - | - |")
+                continue
+            margin = "-" if st["margin"] is None else f"{st['margin']:.2e}"
+            lines.append(
+                f"| {head[label]} | {name} | {st['bound']:.6f} | {st['largest_l1']:.6f} | "
+                f"{margin} | {st['largest_pole_radius']:.6f} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def _window_errors(model, table, lo: float, hi: float):
@@ -613,6 +657,9 @@ def run_retrain(force: bool, with_random: bool) -> None:
         + f"\nOnly the validation samples with SoC in {lo:.3f}..{hi:.3f} (the optimal "
         "excitation's range; same free runs):\n\n"
         + retrain_markdown(res, "errors_inside_soc_window")
+        + "\nThe stability bound of every model (Σ_j abs(a_ij) ≤ ρ_max for every local model "
+        "bounds the blended free run; a negative margin would violate it):\n\n"
+        + stability_markdown(res)
     )
     (OUT.parent / "doe_retrain.md").write_text(text)
     _retrain_plots()
