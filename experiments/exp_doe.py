@@ -515,7 +515,9 @@ def stability_markdown(res: dict[str, Any]) -> str:
             if st["output_order"] == 0:
                 lines.append(f"| {head[label]} | {name} | no output feedback | - | - | - |")
                 continue
-            margin = "-" if st["margin"] is None else f"{st['margin']:.2e}"
+            margin = st["margin"]
+            margin = ("-" if margin is None else "0 (at the bound)" if abs(margin) < 1e-12
+                      else f"{margin:.2e}")  # fmt: skip
             lines.append(
                 f"| {head[label]} | {name} | {st['bound']:.6f} | {st['largest_l1']:.6f} | "
                 f"{margin} | {st['largest_pole_radius']:.6f} |"
