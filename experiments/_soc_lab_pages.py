@@ -212,8 +212,8 @@ def report_extra(
             f"module ({cfg['n_classes']} cell classes, {cfg['connection_resistance_ohm']} Ω "
             f"connection resistance, {mod['voltage_offset_V']} V sensor offset), "
             f"{mod['check']} (true start {100 * mod['true_initial_soc']:.1f} %). The fuzzy "
-            f"observer runs on the lab Γ5 (`{mod['cell_model']}`) or the LMN-I (the module "
-            "section) with the cell signals of the Σ "
+            f"observer runs on the lab Γ5 (`{mod['cell_model']}`) or the other cell models of "
+            "the module section with the cell signals of the Σ "
             "relation: I_cell = I / p, V_cell = (V − R I − V_off) / n, R and V_off identified "
             "on the module stage's random training set. Errors in % SoC.",
             "",
@@ -300,7 +300,8 @@ def report_extra(
             if "M = 30" not in c["model"]:
                 continue
             first = next(iter(c["traces"].values()))
-            panels.append({"title": f"virtual LFP cell {c['temperature_degC']:.0f} °C, lab Γ5",
+            panels.append({"title": f"virtual LFP cell {c['temperature_degC']:.0f} °C, "
+                                    f"{c['model']}",
                            "time_s": first["time_s"], "soc_reference": first["soc_reference"],
                            "estimates": {k: v["soc"] for k, v in c["traces"].items()}})  # fmt: skip
         if panels:

@@ -10,8 +10,9 @@ Training (``module`` stage): a module-level random excitation whose currents spa
 validation's (−22C .. +14C of the 8.8 Ah module, levels held 0.1-2 s, SoC walking between 45 and
 90 %), and, for comparison, the dissertation's step set at three levels (±0.5C/1C/2C, Fig. 3.15).
 Cell models under the Σ: the lab Γ5, the current-partitioned LMN-I
-(:func:`current_partitioned_structure`, fitted on the lab stage's cell training run), and, as a
-bound without cell-model error, the nominal virtual cell itself (:class:`NominalCell`).
+(:func:`current_partitioned_structure`, fitted on the lab stage's cell training run),
+``exp_lmn.py``'s ``gamma5-lowpass`` where it exists, and, as a bound without cell-model error,
+the nominal virtual cell itself (:class:`NominalCell`).
 Validation: the module SoC validation signal (its first ``MODULE_CHECK_S`` seconds from 85 %),
 never trained on. The Σ the ``module-soc`` stage estimates through is chosen on the training
 signal only: each Σ scored by threefold cross-validation on it (and the cell model with the
@@ -34,6 +35,7 @@ TRAIN_SEED = 11
 TRAIN_CRATES = (22.0, 14.0)  # largest discharge, charge: the validation's −22C / +13.7C
 TRAIN_SOC_RANGE = (0.45, 0.9)
 CELL_TRAIN = {"name": "random", "temperature_degC": 25.0, "seed": 105, "duration_s": 2000.0}
+LOWPASS_MODEL = "lab_gamma5-lowpass.json"  # exp_lmn.py's, a cell model of the module stages
 MODULE_SOC_OFFSET = 0.3  # start the module observer 30 % below the true SoC
 MODULE_SOC_Q = (0.01, 0.1, 1.0)
 MODULE_Q_GRID = (0.001, 0.003, 0.01, 0.03, 0.1)  # tuned on the training signal
@@ -149,6 +151,9 @@ def module_data(models: Path, out: Path) -> dict[str, Any]:
     }
     tables = {name: measure(*signal) for name, signal in signals.items()}
     cell_models = {"Γ5": cell_model, "LMN-I": fit_current_partitioned(out)}
+    lowpass_path = models / LOWPASS_MODEL
+    if lowpass_path.exists():  # exp_lmn.py's gamma5-lowpass (M = 30, ten temperatures)
+        cell_models["gamma5-lowpass"] = load_model(lowpass_path)
     return {"cell_model": cell_model, "cell_models": cell_models, "config": config,
             "check": tables.pop("check"), "train": tables, "signals": signals,
             "path": lmn_path}  # fmt: skip
@@ -233,6 +238,10 @@ def stage_module(models: Path, out: Path) -> dict[str, Any]:
                       "lab Γ5, trained on steps ±0.5C/1C/2C, 30 s + 30 s rest, from SoC 70 %"),
         "LMN-I, random": (cells["LMN-I"], "random",
                           f"current-partitioned LMN (LMN-I), trained on the {random}"),
+        **({"gamma5-lowpass, random": (cells["gamma5-lowpass"], "random",
+                                       f"exp_lmn.py's gamma5-lowpass (M = 30, ten temperatures) "
+                                       f"as the cell model, the Σ trained on the {random}")}
+           if "gamma5-lowpass" in cells else {}),
         "nominal cell, random": (nominal_cell(data), "random",
                                  "the nominal virtual cell itself (PyBaMM, ideal sensors) in "
                                  f"place of a cell model, no cell-model error; the {random}"),

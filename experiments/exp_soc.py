@@ -87,9 +87,9 @@ STAGE_INPUTS: dict[str, tuple[Path, ...]] = {
     "pan-voltage": (),
     "lab": (MODELS / "lab_tau.json",),
     "thermal": (MODELS / "panasonic_lmn.json", OUT / "lab_gamma5.json"),
-    "module": (MODELS / "lab_gamma5.json", OUT / "lab_gamma5.json"),
-    "module-soc": (MODELS / "lab_gamma5.json", OUT / "lab_gamma5.json"),
-    "lab-temps": (MODELS / "lab_gamma5.json", OUT / "lab_gamma5.json"),
+    "module": (MODELS / "lab_gamma5.json", OUT / "lab_gamma5.json", MODELS / mod.LOWPASS_MODEL),
+    "module-soc": (MODELS / "lab_gamma5.json", OUT / "lab_gamma5.json", MODELS / mod.LOWPASS_MODEL),
+    "lab-temps": (MODELS / "lab_gamma5.json", OUT / "lab_gamma5.json", MODELS / mod.LOWPASS_MODEL),
 }
 
 
@@ -286,7 +286,8 @@ def stage_lab_temps() -> dict[str, Any]:
     from nrmm.lab import run_signal
 
     models = {"lab Γ5 M = 30, 10 temperatures": MODELS / "lab_gamma5.json",
-              "lab-stage Γ5 M = 10, 25 °C": OUT / "lab_gamma5.json"}  # fmt: skip
+              "lab-stage Γ5 M = 10, 25 °C": OUT / "lab_gamma5.json",
+              "gamma5-lowpass M = 30, 10 temperatures": MODELS / mod.LOWPASS_MODEL}  # fmt: skip
     loaded = {name: load_model(path) for name, path in models.items() if path.exists()}
     cases = []
     for temp in TEMPS_DEGC:
