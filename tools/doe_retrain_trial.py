@@ -2,7 +2,7 @@
 
 ``experiments/exp_doe.py --stage retrain`` trains Γ3..Γ5 on a full-range optimal excitation at
 ten temperatures; the optimal-trained models lose to an equal budget of the lab's random
-excitation. This trial changes the design (shorter rests, longer sequences, longer pieces)
+excitation. This trial changes the design (shorter rests, longer pieces)
 and compares, at 15 / 25 / 35 °C only, each variant's Γ5 and ``gamma5-lowpass`` with the same
 structures trained on random excitation of the same length. The check is a SoC validation
 signal at 22.5 °C with seed 1, which no reported table uses (the reported ones are at 20, 25 and
@@ -33,13 +33,11 @@ TEMPS = (15.0, 25.0, 35.0)
 SEEDS = {15.0: 101, 25.0: 105, 35.0: 109}  # exp_doe's seeds at these temperatures (100 + index)
 VARIANTS = {
     "retrain design": {},
-    "rests 1x, 240 s sequences": {"rest_ratio": 1.0, "sequence_s": 240.0},
-    "rests 1x, 240 s sequences, 10 s pieces": {
-        "rest_ratio": 1.0,
-        "sequence_s": 240.0,
-        "max_piece_s": 10.0,
-    },
+    "rests 1x": {"rest_ratio": 1.0},
+    "rests 1x, 10 s pieces": {"rest_ratio": 1.0, "max_piece_s": 10.0},
 }
+# Not measurable: 240 s sequences (a level's histogram bounds then sum to a net charge, which the
+# charge-neutral projection refuses).
 MODELS = {"gamma5": GAMMA5, "gamma5-lowpass": GAMMA5_LOWPASS}
 
 
