@@ -14,6 +14,7 @@ under ``results/experiments/doe/trial/``; about 8 min of CPU per variant).
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -29,6 +30,7 @@ from nrmm.battery.models.cell import LmnCellModel
 from nrmm.battery.models.structures import GAMMA5, GAMMA5_LOWPASS
 from nrmm.signals import error_metrics
 
+TAU_FILE = Path("results/experiments/lmn/lab_tau.json")  # exp_lmn.py --stage lab (run first)
 TEMPS = (15.0, 25.0, 35.0)
 SEEDS = {15.0: 101, 25.0: 105, 35.0: 109}  # exp_doe's seeds at these temperatures (100 + index)
 VARIANTS = {
@@ -81,7 +83,7 @@ def _runs(name: str) -> tuple[list, list]:
 def main() -> None:
     from nrmm.lab import run_signal
 
-    tau_s = 11.2  # exp_lmn's lab_tau (results/experiments/lmn/lab_tau.json)
+    tau_s = json.loads(TAU_FILE.read_text())["time_constant_s"]
     check = run_signal("soc-validation", 22.5, seed=1)
     measured = check["voltage_V"].to_numpy(float)
     for name in sys.argv[1:] or list(VARIANTS):

@@ -110,6 +110,8 @@ def test_lookup_chord_resistance_is_the_free_runs_steady_voltage_difference(mode
             assert look[key][i][0] < 0.8 * tangent[key][i][0]
     with pytest.raises(ValueError, match="resistance_current_A"):
         lookup_tables(model, [0.5], (25.0,), resistance_current_A=0.0)
+    with pytest.raises(ValueError, match="resistance_crate: expected a C-rate > 0"):
+        controller_tables(model, resistance_crate=-1.0)
 
 
 def test_controller_tables_are_those_of_the_lookup(model):

@@ -157,6 +157,8 @@ def controller_tables(
             f"cell model: its training SoC range {low:.3f}..{high:.3f} holds fewer than two of "
             f"the controller table's SoC nodes {CONTROLLER_SOC_GRID}"
         )
+    if not (math.isfinite(resistance_crate) and resistance_crate > 0.0):
+        raise ValueError(f"resistance_crate: expected a C-rate > 0, got {resistance_crate!r}")
     current = resistance_crate * float(model.capacity_Ah_)
     lookup = lookup_tables(model, soc, temperatures_degC, resistance_current_A=current)
     n_records = len(model.training_.get("sources", ()))

@@ -112,49 +112,44 @@ def pack_current_for_power(a, b, g, n_parallel, scale, power):  # pragma: no cov
     I_0))`` (``scale`` = ``I_0``), the root nearer zero, and whether it exists; beyond the
     maximum discharge power the maximum-power current and False.
 
-    Solved on the discharge side over ``x = −I >= 0`` and on the charge side over ``I >= 0``,
-    each a monotone branch of ``I V(I)``: safeguarded Newton (a bisection step wherever Newton
-    leaves the bracket). ``b_lo = b + min(g, 0)/n_p`` bounds ``|dV/dI|`` from below; without
-    resistance left (``b_lo <= 0``) the voltage is taken as ``a``, as the ECM pack does.
+    Newton from zero current on the branch of the power's sign. With ``b_lo = b + min(g,
+    0)/n_p > 0`` (a lower bound of ``dV/dI``) the delivered power ``x V(−x)`` (discharge,
+    ``x = −I``) is concave and the absorbed power ``x V(x)`` (charge) convex in ``x``, so the
+    iterates rise monotonically to the root (discharge) or, after the first step, fall to it
+    (charge), without a bracket. A discharge beyond the maximum shows as a slope ``<= 0``; only
+    then is the maximum searched (bisection on the slope below ``a / (2 b_lo)``, where the
+    slope is negative). Without resistance left (``b_lo <= 0``) the voltage is taken as ``a``,
+    as the ECM pack does.
     """
     b_lo = b + min(g, 0.0) / n_parallel
     if b_lo <= 0.0:
         return -power / a, True
     sign = 1.0 if power > 0.0 else -1.0  # discharge: x = -I, the power delivered is x V(-x)
     target = abs(power)
-    lo, hi = 0.0, 0.0
-    if sign > 0.0:
-        # the maximum of x V(-x) lies below a / (2 b_lo) (there d/dx <= a - 2 b_lo x <= 0)
-        top_lo, top_hi = 0.0, a / (2.0 * b_lo)
-        for _ in range(60):  # bisection on the derivative: its root is the maximum's place
-            mid = 0.5 * (top_lo + top_hi)
-            if _power_slope(mid, sign, a, b, g, n_parallel, scale) > 0.0:
-                top_lo = mid
-            else:
-                top_hi = mid
-        x_max = 0.5 * (top_lo + top_hi)
-        if _power(x_max, sign, a, b, g, n_parallel, scale) < target:
-            return -x_max, False
-        hi = x_max
-    else:
-        hi = 1.0  # x V(x) >= x (a + b_lo x) grows without bound
-        for _ in range(200):
-            if _power(hi, sign, a, b, g, n_parallel, scale) >= target:
-                break
-            hi *= 2.0
+    tolerance = 1e-12 * max(target, 1.0)
+    x_cap = a / (2.0 * b_lo) if sign > 0.0 else np.inf
     x = 0.0
-    for _ in range(60):
+    for _ in range(100):
         f = _power(x, sign, a, b, g, n_parallel, scale) - target
-        if f < 0.0:
-            lo = x
-        else:
-            hi = x
-        if abs(f) <= 1e-12 * max(target, 1.0) or hi - lo <= 1e-12 * max(hi, 1.0):
-            break
+        if abs(f) <= tolerance:
+            return -sign * x, True
         slope = _power_slope(x, sign, a, b, g, n_parallel, scale)
-        step = x - f / slope if slope > 0.0 else 0.5 * (lo + hi)
-        x = step if lo < step < hi else 0.5 * (lo + hi)
-    return -sign * x, True
+        if slope <= 0.0:
+            break  # past the maximum discharge power without reaching the target
+        x_next = min(x - f / slope, x_cap)
+        if abs(x_next - x) <= 1e-15 * max(x, 1.0):
+            return -sign * x_next, True
+        x = x_next
+    if sign < 0.0:
+        return -sign * x, True  # not reached for a convex branch (Newton converges)
+    top_lo, top_hi = 0.0, x_cap
+    for _ in range(60):  # bisection on the slope: its root is the maximum's place
+        mid = 0.5 * (top_lo + top_hi)
+        if _power_slope(mid, sign, a, b, g, n_parallel, scale) > 0.0:
+            top_lo = mid
+        else:
+            top_hi = mid
+    return -0.5 * (top_lo + top_hi), False
 
 
 @njit(cache=True, nogil=True)
