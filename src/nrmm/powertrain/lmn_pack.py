@@ -28,8 +28,9 @@ The pack, per step of ``t_s`` (the plant's 0.01 s) at pack current ``I`` (positi
 The current that delivers a requested DC power solves ``P = −V(I) I`` with the pack voltage
 over the next step at frozen validities (the start-of-step SoC and temperature, the hysteresis
 branch of the power's sign), ``V ≈ A + B I`` plus ``G I_0 asinh(I / (n_p I_0))`` where the cell
-model has the overpotential input: a quadratic without it, else a safeguarded Newton on each
-monotone branch (:func:`~nrmm.powertrain.lmn_pack_kernel.pack_current_for_power`); the root
+model has the overpotential input: a quadratic without it, else Newton from zero current on
+the power's branch, concave for discharge and convex for charge
+(:func:`~nrmm.powertrain.lmn_pack_kernel.pack_current_for_power`); the root
 nearer zero, beyond the maximum power the maximum-power current with ``feasible = False`` (as
 the ECM pack). The
 step's voltage is then the network's own output at that current (validities at the end-of-step
