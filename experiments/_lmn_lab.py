@@ -87,14 +87,15 @@ def ocv_check(model: Any) -> dict[str, Any]:
     true = {"discharge": true_ocv(OCV_SOC, model.capacity_Ah_, "discharge"),
             "charge": true_ocv(OCV_SOC, model.capacity_Ah_, "charge"),
             "mean": true_ocv(OCV_SOC, model.capacity_Ah_)}  # fmt: skip
-    mae, curves = {}, {}
+    mae, curves, error = {}, {}, {}
     for branch, key in BRANCHES.items():
         v0 = np.asarray(lookup[key])  # [soc, temperature]
+        error[branch] = (1e3 * (v0 - true[branch][:, None])).tolist()  # mV, [soc, temperature]
         mae[branch] = [float(1e3 * np.mean(np.abs(v0[:, k] - true[branch])))
                        for k in range(len(OCV_TEMPS))]  # fmt: skip
         curves[branch] = {"v0_V": v0[:, OCV_TEMPS.index(25.0)].tolist(),
                           "true_V": true[branch].tolist()}  # fmt: skip
-    return {"mae_mV": mae, "curves_25": curves, "lookup": lookup}
+    return {"mae_mV": mae, "error_mV": error, "curves_25": curves, "lookup": lookup}
 
 
 def stage_lab(force: bool) -> dict[str, Any]:
@@ -217,8 +218,24 @@ def lab_markdown(lab: dict[str, Any]) -> list[str]:
         met = all(max(mae[b]) <= TARGET_MV[b] for b in BRANCHES)
         lines.append(f"| {name} | " + " | ".join(f"{v:.1f}" for b in BRANCHES for v in mae[b])
                      + f" | {'yes' if met else 'no'} |")  # fmt: skip
+    lines += _v0_error_table(lab["ocv"]["gamma5-lowpass"], "gamma5-lowpass")
     lines += _r_int_table(lab["ocv"]["gamma5-lowpass"]["lookup"], "gamma5-lowpass")
     lines += ["", f"![free-run errors and extracted V0](img/{Path(lab['figure']).name})"]
+    return lines
+
+
+def _v0_error_table(check: dict[str, Any], name: str) -> list[str]:
+    """V0 − true OCV (mV) per branch and temperature, every 0.1 of SoC: where the MAE comes
+    from."""
+    lines = ["", f"{name}: V0 − true OCV in mV by SoC (where the mean absolute errors above "
+             "come from):", "",
+             "| SoC | " + " | ".join(f"{b} {t:g} °C" for b in BRANCHES for t in OCV_TEMPS) + " |",
+             "|---" * (1 + len(BRANCHES) * len(OCV_TEMPS)) + "|"]  # fmt: skip
+    for n, soc in enumerate(OCV_SOC):
+        if n % 2 == 0:
+            cells = " | ".join(f"{check['error_mV'][b][n][k]:+.0f}" for b in BRANCHES
+                               for k in range(len(OCV_TEMPS)))  # fmt: skip
+            lines.append(f"| {soc:.1f} | {cells} |")
     return lines
 
 
