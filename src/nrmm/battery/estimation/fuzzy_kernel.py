@@ -56,6 +56,8 @@ import math
 import numpy as np
 from numba import njit
 
+from nrmm.battery.models.features import charge_hysteresis_step
+
 __all__ = [
     "KIND_CURRENT",
     "KIND_HYST",
@@ -128,9 +130,7 @@ def _update_features(
             value = filt[s, 0]
         elif kind == KIND_HYST_CHARGE:  # features.hysteresis_state with a charge span
             step = dt if irr else dt_model
-            rate = min(1.0, abs(current) * step / sig_param[s])
-            target = 1.0 if current > 0.0 else (-1.0 if current < 0.0 else 0.0)
-            filt[s, 0] += rate * (target - filt[s, 0])
+            filt[s, 0] = charge_hysteresis_step(filt[s, 0], current, step, sig_param[s])
             value = filt[s, 0]
         elif kind == KIND_KNEE:
             value = knee

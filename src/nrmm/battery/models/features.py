@@ -61,6 +61,7 @@ __all__ = [
     "RELAX_COLUMN",
     "SOC_COLUMN",
     "add_features",
+    "charge_hysteresis_step",
     "coulomb_count",
     "estimate_relaxation_time_constant",
     "hysteresis_state",
@@ -245,13 +246,21 @@ def hysteresis_state(
 
 
 @njit(cache=True, nogil=True)
+def charge_hysteresis_step(h: float, current_A: float, dt_s: float, span_As: float) -> float:
+    """One sample of the throughput-driven hysteresis state (module notes): ``h`` moved towards
+    ``sign(i)`` by ``min(1, |i| t_s / q_h)``; shared with the fuzzy observer's kernel."""
+    rate = min(1.0, abs(current_A) * dt_s / span_As)
+    target = 1.0 if current_A > 0.0 else (-1.0 if current_A < 0.0 else 0.0)
+    return h + rate * (target - h)
+
+
+@njit(cache=True, nogil=True)
 def _throughput_hysteresis(i: np.ndarray, dt_s: float, span_As: float, h0: float) -> np.ndarray:
     # a nonlinear recursion (the step saturates at 1): a compiled loop, no library has it
     out = np.empty(i.size)
     h = h0
     for k in range(i.size):
-        step = min(1.0, abs(i[k]) * dt_s / span_As)
-        h += step * (np.sign(i[k]) - h)
+        h = charge_hysteresis_step(h, i[k], dt_s, span_As)
         out[k] = h
     return out
 
