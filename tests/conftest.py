@@ -51,3 +51,24 @@ def shared_file(relative: str) -> Path:
     if not path.exists():
         pytest.skip(f"full shared data not present: {path}")
     return path
+
+
+def ecm_config():
+    """The shipped machine with the series-resistance (ECM) pack in the plant.
+
+    Tests of controller algebra use it: there the plant's pack and the controllers' pack are
+    the same closed-form model, so an expectation can be written from its V_0 and R.
+    """
+    from dataclasses import replace
+
+    from nrmm.powertrain import PowertrainConfig
+
+    config = PowertrainConfig()
+    return replace(config, battery=replace(config.battery, pack_model="ecm"))
+
+
+def ecm_plant(**kwargs):
+    """A :class:`~nrmm.powertrain.ParallelHybridPlant` of :func:`ecm_config`."""
+    from nrmm.powertrain import ParallelHybridPlant
+
+    return ParallelHybridPlant(ecm_config(), **kwargs)

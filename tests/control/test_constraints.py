@@ -12,12 +12,12 @@ from nrmm.control.mpc.constraints import (
     phlegmatisation_step,
     structured_limits,
 )
-from nrmm.powertrain import ParallelHybridPlant
+from tests.conftest import ecm_plant
 
 
 @pytest.fixture(scope="module")
 def plant():
-    return ParallelHybridPlant()
+    return ecm_plant()  # controller algebra against the closed-form pack
 
 
 def _limits(plant, **kw):

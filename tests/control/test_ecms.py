@@ -17,15 +17,16 @@ from nrmm.control.strategies.ecms import (
     pack_v0_r,
 )
 from nrmm.cycles import reference_cycle
-from nrmm.powertrain import ConventionalPlant, PackState, ParallelHybridPlant
+from nrmm.powertrain import ConventionalPlant, PackState
 from nrmm.simulation import ConventionalStrategy, CycleInput, simulate
+from tests.conftest import ecm_plant
 
 from .timing_checks import assert_step_times_consistent
 
 
 @pytest.fixture(scope="module")
 def plant():
-    return ParallelHybridPlant()
+    return ecm_plant()  # controller algebra against the closed-form pack
 
 
 @pytest.fixture(scope="module")

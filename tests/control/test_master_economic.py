@@ -14,16 +14,17 @@ from nrmm.control.mpc.master_economic import (
 )
 from nrmm.control.mpc.master_model import battery_table, linearize
 from nrmm.control.mpc.qp import make_qp_solver
-from nrmm.powertrain import ParallelHybridPlant, PowertrainConfig
+from nrmm.powertrain import PowertrainConfig
 from nrmm.powertrain.pack import PackState
 from nrmm.powertrain.parameters import ControllerParameters
+from tests.conftest import ecm_plant
 
 ECONOMIC = MasterMpcParameters(cost="economic")
 
 
 @pytest.fixture(scope="module")
 def plant():
-    return ParallelHybridPlant()
+    return ecm_plant()  # controller algebra against the closed-form pack
 
 
 @pytest.fixture(scope="module")

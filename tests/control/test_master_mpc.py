@@ -34,13 +34,14 @@ from nrmm.control.strategies.cascaded_mpc import HybridMpcStrategy, split_demand
 from nrmm.powertrain import ParallelHybridPlant, PowertrainConfig
 from nrmm.powertrain.pack import PackState
 from nrmm.simulation import Strategy, simulate
+from tests.conftest import ecm_plant
 
 from .timing_checks import assert_master_times_consistent
 
 
 @pytest.fixture(scope="module")
 def plant():
-    return ParallelHybridPlant()
+    return ecm_plant()  # controller algebra against the closed-form pack
 
 
 @pytest.fixture(scope="module")

@@ -89,7 +89,7 @@ def test_limit_measurement_takes_the_observed_fields(plant):
     m = LimitMeasurement.from_observation(obs, 140.0)
     assert m == LimitMeasurement(150.0, 140.0, 80e3, 0.3, 0.5, 630.0, 25.0, 40.0)
     components = LimitComponents.from_plant(plant, SlaveConstraintParameters())
-    assert components.pack is plant.pack and components.battery is plant.config.battery
+    assert components.pack is plant.pack_model and components.battery is plant.config.battery
     limits = structured_limits(components, m)
     # eq. 4.25/4.26: the ICE window is the load torque at the demanded speed minus the ISG's
     t_min, t_max = plant.engine.torque_limits_scalar(150.0)

@@ -245,6 +245,37 @@ def test_a_foreign_state_restarts_the_cells_at_rest(model):
     assert all(v == 0.0 for v in pack.cells[0].lowpass_A)
 
 
+def test_a_restored_snapshot_continues_the_cells_exactly(model):
+    import json
+
+    params = BatteryParameters()
+    classes = (CellClass(96), CellClass(96, capacity_factor=0.9, resistance_factor=1.3))
+    pack = LmnPack(params, model, classes)
+    state = pack.initial_state()
+    for _ in range(300):
+        state = pack.step(state, -120.0, DT)
+    saved = json.loads(json.dumps(pack.snapshot()))  # as a repetition record stores it
+    expected = [pack.voltage_V(state, 40.0)]
+    for _ in range(50):
+        state = pack.step(state, 40.0, DT)
+        expected.append(pack.voltage_V(state, 40.0))
+    other = LmnPack(params, model, classes)  # a new process: cells at rest
+    other.initial_state()
+    other.restore(saved)
+    resumed = type(state)(*saved["pack_state"])
+    got = [other.voltage_V(resumed, 40.0)]
+    for _ in range(50):
+        resumed = other.step(resumed, 40.0, DT)
+        got.append(other.voltage_V(resumed, 40.0))
+    assert got == expected and resumed == state  # bit for bit
+    with pytest.raises(
+        ValueError, match=r"pack snapshot: soc has shape \(2,\), this pack's \(1,\)"
+    ):
+        LmnPack(params, model).restore(saved)
+    with pytest.raises(ValueError, match=r"pack snapshot: expected the fields"):
+        other.restore({"soc": [0.5, 0.5]})
+
+
 def test_pack_is_refused_with_a_mismatched_class_count_and_a_wrong_step(model):
     with pytest.raises(ValueError, match=r"add up to 100, expected the pack's battery\.n_series"):
         LmnPack(BatteryParameters(), model, (CellClass(100),))

@@ -3,6 +3,7 @@ uninterrupted one gives (runner and ``nrmm simulate``)."""
 
 import argparse
 import json
+from dataclasses import replace
 
 import pandas as pd
 import pytest
@@ -11,7 +12,7 @@ from nrmm.cli import simulate_cmd
 from nrmm.cli.repetitions import RepetitionStore
 from nrmm.control import make_strategy
 from nrmm.cycles import reference_cycle
-from nrmm.powertrain import ParallelHybridPlant
+from nrmm.powertrain import ParallelHybridPlant, PowertrainConfig
 from nrmm.simulation import FaultEpisodes, FaultPlan, simulate
 
 pytestmark = pytest.mark.slow
@@ -42,8 +43,16 @@ class Interrupt:
             raise KeyboardInterrupt
 
 
-def test_a_resumed_run_repeats_the_uninterrupted_one_exactly():
-    plant = ParallelHybridPlant()
+def _lmn_plant():
+    config = PowertrainConfig()
+    return ParallelHybridPlant(replace(config, battery=replace(config.battery, pack_model="lmn")))
+
+
+@pytest.mark.parametrize("pack", ["ecm", "lmn"])
+def test_a_resumed_run_repeats_the_uninterrupted_one_exactly(pack):
+    # the LMN pack's cells carry low passes and hysteresis beyond the mean SoC: the record
+    # keeps them, so the resumed plant continues from the same cells
+    plant = ParallelHybridPlant() if pack == "ecm" else _lmn_plant()
     cycle = reference_cycle(1).iloc[:600]
     whole = simulate(cycle, make_strategy("hybrid-rule"), plant, n_repeats=3, faults=PLAN)
     stop = Interrupt(after=1)
@@ -67,8 +76,9 @@ def _run(argv):
     return args.func(args)
 
 
+@pytest.mark.parametrize("pack", ["ecm", "lmn"])
 def test_ctrl_c_keeps_finished_repetitions_and_the_same_command_resumes(
-    tmp_path, monkeypatch, capsys
+    pack, tmp_path, monkeypatch, capsys
 ):
     cycle = tmp_path / "cycle.csv"
     reference_cycle(2).iloc[:500][["time_s", "load_power_W", "accelerator"]].to_csv(
@@ -80,7 +90,7 @@ def test_ctrl_c_keeps_finished_repetitions_and_the_same_command_resumes(
         "observation_nonfinite = { rate_per_h = 900, duration_s = 0.05 }\n"
     )
     argv = ["simulate", "--cycle", str(cycle), "--strategy", "ecms", "--repeat", "3",
-            "--faults", str(faults), "--json"]  # fmt: skip
+            "--faults", str(faults), "--pack", pack, "--json"]  # fmt: skip
     reference = tmp_path / "whole"
     assert _run([*argv, "--out", str(reference)]) == 0
     capsys.readouterr()

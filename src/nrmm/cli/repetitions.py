@@ -59,6 +59,7 @@ class RepetitionStore:
             "summary": {k: _plain(v) for k, v in record.summary.items()},
             "end_state": dict(zip(_STATE_FIELDS, map(_plain, record.end_state), strict=True)),
             "end_current_A": float(record.end_current_A),
+            "end_pack": record.end_pack,
         }
         # NaN is kept as the JSON token NaN (Python's reader takes it back exactly)
         atomic_write_text(json.dumps(payload, sort_keys=True) + "\n", stem.with_suffix(".json"))
@@ -81,7 +82,12 @@ class RepetitionStore:
                 state = PlantState(**{k: payload["end_state"][k] for k in _STATE_FIELDS})
                 table = pd.read_parquet(table_path)
                 record = RepetitionRecord(
-                    index, table, payload["summary"], state, float(payload["end_current_A"])
+                    index,
+                    table,
+                    payload["summary"],
+                    state,
+                    float(payload["end_current_A"]),
+                    payload.get("end_pack"),
                 )
             except (OSError, ValueError, KeyError, TypeError) as err:
                 raise CliError(

@@ -170,6 +170,9 @@ def controller_tables(
     return CellTables.from_lookup(lookup, ocv_temperature_degC, source, monotone_ocv=True)
 
 
+_SNAPSHOT_FIELDS = ("soc", "temperature_degC", "hysteresis", "lowpass_A")
+
+
 class LmnPack:
     """Pack of LMN cells in the plant (see the module notes).
 
@@ -279,6 +282,40 @@ class LmnPack:
         heat[:], lowpass[:] = 0.0, 0.0
         self._state = PackState(float(state.soc), float(state.temperature_degC))
         self._pending = None
+
+    def snapshot(self) -> dict[str, Any]:
+        """The cells' state now, as plain lists (JSON-ready): what the mean SoC and temperature
+        of :class:`PackState` do not carry (per class: SoC, temperature, hysteresis state, low
+        passes). :meth:`restore` puts it back, so a resumed run continues exactly."""
+        assert self._state is not None  # set by restart() in __init__
+        soc, temperature, hysteresis, _, lowpass = self._now
+        return {
+            "pack_state": [self._state.soc, self._state.temperature_degC],
+            "soc": soc.tolist(),
+            "temperature_degC": temperature.tolist(),
+            "hysteresis": hysteresis.tolist(),
+            "lowpass_A": lowpass.tolist(),
+        }
+
+    def restore(self, snapshot: dict[str, Any]) -> None:
+        """The cells at a :meth:`snapshot` of a pack of the same classes and cell model."""
+        soc, temperature, hysteresis, heat, lowpass = self._now
+        try:
+            values = [np.asarray(snapshot[k], float) for k in _SNAPSHOT_FIELDS]
+            mean = PackState(*map(float, snapshot["pack_state"]))
+        except (KeyError, TypeError, ValueError) as err:
+            raise ValueError(f"pack snapshot: expected the fields of snapshot() ({err})") from None
+        for name, value, target in zip(
+            _SNAPSHOT_FIELDS, values, (soc, temperature, hysteresis, lowpass), strict=True
+        ):
+            if value.shape != target.shape:
+                raise ValueError(
+                    f"pack snapshot: {name} has shape {value.shape}, this pack's {target.shape} "
+                    "(another number of cell classes or low passes)"
+                )
+            target[...] = value
+        heat[:] = 0.0
+        self._state, self._pending = mean, None
 
     def _sync(self, state: PackState) -> None:
         if self._state is None or state != self._state:  # PackState: a tuple, compared as one

@@ -72,13 +72,32 @@ _CLIPPED_TOLERANCE_NM = 1e-6
 @dataclass
 class RepetitionRecord:
     """One finished repetition: its results table, its summary row and the plant state after it
-    (``end_state``) with the battery current of its last step (``end_current_A``)."""
+    (``end_state``) with the battery current of its last step (``end_current_A``), and the
+    pack's hidden state then where it has one (``end_pack``: the LMN pack's cells, see
+    :meth:`nrmm.powertrain.lmn_pack.LmnPack.snapshot`)."""
 
     index: int
     table: pd.DataFrame
     summary: dict[str, Any]
     end_state: PlantState
     end_current_A: float
+    end_pack: dict[str, Any] | None = None
+
+
+def _pack_snapshot(plant: Any) -> dict[str, Any] | None:
+    """The plant pack's hidden state (cells beyond the mean SoC and temperature), if it has one."""
+    snapshot = getattr(getattr(plant, "pack", None), "snapshot", None)
+    return snapshot() if callable(snapshot) else None
+
+
+def _restore_pack(plant: Any, snapshot: dict[str, Any]) -> None:
+    """The plant pack's cells as a :func:`_pack_snapshot` left them."""
+    restore = getattr(getattr(plant, "pack", None), "restore", None)
+    if not callable(restore):
+        raise ValueError(
+            "finished: a repetition recorded the cells of an LMN pack; this plant's pack has none"
+        )
+    restore(snapshot)
 
 
 def repeat_cycle(cycle: pd.DataFrame, n_repeats: int, dt_s: float = 0.01) -> pd.DataFrame:
@@ -295,6 +314,8 @@ def _simulate(
             if r < len(finished):
                 record = finished[r]
                 loop.replay(lo, record, state.voltage_V, current)
+                if record.end_pack is not None:  # the next repetition continues from its cells
+                    _restore_pack(plant, record.end_pack)
             else:
                 steps, end, end_current = loop.run(lo, hi, state, current)
                 part = _repetition_table(steps, table.iloc[lo:hi], plant, previous_torque,
@@ -304,7 +325,7 @@ def _simulate(
                         part[name] = values[lo:hi]
                 summary = summarize(part, dt, plant.config)
                 summary["repetition"] = r
-                record = RepetitionRecord(r, part, summary, end, end_current)
+                record = RepetitionRecord(r, part, summary, end, end_current, _pack_snapshot(plant))
                 if on_repetition is not None:
                     on_repetition(record)
             state, current = record.end_state, record.end_current_A
