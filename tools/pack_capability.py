@@ -52,7 +52,7 @@ def _pulse_voltage(plant: ParallelHybridPlant, current_A: float, seconds: float 
     """The plant pack's terminal voltage after ``seconds`` at ``current_A`` from rest."""
     pack = plant.pack
     state = pack.initial_state()
-    for _ in range(int(round(seconds / plant.dt_s)) - 1):
+    for _ in range(round(seconds / plant.dt_s) - 1):
         state = pack.step(state, current_A, plant.dt_s)
     return float(pack.voltage_V(state, current_A))
 
