@@ -71,7 +71,7 @@ def _report(name: str, plant: ParallelHybridPlant) -> None:
     result = simulate(_step_cycle(), EcmsStrategy(floor_recovery_time_s=0.5), plant)
     table = result.table
     print(
-        f"{name:<34} stalled {str(result.summary['stalled']):<5} "
+        f"{name:<34} stalled {result.summary['stalled']!s:<5} "
         f"lowest {table['speed_rad_s'].min() * 30.0 / np.pi:6.0f} rpm  "
         f"largest discharge {-table['current_A'].min():5.1f} A  "
         f"lowest {table['voltage_V'].min():5.1f} V"
