@@ -15,7 +15,13 @@ the shipped cell model:
 A synthetic step, not a reference cycle: it asks whether the battery can carry the shaft through
 a load the engine cannot, which is what the ISG's 120 kW and the 200 A limit are sized for.
 
-Run: ``python tools/pack_capability.py`` (about 1 min).
+``--lab`` also puts a 1 s pulse of 100 A (the cell's share of 200 A in 2P) on the virtual cell
+itself (SoC 0.5, 25 °C) at its default contact resistance of 2 mΩ and at 0.5 and 0 mΩ: how much
+of the cell's drop is the series resistance the lab's cell carries on top of its electrochemistry
+(the floor allows (V_OCV − 550 V / 192) per cell).
+
+Run: ``python tools/pack_capability.py [--lab]`` (4 s; ``--lab`` about 1 min more, cached by
+the lab under ``$NRMM_CACHE``).
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import argparse
 from dataclasses import replace
 
 import numpy as np
@@ -78,7 +85,30 @@ def _report(name: str, plant: ParallelHybridPlant) -> None:
     )
 
 
+def _lab_pulses() -> None:
+    """The virtual cell's drop after 1 s at 100 A, at three contact resistances."""
+    from nrmm.lab import run_signal
+    from nrmm.lab.cell import LfpCellConfig
+    from nrmm.lab.excitation import Signal
+
+    current = np.concatenate([np.zeros(100), np.full(100, -100.0), np.zeros(100)])
+    signal = Signal("pulse-probe", 0.01, current, 0.5)
+    floor = PowertrainConfig().battery.voltage_min_V / PowertrainConfig().battery.n_series
+    print(f"virtual cell, 1 s at 100 A from rest, SoC 0.5, 25 °C (the floor: {floor:.3f} V/cell)")
+    for contact in (0.002, 0.0005, 0.0):
+        config = LfpCellConfig(contact_resistance_ohm=contact)
+        voltage = run_signal("pulse-probe", 25.0, 0, signal=signal, config=config)["voltage_V"]
+        rest, loaded = float(voltage.iloc[95]), float(voltage.iloc[199])
+        print(
+            f"  contact {contact * 1e3:3.1f} mΩ: rest {rest:.3f} V, after 1 s {loaded:.3f} V, "
+            f"drop {rest - loaded:.3f} V ({(rest - loaded) / 100.0 * 1e3:.2f} mΩ)"
+        )
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--lab", action="store_true", help="also pulse the virtual cell itself")
+    args = parser.parse_args()
     base = PowertrainConfig()
     ecm = replace(base, battery=replace(base.battery, pack_model="ecm"))
     lmn = replace(base, battery=replace(base.battery, pack_model="lmn"))
@@ -96,6 +126,8 @@ def main() -> None:
         )
         pack = LmnPack(lmn.battery, model, controller_cell=cell)
         _report(f"lmn, controllers' chord at {crate:g}C", ParallelHybridPlant(lmn, pack=pack))
+    if args.lab:
+        _lab_pulses()
 
 
 if __name__ == "__main__":
