@@ -46,19 +46,12 @@ def lmn_tables_machine() -> Path:
     """A machine file whose ECM pack runs on the shipped LMN's extracted tables (as CSV): the
     same cell as the ``lmn`` pack, without the plant-model mismatch."""
     from nrmm.powertrain.lmn_pack import DEFAULT_CELL_MODEL, controller_tables, load_cell_model
+    from nrmm.powertrain.map_files import write_cell_table_files
 
     cell = controller_tables(load_cell_model(DEFAULT_CELL_MODEL))
     folder = OUT / "lmn_tables"
     folder.mkdir(parents=True, exist_ok=True)
-    pd.DataFrame({"soc": cell.soc, "ocv_V": cell.ocv_V}).to_csv(folder / "ocv.csv", index=False)
-    rows = [
-        (s, t, cell.resistance_ohm[i][j])
-        for i, s in enumerate(cell.resistance_soc)
-        for j, t in enumerate(cell.resistance_temperature_degC)
-    ]
-    pd.DataFrame(rows, columns=["soc", "temperature_degC", "resistance_ohm"]).to_csv(
-        folder / "resistance.csv", index=False
-    )
+    write_cell_table_files(cell, folder / "ocv.csv", folder / "resistance.csv")
     machine = folder / "machine.toml"
     machine.write_text(
         '[battery]\ncell_ocv_file = "ocv.csv"\ncell_resistance_file = "resistance.csv"\n'

@@ -14,7 +14,7 @@ import pytest
 from nrmm.cli import machine_cmd, simulate_cmd
 from nrmm.cli.common import command
 from nrmm.powertrain import Engine, load_powertrain_config
-from nrmm.powertrain.map_files import cell_tables_of
+from nrmm.powertrain.map_files import cell_table_frames, cell_tables_of, write_cell_table_files
 from nrmm.powertrain.pack import LFP_CELL_TABLES
 from nrmm.powertrain.parameters import PowertrainConfig, default_machine_text
 
@@ -132,15 +132,9 @@ def test_unknown_keys_and_a_pack_ocv_outside_its_window_are_refused(tmp_path):
 
 def test_cell_tables_from_csv_files_equal_the_tables_they_were_written_from(tmp_path):
     cell = LFP_CELL_TABLES
-    pd.DataFrame({"soc": cell.soc, "ocv_V": cell.ocv_V}).to_csv(tmp_path / "ocv.csv", index=False)
-    rows = [
-        (s, t, cell.resistance_ohm[i][j])
-        for i, s in enumerate(cell.resistance_soc)
-        for j, t in enumerate(cell.resistance_temperature_degC)
-    ]
-    pd.DataFrame(rows, columns=["soc", "temperature_degC", "resistance_ohm"]).to_csv(
-        tmp_path / "r.csv", index=False
-    )
+    write_cell_table_files(cell, tmp_path / "ocv.csv", tmp_path / "r.csv")
+    ocv, _ = cell_table_frames(cell)  # the schema's columns, one row per SoC node
+    assert list(ocv.columns) == ["soc", "ocv_V"] and len(ocv) == len(cell.soc)
     path = _edited(tmp_path, 'cell_ocv_file = ""', 'cell_ocv_file = "ocv.csv"')
     path.write_text(
         path.read_text().replace('cell_resistance_file = ""', 'cell_resistance_file = "r.csv"')
@@ -148,3 +142,40 @@ def test_cell_tables_from_csv_files_equal_the_tables_they_were_written_from(tmp_
     tables = cell_tables_of(load_powertrain_config(path).battery)
     assert tables.ocv_V == cell.ocv_V and tables.resistance_ohm == cell.resistance_ohm
     assert tables.resistance_temperature_degC == cell.resistance_temperature_degC
+
+
+def test_cell_tables_of_an_identified_lmn_run_the_ecm_pack_on_that_cell(tmp_path, capsys):
+    from nrmm.battery.models.io import save_model
+    from nrmm.powertrain.lmn_pack import DEFAULT_CELL_MODEL, controller_tables, load_cell_model
+
+    model = load_cell_model(DEFAULT_CELL_MODEL)
+    save_model(model, tmp_path / "cell.json")
+    argv = ["machine", "cell-tables", "--model", str(tmp_path / "cell.json")]
+    assert run([*argv, "--out", str(tmp_path / "tables"), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    text = default_machine_text()
+    for key in ("cell_ocv_file", "cell_resistance_file"):
+        text = text.replace(f'{key} = ""', f'{key} = "{info[key]}"')
+    machine = tmp_path / "machine.toml"
+    machine.write_text(text)
+    config = load_powertrain_config(machine)
+    # what the LMN pack's controllers get is what the ECM pack of these files runs on
+    assert cell_tables_of(config.battery).resistance_ohm == controller_tables(model).resistance_ohm
+    assert cell_tables_of(config.battery).ocv_V == controller_tables(model).ocv_V
+    assert run([*argv, "--out", str(tmp_path / "tables")]) == 2  # nothing overwritten
+    assert "cell_ocv.csv exists" in capsys.readouterr().err
+
+
+def test_cell_tables_refuse_a_model_that_is_not_an_lmn(tmp_path, capsys):
+    from nrmm.battery.models.io import save_model
+    from nrmm.simulation.bms import ecm_from_cell_tables
+
+    save_model(ecm_from_cell_tables(LFP_CELL_TABLES, 4.4, 0.99, 1.0), tmp_path / "ecm.json")
+    out = tmp_path / "tables"
+    assert run(["machine", "cell-tables", "--model", str(tmp_path / "ecm.json"),
+                "--out", str(out)]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert "ecm.json" in err and "not a cell LMN" in err and not out.exists()
+    assert run(["machine", "cell-tables", "--model", str(tmp_path / "no.json"),
+                "--out", str(out)]) == 2  # fmt: skip
+    assert "no such file" in capsys.readouterr().err

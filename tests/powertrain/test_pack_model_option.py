@@ -16,7 +16,7 @@ from nrmm.control.strategies.ecms import pack_v0_r
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ParallelHybridPlant, load_powertrain_config
 from nrmm.powertrain.lmn_pack import CellClass, LmnPack, controller_tables, load_cell_model
-from nrmm.powertrain.map_files import cell_tables_of
+from nrmm.powertrain.map_files import cell_tables_of, write_cell_table_files
 from nrmm.powertrain.pack import LFP_CELL_TABLES, EquivalentCircuitPack, PackState
 from nrmm.powertrain.parameters import BatteryParameters, PowertrainConfig, default_machine_text
 
@@ -118,16 +118,8 @@ def test_simulate_pack_option_runs_the_lmn_plant_and_says_so(tmp_path, capsys):
     table = pd.read_parquet(tmp_path / "lmn" / "results.parquet")
     assert table["voltage_V"].notna().all()
     assert summaries["lmn"]["fuel_g"] != summaries["ecm"]["fuel_g"]  # another plant
-    cell = LFP_CELL_TABLES  # a machine with its own cell tables cannot take --pack lmn
-    pd.DataFrame({"soc": cell.soc, "ocv_V": cell.ocv_V}).to_csv(tmp_path / "ocv.csv", index=False)
-    rows = [
-        (s, t, cell.resistance_ohm[i][j])
-        for i, s in enumerate(cell.resistance_soc)
-        for j, t in enumerate(cell.resistance_temperature_degC)
-    ]
-    pd.DataFrame(rows, columns=["soc", "temperature_degC", "resistance_ohm"]).to_csv(
-        tmp_path / "r.csv", index=False
-    )
+    # a machine with its own cell tables cannot take --pack lmn
+    write_cell_table_files(LFP_CELL_TABLES, tmp_path / "ocv.csv", tmp_path / "r.csv")
     path = _machine(tmp_path, 'cell_ocv_file = ""', 'cell_ocv_file = "ocv.csv"')
     path.write_text(
         path.read_text().replace('cell_resistance_file = ""', 'cell_resistance_file = "r.csv"')

@@ -1,5 +1,5 @@
-"""``nrmm machine``: the machine file, written out for editing (``default``) and checked
-(``check``)."""
+"""``nrmm machine``: the machine file, written out for editing (``default``), checked
+(``check``), and the cell tables of an identified cell model for its ECM pack (``cell-tables``)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from nrmm.cli.common import command, emit
 from nrmm.cli.errors import CliError
 from nrmm.cli.outputs import guard_output_file
 
-__all__ = ["add_parser", "run_check", "run_default"]
+__all__ = ["add_parser", "run_cell_tables", "run_check", "run_default"]
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -47,8 +47,83 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     check.add_argument("file", metavar="FILE", help="the machine file (.toml)")
     check.add_argument("--json", action="store_true", help="print one JSON summary line last")
     check.set_defaults(func=run_check)
+    _add_cell_tables_parser(sub)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
     return parser
+
+
+def _add_cell_tables_parser(sub: Any) -> None:
+    tables = sub.add_parser(
+        "cell-tables",
+        help="an identified cell LMN -> the V0/R cell tables (CSV) of the machine's ECM pack",
+        description=(
+            "Extract V0(SoC) and R_int(SoC, T) from a cell LMN (nrmm battery identify) as the "
+            "controllers of the LMN pack get them (section 2.4: V0 the mean of both hysteresis "
+            "branches, R_int the steady-state chord to 6.3C) and write them as the machine "
+            'file\'s cell_ocv_file and cell_resistance_file. With pack_model = "ecm" the plant '
+            'then runs the series-resistance pack of your cell; with pack_model = "lmn" name '
+            "the model file itself as cell_model_file instead."
+        ),
+    )
+    tables.add_argument("--model", required=True, help="a cell LMN model file (.json)")
+    tables.add_argument(
+        "--out", required=True, help="folder for cell_ocv.csv and cell_resistance.csv"
+    )
+    tables.add_argument(
+        "--temperature-degC",
+        type=float,
+        default=25.0,
+        help="the temperature of the V0 table (R_int spans the model's training range); default 25",
+    )
+    tables.add_argument(
+        "--overwrite", action="store_true", help="replace existing files (default: refuse)"
+    )
+    tables.add_argument("--json", action="store_true", help="print one JSON summary line last")
+    tables.set_defaults(func=run_cell_tables)
+
+
+@command
+def run_cell_tables(args: argparse.Namespace) -> int:
+    """Write the cell tables of an LMN model file into ``--out``."""
+    from pathlib import Path
+
+    from nrmm.battery.models.cell import LmnCellModel
+    from nrmm.cli.model_files import read_model
+    from nrmm.powertrain.lmn_pack import controller_tables
+    from nrmm.powertrain.map_files import write_cell_table_files
+
+    folder = Path(args.out)
+    paths = [guard_output_file(folder / name, [args.model], (".csv",)) for name in _TABLE_NAMES]
+    for path in paths:
+        if path.exists() and not args.overwrite:
+            raise CliError(f"--out {args.out}", f"{path.name} exists", "expected --overwrite")
+    model = read_model(args.model)
+    if not isinstance(model, LmnCellModel):
+        raise CliError(
+            f"--model {args.model}",
+            f"is a {type(model).__name__}, not a cell LMN",
+            "expected a model of an LMN structure (nrmm battery identify --structure gamma*, "
+            "panasonic18650pf*)",
+        )
+    try:
+        cell = controller_tables(model, ocv_temperature_degC=args.temperature_degC)
+    except ValueError as err:
+        raise CliError(
+            f"--model {args.model}", str(err), "expected a model fitted over SoC"
+        ) from None
+    folder.mkdir(parents=True, exist_ok=True)
+    write_cell_table_files(cell, *paths)
+    ocv, resistance = (str(p) for p in paths)
+    info = {"ok": True, "cell_ocv_file": ocv, "cell_resistance_file": resistance}
+    text = (
+        f"wrote {ocv} and {resistance}; in the machine file's [battery]:\n"
+        f'pack_model = "ecm"\ncell_ocv_file = "{ocv}"\ncell_resistance_file = "{resistance}"'
+    )
+    emit(info, args.json, text)
+    return 0
+
+
+_TABLE_NAMES = ("cell_ocv.csv", "cell_resistance.csv")
 
 
 @command

@@ -217,3 +217,27 @@ def cell_tables_of(battery: Any) -> Any:
         )
     except ValueError as err:
         raise ValueError(f"battery.cell_ocv_file/cell_resistance_file: {err}") from None
+
+
+def cell_table_frames(cell: Any) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """A :class:`~nrmm.powertrain.pack.CellTables` as the two tables of its map files:
+    ``battery.cell_ocv_file`` and ``battery.cell_resistance_file`` (the inverse of
+    :func:`cell_tables_of`)."""
+    ocv = pd.DataFrame({"soc": cell.soc, "ocv_V": cell.ocv_V})
+    rows = [
+        (s, t, cell.resistance_ohm[i][j])
+        for i, s in enumerate(cell.resistance_soc)
+        for j, t in enumerate(cell.resistance_temperature_degC)
+    ]
+    resistance = pd.DataFrame(rows, columns=["soc", "temperature_degC", "resistance_ohm"])
+    return ocv, resistance
+
+
+def write_cell_table_files(cell: Any, ocv_path: Path, resistance_path: Path) -> None:
+    """Write :func:`cell_table_frames` to the two files (atomically; full float precision, so
+    the tables read back equal)."""
+    from nrmm.signals.io import atomic_file
+
+    for frame, path in zip(cell_table_frames(cell), (ocv_path, resistance_path), strict=True):
+        with atomic_file(path) as tmp:
+            frame.to_csv(tmp, index=False)  # shortest repr: reads back equal
