@@ -17,7 +17,9 @@ check random 20/30 °C and a step profile at 25 °C), adding step profiles with 
 35 °C (1.8·10⁶ samples each) took the step profile's NRMSE from 5.67 % to 3.76 % but the random
 runs' from 2.95/2.66 % to 4.56/4.66 %; the plant sees load cycles, which are the random kind.
 
-Run: ``NRMM_CACHE=.cache/nrmm-lab python experiments/exp_plant_cell.py [--stage lab|fit|all]``.
+Run: ``NRMM_CACHE=.cache/nrmm-lab python experiments/exp_plant_cell.py [--stage lab|fit|all]``
+(``--contact-resistance-ohm R --out FILE``: the same on a virtual cell of another contact
+resistance, into another file, for a trial).
 The lab runs take about 3 min CPU from an empty cache, the fit about 20 s.
 """
 
@@ -28,6 +30,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2 shared cores: threaded BLAS only spins
 
+from pathlib import Path
 from typing import Any
 
 TRAIN_TEMPERATURES_DEGC = (15.0, 20.0, 25.0, 30.0, 35.0)
@@ -41,35 +44,55 @@ CHECK_SOC = {
 }
 
 
-def training_runs() -> list[Any]:
+def _cell(contact_resistance_ohm: float | None) -> Any:
+    """The virtual cell: the lab's default, or with another contact resistance."""
+    from nrmm.lab.cell import LfpCellConfig
+
+    if contact_resistance_ohm is None:
+        return LfpCellConfig()
+    return LfpCellConfig(contact_resistance_ohm=contact_resistance_ohm)
+
+
+def training_runs(contact_resistance_ohm: float | None = None) -> list[Any]:
     """The training measurement tables (one per temperature)."""
     from nrmm.lab import run_signal
 
+    config = _cell(contact_resistance_ohm)
     return [
-        run_signal("random", temperature_degC=t, seed=TRAIN_SEED + k, duration_s=TRAIN_DURATION_S)
+        run_signal(
+            "random",
+            temperature_degC=t,
+            seed=TRAIN_SEED + k,
+            duration_s=TRAIN_DURATION_S,
+            config=config,
+        )
         for k, t in enumerate(TRAIN_TEMPERATURES_DEGC)
     ]
 
 
-def check_runs() -> dict[str, Any]:
+def check_runs(contact_resistance_ohm: float | None = None) -> dict[str, Any]:
     """The check measurement tables, by name."""
     from nrmm.lab import run_signal
 
+    config = _cell(contact_resistance_ohm)
     return {
-        "random 27.5 °C": run_signal("random", **CHECK_RANDOM),
-        "SoC validation 25 °C": run_signal("soc-validation", **CHECK_SOC),
+        "random 27.5 °C": run_signal("random", **CHECK_RANDOM, config=config),
+        "SoC validation 25 °C": run_signal("soc-validation", **CHECK_SOC, config=config),
     }
 
 
-def stage_lab() -> None:
-    for table in training_runs():
+def stage_lab(contact_resistance_ohm: float | None = None) -> None:
+    for table in training_runs(contact_resistance_ohm):
         print(f"  train: {len(table)} samples", flush=True)
-    for name, table in check_runs().items():
+    for name, table in check_runs(contact_resistance_ohm).items():
         print(f"  check {name}: {len(table)} samples", flush=True)
 
 
-def stage_fit() -> dict[str, Any]:
-    """Fit, check at the plant's step, write the model file and its provenance sidecar."""
+def stage_fit(
+    contact_resistance_ohm: float | None = None, out: str | None = None
+) -> dict[str, Any]:
+    """Fit, check at the plant's step, write the model file and its provenance sidecar (the
+    shipped file unless ``out``)."""
     import json
     import subprocess
     import time
@@ -84,23 +107,26 @@ def stage_fit() -> dict[str, Any]:
     from nrmm.powertrain.lmn_pack import controller_tables
     from nrmm.signals import error_metrics
 
-    train = training_runs()
+    train = training_runs(contact_resistance_ohm)
     cpu = time.process_time()
     model = LmnCellModel(PLANT_LFP, dt_s=0.01, refine_iterations=0).fit(train)
     fit_cpu_s = time.process_time() - cpu
+    cell = _cell(contact_resistance_ohm)
     model.training_["sources"] = [
-        f"virtual LFP cell (nrmm.lab v{LAB_VERSION}), random excitation {t:g} °C, "
+        f"virtual LFP cell (nrmm.lab v{LAB_VERSION}, contact resistance "
+        f"{cell.contact_resistance_ohm * 1e3:g} mΩ), random excitation {t:g} °C, "
         f"{TRAIN_DURATION_S:g} s, seed {TRAIN_SEED + k}"
         for k, t in enumerate(TRAIN_TEMPERATURES_DEGC)
     ]
     checks = {}
-    for name, table in check_runs().items():
+    for name, table in check_runs(contact_resistance_ohm).items():
         measured = table["voltage_V"].to_numpy(float)
         checks[name] = {
             k: float(v) for k, v in error_metrics(measured, streamed_voltage(model, table)).items()
         }
         print(f"  {name}: NRMSE {100 * checks[name]['nrmse']:.2f} %", flush=True)
-    target = ROOT / "src" / "nrmm" / "data" / "cells" / "lfp_virtual_cell_lmn.json"
+    shipped = ROOT / "src" / "nrmm" / "data" / "cells" / "lfp_virtual_cell_lmn.json"
+    target = shipped if out is None else Path(out).resolve()
     target.parent.mkdir(parents=True, exist_ok=True)
     save_model(model, target)
     commit = subprocess.run(
@@ -128,7 +154,7 @@ def stage_fit() -> dict[str, Any]:
     }
     sidecar = target.with_suffix(".provenance.json")
     sidecar.write_text(json.dumps(provenance, indent=2, ensure_ascii=False) + "\n")
-    print(f"  wrote {target.relative_to(ROOT)} and {sidecar.name} (fit {fit_cpu_s:.0f} s CPU)")
+    print(f"  wrote {target} and {sidecar.name} (fit {fit_cpu_s:.0f} s CPU)")
     return {"checks": checks, "mean_nrmse": float(np.mean([c["nrmse"] for c in checks.values()]))}
 
 
@@ -177,11 +203,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stage", choices=("lab", "fit", "all"), default="all")
     parser.add_argument("--force", action="store_true")
+    parser.add_argument(
+        "--contact-resistance-ohm",
+        type=float,
+        default=None,
+        help="the virtual cell's contact resistance (default: the lab's, 2 mΩ); a trial",
+    )
+    parser.add_argument("--out", default=None, help="model file (default: the shipped one)")
     args = parser.parse_args()
     if args.stage in ("lab", "all"):
-        stage_lab()
+        stage_lab(args.contact_resistance_ohm)
     if args.stage in ("fit", "all"):
-        stage_fit()
+        stage_fit(args.contact_resistance_ohm, args.out)
 
 
 if __name__ == "__main__":

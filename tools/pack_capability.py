@@ -20,8 +20,15 @@ itself (SoC 0.5, 25 °C) at its default contact resistance of 2 mΩ and at 0.5 a
 of the cell's drop is the series resistance the lab's cell carries on top of its electrochemistry
 (the floor allows (V_OCV − 550 V / 192) per cell).
 
-Run: ``python tools/pack_capability.py [--lab]`` (4 s; ``--lab`` about 1 min more, cached by
-the lab under ``$NRMM_CACHE``).
+``--cell-model FILE`` (and ``--connection-resistance-ohm R``, the pack's Σ2 connections) puts
+another cell LMN in the LMN pack, e.g. one identified on a virtual cell of another contact
+resistance (``experiments/exp_plant_cell.py --contact-resistance-ohm 0 --out FILE``).
+``--cycle N`` also runs ``hybrid-rule`` and ``ecms`` on reference cycle N on each pack: fuel
+(not SoC-corrected), final SoC, lowest speed, time below the speed floor and outside the
+voltage window.
+
+Run: ``python tools/pack_capability.py [--lab] [--cell-model FILE] [--cycle 1]`` (4 s; ``--lab``
+about 1 min more, cached by the lab under ``$NRMM_CACHE``; ``--cycle`` about 30 s).
 """
 
 from __future__ import annotations
@@ -31,7 +38,9 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
+import functools
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -43,6 +52,7 @@ from nrmm.powertrain.lmn_pack import (
     LmnPack,
     cell_model_of,
     controller_tables,
+    with_connection_resistance,
 )
 from nrmm.simulation import simulate
 
@@ -105,27 +115,83 @@ def _lab_pulses() -> None:
         )
 
 
+def _plants(ecm: PowertrainConfig, lmn: PowertrainConfig) -> dict[str, Any]:
+    """A factory per pack: the ECM pack, and the LMN pack with the controllers' chord at
+    the default C-rate, at 12C and at 23C (about the cell's share of the 200 A limit)."""
+    model = cell_model_of(lmn.battery)
+
+    def lmn_plant(crate: float) -> ParallelHybridPlant:
+        battery = lmn.battery
+        cell = with_connection_resistance(
+            controller_tables(
+                model, ocv_temperature_degC=battery.initial_degC, resistance_crate=crate
+            ),
+            battery.connection_resistance_ohm,
+            battery,
+        )
+        pack = LmnPack(
+            lmn.battery,
+            model,
+            connection_resistance_ohm=lmn.battery.connection_resistance_ohm,
+            controller_cell=cell,
+        )
+        return ParallelHybridPlant(lmn, pack=pack)
+
+    plants: dict[str, Any] = {"ecm": lambda: ParallelHybridPlant(ecm)}
+    for crate in (CONTROLLER_RESISTANCE_CRATE, 12.0, 23.0):
+        plants[f"lmn, controllers' chord at {crate:g}C"] = functools.partial(lmn_plant, crate)
+    return plants
+
+
+def _cycle_runs(number: int, plants: dict[str, Any]) -> None:
+    """``hybrid-rule`` and ``ecms`` on reference cycle ``number`` on each pack."""
+    from nrmm.control import make_strategy
+    from nrmm.cycles import reference_cycle
+
+    print(f"reference cycle {number}")
+    for pack, make_plant in plants.items():
+        for name in ("hybrid-rule", "ecms"):
+            result = simulate(reference_cycle(number), make_strategy(name), make_plant())
+            s, table = result.summary, result.table
+            lowest_rpm = table["speed_rad_s"].min() * 30.0 / np.pi
+            print(
+                f"  {pack:<34} {name:<12} fuel {s['fuel_g']:6.1f} g  ΔSoC "
+                f"{table['soc'].iloc[-1] - table['soc'].iloc[0]:+.4f}  lowest {lowest_rpm:5.0f}"
+                f" rpm  below floor {s['time_speed_below_min_s']:5.2f} s  lowest "
+                f"{table['voltage_V'].min():5.1f} V  stalled {s['stalled']}"
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lab", action="store_true", help="also pulse the virtual cell itself")
+    parser.add_argument("--cell-model", default="", help="the LMN pack's cell model file")
+    parser.add_argument("--connection-resistance-ohm", type=float, default=0.0)
+    parser.add_argument("--cycle", type=int, default=None, help="also run reference cycle N")
     args = parser.parse_args()
     base = PowertrainConfig()
     ecm = replace(base, battery=replace(base.battery, pack_model="ecm"))
-    lmn = replace(base, battery=replace(base.battery, pack_model="lmn"))
+    lmn = replace(
+        base,
+        battery=replace(
+            base.battery,
+            pack_model="lmn",
+            cell_model_file=args.cell_model,
+            connection_resistance_ohm=args.connection_resistance_ohm,
+        ),
+    )
     print("plant pack: voltage after 1 s from rest at SoC 0.5, 25 °C; current at the floor")
-    for name, config in (("ecm (built-in tables)", ecm), ("lmn (shipped cell model)", lmn)):
+    lmn_name = f"lmn ({args.cell_model or 'shipped cell model'})"
+    for name, config in (("ecm (built-in tables)", ecm), (lmn_name, lmn)):
         plant = ParallelHybridPlant(config)
         volts = "  ".join(f"{i:.0f} A: {_pulse_voltage(plant, i):5.1f} V" for i in CURRENTS_A)
         print(f"  {name:<26} {volts}  floor at {-_floor_current(plant):5.1f} A")
     print("ECMS on 30 kW -> 230 kW within 0.5 s (engine 215 kW)")
-    _report("ecm", ParallelHybridPlant(ecm))
-    model = cell_model_of(lmn.battery)
-    for crate in (CONTROLLER_RESISTANCE_CRATE, 12.0, 23.0):
-        cell = controller_tables(
-            model, ocv_temperature_degC=lmn.battery.initial_degC, resistance_crate=crate
-        )
-        pack = LmnPack(lmn.battery, model, controller_cell=cell)
-        _report(f"lmn, controllers' chord at {crate:g}C", ParallelHybridPlant(lmn, pack=pack))
+    plants = _plants(ecm, lmn)
+    for name, make_plant in plants.items():
+        _report(name, make_plant())
+    if args.cycle is not None:
+        _cycle_runs(args.cycle, plants)
     if args.lab:
         _lab_pulses()
 

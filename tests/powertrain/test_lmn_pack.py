@@ -232,6 +232,11 @@ def test_connection_resistance_adds_r_i_to_the_voltage(model):
     with_r = LmnPack(params, model, connection_resistance_ohm=0.05)
     state = plain.initial_state()
     assert with_r.voltage_V(state, -80.0) == pytest.approx(plain.voltage_V(state, -80.0) - 4.0)
+    # the controllers know the connections too: their V_0 + R I drops by the same R_conn I
+    controllers = with_r.controller_pack, plain.controller_pack
+    v = [pack.voltage_V(pack.initial_state(), -80.0) for pack in controllers]
+    assert v[0] == pytest.approx(v[1] - 4.0, rel=1e-12)
+    assert "connection resistance 0.05" in with_r.cell.source
 
 
 def test_a_foreign_state_restarts_the_cells_at_rest(model):

@@ -48,6 +48,7 @@ that (its ``pack_model``).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -173,6 +174,23 @@ def controller_tables(
 _SNAPSHOT_FIELDS = ("soc", "temperature_degC", "hysteresis", "lowpass_A")
 
 
+def with_connection_resistance(
+    cell: CellTables, connection_resistance_ohm: float, battery: BatteryParameters
+) -> CellTables:
+    """``cell`` with the pack's connection resistance (Σ2, eq. 2.27) folded into every R entry
+    as its per-cell share ``R_conn n_p / n_s``, so that the controllers' ``n_s (V_0 + R I / n_p)``
+    carries the ``R_conn I`` the plant has: a known part of the pack, not a mismatch."""
+    if connection_resistance_ohm == 0.0:
+        return cell
+    share = connection_resistance_ohm * battery.n_parallel / battery.n_series
+    return dataclasses.replace(
+        cell,
+        resistance_ohm=tuple(tuple(r + share for r in row) for row in cell.resistance_ohm),
+        source=f"{cell.source}; plus the pack's connection resistance "
+        f"{connection_resistance_ohm:g} Ω",
+    )
+
+
 class LmnPack:
     """Pack of LMN cells in the plant (see the module notes).
 
@@ -224,8 +242,10 @@ class LmnPack:
             )
         self.connection_resistance_ohm = float(connection_resistance_ohm)
         if controller_cell is None:
-            controller_cell = controller_tables(
-                self.cell_model, ocv_temperature_degC=p.initial_degC
+            controller_cell = with_connection_resistance(
+                controller_tables(self.cell_model, ocv_temperature_degC=p.initial_degC),
+                self.connection_resistance_ohm,
+                p,
             )
         self.cell = controller_cell
         self.controller_pack = EquivalentCircuitPack(p, controller_cell)

@@ -189,13 +189,19 @@ def cell_tables_of(battery: Any) -> Any:
     ``cell_resistance_file``, or the default LFP tables
     (:data:`nrmm.powertrain.pack.LFP_CELL_TABLES`) when both are empty; with ``pack_model =
     "lmn"`` the V0/R tables extracted from the cell model file
-    (:func:`nrmm.powertrain.lmn_pack.controller_tables`)."""
+    (:func:`nrmm.powertrain.lmn_pack.controller_tables`), the pack's connection resistance
+    folded in (:func:`nrmm.powertrain.lmn_pack.with_connection_resistance`)."""
     from nrmm.powertrain.pack import LFP_CELL_TABLES, CellTables
 
     if getattr(battery, "pack_model", "ecm") == "lmn":
-        from nrmm.powertrain.lmn_pack import cell_model_of, controller_tables
+        from nrmm.powertrain.lmn_pack import (
+            cell_model_of,
+            controller_tables,
+            with_connection_resistance,
+        )
 
-        return controller_tables(cell_model_of(battery), ocv_temperature_degC=battery.initial_degC)
+        cell = controller_tables(cell_model_of(battery), ocv_temperature_degC=battery.initial_degC)
+        return with_connection_resistance(cell, battery.connection_resistance_ohm, battery)
     ocv_ref, r_ref = battery.cell_ocv_file, battery.cell_resistance_file
     if not ocv_ref and not r_ref:
         return LFP_CELL_TABLES
