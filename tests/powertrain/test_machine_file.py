@@ -164,6 +164,11 @@ def test_cell_tables_of_an_identified_lmn_run_the_ecm_pack_on_that_cell(tmp_path
     assert cell_tables_of(config.battery).ocv_V == controller_tables(model).ocv_V
     assert run([*argv, "--out", str(tmp_path / "tables")]) == 2  # nothing overwritten
     assert "cell_ocv.csv exists" in capsys.readouterr().err
+    low, high = model.network_.scalers["temperature_degC"]
+    hot = tmp_path / "hot"
+    assert run([*argv, "--out", str(hot), "--temperature-degC", str(high + 5.0)]) == 2
+    err = capsys.readouterr().err
+    assert f"{low:.1f}..{high:.1f} °C" in err and not hot.exists()
 
 
 def test_cell_tables_refuse_a_model_that_is_not_an_lmn(tmp_path, capsys):

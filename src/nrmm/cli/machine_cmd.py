@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Any
 
 from nrmm.cli.common import command, emit
@@ -105,6 +106,7 @@ def run_cell_tables(args: argparse.Namespace) -> int:
             "expected a model of an LMN structure (nrmm battery identify --structure gamma*, "
             "panasonic18650pf*)",
         )
+    _check_temperature(model, args.temperature_degC, args.model)
     try:
         cell = controller_tables(model, ocv_temperature_degC=args.temperature_degC)
     except ValueError as err:
@@ -124,6 +126,18 @@ def run_cell_tables(args: argparse.Namespace) -> int:
 
 
 _TABLE_NAMES = ("cell_ocv.csv", "cell_resistance.csv")
+
+
+def _check_temperature(model: Any, temperature_degC: float, reference: str) -> None:
+    """The V0 table's temperature inside the model's training range (outside it the network
+    extrapolates)."""
+    low, high = model.network_.scalers.get("temperature_degC", (-math.inf, math.inf))
+    if not low <= temperature_degC <= high:
+        raise CliError(
+            f"--temperature-degC {temperature_degC:g}",
+            f"outside the training temperature range of {reference} ({low:.1f}..{high:.1f} °C)",
+            "expected a temperature the model was fitted at",
+        )
 
 
 @command
