@@ -14,10 +14,12 @@ Fits of ``gamma5-lowpass`` at an equal budget (ten runs of 2000 s at 12.5..35 °
 
 Reported: the V0 errors at 15 / 25 / 35 °C (``_lmn_lab.ocv_check``, as the results page) and the
 free-run NRMSE on a SoC validation signal at 22.5 °C, seed 1, which no results page reports.
-The V0 errors are against the virtual cell's true OCV, not a validation file.
+The V0 errors are against the virtual cell's true OCV, not a validation file. ``--seed-base``
+draws other excitations for the runs with rests (the check that a design, not a realisation,
+made the difference).
 
-Run: ``NRMM_CACHE=.cache/nrmm-lab python tools/v0_rest_trial.py`` (lab runs cached; a fit of
-about 1 min CPU per variant).
+Run: ``NRMM_CACHE=.cache/nrmm-lab python tools/v0_rest_trial.py [--seed-base 700]
+[--variants 0 2]`` (lab runs cached; a fit of about 1 min CPU per variant).
 """
 
 from __future__ import annotations
@@ -49,10 +51,10 @@ VARIANTS = (  # (name, temperatures with rests, rest length in s)
 )
 
 
-def rest_run(temperature_degC: float, rest_s: float) -> object:
+def rest_run(temperature_degC: float, rest_s: float, seed_base: int = 700) -> object:
     """The random excitation with a rest of ``rest_s`` after every EVERY_S of it, RUN_S in all."""
     excitation_s = RUN_S * EVERY_S / (EVERY_S + rest_s)
-    seed = 700 + LAB_TEMPS.index(temperature_degC)
+    seed = seed_base + LAB_TEMPS.index(temperature_degC)
     base = random_excitation(duration_s=round(excitation_s, 2), seed=seed)
     every, rest = round(EVERY_S / base.dt_s), np.zeros(round(rest_s / base.dt_s))
     pieces = []
@@ -75,15 +77,25 @@ def fit(runs: list) -> tuple[LmnCellModel, float]:
 
 
 def main() -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed-base", type=int, default=700, help="seeds of the runs with rests")
+    parser.add_argument(
+        "--variants", type=int, nargs="+", default=None, help="indices into VARIANTS (all)"
+    )
+    args = parser.parse_args()
     standard = lab_training_runs()
     validation = run_signal("soc-validation", 22.5, seed=1)
     measured = validation["voltage_V"].to_numpy(float)
     print(f"V0 MAE (mV) at {' / '.join(f'{t:g}' for t in OCV_TEMPS)} °C; NRMSE on the SoC "
           "validation at 22.5 °C, seed 1")  # fmt: skip
-    for name, temps, rest_s in VARIANTS:
+    for index, (name, temps, rest_s) in enumerate(VARIANTS):
+        if args.variants is not None and index not in args.variants:
+            continue
         runs = list(standard)
         for t in temps:
-            runs[LAB_TEMPS.index(t)] = rest_run(t, rest_s)
+            runs[LAB_TEMPS.index(t)] = rest_run(t, rest_s, args.seed_base)
         model, cpu_s = fit(runs)
         mae = ocv_check(model)["mae_mV"]
         nrmse = error_metrics(measured, model.simulate(validation))["nrmse"]
