@@ -23,12 +23,14 @@ of the cell's drop is the series resistance the lab's cell carries on top of its
 ``--cell-model FILE`` (and ``--connection-resistance-ohm R``, the pack's Σ2 connections) puts
 another cell LMN in the LMN pack, e.g. one identified on a virtual cell of another contact
 resistance (``experiments/exp_plant_cell.py --contact-resistance-ohm 0 --out FILE``).
-``--cycle N`` also runs ``hybrid-rule`` and ``ecms`` on reference cycle N on each pack: fuel
-(not SoC-corrected), final SoC, lowest speed, time below the speed floor and outside the
-voltage window.
+``--cycle reference-N TYPE:SEED ...`` also runs ``hybrid-rule`` and ``ecms`` on reference
+cycles or generated ones (90 s of ``nrmm.cycles.generate_cycle``; seeds 21 and 22 are the
+economic master's training cycles) on each pack: fuel (not SoC-corrected), ΔSoC, lowest speed,
+time below the speed floor, lowest voltage.
 
-Run: ``python tools/pack_capability.py [--lab] [--cell-model FILE] [--cycle 1]`` (4 s; ``--lab``
-about 1 min more, cached by the lab under ``$NRMM_CACHE``; ``--cycle`` about 30 s).
+Run: ``python tools/pack_capability.py [--lab] [--cell-model FILE] [--cycle reference-1]``
+(4 s; ``--lab`` about 1 min more, cached by the lab under ``$NRMM_CACHE``; ``--cycle`` about
+30 s per cycle).
 """
 
 from __future__ import annotations
@@ -143,15 +145,25 @@ def _plants(ecm: PowertrainConfig, lmn: PowertrainConfig) -> dict[str, Any]:
     return plants
 
 
-def _cycle_runs(number: int, plants: dict[str, Any]) -> None:
-    """``hybrid-rule`` and ``ecms`` on reference cycle ``number`` on each pack."""
-    from nrmm.control import make_strategy
-    from nrmm.cycles import reference_cycle
+def _duty_cycle(name: str) -> pd.DataFrame:
+    """``reference-N`` or a generated ``TYPE:SEED`` (90 s, as the economic master's tuning)."""
+    from nrmm.cycles import generate_cycle, reference_cycle
 
-    print(f"reference cycle {number}")
+    if name.startswith("reference-"):
+        return reference_cycle(int(name.removeprefix("reference-")))
+    kind, seed = name.split(":")
+    return generate_cycle(kind, 90.0, seed=int(seed))
+
+
+def _cycle_runs(cycle_name: str, plants: dict[str, Any]) -> None:
+    """``hybrid-rule`` and ``ecms`` on the duty cycle ``cycle_name`` on each pack."""
+    from nrmm.control import make_strategy
+
+    cycle = _duty_cycle(cycle_name)
+    print(f"duty cycle {cycle_name}")
     for pack, make_plant in plants.items():
         for name in ("hybrid-rule", "ecms"):
-            result = simulate(reference_cycle(number), make_strategy(name), make_plant())
+            result = simulate(cycle, make_strategy(name), make_plant())
             s, table = result.summary, result.table
             lowest_rpm = table["speed_rad_s"].min() * 30.0 / np.pi
             print(
@@ -167,7 +179,12 @@ def main() -> None:
     parser.add_argument("--lab", action="store_true", help="also pulse the virtual cell itself")
     parser.add_argument("--cell-model", default="", help="the LMN pack's cell model file")
     parser.add_argument("--connection-resistance-ohm", type=float, default=0.0)
-    parser.add_argument("--cycle", type=int, default=None, help="also run reference cycle N")
+    parser.add_argument(
+        "--cycle",
+        nargs="+",
+        default=(),
+        help="also run these duty cycles: reference-N or a generated TYPE:SEED (e.g. y:21)",
+    )
     args = parser.parse_args()
     base = PowertrainConfig()
     ecm = replace(base, battery=replace(base.battery, pack_model="ecm"))
@@ -190,8 +207,8 @@ def main() -> None:
     plants = _plants(ecm, lmn)
     for name, make_plant in plants.items():
         _report(name, make_plant())
-    if args.cycle is not None:
-        _cycle_runs(args.cycle, plants)
+    for cycle_name in args.cycle:
+        _cycle_runs(cycle_name, plants)
     if args.lab:
         _lab_pulses()
 
