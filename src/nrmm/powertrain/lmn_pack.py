@@ -73,6 +73,7 @@ __all__ = [
     "cell_model_of",
     "controller_tables",
     "load_cell_model",
+    "with_connection_resistance",
 ]
 
 DEFAULT_CELL_MODEL = "nrmm:cells/lfp_virtual_cell_lmn.json"

@@ -42,10 +42,12 @@ __all__ = [
     "MAP_SCHEMAS",
     "PACKAGE_PREFIX",
     "MapSchema",
+    "cell_table_frames",
     "cell_tables_of",
     "check_map_files",
     "read_map_file",
     "resolve_reference",
+    "write_cell_table_files",
 ]
 
 PACKAGE_PREFIX = "nrmm:"
