@@ -10,7 +10,9 @@ Fits of ``gamma5-lowpass`` at an equal budget (ten runs of 2000 s at 12.5..35 °
 * ``random``: the Table 3.3 analog's training runs (the lab's random excitation, seeds 100..109);
 * ``rests at T, r s per 150 s``: the same, but at the temperatures T the run is replaced by one
   of equal length whose random excitation (seed 700 + the temperature's index) is interrupted
-  every 150 s by a rest of r s (2000 s in all: the excitation is shortened to make room).
+  every 150 s by a rest of r s (2000 s in all: the excitation is shortened to make room);
+* ``random, --seed-base seeds``: the Table 3.3 analog's runs drawn with other seeds (how much
+  the realisation alone moves the V0 errors).
 
 Reported: the V0 errors at 15 / 25 / 35 °C (``_lmn_lab.ocv_check``, as the results page) and the
 free-run NRMSE on a SoC validation signal at 22.5 °C, seed 1, which no results page reports.
@@ -48,13 +50,16 @@ VARIANTS = (  # (name, temperatures with rests, rest length in s)
     ("rests at 15/25/35 °C, 50 s", (15.0, 25.0, 35.0), 50.0),
     ("rests at all ten, 50 s", LAB_TEMPS, 50.0),
     ("rests at all ten, 25 s", LAB_TEMPS, 25.0),
+    ("random, --seed-base seeds", LAB_TEMPS, 0.0),  # the realisation alone, no rests
 )
 
 
 def rest_run(temperature_degC: float, rest_s: float, seed_base: int = 700) -> object:
     """The random excitation with a rest of ``rest_s`` after every EVERY_S of it, RUN_S in all."""
-    excitation_s = RUN_S * EVERY_S / (EVERY_S + rest_s)
     seed = seed_base + LAB_TEMPS.index(temperature_degC)
+    if rest_s == 0.0:  # the lab's random run, as the Table 3.3 analog's but of other seeds
+        return run_signal("random", temperature_degC, seed, duration_s=RUN_S)
+    excitation_s = RUN_S * EVERY_S / (EVERY_S + rest_s)
     base = random_excitation(duration_s=round(excitation_s, 2), seed=seed)
     every, rest = round(EVERY_S / base.dt_s), np.zeros(round(rest_s / base.dt_s))
     pieces = []
