@@ -20,8 +20,10 @@ The V0 errors are against the virtual cell's true OCV, not a validation file. ``
 draws other excitations for the runs with rests (the check that a design, not a realisation,
 made the difference).
 
+``--structure gamma5`` fits the dissertation's Γ5 instead.
+
 Run: ``NRMM_CACHE=.cache/nrmm-lab python tools/v0_rest_trial.py [--seed-base 700]
-[--variants 0 2]`` (lab runs cached; a fit of about 1 min CPU per variant).
+[--variants 0 2] [--structure gamma5]`` (lab runs cached; a fit of about 1 min CPU per variant).
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ import numpy as np
 from _lmn_lab import LAB_TEMPS, OCV_TEMPS, lab_training_runs, ocv_check
 
 from nrmm.battery.models.cell import LmnCellModel
-from nrmm.battery.models.structures import GAMMA5_LOWPASS
+from nrmm.battery.models.structures import GAMMA5, GAMMA5_LOWPASS
 from nrmm.lab import run_signal
 from nrmm.lab.excitation import Signal, random_excitation
 from nrmm.signals import error_metrics
@@ -75,9 +77,14 @@ def rest_run(temperature_degC: float, rest_s: float, seed_base: int = 700) -> ob
     return run_signal("random-rests", temperature_degC, seed, signal=signal)
 
 
-def fit(runs: list) -> tuple[LmnCellModel, float]:
+STRUCTURES = {"gamma5-lowpass": GAMMA5_LOWPASS, "gamma5": GAMMA5}
+
+
+def fit(runs: list, structure: str = "gamma5-lowpass") -> tuple[LmnCellModel, float]:
     cpu = time.process_time()
-    model = LmnCellModel(GAMMA5_LOWPASS, dt_s=0.01, relaxation_time_constant_s=TAU_S).fit(runs)
+    model = LmnCellModel(STRUCTURES[structure], dt_s=0.01, relaxation_time_constant_s=TAU_S).fit(
+        runs
+    )
     return model, time.process_time() - cpu
 
 
@@ -86,6 +93,7 @@ def main() -> None:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed-base", type=int, default=700, help="seeds of the runs with rests")
+    parser.add_argument("--structure", choices=tuple(STRUCTURES), default="gamma5-lowpass")
     parser.add_argument(
         "--variants", type=int, nargs="+", default=None, help="indices into VARIANTS (all)"
     )
@@ -101,7 +109,7 @@ def main() -> None:
         runs = list(standard)
         for t in temps:
             runs[LAB_TEMPS.index(t)] = rest_run(t, rest_s, args.seed_base)
-        model, cpu_s = fit(runs)
+        model, cpu_s = fit(runs, args.structure)
         mae = ocv_check(model)["mae_mV"]
         nrmse = error_metrics(measured, model.simulate(validation))["nrmse"]
         parts = "; ".join(
