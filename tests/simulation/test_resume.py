@@ -68,6 +68,18 @@ def test_a_resumed_run_repeats_the_uninterrupted_one_exactly(pack):
         assert resumed.summary[key] == pytest.approx(whole.summary[key], rel=0, abs=0), key
 
 
+def test_records_of_lmn_cells_are_refused_by_a_plant_without_them():
+    cycle = reference_cycle(1).iloc[:200]
+    stop = Interrupt(after=1)
+    with pytest.raises(KeyboardInterrupt):
+        simulate(cycle, make_strategy("hybrid-rule"), _lmn_plant(), 2, on_repetition=stop)
+    assert stop.records[0].end_pack is not None  # the LMN cells were recorded
+    with pytest.raises(ValueError, match=r"recorded the cells of an LMN pack; this plant"):
+        simulate(
+            cycle, make_strategy("hybrid-rule"), ParallelHybridPlant(), 2, finished=stop.records
+        )
+
+
 def _run(argv):
     parser = argparse.ArgumentParser(prog="nrmm")
     sub = parser.add_subparsers(dest="command")
