@@ -60,7 +60,8 @@ def _add_cell_tables_parser(sub: Any) -> None:
         description=(
             "Extract V0(SoC) and R_int(SoC, T) from a cell LMN (nrmm battery identify) as the "
             "controllers of the LMN pack get them (section 2.4: V0 the mean of both hysteresis "
-            "branches, R_int the steady-state chord to 6.3C) and write them as the machine "
+            "branches, R_int the steady-state chord at the controllers' C-rate, "
+            "nrmm.powertrain.lmn_pack.CONTROLLER_RESISTANCE_CRATE) and write them as the machine "
             'file\'s cell_ocv_file and cell_resistance_file. With pack_model = "ecm" the plant '
             'then runs the series-resistance pack of your cell; with pack_model = "lmn" name '
             "the model file itself as cell_model_file instead."
