@@ -17,6 +17,11 @@ check random 20/30 °C and a step profile at 25 °C), adding step profiles with 
 35 °C (1.8·10⁶ samples each) took the step profile's NRMSE from 5.67 % to 3.76 % but the random
 runs' from 2.95/2.66 % to 4.56/4.66 %; the plant sees load cycles, which are the random kind.
 
+The cell without the lab sample's contact resistance (the bench's 2 mΩ of clamps and leads):
+in the pack the cells are welded into modules and the connections are the module model's
+``connection_resistance_ohm`` (Σ2, eq. 2.27). With the sample's 2 mΩ the 192S2P pack met its
+550 V floor at 126 A instead of its 200 A limit (`python tools/pack_capability.py --lab`).
+
 Run: ``NRMM_CACHE=.cache/nrmm-lab python experiments/exp_plant_cell.py [--stage lab|fit|all]``
 (``--contact-resistance-ohm R --out FILE``: the same on a virtual cell of another contact
 resistance, into another file, for a trial).
@@ -44,12 +49,15 @@ CHECK_SOC = {
 }
 
 
+PLANT_CONTACT_RESISTANCE_OHM = 0.0  # the bare cell: the pack's connections are in Σ2
+
+
 def _cell(contact_resistance_ohm: float | None) -> Any:
-    """The virtual cell: the lab's default, or with another contact resistance."""
+    """The virtual cell with the plant cell's contact resistance, or another one."""
     from nrmm.lab.cell import LfpCellConfig
 
     if contact_resistance_ohm is None:
-        return LfpCellConfig()
+        contact_resistance_ohm = PLANT_CONTACT_RESISTANCE_OHM
     return LfpCellConfig(contact_resistance_ohm=contact_resistance_ohm)
 
 
@@ -104,7 +112,8 @@ def stage_fit(
     from nrmm.battery.models.io import save_model
     from nrmm.battery.models.structures import PLANT_LFP
     from nrmm.lab.runs import LAB_VERSION
-    from nrmm.powertrain.lmn_pack import controller_tables
+    from nrmm.powertrain.lmn_pack import pack_controller_tables
+    from nrmm.powertrain.parameters import BatteryParameters
     from nrmm.signals import error_metrics
 
     train = training_runs(contact_resistance_ohm)
@@ -149,7 +158,7 @@ def stage_fit(
         "capacity_Ah": model.capacity_Ah_,
         "soc_range": list(model.network_.scalers["soc_counted"]),
         "temperature_range_degC": list(model.network_.scalers["temperature_degC"]),
-        "controller_tables": controller_tables(model).source,
+        "controller_tables": pack_controller_tables(model, BatteryParameters(), 0.0).source,
         "v0_against_true_ocv_25degC_soc_0.2_0.8_mV": v0_against_true_ocv(model),
     }
     sidecar = target.with_suffix(".provenance.json")
@@ -165,12 +174,13 @@ def v0_against_true_ocv(model: Any) -> dict[str, float]:
 
     from nrmm.battery.models.interpret import lookup_tables
     from nrmm.lab import true_ocv
-    from nrmm.powertrain.lmn_pack import controller_tables
+    from nrmm.powertrain.lmn_pack import pack_controller_tables
+    from nrmm.powertrain.parameters import BatteryParameters
 
     soc = np.arange(0.2, 0.801, 0.05)
     true = true_ocv(soc, model.capacity_Ah_)
     v0 = np.asarray(lookup_tables(model, soc, (25.0,))["v0_V"])[:, 0]
-    tables = controller_tables(model)
+    tables = pack_controller_tables(model, BatteryParameters(), 0.0)
     table = np.interp(soc, tables.soc, tables.ocv_V)
     return {
         "model_v0_mean": float(1e3 * np.mean(np.abs(v0 - true))),
@@ -207,7 +217,7 @@ def main() -> None:
         "--contact-resistance-ohm",
         type=float,
         default=None,
-        help="the virtual cell's contact resistance (default: the lab's, 2 mΩ); a trial",
+        help="the virtual cell's contact resistance (default 0: the bare cell); a trial",
     )
     parser.add_argument("--out", default=None, help="model file (default: the shipped one)")
     args = parser.parse_args()

@@ -1,10 +1,11 @@
 """Experiment: the LMN plant pack against the series-resistance pack on the reference cycles.
 
 For reference cycles 1 and 3, strategies ``hybrid-rule`` and ``hybrid-mpc``, and three packs:
-``ecm`` (the default series-resistance pack, the controllers' own model), ``ecm-lmn-tables``
-(the same series-resistance pack on the V0/R tables extracted from the shipped virtual-cell
-LMN: that cell without mismatch) and ``lmn`` (the LMN in the plant, its extracted tables in the
-controllers: the mismatch): ``nrmm simulate`` in this process, one repetition,
+``ecm`` (the series-resistance pack of the built-in tables, the controllers' own model),
+``ecm-lmn-tables`` (the same series-resistance pack on the V0/R tables extracted from the shipped
+virtual-cell LMN: that cell without mismatch) and ``lmn`` (the default: the LMN in the plant,
+its extracted tables in the controllers, the mismatch): ``nrmm simulate`` in this process, one
+repetition, the EMS on the true SoC (``--soc-source true``: the packs, not the BMS, compared),
 then fuel, final SoC, the time outside the SoC/current/voltage limits and beyond the pack's
 power, the hottest cell, the largest current, the voltage range, how far the controllers'
 model (``V_0 + R I``) is off the plant's voltage, and wall and CPU seconds per simulated
@@ -45,16 +46,23 @@ PACKS = ("ecm", "ecm-lmn-tables", "lmn")
 def lmn_tables_machine() -> Path:
     """A machine file whose ECM pack runs on the shipped LMN's extracted tables (as CSV): the
     same cell as the ``lmn`` pack, without the plant-model mismatch."""
-    from nrmm.powertrain.lmn_pack import DEFAULT_CELL_MODEL, controller_tables, load_cell_model
+    from nrmm.powertrain.lmn_pack import (
+        DEFAULT_CELL_MODEL,
+        load_cell_model,
+        pack_controller_tables,
+    )
     from nrmm.powertrain.map_files import write_cell_table_files
+    from nrmm.powertrain.parameters import BatteryParameters
 
-    cell = controller_tables(load_cell_model(DEFAULT_CELL_MODEL))
+    # without the connections: the ECM pack folds the machine's connection resistance in itself
+    cell = pack_controller_tables(load_cell_model(DEFAULT_CELL_MODEL), BatteryParameters(), 0.0)
     folder = OUT / "lmn_tables"
     folder.mkdir(parents=True, exist_ok=True)
     write_cell_table_files(cell, folder / "ocv.csv", folder / "resistance.csv")
     machine = folder / "machine.toml"
     machine.write_text(
-        '[battery]\ncell_ocv_file = "ocv.csv"\ncell_resistance_file = "resistance.csv"\n'
+        '[battery]\npack_model = "ecm"\ncell_ocv_file = "ocv.csv"\n'
+        'cell_resistance_file = "resistance.csv"\n'
     )
     return machine
 
@@ -71,7 +79,7 @@ def run_one(cycle: int, strategy: str, pack: str) -> dict:
         args += ["--machine", str(lmn_tables_machine())]
     else:
         args += ["--pack", pack]
-    args += ["--out", str(folder), "--json"]
+    args += ["--soc-source", "true", "--out", str(folder), "--json"]
     text = io.StringIO()
     cpu = time.process_time()
     with contextlib.redirect_stdout(text):

@@ -9,8 +9,8 @@ the shipped cell model:
 * ECMS (with its speed-floor recovery) on a synthetic load step beyond the engine: 30 kW, then
   within 0.5 s 230 kW for 14.5 s (the engine is rated 215 kW): stalled or not, the lowest speed,
   the largest discharge current, the lowest voltage; for the LMN pack also with the controllers'
-  resistance chord at other C-rates than the default
-  (:data:`nrmm.powertrain.lmn_pack.CONTROLLER_RESISTANCE_CRATE`).
+  resistance chord at other C-rates than the default (the cell's share of the current limit,
+  :func:`nrmm.powertrain.lmn_pack.limit_crate`).
 
 A synthetic step, not a reference cycle: it asks whether the battery can carry the shaft through
 a load the engine cannot, which is what the ISG's 120 kW and the 200 A limit are sized for.
@@ -20,9 +20,10 @@ itself (SoC 0.5, 25 °C) at its default contact resistance of 2 mΩ and at 0.5 a
 of the cell's drop is the series resistance the lab's cell carries on top of its electrochemistry
 (the floor allows (V_OCV − 550 V / 192) per cell).
 
-``--cell-model FILE`` (and ``--connection-resistance-ohm R``, the pack's Σ2 connections) puts
-another cell LMN in the LMN pack, e.g. one identified on a virtual cell of another contact
-resistance (``experiments/exp_plant_cell.py --contact-resistance-ohm 0 --out FILE``).
+``--cell-model FILE`` (and ``--connection-resistance-ohm R``, the pack's Σ2 connections; default
+the machine's) puts another cell LMN in the LMN pack, e.g. one identified on a virtual cell of
+another contact resistance (``experiments/exp_plant_cell.py --contact-resistance-ohm 0.002 --out
+FILE``).
 ``--cycle reference-N TYPE:SEED ...`` also runs ``hybrid-rule`` and ``ecms`` on reference
 cycles or generated ones (90 s of ``nrmm.cycles.generate_cycle``; seeds 21 and 22 are the
 economic master's training cycles) on each pack: fuel (not SoC-corrected), ΔSoC, lowest speed,
@@ -50,11 +51,10 @@ import pandas as pd
 from nrmm.control.strategies.ecms import EcmsStrategy
 from nrmm.powertrain import ParallelHybridPlant, PowertrainConfig
 from nrmm.powertrain.lmn_pack import (
-    CONTROLLER_RESISTANCE_CRATE,
     LmnPack,
     cell_model_of,
     controller_tables,
-    with_connection_resistance,
+    limit_crate,
 )
 from nrmm.simulation import simulate
 
@@ -119,29 +119,27 @@ def _lab_pulses() -> None:
 
 def _plants(ecm: PowertrainConfig, lmn: PowertrainConfig) -> dict[str, Any]:
     """A factory per pack: the ECM pack, and the LMN pack with the controllers' chord at
-    the default C-rate, at 12C and at 23C (about the cell's share of the 200 A limit)."""
+    the default C-rate (the cell's share of the current limit), at 6.3C and at 12C."""
     model = cell_model_of(lmn.battery)
+    battery = lmn.battery
 
     def lmn_plant(crate: float) -> ParallelHybridPlant:
-        battery = lmn.battery
-        cell = with_connection_resistance(
-            controller_tables(
-                model, ocv_temperature_degC=battery.initial_degC, resistance_crate=crate
-            ),
-            battery.connection_resistance_ohm,
-            battery,
+        cell = controller_tables(
+            model, ocv_temperature_degC=battery.initial_degC, resistance_crate=crate
+        ).with_connection_resistance(
+            battery.connection_resistance_ohm, battery.n_series, battery.n_parallel
         )
         pack = LmnPack(
-            lmn.battery,
+            battery,
             model,
-            connection_resistance_ohm=lmn.battery.connection_resistance_ohm,
+            connection_resistance_ohm=battery.connection_resistance_ohm,
             controller_cell=cell,
         )
         return ParallelHybridPlant(lmn, pack=pack)
 
     plants: dict[str, Any] = {"ecm": lambda: ParallelHybridPlant(ecm)}
-    for crate in (CONTROLLER_RESISTANCE_CRATE, 12.0, 23.0):
-        plants[f"lmn, controllers' chord at {crate:g}C"] = functools.partial(lmn_plant, crate)
+    for crate in (limit_crate(battery, model), 6.3, 12.0):
+        plants[f"lmn, controllers' chord at {crate:.3g}C"] = functools.partial(lmn_plant, crate)
     return plants
 
 
@@ -178,7 +176,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lab", action="store_true", help="also pulse the virtual cell itself")
     parser.add_argument("--cell-model", default="", help="the LMN pack's cell model file")
-    parser.add_argument("--connection-resistance-ohm", type=float, default=0.0)
+    parser.add_argument("--connection-resistance-ohm", type=float, default=None)
     parser.add_argument(
         "--cycle",
         nargs="+",
@@ -194,7 +192,9 @@ def main() -> None:
             base.battery,
             pack_model="lmn",
             cell_model_file=args.cell_model,
-            connection_resistance_ohm=args.connection_resistance_ohm,
+            connection_resistance_ohm=base.battery.connection_resistance_ohm
+            if args.connection_resistance_ohm is None
+            else args.connection_resistance_ohm,
         ),
     )
     print("plant pack: voltage after 1 s from rest at SoC 0.5, 25 °C; current at the floor")

@@ -19,11 +19,14 @@ from nrmm.control.strategies.ecms import EcmsStrategy
 from nrmm.cycles import generate_cycle, reference_cycle
 from nrmm.powertrain import ConventionalPlant, PackState, ParallelHybridPlant
 from nrmm.simulation import ConventionalStrategy, simulate
+from tests.conftest import ecm_plant
 
 
 @pytest.fixture(scope="module")
 def plant():
-    return ParallelHybridPlant()
+    # the ECM pack: the DP's battery model is the plant's, so its optimum is the plant's too
+    # (on the LMN pack it is the optimum of the controllers' tables, not a bound on the plant)
+    return ecm_plant()
 
 
 @pytest.fixture(scope="module")

@@ -96,23 +96,27 @@ def test_persistence_rides_through_the_first_load_peak_of_reference_cycles(numbe
 
 
 @pytest.mark.slow
-def test_ecms_holds_the_floor_under_a_load_beyond_the_engine():
+@pytest.mark.parametrize(("pack", "held_rpm"), [("ecm", 940.0), ("lmn", 880.0)])
+def test_ecms_holds_the_floor_under_a_load_beyond_the_engine(pack, held_rpm):
     # 30 kW, then a ramp within 0.5 s to 230 kW (beyond the engine's 215 kW): the phlegmatised
     # engine lags and the speed sinks; without the protection ECMS lets it fall far below the
-    # floor (1000 rpm at this load), with it the ISG holds the shaft near the floor
+    # floor (1000 rpm at this load) or stalls, with it the ISG holds the shaft near the floor.
+    # The LMN pack sags below its controllers' tables at its current limit, so less is held.
+    from dataclasses import replace
+
     from nrmm.control.strategies.ecms import EcmsStrategy
-    from nrmm.powertrain import ParallelHybridPlant
+    from nrmm.powertrain import ParallelHybridPlant, PowertrainConfig
     from nrmm.simulation import simulate
 
     t = np.arange(0.0, 20.0, 0.01)
     load = np.interp(t, [0.0, 5.0, 5.5, 20.0], [30e3, 30e3, 230e3, 230e3])
     cycle = pd.DataFrame({"time_s": t, "load_power_W": load, "accelerator": np.full_like(t, 0.8)})
-    plant = ParallelHybridPlant()
-    lowest = {}
-    for recovery in (None, 0.5):
-        result = simulate(cycle, EcmsStrategy(floor_recovery_time_s=recovery), plant)
-        lowest[recovery] = result.table["speed_rad_s"].min()
-        assert not result.summary["stalled"]
-    assert lowest[None] < rpm_to_rad_s(800.0)  # the case needs the protection
-    assert lowest[0.5] > rpm_to_rad_s(940.0)  # held within 60 rpm of the floor
+    config = PowertrainConfig()
+    plant = ParallelHybridPlant(replace(config, battery=replace(config.battery, pack_model=pack)))
+    unprotected = simulate(cycle, EcmsStrategy(floor_recovery_time_s=None), plant)
+    lowest = unprotected.table["speed_rad_s"].min()
+    assert unprotected.summary["stalled"] or lowest < rpm_to_rad_s(800.0)  # it needs it
+    result = simulate(cycle, EcmsStrategy(floor_recovery_time_s=0.5), plant)
+    assert not result.summary["stalled"]
+    assert result.table["speed_rad_s"].min() > rpm_to_rad_s(held_rpm)
     assert result.summary["speed_floor_steps"] > 0

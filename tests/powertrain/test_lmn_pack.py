@@ -17,11 +17,11 @@ from nrmm.battery.models.features import (
 )
 from nrmm.battery.models.interpret import lookup_tables, steady_state
 from nrmm.powertrain.lmn_pack import (
-    CONTROLLER_RESISTANCE_CRATE,
     DEFAULT_CELL_MODEL,
     CellClass,
     LmnPack,
     controller_tables,
+    limit_crate,
     load_cell_model,
 )
 from nrmm.powertrain.pack import CellTables, EquivalentCircuitPack
@@ -116,7 +116,7 @@ def test_lookup_chord_resistance_is_the_free_runs_steady_voltage_difference(mode
 
 def test_controller_tables_are_those_of_the_lookup(model):
     tables = controller_tables(model, (20.0, 30.0), ocv_temperature_degC=25.0)
-    chord_A = CONTROLLER_RESISTANCE_CRATE * model.capacity_Ah_
+    chord_A = limit_crate(BatteryParameters(), model) * model.capacity_Ah_
     look = lookup_tables(model, tables.soc, (20.0, 30.0), resistance_current_A=chord_A)
     v0 = np.asarray(look["v0_V"]).mean(axis=1)  # 25 °C lies midway between 20 and 30
     rising = np.all(np.diff(v0) >= 0)

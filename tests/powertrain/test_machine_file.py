@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -137,16 +139,32 @@ def test_cell_tables_from_csv_files_equal_the_tables_they_were_written_from(tmp_
     assert list(ocv.columns) == ["soc", "ocv_V"] and len(ocv) == len(cell.soc)
     path = _edited(tmp_path, 'cell_ocv_file = ""', 'cell_ocv_file = "ocv.csv"')
     path.write_text(
-        path.read_text().replace('cell_resistance_file = ""', 'cell_resistance_file = "r.csv"')
+        path.read_text()
+        .replace('cell_resistance_file = ""', 'cell_resistance_file = "r.csv"')
+        .replace('pack_model = "lmn"', 'pack_model = "ecm"')
     )
-    tables = cell_tables_of(load_powertrain_config(path).battery)
-    assert tables.ocv_V == cell.ocv_V and tables.resistance_ohm == cell.resistance_ohm
-    assert tables.resistance_temperature_degC == cell.resistance_temperature_degC
+    battery = load_powertrain_config(path).battery
+    no_connections = cell_tables_of(replace(battery, connection_resistance_ohm=0.0))
+    assert (
+        no_connections.ocv_V == cell.ocv_V and no_connections.resistance_ohm == cell.resistance_ohm
+    )
+    assert no_connections.resistance_temperature_degC == cell.resistance_temperature_degC
+    # the pack's connection resistance (Σ2) is folded into R as its share per cell
+    share = battery.connection_resistance_ohm * battery.n_parallel / battery.n_series
+    assert share > 0.0
+    tables = cell_tables_of(battery)
+    assert np.asarray(tables.resistance_ohm) == pytest.approx(
+        np.asarray(cell.resistance_ohm) + share, rel=1e-14
+    )
 
 
 def test_cell_tables_of_an_identified_lmn_run_the_ecm_pack_on_that_cell(tmp_path, capsys):
     from nrmm.battery.models.io import save_model
-    from nrmm.powertrain.lmn_pack import DEFAULT_CELL_MODEL, controller_tables, load_cell_model
+    from nrmm.powertrain.lmn_pack import (
+        DEFAULT_CELL_MODEL,
+        load_cell_model,
+        pack_controller_tables,
+    )
 
     model = load_cell_model(DEFAULT_CELL_MODEL)
     save_model(model, tmp_path / "cell.json")
@@ -157,11 +175,14 @@ def test_cell_tables_of_an_identified_lmn_run_the_ecm_pack_on_that_cell(tmp_path
     for key in ("cell_ocv_file", "cell_resistance_file"):
         text = text.replace(f'{key} = ""', f'{key} = "{info[key]}"')
     machine = tmp_path / "machine.toml"
-    machine.write_text(text)
+    machine.write_text(text.replace('pack_model = "lmn"', 'pack_model = "ecm"'))
     config = load_powertrain_config(machine)
     # what the LMN pack's controllers get is what the ECM pack of these files runs on
-    assert cell_tables_of(config.battery).resistance_ohm == controller_tables(model).resistance_ohm
-    assert cell_tables_of(config.battery).ocv_V == controller_tables(model).ocv_V
+    lmn_tables = pack_controller_tables(
+        model, config.battery, config.battery.connection_resistance_ohm
+    )
+    assert cell_tables_of(config.battery).resistance_ohm == lmn_tables.resistance_ohm
+    assert cell_tables_of(config.battery).ocv_V == lmn_tables.ocv_V
     assert run([*argv, "--out", str(tmp_path / "tables")]) == 2  # nothing overwritten
     assert "cell_ocv.csv exists" in capsys.readouterr().err
     low, high = model.network_.scalers["temperature_degC"]

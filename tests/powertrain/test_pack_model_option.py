@@ -7,6 +7,7 @@ import argparse
 import json
 from dataclasses import replace
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -15,7 +16,15 @@ from nrmm.cli.common import command
 from nrmm.control.strategies.ecms import pack_v0_r
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ParallelHybridPlant, load_powertrain_config
-from nrmm.powertrain.lmn_pack import CellClass, LmnPack, controller_tables, load_cell_model
+from nrmm.powertrain.lmn_pack import (
+    DEFAULT_CELL_MODEL,
+    CellClass,
+    LmnPack,
+    controller_tables,
+    limit_crate,
+    load_cell_model,
+    pack_controller_tables,
+)
 from nrmm.powertrain.map_files import cell_tables_of, write_cell_table_files
 from nrmm.powertrain.pack import LFP_CELL_TABLES, EquivalentCircuitPack, PackState
 from nrmm.powertrain.parameters import BatteryParameters, PowertrainConfig, default_machine_text
@@ -30,18 +39,18 @@ def _machine(tmp_path, old: str, new: str):
 
 
 def _lmn_config() -> PowertrainConfig:
-    config = PowertrainConfig()
-    return replace(config, battery=replace(config.battery, pack_model="lmn"))
+    return PowertrainConfig()  # the shipped machine: the LMN pack
 
 
-def test_the_machine_file_selects_the_lmn_pack_and_the_controllers_get_its_tables(tmp_path):
-    path = _machine(tmp_path, 'pack_model = "ecm"', 'pack_model = "lmn"')
-    config = load_powertrain_config(path)
+def test_the_shipped_machine_runs_the_lmn_pack_and_the_controllers_get_its_tables():
+    config = load_powertrain_config()
     assert config.battery.pack_model == "lmn"
     plant = ParallelHybridPlant(config)
     assert isinstance(plant.pack, LmnPack)
     assert isinstance(plant.pack_model, EquivalentCircuitPack)
-    expected = controller_tables(plant.pack.cell_model, ocv_temperature_degC=25.0)
+    expected = pack_controller_tables(
+        plant.pack.cell_model, config.battery, config.battery.connection_resistance_ohm
+    )
     assert plant.pack_model.cell == expected == cell_tables_of(config.battery)
     # what an energy manager reads is the table model: V0 + R I, not the plant's dynamics
     v0, r = pack_v0_r(plant.pack_model, 0.5, 25.0)
@@ -49,8 +58,25 @@ def test_the_machine_file_selects_the_lmn_pack_and_the_controllers_get_its_table
     assert plant.pack_model.voltage_V(state, -50.0) == pytest.approx(v0 - 50.0 * r)
 
 
-def test_the_default_plant_gives_the_controllers_its_own_pack():
-    plant = ParallelHybridPlant()
+def test_the_tables_chord_is_taken_at_the_cells_share_of_the_current_limit():
+    battery = BatteryParameters()
+    model = load_cell_model(DEFAULT_CELL_MODEL)
+    crate = limit_crate(battery, model)
+    assert crate * model.capacity_Ah_ * battery.n_parallel == pytest.approx(200.0)
+    tables = pack_controller_tables(model, battery, 0.0)
+    assert tables == controller_tables(model, ocv_temperature_degC=25.0, resistance_crate=crate)
+    # a pack limited to half the current gets the chord to half the current: a larger R, as
+    # the Butler-Volmer term's chord falls with the current
+    half = replace(battery, current_min_A=-100.0, current_max_A=100.0)
+    assert np.all(
+        np.asarray(pack_controller_tables(model, half, 0.0).resistance_ohm)
+        > np.asarray(tables.resistance_ohm)
+    )
+
+
+def test_an_ecm_machine_gives_the_controllers_its_own_pack(tmp_path):
+    path = _machine(tmp_path, 'pack_model = "lmn"', 'pack_model = "ecm"')
+    plant = ParallelHybridPlant(load_powertrain_config(path))
     assert plant.pack_model is plant.pack and isinstance(plant.pack, EquivalentCircuitPack)
 
 
@@ -60,9 +86,8 @@ def test_pack_model_keys_are_checked_naming_the_field(tmp_path):
     with pytest.raises(ValueError, match=r"battery\.cell_ocv_file/cell_resistance_file: not used"):
         BatteryParameters(pack_model="lmn", cell_ocv_file="ocv.csv", cell_resistance_file="r.csv")
     with pytest.raises(ValueError, match=r"battery\.cell_model_file: used only with"):
-        BatteryParameters(cell_model_file="cell.json")
+        BatteryParameters(pack_model="ecm", cell_model_file="cell.json")
     path = _machine(tmp_path, 'cell_model_file = ""', 'cell_model_file = "missing.json"')
-    path.write_text(path.read_text().replace('pack_model = "ecm"', 'pack_model = "lmn"'))
     with pytest.raises(
         ValueError, match=r"machine\.toml: battery\.cell_model_file .*missing\.json"
     ):
@@ -71,11 +96,9 @@ def test_pack_model_keys_are_checked_naming_the_field(tmp_path):
 
 def test_a_relative_cell_model_file_starts_at_the_machine_file(tmp_path):
     from nrmm.battery.models.io import save_model
-    from nrmm.powertrain.lmn_pack import DEFAULT_CELL_MODEL
 
     save_model(load_cell_model(DEFAULT_CELL_MODEL), tmp_path / "cell.json")
     path = _machine(tmp_path, 'cell_model_file = ""', 'cell_model_file = "cell.json"')
-    path.write_text(path.read_text().replace('pack_model = "ecm"', 'pack_model = "lmn"'))
     config = load_powertrain_config(path)
     assert config.battery.cell_model_file == str(tmp_path / "cell.json")
 
@@ -111,7 +134,8 @@ def test_simulate_pack_option_runs_the_lmn_plant_and_says_so(tmp_path, capsys):
     summaries = {}
     for pack in ("ecm", "lmn"):
         out = tmp_path / pack
-        argv = ["simulate", "--cycle", str(cycle), "--strategy", "hybrid-rule", "--pack", pack]
+        argv = ["simulate", "--cycle", str(cycle), "--strategy", "hybrid-rule", "--pack", pack,
+                "--soc-source", "true"]  # fmt: skip
         assert run([*argv, "--out", str(out), "--json"]) == 0
         summaries[pack] = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
         assert summaries[pack]["pack_model"] == pack
@@ -122,7 +146,9 @@ def test_simulate_pack_option_runs_the_lmn_plant_and_says_so(tmp_path, capsys):
     write_cell_table_files(LFP_CELL_TABLES, tmp_path / "ocv.csv", tmp_path / "r.csv")
     path = _machine(tmp_path, 'cell_ocv_file = ""', 'cell_ocv_file = "ocv.csv"')
     path.write_text(
-        path.read_text().replace('cell_resistance_file = ""', 'cell_resistance_file = "r.csv"')
+        path.read_text()
+        .replace('cell_resistance_file = ""', 'cell_resistance_file = "r.csv"')
+        .replace('pack_model = "lmn"', 'pack_model = "ecm"')
     )
     argv = ["simulate", "--cycle", str(cycle), "--strategy", "hybrid-rule", "--pack", "lmn"]
     assert run([*argv, "--machine", str(path), "--out", str(tmp_path / "x")]) == 2
@@ -130,16 +156,16 @@ def test_simulate_pack_option_runs_the_lmn_plant_and_says_so(tmp_path, capsys):
 
 
 def test_cell_classes_and_connection_resistance_come_from_the_machine_file(tmp_path):
-    path = _machine(tmp_path, 'pack_model = "ecm"', 'pack_model = "lmn"')
-    text = path.read_text()
+    text = default_machine_text()
     for old, new in (
         ("cell_class_n_series = []", "cell_class_n_series = [180, 12]"),
         ("cell_class_capacity_factors = []", "cell_class_capacity_factors = [1.0, 0.95]"),
         ("cell_class_resistance_factors = []", "cell_class_resistance_factors = [1.0, 1.2]"),
-        ("connection_resistance_ohm = 0.0", "connection_resistance_ohm = 0.02"),
+        ("connection_resistance_ohm = 0.04", "connection_resistance_ohm = 0.02"),
     ):
         assert text.count(old) == 1, old
         text = text.replace(old, new)
+    path = tmp_path / "machine.toml"
     path.write_text(text)
     plant = ParallelHybridPlant(load_powertrain_config(path))
     assert plant.pack.cell_classes == (CellClass(180), CellClass(12, 0.95, 1.2))
@@ -148,7 +174,8 @@ def test_cell_classes_and_connection_resistance_come_from_the_machine_file(tmp_p
 
 def test_cell_classes_are_checked_naming_the_field():
     with pytest.raises(ValueError, match=r"used only with pack_model = 'lmn'"):
-        BatteryParameters(cell_class_n_series=(192.0,), cell_class_capacity_factors=(1.0,),
+        BatteryParameters(pack_model="ecm", cell_class_n_series=(192.0,),
+                          cell_class_capacity_factors=(1.0,),
                           cell_class_resistance_factors=(1.0,))  # fmt: skip
     lmn = {"pack_model": "lmn"}
     with pytest.raises(ValueError, match=r"expected lists of one length, got 2, 1, 2"):

@@ -52,10 +52,13 @@ def test_simulate_errors(tmp_path, capsys):
 @pytest.mark.slow
 def test_simulate_dp_beats_its_ecms_reference_at_equal_charge(tmp_path, capsys):
     """--strategy dp replays the optimum at the ECMS run's speed: corrected to equal SoC with
-    the DP's own marginal value of charge, it burns less fuel than that ECMS run."""
+    the DP's own marginal value of charge, it burns less fuel than that ECMS run, on the ECM
+    pack whose model the DP solves on (on the LMN pack it is the optimum of the controllers'
+    tables: docs/baselines.md)."""
     out = {}
     for strategy in ("ecms", "dp"):
-        argv = ["simulate", "--cycle", "reference-1", "--strategy", strategy]
+        argv = ["simulate", "--cycle", "reference-1", "--strategy", strategy, "--pack", "ecm",
+                "--soc-source", "true"]  # fmt: skip
         assert run([*argv, "--out", str(tmp_path / strategy), "--json"]) == 0
         out[strategy] = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     dp, ecms = out["dp"], out["ecms"]

@@ -54,14 +54,17 @@ def test_battery_energy_equals_isg_shaft_energy_plus_map_losses(run):
     eta = plant.isg.efficiency(w, torque)
     mech = torque * w
     loss = np.where(mech >= 0, mech * (1 / eta - 1), -mech * (1 - eta))
-    assert terminal == pytest.approx(shaft + np.sum(loss) * 0.01, rel=1e-9)
+    # the LMN pack delivers the requested power up to its validities' change within a step
+    # (solved at frozen validities, docs/powertrain.md): 1e-9 on the ECM pack, 1e-5 here
+    assert terminal == pytest.approx(shaft + np.sum(loss) * 0.01, rel=1e-5)
     assert np.sum(loss) > 0
 
 
 def test_soc_follows_coulomb_counting(run):
-    _, result = run
+    plant, result = run
     t = result.table
     current = t["current_A"].to_numpy()[:-1]
-    eta = np.where(current > 0, 0.99, 1.0)
-    expected = t["soc"].iloc[0] + np.sum(eta * current) * 0.01 / (8.8 * 3600)
+    # the LMN pack counts charge with its cell model's coulombic efficiency and capacity
+    eta = np.where(current > 0, plant.pack.cell_step.coulombic_efficiency, 1.0)
+    expected = t["soc"].iloc[0] + np.sum(eta * current) * 0.01 / (plant.pack.capacity_Ah * 3600)
     assert t["soc"].iloc[-1] == pytest.approx(expected, abs=1e-12)

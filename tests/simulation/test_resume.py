@@ -14,6 +14,7 @@ from nrmm.control import make_strategy
 from nrmm.cycles import reference_cycle
 from nrmm.powertrain import ParallelHybridPlant, PowertrainConfig
 from nrmm.simulation import FaultEpisodes, FaultPlan, simulate
+from tests.conftest import ecm_plant
 
 pytestmark = pytest.mark.slow
 
@@ -52,7 +53,7 @@ def _lmn_plant():
 def test_a_resumed_run_repeats_the_uninterrupted_one_exactly(pack):
     # the LMN pack's cells carry low passes and hysteresis beyond the mean SoC: the record
     # keeps them, so the resumed plant continues from the same cells
-    plant = ParallelHybridPlant() if pack == "ecm" else _lmn_plant()
+    plant = ecm_plant() if pack == "ecm" else _lmn_plant()
     cycle = reference_cycle(1).iloc[:600]
     whole = simulate(cycle, make_strategy("hybrid-rule"), plant, n_repeats=3, faults=PLAN)
     stop = Interrupt(after=1)
@@ -75,9 +76,7 @@ def test_records_of_lmn_cells_are_refused_by_a_plant_without_them():
         simulate(cycle, make_strategy("hybrid-rule"), _lmn_plant(), 2, on_repetition=stop)
     assert stop.records[0].end_pack is not None  # the LMN cells were recorded
     with pytest.raises(ValueError, match=r"recorded the cells of an LMN pack; this plant"):
-        simulate(
-            cycle, make_strategy("hybrid-rule"), ParallelHybridPlant(), 2, finished=stop.records
-        )
+        simulate(cycle, make_strategy("hybrid-rule"), ecm_plant(), 2, finished=stop.records)
 
 
 def _run(argv):
@@ -103,6 +102,8 @@ def test_ctrl_c_keeps_finished_repetitions_and_the_same_command_resumes(
     )
     argv = ["simulate", "--cycle", str(cycle), "--strategy", "ecms", "--repeat", "3",
             "--faults", str(faults), "--pack", pack, "--json"]  # fmt: skip
+    if pack == "ecm":  # the shipped BMS's fuzzy observer needs the LMN pack's cell model
+        argv += ["--soc-source", "ekf"]
     reference = tmp_path / "whole"
     assert _run([*argv, "--out", str(reference)]) == 0
     capsys.readouterr()

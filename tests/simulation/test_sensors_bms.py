@@ -23,6 +23,7 @@ from nrmm.simulation import simulate
 from nrmm.simulation.bms import ecm_from_cell_tables, make_bms
 from nrmm.simulation.sensors import PackSensors, SensorChannel
 from nrmm.simulation.soc_source_comparison import compare_soc_sources
+from tests.conftest import ecm_plant
 
 N_SAMPLES = 200_000
 
@@ -101,7 +102,7 @@ def test_ecm_from_cell_tables_reproduces_the_pack_cell_exactly():
 
 
 def test_fuzzy_without_any_lmn_cell_model_is_refused_clearly():
-    plant = ParallelHybridPlant()  # the ECM pack: no LMN of the plant to fall back on
+    plant = ecm_plant()  # the ECM pack: no LMN of the plant to fall back on
     with pytest.raises(ValueError, match=r"fuzzy.*an LMN cell model: bms.model_file"):
         make_bms(BmsParameters(), plant.config.battery, plant.pack.cell, 0.01, "fuzzy")
 
@@ -211,19 +212,23 @@ def test_a_model_file_and_the_pack_level_give_the_built_in_cell_level_estimate(t
     from dataclasses import replace
 
     from nrmm.battery.models.io import save_model
+    from nrmm.powertrain.map_files import cell_tables_of
 
-    plant = ParallelHybridPlant()
+    plant = ecm_plant()  # the EKF on the pack's own tables: one model, three scalings
     battery, cell = plant.config.battery, plant.pack.cell
     params = BmsParameters(initial_soc_error_percent=3.0)
     built_in, truth = _estimates(make_bms(params, battery, cell, 0.01, "ekf"))
-    path = save_model(ecm_from_cell_tables(cell, 4.4, 0.99, 1.0), tmp_path / "cell.json")
+    # a model file is of a bare cell: the BMS takes the connections' drop off the voltage
+    bare = cell_tables_of(replace(battery, connection_resistance_ohm=0.0))
+    assert bare != cell
+    path = save_model(ecm_from_cell_tables(bare, 4.4, 0.99, 1.0), tmp_path / "cell.json")
     from_file, _ = _estimates(
         make_bms(replace(params, model_file=str(path)), battery, cell, 0.01, "ekf")
     )
     pack_level, _ = _estimates(
         make_bms(replace(params, estimator_level="pack"), battery, cell, 0.01, "ekf")
     )
-    np.testing.assert_allclose(from_file, built_in, atol=1e-12)
+    np.testing.assert_allclose(from_file, built_in, atol=1e-10)
     np.testing.assert_allclose(pack_level, built_in, atol=1e-9)
     error = np.abs(built_in - truth)
     assert error[0] > 0.02 and error[300:].max() < 0.01  # started 3 %-points high, converged
@@ -246,6 +251,6 @@ def test_a_resumed_bms_carries_its_estimate_into_the_next_run():
         second = simulate(cycle, make_strategy("hybrid-rule"), plant, bms=bms,
                           initial_state=ends[-1].end_state, bms_resumes=resumes)  # fmt: skip
         errors[resumes] = second.summary["soc_estimation_final_error"]
-    per_run = 1.0 * 10.0 / (3600.0 * 8.8)  # 1 A for 10 s into the 8.8 Ah cell pair
+    per_run = 1.0 * 10.0 / (3600.0 * plant.pack.capacity_Ah)  # 1 A for 10 s into the pack
     assert errors[True] == pytest.approx(2 * per_run, rel=0.05)
     assert errors[False] == pytest.approx(per_run, rel=0.05)

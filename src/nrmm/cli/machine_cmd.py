@@ -60,8 +60,8 @@ def _add_cell_tables_parser(sub: Any) -> None:
         description=(
             "Extract V0(SoC) and R_int(SoC, T) from a cell LMN (nrmm battery identify) as the "
             "controllers of the LMN pack get them (section 2.4: V0 the mean of both hysteresis "
-            "branches, R_int the steady-state chord at the controllers' C-rate, "
-            "nrmm.powertrain.lmn_pack.CONTROLLER_RESISTANCE_CRATE) and write them as the machine "
+            "branches, R_int the steady-state chord to the cell's share of the pack's current "
+            "limit, --resistance-crate) and write them as the machine "
             'file\'s cell_ocv_file and cell_resistance_file. With pack_model = "ecm" the plant '
             'then runs the series-resistance pack of your cell; with pack_model = "lmn" name '
             "the model file itself as cell_model_file instead."
@@ -78,6 +78,13 @@ def _add_cell_tables_parser(sub: Any) -> None:
         help="the temperature of the V0 table (R_int spans the model's training range); default 25",
     )
     tables.add_argument(
+        "--resistance-crate",
+        type=float,
+        default=None,
+        help="C-rate of the R_int chord (default: the shipped pack's current limit per cell, "
+        "200 A / n_p / the model's capacity)",
+    )
+    tables.add_argument(
         "--overwrite", action="store_true", help="replace existing files (default: refuse)"
     )
     tables.add_argument("--json", action="store_true", help="print one JSON summary line last")
@@ -91,8 +98,9 @@ def run_cell_tables(args: argparse.Namespace) -> int:
 
     from nrmm.battery.models.cell import LmnCellModel
     from nrmm.cli.model_files import read_model
-    from nrmm.powertrain.lmn_pack import controller_tables
+    from nrmm.powertrain.lmn_pack import controller_tables, limit_crate
     from nrmm.powertrain.map_files import write_cell_table_files
+    from nrmm.powertrain.parameters import BatteryParameters
 
     folder = Path(args.out)
     paths = [guard_output_file(folder / name, [args.model], (".csv",)) for name in _TABLE_NAMES]
@@ -108,8 +116,17 @@ def run_cell_tables(args: argparse.Namespace) -> int:
             "panasonic18650pf*)",
         )
     _check_temperature(model, args.temperature_degC, args.model)
+    if args.resistance_crate is not None and not args.resistance_crate > 0.0:
+        raise CliError(
+            f"--resistance-crate {args.resistance_crate:g}", "is not a C-rate", "expected > 0"
+        )
     try:
-        cell = controller_tables(model, ocv_temperature_degC=args.temperature_degC)
+        crate = args.resistance_crate
+        if crate is None:
+            crate = limit_crate(BatteryParameters(), model)
+        cell = controller_tables(
+            model, ocv_temperature_degC=args.temperature_degC, resistance_crate=crate
+        )
     except ValueError as err:
         raise CliError(
             f"--model {args.model}", str(err), "expected a model fitted over SoC"

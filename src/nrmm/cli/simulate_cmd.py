@@ -80,7 +80,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "estimator on the pack's measured current, voltage and temperature with the machine "
         "file's sensor errors (ekf: on the [bms] model_file, else on the ECM pack's cell tables "
         "or the LMN pack's cell model; coulomb; fuzzy: on an LMN, the [bms] model_file or the "
-        "LMN pack's cell model). Default: the machine file's [bms] soc_source, 'true' in the "
+        "LMN pack's cell model). Default: the machine file's [bms] soc_source, 'fuzzy' in the "
         "shipped one. With an estimator the true-SoC run is made too, for the comparison",
     )
     parser.add_argument(
@@ -90,7 +90,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="the plant's battery pack: ecm (series resistance on the cell tables; the "
         "controllers use the same model) or lmn (cells of an identified LMN, the [battery] "
         "cell_model_file or the shipped virtual-cell model; the controllers get the V0/R "
-        "tables extracted from it). Default: the machine file's [battery] pack_model, 'ecm' "
+        "tables extracted from it). Default: the machine file's [battery] pack_model, 'lmn' "
         "in the shipped one",
     )
     parser.add_argument(

@@ -3,7 +3,7 @@
 The ``[bms]`` section of the machine file, with one sub-table per measured signal of the pack::
 
     [bms]
-    soc_source = "true"          # true | ekf | coulomb | fuzzy
+    soc_source = "fuzzy"         # fuzzy | ekf | coulomb | true
     [bms.current_sensor]
     full_scale_A = 200.0
     offset_percent_full_scale = 0.5
@@ -133,7 +133,8 @@ class BmsParameters:
     Parameters
     ----------
     soc_source
-        ``true`` (the plant's SoC, no BMS), ``ekf``, ``coulomb`` or ``fuzzy``.
+        ``fuzzy`` (the shipped BMS), ``ekf``, ``coulomb`` or ``true`` (the plant's SoC, no
+        BMS).
     estimator_level
         ``cell``: the estimator sees one average cell (current / n_p, voltage / n_s);
         ``pack``: the pack's signals with a pack-sized model.
@@ -163,7 +164,7 @@ class BmsParameters:
         Seed of the sensor noise, dropouts and stuck episodes.
     """
 
-    soc_source: str = "true"
+    soc_source: str = "fuzzy"
     estimator_level: str = "cell"
     model_file: str = ""
     initial_soc_error_percent: float = 0.0

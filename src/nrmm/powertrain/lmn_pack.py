@@ -48,7 +48,6 @@ that (its ``pack_model``).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -72,16 +71,13 @@ __all__ = [
     "LmnPack",
     "cell_model_of",
     "controller_tables",
+    "limit_crate",
     "load_cell_model",
-    "with_connection_resistance",
+    "pack_controller_tables",
 ]
 
 DEFAULT_CELL_MODEL = "nrmm:cells/lfp_virtual_cell_lmn.json"
 CONTROLLER_SOC_GRID = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 0.05 .. 0.95
-# The least-squares line of the plant cell's asinh term over the cell currents of hybrid-rule on
-# generated Y cycles (training seeds): 6.1 / 6.3C with the tables at 6.3C (`python
-# tools/controller_resistance_crate.py`).
-CONTROLLER_RESISTANCE_CRATE = 6.3
 
 
 @dataclass(frozen=True)
@@ -135,7 +131,7 @@ def controller_tables(
     model: Any,
     temperatures_degC: tuple[float, ...] | None = None,
     ocv_temperature_degC: float = 25.0,
-    resistance_crate: float = CONTROLLER_RESISTANCE_CRATE,
+    resistance_crate: float | None = None,
 ) -> CellTables:
     """V0(SoC) and R(SoC, ϑ) of a cell model for the controllers (section 2.4, eq. 4.17).
 
@@ -145,10 +141,10 @@ def controller_tables(
     the network's V0 dips with SoC the OCV table is made non-decreasing (its ``source`` says by
     how much): a controller and an EKF need a monotone OCV; the plant keeps the network. R is
     the steady-state chord from zero to ``resistance_crate`` times the capacity (the mean of
-    both branches): for a model linear in the current the steady-state gain of section 2.4
-    itself; with the Butler-Volmer term, whose tangent at zero current is several times the
-    resistance a loaded cell shows, the linear model ``V_0 + R I`` the controllers need over
-    the currents they command.
+    both branches; default: :func:`limit_crate` of the shipped pack): for a model linear in
+    the current the steady-state gain of section 2.4 itself; with the Butler-Volmer term,
+    whose tangent at zero current is several times the resistance a loaded cell shows, the
+    linear model ``V_0 + R I`` the controllers need, exact at that current.
     """
     from nrmm.battery.models.features import SOC_COLUMN
     from nrmm.battery.models.interpret import lookup_tables
@@ -160,6 +156,8 @@ def controller_tables(
             f"cell model: its training SoC range {low:.3f}..{high:.3f} holds fewer than two of "
             f"the controller table's SoC nodes {CONTROLLER_SOC_GRID}"
         )
+    if resistance_crate is None:
+        resistance_crate = limit_crate(BatteryParameters(), model)
     if not (math.isfinite(resistance_crate) and resistance_crate > 0.0):
         raise ValueError(f"resistance_crate: expected a C-rate > 0, got {resistance_crate!r}")
     current = resistance_crate * float(model.capacity_Ah_)
@@ -167,29 +165,43 @@ def controller_tables(
     n_records = len(model.training_.get("sources", ()))
     source = (
         f"V0 and R_int extracted from a cell LMN (section 2.4; {n_records} training sources; "
-        f"R_int the steady-state chord to {resistance_crate:g}C)"
+        f"R_int the steady-state chord to {resistance_crate:.3g}C)"
     )
     return CellTables.from_lookup(lookup, ocv_temperature_degC, source, monotone_ocv=True)
 
 
-_SNAPSHOT_FIELDS = ("soc", "temperature_degC", "hysteresis", "lowpass_A")
+def limit_crate(battery: BatteryParameters, model: Any) -> float:
+    """The cell's share of the pack's current limit as a C-rate of the cell model's capacity:
+    ``max(I_max, −I_min) / (n_p C)``, the current at which the controllers' windows bind."""
+    limit_A = max(battery.current_max_A, -battery.current_min_A)
+    return limit_A / battery.n_parallel / float(model.capacity_Ah_)
 
 
-def with_connection_resistance(
-    cell: CellTables, connection_resistance_ohm: float, battery: BatteryParameters
+def pack_controller_tables(
+    model: Any, battery: BatteryParameters, connection_resistance_ohm: float
 ) -> CellTables:
-    """``cell`` with the pack's connection resistance (Σ2, eq. 2.27) folded into every R entry
-    as its per-cell share ``R_conn n_p / n_s``, so that the controllers' ``n_s (V_0 + R I / n_p)``
-    carries the ``R_conn I`` the plant has: a known part of the pack, not a mismatch."""
-    if connection_resistance_ohm == 0.0:
-        return cell
-    share = connection_resistance_ohm * battery.n_parallel / battery.n_series
-    return dataclasses.replace(
-        cell,
-        resistance_ohm=tuple(tuple(r + share for r in row) for row in cell.resistance_ohm),
-        source=f"{cell.source}; plus the pack's connection resistance "
-        f"{connection_resistance_ohm:g} Ω",
+    """The controllers' tables of a pack of ``model`` cells (eq. 4.17): :func:`controller_tables`
+    at the pack's initial temperature with the resistance chord to the cell's share of the
+    current limit (:func:`limit_crate`), the pack's connection resistance folded in.
+
+    Why the chord at the limit: the controllers' one use of R that must not be wrong is the
+    current and voltage window (how much power the pack gives before its voltage floor, eq.
+    4.30-4.32); with the Butler-Volmer term the chord to a small current is several times the
+    resistance the loaded cell shows, and a chord at 6.3C let the controllers believe the
+    shipped pack gives 98 A at its floor where the plant gives 206 A, and ECMS stalled the
+    engine on a load step beyond it (`python tools/pack_capability.py`). Below the limit the
+    chord under-states the loss (a mismatch of the plant against its controllers' model)."""
+    cell = controller_tables(
+        model,
+        ocv_temperature_degC=battery.initial_degC,
+        resistance_crate=limit_crate(battery, model),
     )
+    return cell.with_connection_resistance(
+        connection_resistance_ohm, battery.n_series, battery.n_parallel
+    )
+
+
+_SNAPSHOT_FIELDS = ("soc", "temperature_degC", "hysteresis", "lowpass_A")
 
 
 class LmnPack:
@@ -243,10 +255,8 @@ class LmnPack:
             )
         self.connection_resistance_ohm = float(connection_resistance_ohm)
         if controller_cell is None:
-            controller_cell = with_connection_resistance(
-                controller_tables(self.cell_model, ocv_temperature_degC=p.initial_degC),
-                self.connection_resistance_ohm,
-                p,
+            controller_cell = pack_controller_tables(
+                self.cell_model, p, self.connection_resistance_ohm
             )
         self.cell = controller_cell
         self.controller_pack = EquivalentCircuitPack(p, controller_cell)

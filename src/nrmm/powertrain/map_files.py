@@ -191,19 +191,25 @@ def cell_tables_of(battery: Any) -> Any:
     ``cell_resistance_file``, or the default LFP tables
     (:data:`nrmm.powertrain.pack.LFP_CELL_TABLES`) when both are empty; with ``pack_model =
     "lmn"`` the V0/R tables extracted from the cell model file
-    (:func:`nrmm.powertrain.lmn_pack.controller_tables`), the pack's connection resistance
-    folded in (:func:`nrmm.powertrain.lmn_pack.with_connection_resistance`)."""
+    (:func:`nrmm.powertrain.lmn_pack.pack_controller_tables`: the chord at the current limit);
+    either way the pack's connection resistance folded in
+    (:meth:`~nrmm.powertrain.pack.CellTables.with_connection_resistance`)."""
+    if getattr(battery, "pack_model", "ecm") == "lmn":
+        from nrmm.powertrain.lmn_pack import cell_model_of, pack_controller_tables
+
+        return pack_controller_tables(
+            cell_model_of(battery), battery, battery.connection_resistance_ohm
+        )
+    cell = _ecm_cell_tables(battery)
+    return cell.with_connection_resistance(
+        battery.connection_resistance_ohm, battery.n_series, battery.n_parallel
+    )
+
+
+def _ecm_cell_tables(battery: Any) -> Any:
+    """The ECM pack's cell tables: the files, or the built-in LFP tables."""
     from nrmm.powertrain.pack import LFP_CELL_TABLES, CellTables
 
-    if getattr(battery, "pack_model", "ecm") == "lmn":
-        from nrmm.powertrain.lmn_pack import (
-            cell_model_of,
-            controller_tables,
-            with_connection_resistance,
-        )
-
-        cell = controller_tables(cell_model_of(battery), ocv_temperature_degC=battery.initial_degC)
-        return with_connection_resistance(cell, battery.connection_resistance_ohm, battery)
     ocv_ref, r_ref = battery.cell_ocv_file, battery.cell_resistance_file
     if not ocv_ref and not r_ref:
         return LFP_CELL_TABLES

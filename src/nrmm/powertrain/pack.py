@@ -26,6 +26,7 @@ The resistance does not depend on the current in the default (eq. 4.17 allows it
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -150,6 +151,23 @@ class CellTables:
             resistance_temperature_degC=tuple(float(v) for v in temps),
             resistance_ohm=tuple(tuple(float(v) for v in row) for row in r),
             source=source or "lookup tables of a cell model (V0, R_int; section 2.4)",
+        )
+
+    def with_connection_resistance(
+        self, connection_resistance_ohm: float, n_series: int, n_parallel: int
+    ) -> CellTables:
+        """These tables with a pack's connection resistance (Σ2, eq. 2.27) folded into every R
+        entry as its per-cell share ``R_conn n_p / n_s``: ``n_s (V_0 + R I / n_p)`` then
+        carries the pack's ``R_conn I`` exactly (a series-resistance pack's voltage; its heat is
+        then counted in the cells)."""
+        if connection_resistance_ohm == 0.0:
+            return self
+        share = connection_resistance_ohm * n_parallel / n_series
+        return dataclasses.replace(
+            self,
+            resistance_ohm=tuple(tuple(r + share for r in row) for row in self.resistance_ohm),
+            source=f"{self.source}; plus the pack's connection resistance "
+            f"{connection_resistance_ohm:g} Ω",
         )
 
 

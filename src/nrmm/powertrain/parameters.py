@@ -237,12 +237,12 @@ class BatteryParameters:
     temperature_max_degC: float = 40.0
     cell_ocv_file: str = ""
     cell_resistance_file: str = ""
-    pack_model: str = "ecm"
+    pack_model: str = "lmn"
     cell_model_file: str = ""
     cell_class_n_series: tuple[float, ...] = ()
     cell_class_capacity_factors: tuple[float, ...] = ()
     cell_class_resistance_factors: tuple[float, ...] = ()
-    connection_resistance_ohm: float = 0.0
+    connection_resistance_ohm: float = 0.04
 
     def __post_init__(self) -> None:
         _text(
@@ -276,11 +276,10 @@ class BatteryParameters:
             len(self.cell_class_capacity_factors),
             len(self.cell_class_resistance_factors),
         }
-        used = bool(counts) or self.connection_resistance_ohm != 0.0 or lengths != {0}
-        if used and self.pack_model != "lmn":
+        if (bool(counts) or lengths != {0}) and self.pack_model != "lmn":
             raise ValueError(
-                "battery.cell_class_*/connection_resistance_ohm: used only with pack_model = "
-                "'lmn' (the ECM pack has identical cells)"
+                "battery.cell_class_*: used only with pack_model = 'lmn' (the ECM pack has "
+                "identical cells)"
             )
         if len(lengths) != 1:
             raise ValueError(

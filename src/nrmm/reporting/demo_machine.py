@@ -3,9 +3,10 @@
 On the shipped wheel loader (or a machine file), ``n_repeats`` passes of the cycle back to back:
 
 * ``conventional``: the ECU governor, engine only;
-* ``hybrid-rule``, ``hybrid-mpc`` (cycle-detection forecast), ``ecms``: each with the onboard
-  BMS in the loop (the equivalent of ``nrmm simulate --soc-source ekf``): the strategy sees the
-  EKF's estimate from the pack's measured signals, the plant keeps the true SoC;
+* ``hybrid-rule``, ``hybrid-mpc`` (cycle-detection forecast), ``ecms``: each with the machine
+  file's onboard BMS in the loop (``[bms] soc_source``, the fuzzy observer in the shipped one,
+  as ``nrmm simulate``): the strategy sees the estimate from the pack's measured signals, the
+  plant keeps the true SoC (``soc_source = "true"``: no BMS);
 * ``dp``: the offline optimum on the ECMS run's speed trajectory (:func:`nrmm.control.solve_dp`
   at a coarse step), replayed in the 10 ms loop on the true SoC (an offline plan reads no BMS).
 
@@ -64,7 +65,7 @@ def run_machine_part(
         cycle, make_strategy("conventional"), ConventionalPlant(config), n_repeats
     )
     for name in HYBRIDS:
-        say(f"machine: {name} with the BMS (EKF) in the loop ...")
+        say(f"machine: {name} with the BMS ({config.bms.soc_source}) in the loop ...")
         plant = ParallelHybridPlant(config)
         params = {"cycle": cycle, "config": config} if name == "hybrid-mpc" else {}
         results[name] = simulate(
@@ -85,6 +86,7 @@ def run_machine_part(
         "cycle_duration_s": len(cycle) * config.dt_s,
         "n_repeats": n_repeats,
         "soc_value_g": lam,
+        "soc_source": config.bms.soc_source,
         "dp": {
             "step_s": dp_step_s,
             "model_fuel_g_per_cycle": float(solution.fuel_g) / n_repeats,
@@ -98,7 +100,7 @@ def run_machine_part(
 def _bms(config: Any, plant: Any) -> Any:
     from nrmm.simulation.bms import make_bms
 
-    return make_bms(config.bms, config.battery, plant.pack_model.cell, config.dt_s, "ekf")
+    return make_bms(config.bms, config.battery, plant.pack_model.cell, config.dt_s)
 
 
 def comparison_rows(results: dict[str, Any], soc_value_g: float) -> list[dict[str, Any]]:
@@ -112,7 +114,7 @@ def comparison_rows(results: dict[str, Any], soc_value_g: float) -> list[dict[st
         s = result.summary
         row: dict[str, Any] = {"strategy": name, **{k: s[k] for k in _KEYS}}
         row["stalled"] = bool(row["stalled"])
-        row["soc_source"] = "ekf" if "soc_estimation_rmse" in s else "true"
+        row["soc_source"] = s.get("soc_source", "true")
         row["soc_estimation_rmse"] = s.get("soc_estimation_rmse")
         delta = row["delta_soc"]
         has_battery = delta is not None and math.isfinite(delta)

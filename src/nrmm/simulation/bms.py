@@ -15,7 +15,10 @@ constant offset up to the noise's average over the calibration (σ/√n); the ga
 
 The estimator works on one average cell (``estimator_level = "cell"``: current / n_p,
 voltage / n_s, the cell model as identified) or on the whole pack (``"pack"``: the model
-scaled to n_s × n_p cells).
+scaled to n_s × n_p cells). A cell model is of a bare cell, so the BMS first takes the drop
+over the pack's known connection resistance off the measured voltage (``V − R_conn I``, module
+model Σ2); only the EKF on the pack's own cell tables, which carry that resistance already,
+reads the terminal voltage as it is.
 
 Estimators (``soc_source`` of the machine file's ``[bms]`` or ``nrmm simulate --soc-source``):
 
@@ -29,7 +32,7 @@ Estimators (``soc_source`` of the machine file's ``[bms]`` or ``nrmm simulate --
   tables extracted from it (the controllers' model) lose the SoC on the flat LFP plateau, where
   their monotone OCV is flat and their steady-state R_int overstates a pulse's voltage drop;
 * ``coulomb``: :class:`~nrmm.battery.estimation.coulomb.CoulombCounter` (eq. 2.33) on the plant
-  cells' capacity (an LMN pack's: its cell model's);
+  cells' capacity and coulombic efficiency (an LMN pack's: its cell model's);
 * ``fuzzy``: the fuzzy observer on an LMN model file (``model_file``; on an LMN plant without
   one: the plant's cell model), at the model's sampling rate, which must be the loop's.
 
@@ -193,9 +196,8 @@ def make_estimator(
     lmn = plant_cell_model(battery)
     capacity_Ah = plant_cell_capacity_Ah(battery)[0]
     if bms.soc_source == "coulomb":
-        return CoulombCounter(
-            capacity_Ah=capacity_Ah * n_p, coulombic_efficiency=battery.charge_efficiency
-        )
+        efficiency = battery.charge_efficiency if lmn is None else lmn.coulombic_efficiency_
+        return CoulombCounter(capacity_Ah=capacity_Ah * n_p, coulombic_efficiency=efficiency)
     noise_V = bms.ekf_voltage_noise_V / (battery.n_series if cell_level else 1)
     if bms.soc_source == "ekf" and lmn is not None and not bms.model_file:
         from nrmm.simulation.lmn_ekf import LmnEkfSocEstimator
@@ -241,7 +243,8 @@ def _fuzzy_observer(
     if bms.estimator_level != "cell" or not (bms.model_file or lmn is not None):
         raise ValueError(
             "soc_source 'fuzzy': expected bms.estimator_level = 'cell' and an LMN cell model: "
-            "bms.model_file, or the plant's (battery.pack_model = 'lmn')"
+            "bms.model_file, or the plant's (battery.pack_model = 'lmn'); or another estimator "
+            "(bms.soc_source, --soc-source ekf|coulomb|true)"
         )
     if bms.model_file:
         model = _load_model_file(bms.model_file, "lmn", "fuzzy")
@@ -277,6 +280,9 @@ class OnboardBms:
         The ``soc_source`` (stated in the summary).
     zero_calibration_samples : int
         Readings of the current sensor at zero current averaged at key-on (0: none).
+    connection_resistance_ohm : float
+        The pack's connection resistance whose drop ``R_conn I`` comes off the measured voltage
+        before the estimator sees it (0: the estimator's model carries it).
     """
 
     def __init__(
@@ -289,6 +295,7 @@ class OnboardBms:
         initial_soc_error: float = 0.0,
         name: str = "",
         zero_calibration_samples: int = 0,
+        connection_resistance_ohm: float = 0.0,
     ) -> None:
         if not isinstance(estimator, SocEstimator):
             raise TypeError(f"estimator: expected a SocEstimator, got {type(estimator).__name__}")
@@ -297,6 +304,7 @@ class OnboardBms:
         self.dt_s = float(dt_s)
         self.initial_soc_error = float(initial_soc_error)
         self.zero_calibration_samples = int(zero_calibration_samples)
+        self.connection_resistance_ohm = float(connection_resistance_ohm)
         self.current_zero_A = 0.0
         self._step = estimator.step
         self.reset(0.5)
@@ -327,8 +335,9 @@ class OnboardBms:
         """The EMS's observation: estimated SoC, measured current, voltage and temperature."""
         i_m, v_m, t_m = self.sensors.read(obs.current_A, obs.voltage_V, obs.battery_degC)
         i_m -= self.current_zero_A
+        v_cells = v_m - self.connection_resistance_ohm * i_m
         estimate = self._step(
-            i_m / self._np, v_m / self._ns, t_m, 0.0 if self._first else self.dt_s
+            i_m / self._np, v_cells / self._ns, t_m, 0.0 if self._first else self.dt_s
         )
         if self._first:  # before any valid reading the BMS reports the first true values
             self._held = (obs.current_A, obs.voltage_V, obs.battery_degC)
@@ -386,6 +395,7 @@ def make_bms(
         return None
     estimator = make_estimator(bms, battery, cell, dt_s)
     cell_level = bms.estimator_level == "cell"
+    on_tables = bms.soc_source == "ekf" and not bms.model_file and battery.pack_model != "lmn"
     return OnboardBms(
         estimator,
         PackSensors(bms.sensors, dt_s, bms.seed),
@@ -395,4 +405,5 @@ def make_bms(
         initial_soc_error=bms.initial_soc_error_percent / 100.0,
         name=bms.soc_source,
         zero_calibration_samples=round(bms.current_zero_calibration_s / dt_s),
+        connection_resistance_ohm=0.0 if on_tables else battery.connection_resistance_ohm,
     )
