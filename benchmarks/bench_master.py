@@ -2,7 +2,8 @@
 
 The main case is the strategy as shipped: ``hybrid-mpc`` with the economic master cost and the
 cycle-detection forecast, on reference cycle 3 (189.84 s, 18 984 samples of 10 ms, 760 master
-steps), controller and plant together. Two figures are checked against targets:
+steps), controller and the shipped plant (the LMN pack) together, on the true SoC. Two figures
+are checked against targets:
 
 * the **real-time factor** in simulated seconds per second of *process CPU time*
   (``time.process_time`` around :func:`nrmm.simulation.simulate`, the controller's start-up
@@ -13,10 +14,10 @@ steps), controller and plant together. Two figures are checked against targets:
   master step).
 
 Each is printed with PASS/FAIL. A second case, printed with its own verdict against the same
-real-time target but not gating the first, runs the loop as ``nrmm simulate --strategy hybrid-mpc
---pack lmn --soc-source fuzzy`` builds it: the LMN plant pack (cells of the shipped virtual-cell
-model, the controllers on the V0/R tables extracted from it) and the onboard BMS with the fuzzy
-SoC observer between plant and controller (only this run is timed, not the CLI's true-SoC
+real-time target but not gating the first, runs the loop as ``nrmm simulate --strategy hybrid-mpc``
+builds it by default: the LMN plant pack (cells of the shipped virtual-cell model, the
+controllers on the V0/R tables extracted from it) and the onboard BMS with the fuzzy SoC
+observer between plant and controller (only this run is timed, not the CLI's true-SoC
 comparison run). CPU time still depends on what else runs on the machine (caches,
 memory bandwidth), so the load average is recorded with the figures; best of ``--repeats``
 within a process, and the whole in ``--processes`` fresh processes (default 3), the verdicts on

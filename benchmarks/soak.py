@@ -97,7 +97,7 @@ class _Writer:
 def _machine(pack: str, soc_source: str) -> tuple[ParallelHybridPlant, Any]:
     """The hybrid plant with the ``pack`` model and its onboard BMS (None for the true SoC)."""
     config = load_powertrain_config()
-    config = replace(config, battery=replace(config.battery, pack_model=pack))
+    config = replace(config, battery=config.battery.with_pack_model(pack))
     plant = ParallelHybridPlant(config)
     bms = make_bms(config.bms, config.battery, plant.pack_model.cell, config.dt_s, soc_source)
     return plant, bms

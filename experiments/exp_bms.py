@@ -96,7 +96,7 @@ def run(label: str, strategy: str, soc_source: str, pack: str = "ecm") -> dict:
     """One strategy on one cycle and plant pack with the EMS's SoC from ``soc_source``."""
     config = load_powertrain_config(None)
     if pack != config.battery.pack_model:
-        config = replace(config, battery=replace(config.battery, pack_model=pack))
+        config = replace(config, battery=config.battery.with_pack_model(pack))
     cycle = cycle_of(label)
     plant = ParallelHybridPlant(config)
     params = {"cycle": cycle} if strategy == "hybrid-mpc" else {}

@@ -140,7 +140,7 @@ def _controller_model(pack: str):
     if pack == "ecm-lmn-tables":
         return ParallelHybridPlant(load_powertrain_config(lmn_tables_machine())).pack_model
     config = PowertrainConfig()
-    config = replace(config, battery=replace(config.battery, pack_model=pack))
+    config = replace(config, battery=config.battery.with_pack_model(pack))
     return ParallelHybridPlant(config).pack_model
 
 

@@ -64,7 +64,34 @@ def ecm_config():
     from nrmm.powertrain import PowertrainConfig
 
     config = PowertrainConfig()
-    return replace(config, battery=replace(config.battery, pack_model="ecm"))
+    return replace(config, battery=config.battery.with_pack_model("ecm"))
+
+
+def ecm_machine_text() -> str:
+    """The shipped machine file with the ECM pack (the LMN-only cell classes emptied)."""
+    import re
+
+    from nrmm.powertrain.parameters import default_machine_text
+
+    text = default_machine_text().replace('pack_model = "lmn"', 'pack_model = "ecm"')
+    return re.sub(r"^(cell_class_\w+) = \[[^\]]*\]", r"\1 = []", text, flags=re.M)
+
+
+def identical_cells_config():
+    """The shipped machine with identical cells (no cell classes): one cell stands for all,
+    so an estimator on the plant's cell model sees exactly the plant."""
+    from dataclasses import replace
+
+    from nrmm.powertrain import PowertrainConfig
+
+    config = PowertrainConfig()
+    battery = replace(
+        config.battery,
+        cell_class_n_series=(),
+        cell_class_capacity_factors=(),
+        cell_class_resistance_factors=(),
+    )
+    return replace(config, battery=battery)
 
 
 def ecm_plant(**kwargs):

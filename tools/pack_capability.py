@@ -122,6 +122,7 @@ def _plants(ecm: PowertrainConfig, lmn: PowertrainConfig) -> dict[str, Any]:
     the default C-rate (the cell's share of the current limit), at 6.3C and at 12C."""
     model = cell_model_of(lmn.battery)
     battery = lmn.battery
+    classes = ParallelHybridPlant(lmn).pack.cell_classes  # the machine file's cell classes
 
     def lmn_plant(crate: float) -> ParallelHybridPlant:
         cell = controller_tables(
@@ -132,6 +133,7 @@ def _plants(ecm: PowertrainConfig, lmn: PowertrainConfig) -> dict[str, Any]:
         pack = LmnPack(
             battery,
             model,
+            cell_classes=classes,
             connection_resistance_ohm=battery.connection_resistance_ohm,
             controller_cell=cell,
         )
@@ -185,7 +187,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     base = PowertrainConfig()
-    ecm = replace(base, battery=replace(base.battery, pack_model="ecm"))
+    ecm = replace(base, battery=base.battery.with_pack_model("ecm"))
     lmn = replace(
         base,
         battery=replace(

@@ -112,7 +112,7 @@ def test_ecms_holds_the_floor_under_a_load_beyond_the_engine(pack, held_rpm):
     load = np.interp(t, [0.0, 5.0, 5.5, 20.0], [30e3, 30e3, 230e3, 230e3])
     cycle = pd.DataFrame({"time_s": t, "load_power_W": load, "accelerator": np.full_like(t, 0.8)})
     config = PowertrainConfig()
-    plant = ParallelHybridPlant(replace(config, battery=replace(config.battery, pack_model=pack)))
+    plant = ParallelHybridPlant(replace(config, battery=config.battery.with_pack_model(pack)))
     unprotected = simulate(cycle, EcmsStrategy(floor_recovery_time_s=None), plant)
     lowest = unprotected.table["speed_rad_s"].min()
     assert unprotected.summary["stalled"] or lowest < rpm_to_rad_s(800.0)  # it needs it

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shutil
 from dataclasses import replace
 from importlib import resources
@@ -19,6 +20,7 @@ from nrmm.powertrain import Engine, load_powertrain_config
 from nrmm.powertrain.map_files import cell_table_frames, cell_tables_of, write_cell_table_files
 from nrmm.powertrain.pack import LFP_CELL_TABLES
 from nrmm.powertrain.parameters import PowertrainConfig, default_machine_text
+from tests.conftest import ecm_machine_text
 
 
 def run(argv: list[str]) -> int:
@@ -128,6 +130,14 @@ def test_unknown_keys_and_a_pack_ocv_outside_its_window_are_refused(tmp_path):
     with pytest.raises(ValueError, match=r"machine\.toml: \[engine\] tau_ms: unknown parameter"):
         load_powertrain_config(path)
     path = _edited(tmp_path, "n_series = 192 ", "n_series = 150 ")
+    with pytest.raises(ValueError, match=r"cell_class_n_series: .*adding up to n_series = 150"):
+        load_powertrain_config(path)  # the cell classes must follow the arrangement
+    path.write_text(path.read_text().replace("[24, 24, 24, 24, 24, 24, 24, 24]", "[150] "))
+    text = path.read_text()
+    for key in ("capacity", "resistance"):
+        name = f"cell_class_{key}_factors"
+        text = re.sub(rf"^{name} = \[[^\]]*\]", f"{name} = [1.0]", text, flags=re.M)
+    path.write_text(text)
     with pytest.raises(ValueError, match=r"battery\.voltage_min_V.*150 cells"):
         load_powertrain_config(path)
 
@@ -137,11 +147,11 @@ def test_cell_tables_from_csv_files_equal_the_tables_they_were_written_from(tmp_
     write_cell_table_files(cell, tmp_path / "ocv.csv", tmp_path / "r.csv")
     ocv, _ = cell_table_frames(cell)  # the schema's columns, one row per SoC node
     assert list(ocv.columns) == ["soc", "ocv_V"] and len(ocv) == len(cell.soc)
-    path = _edited(tmp_path, 'cell_ocv_file = ""', 'cell_ocv_file = "ocv.csv"')
+    path = tmp_path / "machine.toml"
     path.write_text(
-        path.read_text()
+        ecm_machine_text()
+        .replace('cell_ocv_file = ""', 'cell_ocv_file = "ocv.csv"')
         .replace('cell_resistance_file = ""', 'cell_resistance_file = "r.csv"')
-        .replace('pack_model = "lmn"', 'pack_model = "ecm"')
     )
     battery = load_powertrain_config(path).battery
     no_connections = cell_tables_of(replace(battery, connection_resistance_ohm=0.0))
@@ -171,11 +181,11 @@ def test_cell_tables_of_an_identified_lmn_run_the_ecm_pack_on_that_cell(tmp_path
     argv = ["machine", "cell-tables", "--model", str(tmp_path / "cell.json")]
     assert run([*argv, "--out", str(tmp_path / "tables"), "--json"]) == 0
     info = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    text = default_machine_text()
+    text = ecm_machine_text()
     for key in ("cell_ocv_file", "cell_resistance_file"):
         text = text.replace(f'{key} = ""', f'{key} = "{info[key]}"')
     machine = tmp_path / "machine.toml"
-    machine.write_text(text.replace('pack_model = "lmn"', 'pack_model = "ecm"'))
+    machine.write_text(text)
     config = load_powertrain_config(machine)
     # what the LMN pack's controllers get is what the ECM pack of these files runs on
     lmn_tables = pack_controller_tables(

@@ -28,6 +28,7 @@ from nrmm.powertrain.lmn_pack import (
 from nrmm.powertrain.map_files import cell_tables_of, write_cell_table_files
 from nrmm.powertrain.pack import LFP_CELL_TABLES, EquivalentCircuitPack, PackState
 from nrmm.powertrain.parameters import BatteryParameters, PowertrainConfig, default_machine_text
+from tests.conftest import ecm_machine_text
 
 
 def _machine(tmp_path, old: str, new: str):
@@ -75,7 +76,8 @@ def test_the_tables_chord_is_taken_at_the_cells_share_of_the_current_limit():
 
 
 def test_an_ecm_machine_gives_the_controllers_its_own_pack(tmp_path):
-    path = _machine(tmp_path, 'pack_model = "lmn"', 'pack_model = "ecm"')
+    path = tmp_path / "machine.toml"
+    path.write_text(ecm_machine_text())
     plant = ParallelHybridPlant(load_powertrain_config(path))
     assert plant.pack_model is plant.pack and isinstance(plant.pack, EquivalentCircuitPack)
 
@@ -144,11 +146,11 @@ def test_simulate_pack_option_runs_the_lmn_plant_and_says_so(tmp_path, capsys):
     assert summaries["lmn"]["fuel_g"] != summaries["ecm"]["fuel_g"]  # another plant
     # a machine with its own cell tables cannot take --pack lmn
     write_cell_table_files(LFP_CELL_TABLES, tmp_path / "ocv.csv", tmp_path / "r.csv")
-    path = _machine(tmp_path, 'cell_ocv_file = ""', 'cell_ocv_file = "ocv.csv"')
+    path = tmp_path / "machine.toml"
     path.write_text(
-        path.read_text()
+        ecm_machine_text()
+        .replace('cell_ocv_file = ""', 'cell_ocv_file = "ocv.csv"')
         .replace('cell_resistance_file = ""', 'cell_resistance_file = "r.csv"')
-        .replace('pack_model = "lmn"', 'pack_model = "ecm"')
     )
     argv = ["simulate", "--cycle", str(cycle), "--strategy", "hybrid-rule", "--pack", "lmn"]
     assert run([*argv, "--machine", str(path), "--out", str(tmp_path / "x")]) == 2
@@ -156,7 +158,7 @@ def test_simulate_pack_option_runs_the_lmn_plant_and_says_so(tmp_path, capsys):
 
 
 def test_cell_classes_and_connection_resistance_come_from_the_machine_file(tmp_path):
-    text = default_machine_text()
+    text = ecm_machine_text().replace('pack_model = "ecm"', 'pack_model = "lmn"')
     for old, new in (
         ("cell_class_n_series = []", "cell_class_n_series = [180, 12]"),
         ("cell_class_capacity_factors = []", "cell_class_capacity_factors = [1.0, 0.95]"),
@@ -188,3 +190,21 @@ def test_cell_classes_are_checked_naming_the_field():
                           cell_class_resistance_factors=(1.0, 1.0))  # fmt: skip
     with pytest.raises(ValueError, match=r"battery\.connection_resistance_ohm: expected >= 0"):
         BatteryParameters(**lmn, connection_resistance_ohm=-0.1)
+
+
+def test_the_shipped_cell_classes_are_the_lab_modules_spread():
+    from nrmm.lab.module import ModuleConfig, pack_cell_classes
+
+    battery, classes = BatteryParameters(), pack_cell_classes()
+    assert battery.cell_class_n_series == tuple(float(n) for n, _, _ in classes)
+    assert battery.cell_class_capacity_factors == pytest.approx(
+        [c for _, c, _ in classes], abs=5e-5
+    )
+    assert battery.cell_class_resistance_factors == pytest.approx(
+        [r for _, _, r in classes], abs=5e-5
+    )
+    # binned by capacity: the factors rise class by class; without a spread every factor is 1
+    assert np.all(np.diff(battery.cell_class_capacity_factors) > 0)
+    flat = pack_cell_classes(ModuleConfig(capacity_sd=0.0, resistance_sd=0.0))
+    assert [(c, r) for _, c, r in flat] == [(1.0, 1.0)] * len(flat)
+    assert sum(n for n, _, _ in flat) == battery.n_series

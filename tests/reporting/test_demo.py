@@ -111,7 +111,8 @@ def test_demo_writes_a_complete_report(tmp_path, lab_cache, check, monkeypatch, 
     for row in machine["rows"]:
         delta = row["delta_soc"] or 0.0
         assert row["fuel_corrected_g"] == pytest.approx(row["fuel_g"] - lam * delta, rel=1e-12)
-    assert [r["soc_source"] for r in machine["rows"]] == ["true", "ekf", "ekf", "ekf", "true"]
+    # the hybrids with the shipped BMS (the fuzzy observer), the DP's offline plan without one
+    assert [r["soc_source"] for r in machine["rows"]] == ["true", *["fuzzy"] * 3, "true"]
     assert not any(r["stalled"] for r in machine["rows"])
 
     models = summary["cell"]["models"]["validation"]
@@ -128,8 +129,8 @@ def _result(fuel_g, delta_soc, stalled=False, estimated=True):
         "mean_speed_rpm": 1200.0, "eec_share": 0.2, "delta_soc": delta_soc,
         "stalled": stalled, "realtime_factor": 50.0,
     }  # fmt: skip
-    if estimated:
-        summary["soc_estimation_rmse"] = 0.001
+    if estimated:  # what the runner adds with a BMS in the loop
+        summary.update(soc_estimation_rmse=0.001, soc_source="fuzzy")
     return SimpleNamespace(summary=summary)
 
 
@@ -146,7 +147,7 @@ def test_comparison_rows_correct_fuel_to_equal_charge_and_compare_with_the_first
     assert rows[2]["fuel_corrected_g"] == pytest.approx(150.0)
     assert rows[1]["fuel_corrected_g_change"] == pytest.approx(-0.05)
     assert rows[2]["fuel_g_change"] == pytest.approx(-0.15)
-    assert [r["soc_source"] for r in rows] == ["true", "ekf", "true"]
+    assert [r["soc_source"] for r in rows] == ["true", "fuzzy", "true"]
 
 
 def test_a_stalled_run_has_no_changes():

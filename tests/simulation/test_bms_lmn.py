@@ -13,7 +13,7 @@ from nrmm.battery.estimation.fuzzy import FuzzySocObserver
 from nrmm.battery.models.io import save_model
 from nrmm.control import make_strategy
 from nrmm.cycles import reference_cycle
-from nrmm.powertrain import ParallelHybridPlant, load_powertrain_config
+from nrmm.powertrain import ParallelHybridPlant
 from nrmm.powertrain.bms_parameters import BmsParameters, PackSensorErrors
 from nrmm.powertrain.lmn_pack import DEFAULT_CELL_MODEL, LmnPack, load_cell_model
 from nrmm.simulation import simulate
@@ -24,6 +24,7 @@ from nrmm.simulation.bms import (
     make_estimator,
 )
 from nrmm.simulation.lmn_ekf import LmnEkfSocEstimator
+from tests.conftest import identical_cells_config
 
 DT = 0.01
 
@@ -35,8 +36,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def config():
-    base = load_powertrain_config(None)
-    return replace(base, battery=replace(base.battery, pack_model="lmn"))
+    return identical_cells_config()  # the LMN pack of one cell model, as the estimators have
 
 
 def _drive(pack: LmnPack, n_steps: int, seed: int = 3):
@@ -120,7 +120,7 @@ def test_a_model_file_of_another_capacity_is_warned_about_by_its_fields(model, c
     with warnings.catch_warnings():
         warnings.simplefilter("error", BmsModelMismatchWarning)
         make_estimator(replace(bms, model_file=str(same)), battery, cell, DT)  # no warning
-        ecm_battery = replace(battery, pack_model="ecm")  # its cells have the 4.4 Ah
+        ecm_battery = battery.with_pack_model("ecm")  # its cells have the 4.4 Ah
         make_estimator(bms, ecm_battery, cell, DT)
 
 

@@ -60,10 +60,10 @@ def test_an_estimator_without_an_online_energy_manager_is_refused(tmp_path, shor
 def test_fuzzy_in_the_loop_without_a_model_file_is_refused_before_the_run(
     tmp_path, short_cycle, capsys
 ):
-    from nrmm.powertrain.parameters import default_machine_text
+    from tests.conftest import ecm_machine_text
 
     machine = tmp_path / "ecm.toml"  # the ECM pack: no LMN of the plant to fall back on
-    machine.write_text(default_machine_text().replace('pack_model = "lmn"', 'pack_model = "ecm"'))
+    machine.write_text(ecm_machine_text())
     out = tmp_path / "r"
     argv = ["simulate", "--cycle", str(short_cycle), "--strategy", "hybrid-rule"]
     assert run([*argv, "--machine", str(machine), "--out", str(out)]) == 2  # fuzzy: the default

@@ -64,7 +64,15 @@ def test_soc_follows_coulomb_counting(run):
     plant, result = run
     t = result.table
     current = t["current_A"].to_numpy()[:-1]
-    # the LMN pack counts charge with its cell model's coulombic efficiency and capacity
-    eta = np.where(current > 0, plant.pack.cell_step.coulombic_efficiency, 1.0)
-    expected = t["soc"].iloc[0] + np.sum(eta * current) * 0.01 / (plant.pack.capacity_Ah * 3600)
+    # the LMN pack counts charge per cell class (its cell model's coulombic efficiency, the
+    # class's capacity) and reports the mean SoC over the series positions
+    pack = plant.pack
+    eta = np.where(current > 0, pack.cell_step.coulombic_efficiency, 1.0)
+    charge_As = np.sum(eta * current) * 0.01 / plant.config.battery.n_parallel
+    classes = pack.cell_classes
+    weights = np.array([c.n_series for c in classes], float) / plant.config.battery.n_series
+    capacity_As = (
+        3600.0 * pack.cell_step.capacity_Ah * np.array([c.capacity_factor for c in classes])
+    )
+    expected = t["soc"].iloc[0] + charge_As * np.sum(weights / capacity_As)
     assert t["soc"].iloc[-1] == pytest.approx(expected, abs=1e-12)

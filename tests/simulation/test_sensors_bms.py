@@ -23,7 +23,7 @@ from nrmm.simulation import simulate
 from nrmm.simulation.bms import ecm_from_cell_tables, make_bms
 from nrmm.simulation.sensors import PackSensors, SensorChannel
 from nrmm.simulation.soc_source_comparison import compare_soc_sources
-from tests.conftest import ecm_plant
+from tests.conftest import ecm_plant, identical_cells_config
 
 N_SAMPLES = 200_000
 
@@ -131,7 +131,7 @@ def _run(
     calibration_s: float = 0.0,
 ):
     cycle = reference_cycle(1).iloc[: int(seconds / 0.01)]
-    plant = ParallelHybridPlant()
+    plant = ParallelHybridPlant(identical_cells_config())  # the estimator's cell is the plant's
     bms = None
     if sensors is not None:
         params = BmsParameters(sensors=sensors, current_zero_calibration_s=calibration_s)

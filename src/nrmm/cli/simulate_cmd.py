@@ -245,7 +245,7 @@ def _with_pack(args: argparse.Namespace, config: Any) -> Any:
     from dataclasses import replace
 
     try:
-        battery = replace(config.battery, pack_model=args.pack, cell_model_file="")
+        battery = config.battery.with_pack_model(args.pack)
         return replace(config, battery=battery)
     except ValueError as err:
         raise CliError(f"--pack {args.pack}", str(err)) from None

@@ -53,6 +53,7 @@ __all__ = [
     "measure_module",
     "module_cells",
     "module_sensors",
+    "pack_cell_classes",
     "representative_classes",
 ]
 
@@ -204,6 +205,27 @@ def representative_classes(config: ModuleConfig) -> list[ModuleClass]:
         )
         classes.append(ModuleClass(cell, len(members)))
     return classes
+
+
+def pack_cell_classes(config: ModuleConfig | None = None) -> list[tuple[int, float, float]]:
+    """The module's spread as the plant pack's cell classes (``[battery] cell_class_*``).
+
+    Per class of :func:`representative_classes`: its parallel groups (series positions), its
+    capacity factor, and its DC resistance over the nominal cell's,
+    ``1 + (R_contact,class − R_contact,nominal) / cell_dc_resistance_ohm``: the same relative
+    resistance spread, as a factor on the current-dependent voltage of an identified cell model
+    (:class:`nrmm.powertrain.lmn_pack.CellClass`).
+    """
+    config = ModuleConfig() if config is None else config
+    nominal = config.cell.contact_resistance_ohm
+    return [
+        (
+            c.n_groups,
+            c.cell.capacity_factor,
+            1.0 + (c.cell.contact_resistance_ohm - nominal) / config.cell_dc_resistance_ohm,
+        )
+        for c in representative_classes(config)
+    ]
 
 
 def module_sensors(sensors: SensorModel, n_series: int) -> SensorModel:

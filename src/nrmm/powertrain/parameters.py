@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -239,9 +239,14 @@ class BatteryParameters:
     cell_resistance_file: str = ""
     pack_model: str = "lmn"
     cell_model_file: str = ""
-    cell_class_n_series: tuple[float, ...] = ()
-    cell_class_capacity_factors: tuple[float, ...] = ()
-    cell_class_resistance_factors: tuple[float, ...] = ()
+    # the lab's virtual module's spread in 8 classes (nrmm.lab.module.pack_cell_classes())
+    cell_class_n_series: tuple[float, ...] = (24.0,) * 8
+    cell_class_capacity_factors: tuple[float, ...] = (
+        0.9754, 0.9861, 0.9920, 0.9973, 1.0013, 1.0062, 1.0131, 1.0234,
+    )  # fmt: skip
+    cell_class_resistance_factors: tuple[float, ...] = (
+        1.0146, 0.9858, 0.9943, 0.9882, 1.0015, 0.9927, 0.9849, 0.9942,
+    )  # fmt: skip
     connection_resistance_ohm: float = 0.04
 
     def __post_init__(self) -> None:
@@ -268,6 +273,22 @@ class BatteryParameters:
                 f"{self.cell_model_file!r} with pack_model = 'ecm'"
             )
         self._check_cell_classes()
+
+    def with_pack_model(self, pack_model: str) -> BatteryParameters:
+        """These parameters with another plant pack. ``"ecm"`` drops what only the LMN pack
+        has (the cell model file, the cell classes: the ECM pack has identical cells; the
+        connection resistance stays, the ECM pack folds it into its R table); ``"lmn"`` sets
+        the pack alone (cell table files are then refused)."""
+        if pack_model == "ecm" and self.pack_model != "ecm":
+            return replace(
+                self,
+                pack_model="ecm",
+                cell_model_file="",
+                cell_class_n_series=(),
+                cell_class_capacity_factors=(),
+                cell_class_resistance_factors=(),
+            )
+        return replace(self, pack_model=pack_model)
 
     def _check_cell_classes(self) -> None:
         counts = self.cell_class_n_series
