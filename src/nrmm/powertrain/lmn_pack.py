@@ -6,7 +6,8 @@ simpler model the controllers get (eq. 4.17): :class:`LmnPack` implements the
 ``controller_pack`` is the series-resistance :class:`~nrmm.powertrain.pack.EquivalentCircuitPack`
 of the V0 and R_int tables extracted from the same LMN (section 2.4,
 :meth:`CellTables.from_lookup <nrmm.powertrain.pack.CellTables.from_lookup>`): a real
-plant-model mismatch, where the default machine's controllers and plant share one model.
+plant-model mismatch, where the ECM pack's controllers and plant share one model. It is the
+shipped machine's pack (``[battery] pack_model = "lmn"``).
 
 The pack, per step of ``t_s`` (the plant's 0.01 s) at pack current ``I`` (positive charging):
 
