@@ -208,3 +208,17 @@ def test_the_shipped_cell_classes_are_the_lab_modules_spread():
     flat = pack_cell_classes(ModuleConfig(capacity_sd=0.0, resistance_sd=0.0))
     assert [(c, r) for _, c, r in flat] == [(1.0, 1.0)] * len(flat)
     assert sum(n for n, _, _ in flat) == battery.n_series
+
+
+def test_cell_classes_not_given_are_the_packs_default(tmp_path):
+    shipped = BatteryParameters()
+    ecm = BatteryParameters(pack_model="ecm")
+    assert ecm.cell_class_n_series == () and shipped.cell_class_n_series != ()
+    assert ecm.with_pack_model("lmn") == shipped and shipped.with_pack_model("ecm") == ecm
+    # a partial machine file naming the ECM pack needs no class lists
+    path = tmp_path / "ecm.toml"
+    path.write_text('[battery]\npack_model = "ecm"\n')
+    assert load_powertrain_config(path).battery == ecm
+    # another arrangement without its own classes: identical cells (the spread is for 192S)
+    other = BatteryParameters(n_series=180, voltage_min_V=520.0, voltage_max_V=660.0)
+    assert other.cell_class_n_series == ()

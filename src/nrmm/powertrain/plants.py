@@ -73,9 +73,9 @@ def _configured_pack(config: PowertrainConfig) -> BatteryPack:
         classes = tuple(
             CellClass(int(n), c, r)
             for n, c, r in zip(
-                battery.cell_class_n_series,
-                battery.cell_class_capacity_factors,
-                battery.cell_class_resistance_factors,
+                battery.cell_class_n_series or (),
+                battery.cell_class_capacity_factors or (),
+                battery.cell_class_resistance_factors or (),
                 strict=True,
             )
         )
