@@ -8,8 +8,8 @@ its extracted tables in the controllers, the mismatch): ``nrmm simulate`` in thi
 repetition, the EMS on the true SoC (``--soc-source true``: the packs, not the BMS, compared),
 then fuel, final SoC, the time outside the SoC/current/voltage limits and beyond the pack's
 power, the hottest cell, the largest current, the voltage range, how far the controllers'
-model (``V_0 + R I``) is off the plant's voltage, and wall and CPU seconds per simulated
-second.
+model (``V_0 + R I``) is off the plant's voltage (overall and per cell in bands of the pack
+current), and wall and CPU seconds per simulated second.
 
 Writes ``results/experiments/plant_pack/runs.json`` and prints a table; no results page.
 Run: ``python experiments/exp_plant_pack.py [--cycles 1 3] [--strategies hybrid-rule hybrid-mpc]``.
@@ -21,6 +21,7 @@ import argparse
 import contextlib
 import functools
 import io
+import itertools
 import json
 import os
 import time
@@ -107,10 +108,30 @@ def run_one(cycle: int, strategy: str, pack: str) -> dict:
         "voltage_max_V": float(table["voltage_V"].max()),
         "controller_voltage_error_mean_abs_V": float(np.mean(np.abs(error))),
         "controller_voltage_error_max_abs_V": float(np.max(np.abs(error))),
+        "controller_voltage_error_by_current_mV_per_cell": error_by_current(
+            error, table["current_A"].to_numpy()
+        ),
         "wall_s_per_simulated_s": summary["wall_clock_s"] / duration,
         "cpu_s_per_simulated_s": cpu_s / duration,
         "command": "nrmm " + " ".join(args),
     }
+
+
+CURRENT_BANDS_A = (-300.0, -100.0, -30.0, -5.0, 5.0, 30.0, 100.0, 300.0)
+
+
+def error_by_current(error_V: np.ndarray, current_A: np.ndarray) -> dict[str, float]:
+    """The controllers' mean voltage error per cell (mV, plant minus model) in bands of the
+    pack current: where along the current axis their linear model is off."""
+    from nrmm.powertrain.parameters import BatteryParameters
+
+    n_series = BatteryParameters().n_series
+    out = {}
+    for low, high in itertools.pairwise(CURRENT_BANDS_A):
+        inside = (current_A >= low) & (current_A < high)
+        if inside.any():
+            out[f"{low:g}..{high:g} A"] = float(1e3 * error_V[inside].mean() / n_series)
+    return out
 
 
 def controller_voltage_error_V(table: pd.DataFrame, pack: str) -> np.ndarray:
@@ -166,6 +187,12 @@ def main() -> None:
                     f"{r['voltage_max_V']:.0f} V, controller model error mean/max "
                     f"{1e3 * r['controller_voltage_error_mean_abs_V']:.0f}/"
                     f"{1e3 * r['controller_voltage_error_max_abs_V']:.0f} mV",
+                    flush=True,
+                )
+                bands = r["controller_voltage_error_by_current_mV_per_cell"]
+                print(
+                    "    controllers' error per cell by pack current: "
+                    + ", ".join(f"{k} {v:+.0f} mV" for k, v in bands.items()),
                     flush=True,
                 )
     OUT.mkdir(parents=True, exist_ok=True)
