@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from nrmm.powertrain.bms_parameters import BmsParameters, bms_from_mapping
+from nrmm.powertrain.cell_classes import check_cell_classes, resolve_cell_classes
 from nrmm.powertrain.machine_sections import section_from_mapping
 
 __all__ = [
@@ -212,22 +213,6 @@ class IsgParameters:
         return self.peak_power_W / self.source_peak_power_W / self.speed_scale
 
 
-# The shipped LMN pack's cell classes (series positions, capacity factors, resistance factors):
-# the lab's virtual module's spread of new cells binned into 8 classes, rounded to 4 digits
-# (nrmm.lab.module.pack_cell_classes(), a test checks them); for n_series = 192.
-SHIPPED_CELL_CLASSES: tuple[tuple[float, ...], ...] = (
-    (24.0,) * 8,
-    (0.9754, 0.9861, 0.9920, 0.9973, 1.0013, 1.0062, 1.0131, 1.0234),
-    (1.0146, 0.9858, 0.9943, 0.9882, 1.0015, 0.9927, 0.9849, 0.9942),
-)
-_SHIPPED_N_SERIES = 192
-_CELL_CLASS_FIELDS = (
-    "cell_class_n_series",
-    "cell_class_capacity_factors",
-    "cell_class_resistance_factors",
-)
-
-
 @dataclass(frozen=True)
 class BatteryParameters:
     """Pack limits and the 192S2P arrangement of the 4.4 Ah LFP cell (Table 5.1, sec. 3.6)."""
@@ -255,14 +240,14 @@ class BatteryParameters:
     cell_resistance_file: str = ""
     pack_model: str = "lmn"
     cell_model_file: str = ""
-    # None: the pack's default, SHIPPED_CELL_CLASSES for the LMN pack, none for the ECM pack
+    # None: the pack's default (nrmm.powertrain.cell_classes.SHIPPED_CELL_CLASSES on the LMN pack)
     cell_class_n_series: tuple[float, ...] | None = None
     cell_class_capacity_factors: tuple[float, ...] | None = None
     cell_class_resistance_factors: tuple[float, ...] | None = None
     connection_resistance_ohm: float = 0.04
 
     def __post_init__(self) -> None:
-        self._resolve_cell_classes()
+        resolve_cell_classes(self)
         _text(
             "battery",
             cell_ocv_file=self.cell_ocv_file,
@@ -285,15 +270,7 @@ class BatteryParameters:
                 "battery.cell_model_file: used only with pack_model = 'lmn', got "
                 f"{self.cell_model_file!r} with pack_model = 'ecm'"
             )
-        self._check_cell_classes()
-
-    def _resolve_cell_classes(self) -> None:
-        """Cell classes not given (None) are the pack's default: the shipped spread
-        (:data:`SHIPPED_CELL_CLASSES`) on the LMN pack, identical cells on the ECM pack."""
-        shipped = self.pack_model == "lmn" and self.n_series == _SHIPPED_N_SERIES
-        for name, default in zip(_CELL_CLASS_FIELDS, SHIPPED_CELL_CLASSES, strict=True):
-            if getattr(self, name) is None:  # frozen: set once, before any check
-                object.__setattr__(self, name, default if shipped else ())
+        self._check_arrangement()
 
     def with_pack_model(self, pack_model: str) -> BatteryParameters:
         """These parameters with another plant pack and that pack's default cell classes. The
@@ -310,33 +287,8 @@ class BatteryParameters:
             cell_class_resistance_factors=None,
         )
 
-    def _check_cell_classes(self) -> None:
-        counts = self.cell_class_n_series or ()
-        capacity = self.cell_class_capacity_factors or ()
-        resistance = self.cell_class_resistance_factors or ()
-        lengths = {len(counts), len(capacity), len(resistance)}
-        if (bool(counts) or lengths != {0}) and self.pack_model != "lmn":
-            raise ValueError(
-                "battery.cell_class_*: used only with pack_model = 'lmn' (the ECM pack has "
-                "identical cells)"
-            )
-        if len(lengths) != 1:
-            raise ValueError(
-                "battery.cell_class_n_series/cell_class_capacity_factors/"
-                "cell_class_resistance_factors: expected lists of one length, got "
-                f"{len(counts)}, {len(capacity)}, {len(resistance)}"
-            )
-        if any(n != int(n) or n < 1 for n in counts) or (counts and sum(counts) != self.n_series):
-            raise ValueError(
-                f"battery.cell_class_n_series: expected whole numbers >= 1 adding up to "
-                f"n_series = {self.n_series}, got {list(counts)}"
-            )
-        for name, factors in (
-            ("cell_class_capacity_factors", capacity),
-            ("cell_class_resistance_factors", resistance),
-        ):
-            if any(not (math.isfinite(v) and v > 0.0) for v in factors):
-                raise ValueError(f"battery.{name}: expected positive factors")
+    def _check_arrangement(self) -> None:
+        check_cell_classes(self)
         if not (
             math.isfinite(self.connection_resistance_ohm) and self.connection_resistance_ohm >= 0
         ):
