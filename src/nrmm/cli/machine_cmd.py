@@ -98,9 +98,8 @@ def run_cell_tables(args: argparse.Namespace) -> int:
 
     from nrmm.battery.models.cell import LmnCellModel
     from nrmm.cli.model_files import read_model
-    from nrmm.powertrain.lmn_pack import controller_tables, limit_crate
+    from nrmm.powertrain.lmn_pack import controller_tables
     from nrmm.powertrain.map_files import write_cell_table_files
-    from nrmm.powertrain.parameters import BatteryParameters
 
     folder = Path(args.out)
     paths = [guard_output_file(folder / name, [args.model], (".csv",)) for name in _TABLE_NAMES]
@@ -121,11 +120,10 @@ def run_cell_tables(args: argparse.Namespace) -> int:
             f"--resistance-crate {args.resistance_crate:g}", "is not a C-rate", "expected > 0"
         )
     try:
-        crate = args.resistance_crate
-        if crate is None:
-            crate = limit_crate(BatteryParameters(), model)
-        cell = controller_tables(
-            model, ocv_temperature_degC=args.temperature_degC, resistance_crate=crate
+        cell = controller_tables(  # no --resistance-crate: the shipped pack's limit chord
+            model,
+            ocv_temperature_degC=args.temperature_degC,
+            resistance_crate=args.resistance_crate,
         )
     except ValueError as err:
         raise CliError(

@@ -188,10 +188,10 @@ def pack_controller_tables(
     Why the chord at the limit: the controllers' one use of R that must not be wrong is the
     current and voltage window (how much power the pack gives before its voltage floor, eq.
     4.30-4.32); with the Butler-Volmer term the chord to a small current is several times the
-    resistance the loaded cell shows, and a chord at 6.3C let the controllers believe the
-    shipped pack gives 98 A at its floor where the plant gives 206 A, and ECMS stalled the
-    engine on a load step beyond it (`python tools/pack_capability.py`). Below the limit the
-    chord under-states the loss (a mismatch of the plant against its controllers' model)."""
+    resistance the loaded cell shows: with a chord at 6.3C ECMS drew only 98 A on a load step
+    beyond the engine and stalled it, with the chord at the limit it draws 206 A and holds the
+    shaft (`python tools/pack_capability.py`). Below the limit the chord under-states the loss
+    (a mismatch of the plant against its controllers' model)."""
     cell = controller_tables(
         model,
         ocv_temperature_degC=battery.initial_degC,
