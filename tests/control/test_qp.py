@@ -98,3 +98,54 @@ def test_bad_input_names_expected_and_got():
         s.update(l=np.array([1.0, 0.0]), u=np.array([0.0, 1.0]))
     with pytest.raises(ValueError, match="expected setup"):
         make_qp_solver("daqp").solve()
+
+
+def _random_qp(rng, n=12, m=6, slack=True):
+    """A strictly convex QP; with ``slack`` its last variable is decoupled in H (a soft
+    constraint's slack: linear cost > 0, bound at 0, a ±1 column in the rows)."""
+    M = rng.standard_normal((n, n))
+    H = M @ M.T + n * np.eye(n)
+    q = rng.standard_normal(n) * rng.choice([0.1, 1.0, 10.0])
+    lb, ub = -rng.uniform(0.05, 2.0, n), rng.uniform(0.05, 2.0, n)
+    A = rng.standard_normal((m, n))
+    center = A @ np.clip(np.linalg.solve(H, -q), lb, ub)
+    width = rng.uniform(0.01, 3.0, m)
+    l, u = center - width, center + width  # noqa: E741
+    if slack:
+        H[-1, :], H[:, -1] = 0.0, 0.0
+        H[-1, -1] = 2.0
+        q[-1], lb[-1], ub[-1] = 5.0, 0.0, np.inf
+    return H, q, lb, ub, A, l, u
+
+
+@pytest.mark.parametrize("slack", [True, False])
+def test_free_first_gives_the_backends_optimum_and_answers_only_unconstrained_cases(slack):
+    """``free_first`` changes the cost of a solve, never its result: against DAQP alone on
+    random problems, some with active bounds or rows (then the backend answers: iterations >
+    0), some without (answered by the free minimiser: 0 iterations)."""
+    rng = np.random.default_rng(7)
+    answered_free = answered_by_backend = 0
+    for trial in range(60):
+        problem = _random_qp(rng, slack=slack)
+        perm = rng.permutation(problem[0].shape[0]) if trial % 2 else None
+        if perm is not None:  # the decoupled variable anywhere, not only last
+            H, q, lb, ub, A, l, u = problem  # noqa: E741
+            problem = (H[np.ix_(perm, perm)], q[perm], lb[perm], ub[perm], A[:, perm], l, u)
+        plain, free = make_qp_solver("daqp"), make_qp_solver("daqp", free_first=True)
+        plain.setup(*problem)
+        free.setup(*problem)
+        expected, got = plain.solve(), free.solve()
+        assert expected.ok and got.ok
+        np.testing.assert_allclose(got.x, expected.x, atol=1e-8)
+        if got.iterations == 0:
+            answered_free += 1
+            H, q = problem[0], problem[1]
+            free_vars = np.diagonal(H) != 2.0 if slack else np.ones(q.size, bool)
+            gradient = H @ got.x + q  # zero where nothing is active
+            np.testing.assert_allclose(gradient[free_vars], 0.0, atol=1e-8)
+        else:
+            answered_by_backend += 1
+        free.update(q=problem[1] * 1.5)  # after a set-up by either path, updates still hold
+        plain.update(q=problem[1] * 1.5)
+        np.testing.assert_allclose(free.solve().x, plain.solve().x, atol=1e-8)
+    assert answered_free >= 5 and answered_by_backend >= 5

@@ -498,7 +498,9 @@ class MasterMpc:
     ) -> None:
         self.params = params
         self.context = MasterContext.build(params, plant)
-        self.solver = solver if solver is not None else make_qp_solver(backend)
+        # a new QP every step, which ends with no active row on about 99 % of the steps of the
+        # reference cycles: the free minimiser first spares most of the backend's set-ups
+        self.solver = solver if solver is not None else make_qp_solver(backend, free_first=True)
         self.backend = getattr(self.solver, "backend", type(self.solver).__name__)
         self.reset()
 

@@ -20,6 +20,16 @@ Backends (imported when a solver is created, so ``import nrmm.control`` stays li
 * ``"osqp"``: OSQP ADMM (Stellato et al. 2020), warm-started primal and dual, polished;
 * ``"proxsuite"``: ProxQP dense (Bambade et al. 2022), warm-started with the previous result.
 
+With ``free_first`` (the master MPC sets a new problem up at every step), :meth:`QpSolver.solve`
+first tries the problem's **free minimiser** before the backend is set up: every variable
+unconstrained, except that a variable decoupled from the others in ``H`` (a zero off-diagonal
+row, such as a soft constraint's slack) takes its one-dimensional minimum clipped to its bounds.
+If that point meets every bound and row it is the optimum (the KKT conditions hold with no
+active row and the clipped decoupled variables' bound multipliers of the right sign), and it
+costs one Cholesky solve (LAPACK ``dposv``) instead of the backend's set-up; otherwise the
+backend solves as usual. Written here because it is only the trivial case of an active-set
+method: no QP library offers "try the unconstrained point before factorising for constraints".
+
 Infinite bounds are ``±inf``. Statuses: ``"solved"``, ``"infeasible"``, ``"iteration_limit"``,
 ``"failed"``.
 
@@ -39,6 +49,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
+from scipy.linalg.lapack import dposv
 
 __all__ = ["QP_BACKENDS", "QpResult", "QpSolver", "available_backends", "make_qp_solver"]
 
@@ -113,10 +124,14 @@ class QpSolver:
         One of :data:`QP_BACKENDS`.
     settings : dict
         Backend settings passed through (e.g. ``{"iter_limit": 200}`` for DAQP).
+    free_first : bool
+        Try the free minimiser of each new problem before setting the backend up (module
+        docstring); a solve it answers reports 0 iterations.
     """
 
     backend: str = "daqp"
     settings: dict[str, Any] = field(default_factory=dict)
+    free_first: bool = False
 
     def __post_init__(self) -> None:
         if self.backend not in QP_BACKENDS:
@@ -164,8 +179,9 @@ class QpSolver:
         self.lb_[:], self.ub_[:] = _vec("lb", lb, n), _vec("ub", ub, n)
         self.l_[:], self.u_[:] = _vec("l", l, self.m_), _vec("u", u, self.m_)
         self._check()
-        getattr(self, f"_setup_{self.backend}")()
-        self._solve_backend = getattr(self, f"_solve_{self.backend}")
+        self._backend_ready = False
+        if not self.free_first:
+            self._setup_backend()
         # the read-only vectors given last, by name (None: copy the next one)
         self._last: dict[str, np.ndarray | None] = dict.fromkeys(("lb", "ub", "l", "u", "q"))
         self._targets = {"lb": self.lb_, "ub": self.ub_, "l": self.l_, "u": self.u_, "q": self.q_}
@@ -217,6 +233,12 @@ class QpSolver:
         if not self._ready:
             raise ValueError("solve: expected setup() first, got no problem")
         start = time.perf_counter()
+        if not self._backend_ready:
+            free = self._free_minimiser()
+            if free is not None:
+                self.x_prev_ = free
+                return QpResult(free, "solved", 0, time.perf_counter() - start)
+            self._setup_backend()
         try:
             x, status, iterations = self._solve_backend()
         except (ValueError, ArithmeticError, RuntimeError) as exc:  # library errors -> status
@@ -227,6 +249,37 @@ class QpSolver:
             return QpResult(np.full(self.n_, np.nan), status, iterations, elapsed)
         self.x_prev_ = x
         return QpResult(np.asarray(x, float), "solved", iterations, elapsed)
+
+    def _setup_backend(self) -> None:
+        getattr(self, f"_setup_{self.backend}")()
+        self._solve_backend = getattr(self, f"_solve_{self.backend}")
+        self._backend_ready = True
+
+    def _free_minimiser(self) -> np.ndarray | None:
+        """The free minimiser of the current problem (module docstring), or None when it
+        violates a bound or a row, or the coupled block of ``H`` is not positive definite."""
+        H, q, lb, ub = self.H_, self.q_, self.lb_, self.ub_
+        diag = np.diagonal(H)
+        decoupled = (np.count_nonzero(H, axis=1) == 1) & (diag > 0.0)
+        x = np.empty(self.n_)
+        x[decoupled] = np.minimum(np.maximum(-q[decoupled] / diag[decoupled], lb[decoupled]),
+                                  ub[decoupled])  # fmt: skip
+        coupled = ~decoupled
+        k = int(np.count_nonzero(coupled))
+        if k:
+            prefix = bool(coupled[:k].all())  # the usual layout: the decoupled ones last
+            block = H[:k, :k] if prefix else H[np.ix_(coupled, coupled)]
+            _, x_c, info = dposv(block.T, -q[coupled])  # H symmetric: its transpose is F-order
+            if info != 0:
+                return None
+            x[coupled] = x_c
+        if not ((x >= lb).all() and (x <= ub).all()):  # NaN fails too
+            return None
+        if self.m_:
+            rows = self.A_ @ x
+            if not ((rows >= self.l_).all() and (rows <= self.u_).all()):
+                return None
+        return x
 
     # -- DAQP ----------------------------------------------------------------------------------
     def _setup_daqp(self) -> None:
@@ -350,6 +403,7 @@ class QpSolver:
         return np.array(self._prox.results.x), status, int(info.iter)
 
 
-def make_qp_solver(backend: str = "daqp", **settings: Any) -> QpSolver:
-    """A :class:`QpSolver` for ``backend`` with backend ``settings``."""
-    return QpSolver(backend, dict(settings))
+def make_qp_solver(backend: str = "daqp", free_first: bool = False, **settings: Any) -> QpSolver:
+    """A :class:`QpSolver` for ``backend`` with backend ``settings`` (``free_first``: see
+    :class:`QpSolver`)."""
+    return QpSolver(backend, dict(settings), free_first)
