@@ -134,3 +134,19 @@ def test_current_fit_scalar_path_equals_the_array_path(isg):
     expected = fit.current_A(w, t, v)
     got = [fit.current_scalar_A(*point) for point in zip(w, t, v, strict=True)]
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-9)
+
+
+def test_tables_at_temperature_equal_the_pack_at_each_state():
+    """The vectorised tables (kept per SoC grid, interpolated in the temperature) against the
+    pack's own scalar V_0 and R at every point, inside, on and beyond the temperature nodes;
+    a second grid replaces the first."""
+    pack = EquivalentCircuitPack()
+    nodes = LFP_CELL_TABLES.resistance_temperature_degC
+    temperatures = [nodes[0] - 10.0, nodes[0], 0.5 * (nodes[0] + nodes[1]), nodes[-1] + 5.0]
+    for soc in (np.linspace(0.0, 1.0, 21), np.array([0.05, 0.33, 0.9])):
+        for temperature in temperatures:
+            ocv, r = pack.tables_at_temperature(soc, temperature)
+            for s, v0, r_pack in zip(soc, ocv, r, strict=True):
+                state = PackState(float(s), float(temperature))
+                assert v0 == pytest.approx(pack.open_circuit_voltage_V(state), rel=1e-12)
+                assert r_pack == pytest.approx(pack.resistance_ohm(state), rel=1e-12)

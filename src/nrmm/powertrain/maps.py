@@ -132,6 +132,23 @@ class GridMap:
             (1.0 - wy) * z[i + 1, j] + wy * z[i + 1, j + 1]
         )
 
+    def at_y_nodes(self, x: np.ndarray) -> np.ndarray:
+        """``z(x, y_j)`` for every node ``y_j`` of the second axis, shape ``(n_y, x.size)``:
+        with it, ``z(x, y)`` at any one ``y`` is a linear interpolation between two rows
+        (:meth:`y_segment`), the same bilinear map."""
+        x = np.asarray(x, dtype=float)
+        return self(x[None, :], self.y[:, None])
+
+    def y_segment(self, y: float) -> tuple[int, float]:
+        """``(j, w)``: ``y`` lies ``w`` of the way from node ``j`` to ``j + 1`` (held outside)."""
+        ys = self._ys
+        if y <= ys[0]:
+            return 0, 0.0
+        if y >= ys[-1]:
+            return len(ys) - 2, 1.0
+        j = bisect_right(ys, y) - 1
+        return j, (y - ys[j]) / (ys[j + 1] - ys[j])
+
     def scalar(self, x: float, y: float) -> float:
         """Evaluate at one point given as floats (fast path for the time-step loop)."""
         xs, ys, zs = self._xs, self._ys, self._zs

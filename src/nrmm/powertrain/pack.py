@@ -249,6 +249,7 @@ class EquivalentCircuitPack:
         # the last state's (pack V_0, cell R): one sample asks for them several times
         self._memo_state: tuple[float, float] | None = None
         self._memo = (math.nan, math.nan)
+        self._grid: tuple[bytes, np.ndarray, np.ndarray] | None = None  # tables_at_temperature
 
     def _ocv_r_cell(self, state: PackState) -> tuple[float, float]:
         """(pack V_0, cell R) at ``state``, remembered for the last state asked."""
@@ -282,11 +283,18 @@ class EquivalentCircuitPack:
         self, soc: np.ndarray, temperature_degC: float
     ) -> tuple[np.ndarray, np.ndarray]:
         """V_0 (V) and R (Ω) of the pack at the SoCs ``soc`` and one temperature (vectorised
-        :meth:`open_circuit_voltage_V` and :meth:`resistance_ohm`)."""
+        :meth:`open_circuit_voltage_V` and :meth:`resistance_ohm`). The last ``soc``'s values
+        at every temperature node are kept (the master asks for one grid at every step), so a
+        call with it interpolates in the temperature only; ``V_0`` is returned read-only."""
         soc = np.asarray(soc, float)
-        ocv = self._ns * self._ocv(soc)
-        r = self._ns / self._np * self._r(soc, np.full(soc.shape, float(temperature_degC)))
-        return ocv, r
+        key = soc.tobytes()
+        if self._grid is None or self._grid[0] != key:
+            ocv = self._ns * self._ocv(soc)
+            ocv.flags.writeable = False
+            self._grid = (key, ocv, self._ns / self._np * self._r.at_y_nodes(soc))
+        _, ocv, rows = self._grid
+        j, w = self._r.y_segment(float(temperature_degC))
+        return ocv, (1.0 - w) * rows[j] + w * rows[j + 1]
 
     def current_for_power_A(self, state: PackState, power_W: float) -> tuple[float, bool]:
         """Solve ``P = −V I = −(V_0 + R I) I`` for the current (the root nearer zero).

@@ -275,18 +275,21 @@ def _normalise(numerator: np.ndarray, xc: np.ndarray, c1: np.ndarray, c2: np.nda
 
 
 def _correlations_of_parts(y: np.ndarray, lengths: list[int]) -> list[np.ndarray]:
-    """R_xy,i of the parts ``y[-m:]`` for all ``lengths``; one FFT of y shared by all parts."""
+    """R_xy,i of the parts ``y[-m:]`` for all ``lengths``; one FFT of y shared by all parts,
+    the parts transformed together (one call per direction, the same numbers as one by one)."""
     yc = y - y.mean()
     n = yc.size
     n_fft = next_fast_len(n + max(lengths) - 1, real=True)
     spectrum = rfft(yc, n_fft)
     c1, c2 = _cumulative_sums(yc)
-    out = []
-    for m in lengths:
-        xc = yc[-m:] - yc[-m:].mean()
-        full = irfft(spectrum * np.conj(rfft(xc, n_fft)), n_fft)
-        out.append(_normalise(full[: n - m + 1], xc, c1, c2))  # eq. 4.79, lags 0 .. n − m
-    return out
+    parts = np.zeros((len(lengths), n_fft))  # each part centred, zero-padded
+    for row, m in zip(parts, lengths, strict=True):
+        row[:m] = yc[-m:] - yc[-m:].mean()
+    full = irfft(spectrum * np.conj(rfft(parts, axis=1)), n_fft, axis=1)
+    return [
+        _normalise(full[i, : n - m + 1], parts[i, :m], c1, c2)  # eq. 4.79, lags 0 .. n − m
+        for i, m in enumerate(lengths)
+    ]
 
 
 def _period_of(r: np.ndarray, p: CycleDetectionParameters) -> tuple[np.ndarray, int, float]:
@@ -345,9 +348,12 @@ def detect_cycle(y_cd: np.ndarray, params: CycleDetectionParameters) -> CycleDet
     s_min = params.samples(params.min_cycle_s)
     lengths = [m for m in map(params.samples, params.template_s) if m <= y.size - 2 * s_min]
     results = []  # parts too long to confirm even the shortest cycle are skipped
+    repeats: dict[int, bool] = {}  # per period: the parts usually agree on one
     for m, r in zip(lengths, _correlations_of_parts(y, lengths) if lengths else [], strict=True):
         peaks, s, conf = _period_of(r, params)
-        if s and not _whole_cycle_repeats(y, s, params):
+        if s and s not in repeats:
+            repeats[s] = _whole_cycle_repeats(y, s, params)
+        if s and not repeats[s]:
             s, conf = 0, 0.0
         results.append(TemplateCorrelation(m, r, peaks, s, conf))
     found = [t for t in results if t.s_cyc > 0]
