@@ -1,12 +1,15 @@
 """Structured constraints (eq. 4.24-4.32) and the phlegmatisation switch (section 5.2.3)."""
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from nrmm.control.mpc.constraints import (
     LimitComponents,
     LimitMeasurement,
     Phlegmatisation,
     SlaveConstraintParameters,
+    _structured_limits,
     driver_min_speed_rad_s,
     phlegmatisation_rate_Nm_s,
     phlegmatisation_step,
@@ -106,3 +109,31 @@ def test_parameters_validate():
         SlaveConstraintParameters(relax_after_samples=0)
     with pytest.raises(ValueError, match="ice_rate_relaxed_Nm_s >= ice_rate_max_Nm_s"):
         SlaveConstraintParameters(ice_rate_relaxed_Nm_s=100.0)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    speed=st.floats(0.0, 260.0),
+    speed_demand=st.floats(0.0, 260.0),
+    load=st.floats(-150e3, 300e3),
+    accelerator=st.one_of(st.floats(0.0, 1.0), st.just(float("nan"))),
+    soc=st.floats(0.0, 1.0),
+    voltage=st.floats(400.0, 800.0),
+    battery_degC=st.floats(-20.0, 60.0),
+    isg_degC=st.floats(0.0, 170.0),
+)
+def test_the_compiled_limits_equal_the_python_definition(
+    plant, speed, speed_demand, load, accelerator, soc, voltage, battery_degC, isg_degC
+):
+    """On the series-resistance pack the compiled path gives the Python definition's window
+    and binding name exactly (the same operations in the same order), over states that reach
+    every derating band, the battery limits and the map edges."""
+    c = plant.config
+    components = LimitComponents(
+        plant.engine, plant.isg, plant.pack, c.battery, c.shaft, SlaveConstraintParameters()
+    )
+    assert components.compiled_ is not None
+    m = LimitMeasurement(
+        speed, speed_demand, load, accelerator, soc, voltage, battery_degC, isg_degC
+    )
+    assert structured_limits(components, m) == _structured_limits(components, m)

@@ -251,6 +251,14 @@ class EquivalentCircuitPack:
         self._memo = (math.nan, math.nan)
         self._grid: tuple[bytes, np.ndarray, np.ndarray] | None = None  # tables_at_temperature
 
+    def lookup_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                     np.ndarray]:  # fmt: skip
+        """What compiled code needs for :meth:`open_circuit_voltage_V` and :meth:`voltage_V`:
+        the OCV curve (SoC, V), the resistance map (SoC, °C, Ω per cell) and ``[n_s, n_s /
+        n_p]`` (pack V_0 = n_s OCV, pack R = n_s / n_p R_cell)."""
+        return (self._ocv.x, self._ocv.y, self._r.x, self._r.y, self._r.z,
+                np.array([self._ns, self._ns / self._np]))  # fmt: skip
+
     def _ocv_r_cell(self, state: PackState) -> tuple[float, float]:
         """(pack V_0, cell R) at ``state``, remembered for the last state asked."""
         key = (state.soc, state.temperature_degC)

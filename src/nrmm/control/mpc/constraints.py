@@ -41,13 +41,14 @@ whenever the rates admit zero; the speed bounds are soft with one slack ε ≥ 0
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from nrmm.control.mpc.limits_kernel import BINDING_NAMES, limits_at
 from nrmm.control.mpc.slave_kernel import fill_window_bounds
-from nrmm.powertrain.pack import PackState
+from nrmm.powertrain.pack import EquivalentCircuitPack, PackState
 from nrmm.powertrain.parameters import BatteryParameters, ShaftParameters, rpm_to_rad_s
 
 if TYPE_CHECKING:
@@ -219,6 +220,9 @@ class LimitComponents:
         Speed window in rad/s.
     params : SlaveConstraintParameters
         Derating bands, driver minimum speed, phlegmatisation.
+
+    With the series-resistance pack, ``compiled_`` holds the arrays of the compiled path
+    (:mod:`nrmm.control.mpc.limits_kernel`); ``None`` for any other pack model.
     """
 
     engine: Engine
@@ -227,6 +231,11 @@ class LimitComponents:
     battery: BatteryParameters
     shaft: ShaftParameters
     params: SlaveConstraintParameters
+    compiled_: tuple[Any, ...] | None = field(init=False, default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if type(self.pack) is EquivalentCircuitPack:  # exactly: a subclass may differ
+            object.__setattr__(self, "compiled_", _kernel_arguments(self))
 
     @classmethod
     def from_plant(cls, plant: HybridPlant, params: SlaveConstraintParameters) -> LimitComponents:
@@ -275,8 +284,35 @@ def _tightest(*candidates: tuple[float, str]) -> tuple[float, str]:
     return best
 
 
+def _kernel_arguments(c: LimitComponents) -> tuple[Any, ...]:
+    """The arrays and constants :func:`~nrmm.control.mpc.limits_kernel.limits_at` reads."""
+    isg, engine, b, p, s = c.isg, c.engine, c.battery, c.params, c.shaft
+    e, peak = isg.efficiency_map, isg.peak_torque_curve
+    scalars = np.array([isg.params.reference_voltage_V, isg.max_speed_rad_s])
+    bands = np.array([
+        s.speed_min_rad_s, s.speed_max_rad_s, p.driver_accelerator_threshold,
+        p.driver_speed_max_rad_s, p.isg_max_degC, p.isg_derate_start_degC,
+        p.battery_derate_band_K, p.soc_derate_band, b.current_min_A, b.current_max_A,
+        b.voltage_min_V, b.voltage_max_V, b.soc_min, b.soc_max, b.temperature_min_degC,
+        b.temperature_max_degC,
+    ], dtype=float)  # fmt: skip
+    full, motoring = engine.full_load_curve, engine.motoring_curve
+    pack = c.pack.lookup_arrays()  # type: ignore[attr-defined]
+    return (e.x, e.y, e.z, peak.x, peak.y, scalars, full.x, full.y, motoring.x, motoring.y,
+            float(engine.params.max_power_W), *pack, bands)  # fmt: skip
+
+
 def structured_limits(components: LimitComponents, m: LimitMeasurement) -> SlaveLimits:
-    """The constraint window of eq. 4.24-4.33 from the measured state (pure function)."""
+    """The constraint window of eq. 4.24-4.33 from the measured state (pure function); the
+    compiled path where the components have one (:class:`LimitComponents`)."""
+    if components.compiled_ is not None:
+        *window, code = limits_at(m, *components.compiled_)
+        return SlaveLimits(*window, BINDING_NAMES[code])
+    return _structured_limits(components, m)
+
+
+def _structured_limits(components: LimitComponents, m: LimitMeasurement) -> SlaveLimits:
+    """:func:`structured_limits` in Python: the definition, and the path for any pack."""
     isg, battery, params = components.isg, components.battery, components.params
     shaft = components.shaft
     w = max(m.speed_rad_s, 1.0)
