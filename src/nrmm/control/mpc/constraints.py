@@ -306,8 +306,8 @@ def structured_limits(components: LimitComponents, m: LimitMeasurement) -> Slave
     """The constraint window of eq. 4.24-4.33 from the measured state (pure function); the
     compiled path where the components have one (:class:`LimitComponents`)."""
     if components.compiled_ is not None:
-        *window, code = limits_at(m, *components.compiled_)
-        return SlaveLimits(*window, BINDING_NAMES[code])
+        w_lo, w_hi, ice_lo, ice_hi, isg_lo, isg_hi, code = limits_at(m, *components.compiled_)
+        return SlaveLimits(w_lo, w_hi, ice_lo, ice_hi, isg_lo, isg_hi, BINDING_NAMES[code])
     return _structured_limits(components, m)
 
 
