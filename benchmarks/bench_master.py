@@ -13,9 +13,9 @@ are checked against targets:
   (the budget is t_s,m = 250 ms; the dissertation's dSpace platform ran 3 FMPC iterations per
   master step).
 
-Each is printed with PASS/FAIL. A second case, printed with its own verdict against the same
-real-time target but not gating the first, runs the loop as ``nrmm simulate --strategy hybrid-mpc``
-builds it by default: the LMN plant pack (cells of the shipped virtual-cell model, the
+Each is printed with PASS/FAIL. A second case, with its own verdict against the same real-time
+target (the target of the machine as shipped), runs the loop as ``nrmm simulate --strategy
+hybrid-mpc`` builds it by default: the LMN plant pack (cells of the shipped virtual-cell model, the
 controllers on the V0/R tables extracted from it) and the onboard BMS with the fuzzy SoC
 observer between plant and controller (only this run is timed, not the CLI's true-SoC
 comparison run). CPU time still depends on what else runs on the machine (caches,
@@ -161,7 +161,7 @@ def _across_processes(args: argparse.Namespace) -> int:
           f"{summary[main_name]['median']:.1f} (target >= {REALTIME_TARGET:g}) "
           f"{_verdict(verdicts['realtime_factor_cpu'])}; master CPU p99 {p99:.2f} ms "
           f"{_verdict(verdicts['master_cpu_ms_p99'])}; LMN pack + fuzzy observer "
-          f"{summary[lmn_name]['median']:.1f} (not gating) "
+          f"{summary[lmn_name]['median']:.1f} "
           f"{_verdict(verdicts['lmn_fuzzy_realtime_factor_cpu'])}")  # fmt: skip
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -211,7 +211,7 @@ def main() -> int:
     lmn_ok = lmn_case["realtime_factor_cpu"] >= REALTIME_TARGET
     print(
         f"LMN pack + fuzzy observer: real time x (CPU) {lmn_case['realtime_factor_cpu']:.1f} "
-        f"(target >= {REALTIME_TARGET:g}, not gating) {_verdict(lmn_ok)}; process CPU "
+        f"(target >= {REALTIME_TARGET:g}) {_verdict(lmn_ok)}; process CPU "
         f"{lmn_case['process_cpu_s']:.2f} s, fuel {lmn_case['fuel_g']:.3f} g"
     )
     cases["hybrid-mpc LMN pack fuzzy SoC"] = lmn_case
