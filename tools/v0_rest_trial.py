@@ -12,7 +12,10 @@ Fits of ``gamma5-lowpass`` at an equal budget (ten runs of 2000 s at 12.5..35 °
   of equal length whose random excitation (seed 700 + the temperature's index) is interrupted
   every 150 s by a rest of r s (2000 s in all: the excitation is shortened to make room);
 * ``random, --seed-base seeds``: the Table 3.3 analog's runs drawn with other seeds (how much
-  the realisation alone moves the V0 errors).
+  the realisation alone moves the V0 errors);
+* ``with more realisations``: the Table 3.3 analog's runs and those of each ``--union-bases``
+  (default ``--seed-base``) together (two or more times the budget: does more data of the same
+  design average the realisation out?); ``other realisations only``: the latter alone.
 
 Reported: the V0 errors at 15 / 25 / 35 °C (``_lmn_lab.ocv_check``, as the results page) and the
 free-run NRMSE on a SoC validation signal at 22.5 °C, seed 1, which no results page reports.
@@ -23,7 +26,8 @@ made the difference).
 ``--structure gamma5`` fits the dissertation's Γ5 instead.
 
 Run: ``NRMM_CACHE=.cache/nrmm-lab python tools/v0_rest_trial.py [--seed-base 700]
-[--variants 0 2] [--structure gamma5]`` (lab runs cached; a fit of about 1 min CPU per variant).
+[--variants 0 2] [--structure gamma5] [--union-bases 800 900]`` (lab runs cached; a fit of
+about 1 min CPU per variant and budget).
 """
 
 from __future__ import annotations
@@ -53,7 +57,10 @@ VARIANTS = (  # (name, temperatures with rests, rest length in s)
     ("rests at all ten, 50 s", LAB_TEMPS, 50.0),
     ("rests at all ten, 25 s", LAB_TEMPS, 25.0),
     ("random, --seed-base seeds", LAB_TEMPS, 0.0),  # the realisation alone, no rests
+    ("with more realisations", (), 0.0),  # the standard runs and --union-bases' together
+    ("other realisations only", (), 0.0),  # --union-bases' runs without the standard ones
 )
+UNION, OTHERS = len(VARIANTS) - 2, len(VARIANTS) - 1
 
 
 def rest_run(temperature_degC: float, rest_s: float, seed_base: int = 700) -> object:
@@ -95,6 +102,10 @@ def main() -> None:
     parser.add_argument("--seed-base", type=int, default=700, help="seeds of the runs with rests")
     parser.add_argument("--structure", choices=tuple(STRUCTURES), default="gamma5-lowpass")
     parser.add_argument(
+        "--union-bases", type=int, nargs="+", default=None,
+        help="seed bases of the extra realisations (variants 5, 6; default --seed-base)",
+    )  # fmt: skip
+    parser.add_argument(
         "--variants", type=int, nargs="+", default=None, help="indices into VARIANTS (all)"
     )
     args = parser.parse_args()
@@ -109,6 +120,10 @@ def main() -> None:
         runs = list(standard)
         for t in temps:
             runs[LAB_TEMPS.index(t)] = rest_run(t, rest_s, args.seed_base)
+        if index in (UNION, OTHERS):
+            bases = args.union_bases or [args.seed_base]
+            more = [rest_run(t, 0.0, base) for base in bases for t in LAB_TEMPS]
+            runs = more if index == OTHERS else runs + more
         model, cpu_s = fit(runs, args.structure)
         mae = ocv_check(model)["mae_mV"]
         nrmse = error_metrics(measured, model.simulate(validation))["nrmse"]
