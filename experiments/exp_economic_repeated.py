@@ -1,4 +1,5 @@
-"""Experiment: the economic master over ten repetitions: its SoC weight along the horizon.
+"""Experiment: the economic master over ten repetitions: its SoC weight along the horizon and
+its move weight.
 
 Over one repetition the economic master ends near SoC_dmd; over ten, with the plan deferring the
 recharge its terminal term asks for, the SoC settles 1-3 %-points low. This experiment chooses
@@ -10,7 +11,10 @@ cycles and checks the choice on held-out ones:
    repeated ten times back to back; the economic master (cycle detection) at Q_S = 0 (before),
    0.03, 0.1, 0.3 and 1, ``hybrid-rule`` and ECMS;
 2. **held-out**: the same on seeds 601 and 602 (never used for the choice), Q_S = 0 and the
-   chosen value.
+   chosen value;
+3. the **move weight** R_e on the ICE torque moves (``move_weight_g``, g per (N·m)²) the same
+   way, at the default Q_S: 1e-6 (before), 3e-6, 1e-5, 3e-5 on the training tables, the
+   chosen one against 1e-6 on the held-out ones.
 
 Fuel per repetition, SoC-corrected with the marginal value of charge λ of the speed-aware offline
 optimum on that very table (``m − λ ΔSoC``; its model fuel a lower bound, shown too). The choice:
@@ -42,6 +46,7 @@ OUT = Path("results/experiments/economic_repeated")
 REPETITIONS, CYCLE_S = 10, 90.0
 TRAINING_SEEDS, HELD_OUT_SEEDS = (21, 22), (601, 602)
 WEIGHTS = (0.0, 0.03, 0.1, 0.3, 1.0)  # Q_S candidates, g per (% SoC)² and s
+MOVE_WEIGHTS = (1e-6, 3e-6, 1e-5, 3e-5)  # R_e candidates, g per (N·m)², at the default Q_S
 BASELINES = ("hybrid-rule", "ecms")
 OPTIMUM = "optimum"
 
@@ -57,6 +62,10 @@ def _row_name(weight: float) -> str:
     return f"economic Q_S {weight:g}"
 
 
+def _move_row(weight: float) -> str:
+    return f"economic R_e {weight:g}"
+
+
 def run(label: str, row: str) -> dict:
     """One row on one table: totals over the ten repetitions (the optimum: bound and λ)."""
     duty = table(label)
@@ -66,7 +75,8 @@ def run(label: str, row: str) -> dict:
     if row in BASELINES:
         strategy = make_strategy(row)
     else:
-        strategy = make_strategy("hybrid-mpc", soc_weight_g=float(row.rsplit(" ", 1)[1]))
+        field = "move_weight_g" if row.startswith("economic R_e") else "soc_weight_g"
+        strategy = make_strategy("hybrid-mpc", **{field: float(row.rsplit(" ", 1)[1])})
     s = simulate(duty, strategy, ParallelHybridPlant(), keep_table=False).summary
     return {
         "fuel_g": s["fuel_g"], "delta_soc": s["total_delta_soc"], "stalled": bool(s["stalled"]),
@@ -103,9 +113,9 @@ def corrected(results: dict) -> dict:
     return out
 
 
-def choose(fuel: dict) -> float:
+def choose(fuel: dict, weights=WEIGHTS, name=_row_name) -> float:
     """The training weight with the smallest summed corrected fuel."""
-    return min(WEIGHTS, key=lambda w: sum(f[_row_name(w)] for f in fuel.values()))
+    return min(weights, key=lambda w: sum(f[name(w)] for f in fuel.values()))
 
 
 def fuel_table(results: dict, fuel: dict) -> str:
@@ -137,12 +147,15 @@ def main() -> int:
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
     training = [f"{t}:{s}" for t in CYCLE_TYPES for s in TRAINING_SEEDS]
-    rows = [OPTIMUM, *BASELINES, *(_row_name(w) for w in WEIGHTS)]
+    moves = [_move_row(w) for w in MOVE_WEIGHTS]
+    rows = [OPTIMUM, *BASELINES, *(_row_name(w) for w in WEIGHTS), *moves]
     train = compute([(lab, row) for lab in training for row in rows], args.workers, args.force)
     train_fuel = corrected(train)
     chosen = choose(train_fuel)
+    chosen_move = choose(train_fuel, MOVE_WEIGHTS, _move_row)
     held_labels = [f"{t}:{s}" for t in CYCLE_TYPES for s in HELD_OUT_SEEDS]
-    held_rows = [OPTIMUM, *BASELINES, _row_name(0.0), *([_row_name(chosen)] * (chosen != 0.0))]
+    held_rows = [OPTIMUM, *BASELINES, _row_name(0.0), *([_row_name(chosen)] * (chosen != 0.0)),
+                 *dict.fromkeys([_move_row(MOVE_WEIGHTS[0]), _move_row(chosen_move)])]  # fmt: skip
     held = compute([(lab, row) for lab in held_labels for row in held_rows], args.workers,
                    args.force)  # fmt: skip
     held_fuel = corrected(held)
@@ -153,14 +166,20 @@ def main() -> int:
         "model fuel, a lower bound). Economic master with cycle detection.",
         "## Training tables (seeds 21, 22): the choice",
         fuel_table(train, train_fuel),
-        f"**Chosen: Q_S = {chosen:g}** g per (% SoC)² and s (the smallest sum).",
+        f"**Chosen: Q_S = {chosen:g}** g per (% SoC)² and s (the smallest sum over the Q_S "
+        "rows, at the default R_e).",
         versus(train_fuel, _row_name(chosen)),
+        f"**Chosen: R_e = {chosen_move:g}** g per (N·m)² (the smallest sum over the R_e rows, "
+        "at the default Q_S).",
+        versus(train_fuel, _move_row(chosen_move)),
         "## Held-out tables (seeds 601, 602; never used for the choice)",
         fuel_table(held, held_fuel),
         *(versus(held_fuel, _row_name(w)) for w in sorted({0.0, chosen})),
+        *(versus(held_fuel, _move_row(w)) for w in sorted({MOVE_WEIGHTS[0], chosen_move})),
     ])  # fmt: skip
     page = write_results_page(
-        "economic-repeated", "The economic master over ten repetitions: its SoC weight", body,
+        "economic-repeated", "The economic master over ten repetitions: its SoC and move weights",
+        body,
         "python experiments/exp_economic_repeated.py", computed_at=commits_of([train, held]),
     )  # fmt: skip
     print(body)

@@ -129,12 +129,13 @@ def _solve(qp):
 
 
 def test_free_electricity_moves_the_load_to_the_isg_up_to_its_limit(plant):
-    """λ = 0 and no SoC terms: charge costs nothing, so over a 25 s horizon (the SoC stays
-    far from its limits) the plan takes the ICE down to the lower edge of its window at every
-    step (eq. 4.25: the ISG takes what its torque and current limits allow)."""
+    """λ = 0, no SoC terms and moves nearly free: charge costs nothing, so over a 25 s horizon
+    (the SoC stays far from its limits) the plan takes the ICE down to the lower edge of its
+    window at every step (eq. 4.25: the ISG takes what its torque and current limits allow)."""
     params = dataclasses.replace(
-        ECONOMIC, charge_value_g=0.0, terminal_weight_g=0.0, soc_weight_g=0.0, horizon_s=25.0
-    )
+        ECONOMIC, charge_value_g=0.0, terminal_weight_g=0.0, soc_weight_g=0.0, horizon_s=25.0,
+        move_weight_g=1e-9,
+    )  # fmt: skip
     _ctx, _lin, _z, qp = _problem(plant, params, load_W=150e3)
     du = _solve(qp)
     n = params.n_c

@@ -47,7 +47,8 @@ class MasterMpcParameters:
     charge_value_g: float = 1175.0  # economic: λ, g fuel per unit SoC (the DP's)
     terminal_weight_g: float = 5.0  # economic: Q_T, g per (% SoC)² at the horizon's end
     soc_weight_g: float = 0.03  # economic: Q_S, g per (% SoC)² and s along the horizon
-    move_weight_g: float = 1e-6  # economic: R_e, g per (N·m)² of ICE torque move
+    move_weight_g: float = 1e-5  # economic: R_e, g per (N·m)² of ICE torque move (chosen on
+    # training cycles, experiments/exp_economic_repeated.py)
     charge_fit_fraction: float = 1.0  # economic: share of the ISG torque range the loss fit covers
 
     def __post_init__(self) -> None:
