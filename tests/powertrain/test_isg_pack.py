@@ -150,3 +150,5 @@ def test_tables_at_temperature_equal_the_pack_at_each_state():
                 state = PackState(float(s), float(temperature))
                 assert v0 == pytest.approx(pack.open_circuit_voltage_V(state), rel=1e-12)
                 assert r_pack == pytest.approx(pack.resistance_ohm(state), rel=1e-12)
+    _, r_nan = pack.tables_at_temperature(np.linspace(0.0, 1.0, 21), float("nan"))
+    assert np.isnan(r_nan).all()  # an unknown temperature gives unknown R, not an error

@@ -140,8 +140,11 @@ class GridMap:
         return self(x[None, :], self.y[:, None])
 
     def y_segment(self, y: float) -> tuple[int, float]:
-        """``(j, w)``: ``y`` lies ``w`` of the way from node ``j`` to ``j + 1`` (held outside)."""
+        """``(j, w)``: ``y`` lies ``w`` of the way from node ``j`` to ``j + 1`` (held outside;
+        NaN gives a NaN weight, as the array evaluation gives NaN)."""
         ys = self._ys
+        if y != y:  # NaN
+            return 0, y
         if y <= ys[0]:
             return 0, 0.0
         if y >= ys[-1]:

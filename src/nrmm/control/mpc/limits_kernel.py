@@ -43,7 +43,8 @@ def _segment(axis, v):  # pragma: no cover - compiled
         return 0, 0.0
     if v >= axis[-1]:
         return axis.size - 2, 1.0
-    i = np.searchsorted(axis, v, side="right") - 1
+    # NaN passes both tests above and sorts last: clamp, so it reads inside the axis (NaN out)
+    i = min(np.searchsorted(axis, v, side="right") - 1, axis.size - 2)
     return i, (v - axis[i]) / (axis[i + 1] - axis[i])
 
 
