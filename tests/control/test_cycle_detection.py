@@ -13,6 +13,7 @@ from nrmm.control.forecast.cycle_detection import (
     incremental_disturbance,
     normalised_cross_correlation,
     periodic_forecast,
+    refined_period,
 )
 from nrmm.cycles import REFERENCE_CYCLES, reference_cycle
 
@@ -74,6 +75,37 @@ def test_noisy_periodic_signal_gives_its_period_within_one_sample(period_s, seed
     result = detect_cycle(_block_means(load), PARAMS)
     assert result.detected
     assert abs(result.s_cyc - period_s / TSM) <= 1.0
+
+
+@pytest.mark.parametrize(("period_s", "seed"), [(54.15, 3), (37.6, 4), (23.12, 5)])
+def test_a_period_between_master_samples_is_refined_to_a_fraction_of_one(period_s, seed):
+    y = _block_means(_periodic(period_s, 3 * period_s + 10.0, noise_W=0.0, seed=seed))
+    s_cyc = round(period_s / TSM)
+    assert abs(refined_period(y, s_cyc, PARAMS) - period_s / TSM) < 0.1  # whole lags: ≤ 0.5
+    result = detect_cycle(y, PARAMS)
+    assert abs(result.period - period_s / TSM) < 0.1
+
+
+def test_a_whole_period_is_not_moved_by_the_refinement():
+    # a period of whole samples: R is symmetric about it, so the parabola's vertex stays put
+    y = _block_means(_periodic(30.0, 100.0, noise_W=0.0, seed=9))
+    assert refined_period(y, 120, PARAMS) == pytest.approx(120.0, abs=1e-9)
+
+
+def test_the_forecast_of_a_period_between_samples_keeps_its_phase():
+    # 54.15 s: a whole-sample period (54.25 s) would read the last cycle 0.1 s early per cycle
+    period_s, now_s = 54.15, 180.0
+    load = _periodic(period_s, now_s + 300.0, noise_W=0.0, seed=10)
+    detector = CycleDetector()
+    _run(detector, load[: round(now_s / DT)])
+    assert abs(detector.status.t_cyc_s - period_s) < 0.02
+    ends = np.arange(1, 800) * TSM
+    truth = _block_means(load)[np.round((now_s + ends) / TSM).astype(int) - 1]
+    refined = detector.forecast(ends - 0.5 * (TSM - DT)) - truth
+    y = detector.y_cd
+    whole = periodic_forecast(y, round(period_s / TSM), y.size - 1 + ends / TSM) - truth
+    rms = [float(np.sqrt(np.mean(e**2))) for e in (refined, whole)]
+    assert rms[0] < 0.25 * rms[1], rms
 
 
 @pytest.mark.slow
@@ -141,8 +173,10 @@ def test_forecast_of_a_periodic_signal_equals_the_true_future():
     detector = CycleDetector()
     _run(detector, load[:k_now])
     assert detector.status.mode == "cycle"
-    offsets = np.concatenate([np.arange(1, 41), np.round(np.geomspace(44, 1000, 60))]) * TSM
-    truth = _block_means(load)[np.round((now_s + offsets) / TSM).astype(int) - 1]
+    ends = np.concatenate([np.arange(1, 41), np.round(np.geomspace(44, 1000, 60))]) * TSM
+    # a master sample is the mean of its block, stamped at the block's centre
+    offsets = ends - 0.5 * (TSM - DT)
+    truth = _block_means(load)[np.round((now_s + ends) / TSM).astype(int) - 1]
     np.testing.assert_allclose(detector.forecast(offsets), truth, rtol=0, atol=1e-6)
 
 

@@ -54,9 +54,12 @@ writes y_CD into a ring buffer (written twice, so the last ``history_s`` are alw
 contiguous view: no copy) and runs the detection: O(1) per sample except at the master rate.
 
 Time stamps: master sample n is the mean over the 25 samples of its block and carries the time of
-the block's last sample; a forecast for ``now + τ`` is y_CD linearly interpolated at
+the block's centre (0.12 s before its last sample: a mean stamped at its end would make every
+forecast lag the load by that much); a forecast for ``now + τ`` is y_CD linearly interpolated at
 ``now + τ − k t_cyc`` (k the number of whole cycles that brings it into the last cycle), i.e.
-the predicted *master-rate* (0.25 s mean) load.
+the predicted *master-rate* (0.25 s mean) load. t_cyc is not a whole number of master samples:
+the detected period is refined between samples (:func:`refined_period`), since a period off by
+up to half a sample would shift the forecast by that much per cycle of the horizon.
 """
 
 from __future__ import annotations
@@ -66,10 +69,10 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from scipy.fft import irfft, next_fast_len, rfft
-from scipy.signal import correlate, find_peaks
+from scipy.signal import find_peaks
 
 from nrmm.control.forecast.bayesian import incremental_trajectory
+from nrmm.control.forecast.correlation import correlations_of_parts, normalised_cross_correlation
 
 __all__ = [
     "CycleDetection",
@@ -81,6 +84,7 @@ __all__ = [
     "incremental_disturbance",
     "normalised_cross_correlation",
     "periodic_forecast",
+    "refined_period",
 ]
 
 _FALLBACKS = ("mean", "persistence")
@@ -216,6 +220,7 @@ class CycleDetection(NamedTuple):
     confidence: float  # mean R of the supporting maxima (0..1)
     n_supporting: int  # parts whose period agrees with s_cyc
     templates: tuple[TemplateCorrelation, ...]
+    period: float = 0.0  # s_cyc refined between samples (0.0 if not detected)
 
 
 class CycleDetectorStatus(NamedTuple):
@@ -237,59 +242,6 @@ def incremental_disturbance(z_cd: np.ndarray, load_power_W: float) -> np.ndarray
     :func:`nrmm.control.forecast.bayesian.incremental_trajectory`.
     """
     return incremental_trajectory(z_cd, load_power_W)  # eq. 4.80
-
-
-def normalised_cross_correlation(y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """R_xy(l) of eq. 4.79 with a per-lag σ (Pearson), l = samples back from the end of ``y``.
-
-    ``R[l]`` compares ``x`` (length m) with ``y[n − m − l : n − l]``; ``R[0]`` is the end of y.
-    Windows (or a template) with no variation give 0.
-    """
-    y = np.asarray(y, float)
-    x = np.asarray(x, float)
-    m, n = x.size, y.size
-    if not 2 <= m <= n:
-        raise ValueError(f"x, y: expected 2 <= len(x) <= len(y), got {m}, {n}")
-    xc = x - x.mean()
-    yc = y - y.mean()  # for the numerics of the cumulative sums only: R is shift invariant
-    numerator = correlate(yc, xc, mode="valid")  # eq. 4.79: Σ_k x(k) y(k − l), all lags at once
-    return _normalise(numerator, xc, *_cumulative_sums(yc))
-
-
-def _cumulative_sums(yc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return np.concatenate(([0.0], np.cumsum(yc))), np.concatenate(([0.0], np.cumsum(yc * yc)))
-
-
-def _normalise(numerator: np.ndarray, xc: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> np.ndarray:
-    """σ(l) of eq. 4.79 per window from the cumulative sums of y; result ordered by lag."""
-    m = xc.size
-    s1 = c1[m:] - c1[:-m]
-    ss_y = np.maximum(c2[m:] - c2[:-m] - s1 * s1 / m, 0.0)  # Σ (y − ȳ_l)² per window
-    ss_x = float(xc @ xc)
-    scale = ss_x * ss_y
-    floor = 1e-12 * max(ss_x * float(np.max(ss_y, initial=0.0)), 1e-300)
-    r = np.zeros(numerator.size)
-    ok = scale > floor
-    r[ok] = numerator[ok] / np.sqrt(scale[ok])  # eq. 4.79: σ(l) = 1/sqrt(Σx̃² Σỹ²)
-    return r[::-1]
-
-
-def _correlations_of_parts(y: np.ndarray, lengths: list[int]) -> list[np.ndarray]:
-    """R_xy,i of the parts ``y[-m:]`` for all ``lengths``; one FFT of y shared by all parts,
-    the parts transformed together (one call per direction, the same numbers as one by one)."""
-    yc = y - y.mean()
-    n = yc.size
-    n_fft = next_fast_len(n + max(lengths) - 1, real=True)
-    spectrum = rfft(yc, n_fft)
-    c1, c2 = _cumulative_sums(yc)
-    parts = np.zeros((len(lengths), n_fft))  # each part centred, zero-padded
-    for row, m in zip(parts, lengths, strict=True):
-        row[:m] = yc[-m:] - yc[-m:].mean()
-    full = irfft(spectrum * np.conj(rfft(parts, axis=1)), n_fft, axis=1)
-    return [
-        _normalise(full[i, : n - m + 1], parts[i, :m], c1, c2)  # eq. 4.79, lags 0 .. n − m
-        for i, m in enumerate(lengths)
-    ]
 
 
 def _period_of(r: np.ndarray, p: CycleDetectionParameters) -> tuple[np.ndarray, int, float]:
@@ -349,7 +301,7 @@ def detect_cycle(y_cd: np.ndarray, params: CycleDetectionParameters) -> CycleDet
     lengths = [m for m in map(params.samples, params.template_s) if m <= y.size - 2 * s_min]
     results = []  # parts too long to confirm even the shortest cycle are skipped
     repeats: dict[int, bool] = {}  # per period: the parts usually agree on one
-    for m, r in zip(lengths, _correlations_of_parts(y, lengths) if lengths else [], strict=True):
+    for m, r in zip(lengths, correlations_of_parts(y, lengths) if lengths else [], strict=True):
         peaks, s, conf = _period_of(r, params)
         if s and s not in repeats:
             repeats[s] = _whole_cycle_repeats(y, s, params)
@@ -359,7 +311,31 @@ def detect_cycle(y_cd: np.ndarray, params: CycleDetectionParameters) -> CycleDet
     found = [t for t in results if t.s_cyc > 0]
     if not found:
         return CycleDetection(False, 0, 0.0, 0, tuple(results))
-    return _vote(found, params, tuple(results))
+    vote = _vote(found, params, tuple(results))
+    return vote._replace(period=refined_period(y, vote.s_cyc, params))
+
+
+def refined_period(y_cd: np.ndarray, s_cyc: int, params: CycleDetectionParameters) -> float:
+    """The period ``s_cyc`` (samples) refined between samples: the vertex of the parabola through
+    the whole cycle's R at its best lag near ``s_cyc`` and the two lags beside it.
+
+    The lags are whole master samples, while a cycle's duration is not a multiple of t_s,m: the
+    forecast would then read the last cycle up to half a sample (0.125 s) early or late, and the
+    error grows by that much with every cycle the horizon spans. Three-point parabolic
+    interpolation of a correlation peak is the usual sub-sample estimate of a delay.
+    """
+    y = np.asarray(y_cd, float)
+    tol = int(max(1.0, params.spacing_tolerance * s_cyc))
+    if y.size < 2 * s_cyc + tol + 1:
+        return float(s_cyc)
+    r = normalised_cross_correlation(y[-(2 * s_cyc + tol + 1) :], y[-s_cyc:])
+    lags = np.arange(max(s_cyc - tol, 1), min(s_cyc + tol, r.size - 2) + 1)
+    best = int(lags[np.argmax(r[lags])])
+    left, mid, right = r[best - 1], r[best], r[best + 1]
+    curvature = left - 2.0 * mid + right
+    if not curvature < 0.0:  # no interior maximum: keep the whole lag
+        return float(best)
+    return best + float(np.clip(0.5 * (left - right) / curvature, -0.5, 0.5))
 
 
 def _vote(
@@ -381,9 +357,10 @@ def _vote(
 
 
 def periodic_forecast(
-    y_cd: np.ndarray, s_cyc: int, positions: np.ndarray, n_cycles: int = 1
+    y_cd: np.ndarray, s_cyc: float, positions: np.ndarray, n_cycles: int = 1
 ) -> np.ndarray:
-    """Z_CD: y_CD continued with period ``s_cyc`` at fractional sample ``positions``.
+    """Z_CD: y_CD continued with period ``s_cyc`` (samples, not necessarily whole) at
+    fractional sample ``positions``.
 
     Position ``n − 1`` is the last sample of y_CD (length n), ``n − 1 + j`` is j master samples
     later. Positions past the end are moved back by whole cycles into ``(n − 1 − s_cyc, n − 1]``,
@@ -400,7 +377,7 @@ def periodic_forecast(
     pos = np.asarray(positions, float)
     k = np.maximum(np.ceil((pos - (n - 1)) / s_cyc - 1e-9), 0.0)
     q = pos - k * s_cyc  # in the last cycle: Z_CD = [z_cyc ... z_cyc]
-    n_avg = max(1, min(n_cycles, (n - 1) // s_cyc))
+    n_avg = max(1, min(n_cycles, int((n - 1) // s_cyc)))
     total = np.zeros(q.shape)
     for j in range(n_avg):
         qj = q - j * s_cyc
@@ -436,9 +413,10 @@ class CycleDetector:
         self._block_sum, self._block_n = 0.0, 0
         self._time_s = math.nan
         self._last_load_W = math.nan
-        self._block_time_s = math.nan  # time of the last completed master sample
+        self._block_time_s = math.nan  # centre time of the last completed master sample
         self._n_invalid = 0
         self._s_cyc = 0  # cycle in use (0: none)
+        self._period = 0.0  # its duration refined between samples (the forecast's period)
         self._confidence = 0.0
         self._detected = False
         self._lost_at = 0  # master sample count when the detection was lost
@@ -484,7 +462,7 @@ class CycleDetector:
         y = self.y_cd
         if mode in ("cycle", "held"):
             pos = (y.size - 1) + (self._time_s - self._block_time_s + tau) / self.params.master_dt_s
-            return periodic_forecast(y, self._s_cyc, pos, self.params.cycles_averaged)
+            return periodic_forecast(y, self._period, pos, self.params.cycles_averaged)
         if mode == "persistence":
             return np.full(tau.shape, y[-1])
         window = y[-self.params.samples(self.params.fallback_window_s) :]
@@ -512,7 +490,7 @@ class CycleDetector:
             mode = "cycle" if self._detected else "held"
         else:
             mode = p.fallback
-        t_cyc = self._s_cyc * p.master_dt_s if mode in ("cycle", "held") else math.nan
+        t_cyc = self._period * p.master_dt_s if mode in ("cycle", "held") else math.nan
         return CycleDetectorStatus(
             self._detected,
             t_cyc,
@@ -542,7 +520,7 @@ class CycleDetector:
         self._ring[h + n] = value
         self._head = (h + 1) % n
         self._count += 1
-        self._block_time_s = time_s
+        self._block_time_s = time_s - 0.5 * (self.params.block - 1) * self.params.dt_s
         self._since_change += 1
         if self._count % self.params.detect_every == 0:
             self._detect()
@@ -559,7 +537,7 @@ class CycleDetector:
                 self._lost_at = self._count
             self._detected, self._candidate, self._candidate_n = False, 0, 0
         elif self._detected and not self._changed(self._s_cyc, result.s_cyc):
-            self._s_cyc, self._confidence = result.s_cyc, result.confidence  # follow drift
+            self._adopt(result)  # follow drift
         else:
             self._confirm(result)
         in_use = self.status.mode in ("cycle", "held")
@@ -575,10 +553,14 @@ class CycleDetector:
         else:
             self._candidate, self._candidate_n = result.s_cyc, 1
         if self._candidate_n * p.detect_every * p.master_dt_s >= p.confirm_s:
-            self._s_cyc, self._confidence = result.s_cyc, result.confidence
+            self._adopt(result)
             self._detected, self._candidate, self._candidate_n = True, 0, 0
         elif self._detected:
             self._detected, self._lost_at = False, self._count  # the old cycle is gone
+
+    def _adopt(self, result: CycleDetection) -> None:
+        self._s_cyc, self._confidence = result.s_cyc, result.confidence
+        self._period = result.period if result.period > 0 else float(result.s_cyc)
 
     def _changed(self, s_old: int, s_new: int) -> bool:
         return abs(s_new - s_old) > max(1.0, self.params.spacing_tolerance * max(s_old, 1))
