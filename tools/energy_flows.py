@@ -1,9 +1,9 @@
 """Where the fuel goes: ICE work, BSFC and the energy through ISG and battery, per strategy.
 
-    python tools/energy_flows.py [--cycles 2 4] [--forecast known]
+    python tools/energy_flows.py [--cycles 2 4] [--forecast known] [--variation varied]
 
-On the Table 5.3 analog's tables (ten identical repetitions of a reference cycle, one closed
-loop; ``experiments/_master_runs.duty_table``), for ECMS, ``hybrid-rule`` and ``hybrid-mpc``
+On the Table 5.3 analog's tables (ten repetitions of a reference cycle, identical or varied, one
+closed loop; ``experiments/_master_runs.duty_table``), for ECMS, ``hybrid-rule`` and ``hybrid-mpc``
 (economic master, cycle detection; ``--forecast known`` adds the master with the cycle's exact
 future), over the last eight repetitions (after cycle detection has locked on):
 
@@ -67,16 +67,17 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, nargs="+", default=[2, 4])
     parser.add_argument("--forecast", choices=("known",), default=None)
+    parser.add_argument("--variation", choices=("identical", "varied"), default="identical")
     args = parser.parse_args()
     for number in args.cycles:
-        table = duty_table(number, "identical")
+        table = duty_table(number, args.variation)
         rows = dict(ROWS)
         if args.forecast:
             known = {"cost": "economic", "forecaster": "known", "cycle": table}
             rows["mpc economic, known"] = ("hybrid-mpc", known)
         results = {name: flows(table, make_strategy(s, **kw)) for name, (s, kw) in rows.items()}
         fields = list(next(iter(results.values())))
-        print(f"\nreference-{number}, repetitions 3-10")
+        print(f"\nreference-{number} ({args.variation}), repetitions 3-10")
         print("| row | " + " | ".join(fields) + " |")
         print("|---|" + "---|" * len(fields))
         for name, r in results.items():
