@@ -13,6 +13,7 @@ from nrmm.control.forecast.cycle_detection import (
     incremental_disturbance,
     normalised_cross_correlation,
     periodic_forecast,
+    phase_lag,
     refined_period,
 )
 from nrmm.cycles import REFERENCE_CYCLES, reference_cycle
@@ -326,3 +327,20 @@ def test_samples_since_change_restarts_when_the_held_cycle_expires():
     )
     assert rows[expired][1].samples_since_change == 0
     assert rows[-1][1].samples_since_change == len(rows) - 1 - expired
+
+
+def test_phase_lag_of_an_exact_repetition_is_its_period():
+    y = _block_means(_periodic(54.15, 170.0, noise_W=0.0, seed=11))
+    period = refined_period(y, round(54.15 / TSM), PARAMS)
+    assert phase_lag(y, period, 32, 0.1) == pytest.approx(period)
+
+
+def test_phase_lag_follows_a_repetition_that_paused():
+    # a pause of 8 master samples inside the last cycle: now lies 128 samples after the same
+    # phase of the cycle before, not 120
+    y = _block_means(_periodic(30.0, 90.0, noise_W=0.0, seed=12))[: 2 * 120 + 100]
+    paused = np.concatenate([y[: 2 * 120 + 20], np.full(8, y[2 * 120 + 20]), y[2 * 120 + 20 :]])
+    assert phase_lag(paused, 120.0, 32, 0.1) == pytest.approx(128.0)
+    assert phase_lag(paused, 120.0, 0, 0.1) == pytest.approx(120.0)  # no window: the period
+    z = periodic_forecast(paused, 120.0, paused.size - 1 + np.arange(1.0, 20.0), lag=128.0)
+    np.testing.assert_allclose(z, y[120 + 100 : 120 + 119], rtol=0, atol=1e-9)

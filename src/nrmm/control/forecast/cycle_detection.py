@@ -73,6 +73,7 @@ from scipy.signal import find_peaks
 
 from nrmm.control.forecast.bayesian import incremental_trajectory
 from nrmm.control.forecast.correlation import correlations_of_parts, normalised_cross_correlation
+from nrmm.control.forecast.periodic import periodic_forecast, phase_lag, refined_period
 
 __all__ = [
     "CycleDetection",
@@ -84,6 +85,7 @@ __all__ = [
     "incremental_disturbance",
     "normalised_cross_correlation",
     "periodic_forecast",
+    "phase_lag",
     "refined_period",
 ]
 
@@ -129,6 +131,11 @@ class CycleDetectionParameters:
     anchor_tau_s : float
         Extension (0: off, the dissertation): Z_CD starts at the measured load and the gap to
         the cycle decays with this time constant.
+    phase_window_s : float
+        Extension (0: off, the dissertation's Z_CD one period back): the first cycle ahead is
+        read from where the last ``phase_window_s`` seconds of y_CD best match the cycle before
+        (:func:`nrmm.control.forecast.periodic.phase_lag`), which follows a repetition running
+        faster or slower than the last one.
     detect_every : int
         Run the detection every this many master samples (1: at the master rate).
     """
@@ -148,6 +155,7 @@ class CycleDetectionParameters:
     confirm_s: float = 1.0
     cycles_averaged: int = 1
     anchor_tau_s: float = 0.0
+    phase_window_s: float = 8.0
     detect_every: int = 1
 
     def __post_init__(self) -> None:
@@ -187,6 +195,11 @@ class CycleDetectionParameters:
             )
         if not self.anchor_tau_s >= 0:
             raise ValueError(f"anchor_tau_s: expected >= 0, got {self.anchor_tau_s!r}")
+        if not 0 <= self.phase_window_s <= self.min_cycle_s:
+            raise ValueError(
+                f"phase_window_s: expected 0 <= window <= min_cycle_s = {self.min_cycle_s}, "
+                f"got {self.phase_window_s!r}"
+            )
         if self.cycles_averaged < 1:
             raise ValueError(f"cycles_averaged: expected >= 1, got {self.cycles_averaged!r}")
         if self.detect_every < 1:
@@ -315,29 +328,6 @@ def detect_cycle(y_cd: np.ndarray, params: CycleDetectionParameters) -> CycleDet
     return vote._replace(period=refined_period(y, vote.s_cyc, params))
 
 
-def refined_period(y_cd: np.ndarray, s_cyc: int, params: CycleDetectionParameters) -> float:
-    """The period ``s_cyc`` (samples) refined between samples: the vertex of the parabola through
-    the whole cycle's R at its best lag near ``s_cyc`` and the two lags beside it.
-
-    The lags are whole master samples, while a cycle's duration is not a multiple of t_s,m: the
-    forecast would then read the last cycle up to half a sample (0.125 s) early or late, and the
-    error grows by that much with every cycle the horizon spans. Three-point parabolic
-    interpolation of a correlation peak is the usual sub-sample estimate of a delay.
-    """
-    y = np.asarray(y_cd, float)
-    tol = int(max(1.0, params.spacing_tolerance * s_cyc))
-    if y.size < 2 * s_cyc + tol + 1:
-        return float(s_cyc)
-    r = normalised_cross_correlation(y[-(2 * s_cyc + tol + 1) :], y[-s_cyc:])
-    lags = np.arange(max(s_cyc - tol, 1), min(s_cyc + tol, r.size - 2) + 1)
-    best = int(lags[np.argmax(r[lags])])
-    left, mid, right = r[best - 1], r[best], r[best + 1]
-    curvature = left - 2.0 * mid + right
-    if not curvature < 0.0:  # no interior maximum: keep the whole lag
-        return float(best)
-    return best + float(np.clip(0.5 * (left - right) / curvature, -0.5, 0.5))
-
-
 def _vote(
     found: list[TemplateCorrelation],
     params: CycleDetectionParameters,
@@ -354,37 +344,6 @@ def _vote(
             best, best_key = group, key
     s_cyc = round(float(np.median([u.s_cyc for u in best])))
     return CycleDetection(True, s_cyc, best_key[1], best_key[0], results)
-
-
-def periodic_forecast(
-    y_cd: np.ndarray, s_cyc: float, positions: np.ndarray, n_cycles: int = 1
-) -> np.ndarray:
-    """Z_CD: y_CD continued with period ``s_cyc`` (samples, not necessarily whole) at
-    fractional sample ``positions``.
-
-    Position ``n − 1`` is the last sample of y_CD (length n), ``n − 1 + j`` is j master samples
-    later. Positions past the end are moved back by whole cycles into ``(n − 1 − s_cyc, n − 1]``,
-    so ``Z_CD = [z_cyc ... z_cyc]`` with z_cyc the last s_cyc samples, then interpolated linearly.
-    ``n_cycles > 1`` (an extension) averages z_cyc over the last ``n_cycles`` cycles (as far as
-    y_CD reaches), which smooths the cycle-to-cycle variation of the phase timing.
-    """
-    y = np.asarray(y_cd, float)
-    n = y.size
-    if not 1 <= s_cyc < n:
-        raise ValueError(f"s_cyc: expected 1 <= s_cyc < len(y_cd) = {n}, got {s_cyc!r}")
-    if n_cycles < 1:
-        raise ValueError(f"n_cycles: expected >= 1, got {n_cycles!r}")
-    pos = np.asarray(positions, float)
-    k = np.maximum(np.ceil((pos - (n - 1)) / s_cyc - 1e-9), 0.0)
-    q = pos - k * s_cyc  # in the last cycle: Z_CD = [z_cyc ... z_cyc]
-    n_avg = max(1, min(n_cycles, int((n - 1) // s_cyc)))
-    total = np.zeros(q.shape)
-    for j in range(n_avg):
-        qj = q - j * s_cyc
-        i = np.clip(np.floor(qj).astype(np.int64), 0, n - 2)
-        frac = qj - i
-        total += (1.0 - frac) * y[i] + frac * y[i + 1]
-    return total / n_avg
 
 
 class CycleDetector:
@@ -417,6 +376,7 @@ class CycleDetector:
         self._n_invalid = 0
         self._s_cyc = 0  # cycle in use (0: none)
         self._period = 0.0  # its duration refined between samples (the forecast's period)
+        self._lag_s, self._lag_at = 0.0, -1  # phase_lag and the master sample it belongs to
         self._confidence = 0.0
         self._detected = False
         self._lost_at = 0  # master sample count when the detection was lost
@@ -462,7 +422,7 @@ class CycleDetector:
         y = self.y_cd
         if mode in ("cycle", "held"):
             pos = (y.size - 1) + (self._time_s - self._block_time_s + tau) / self.params.master_dt_s
-            return periodic_forecast(y, self._period, pos, self.params.cycles_averaged)
+            return periodic_forecast(y, self._period, pos, self.params.cycles_averaged, self._lag())
         if mode == "persistence":
             return np.full(tau.shape, y[-1])
         window = y[-self.params.samples(self.params.fallback_window_s) :]
@@ -524,6 +484,17 @@ class CycleDetector:
         self._since_change += 1
         if self._count % self.params.detect_every == 0:
             self._detect()
+
+    def _lag(self) -> float | None:
+        """Where in the last cycle now is (samples back), once per master sample."""
+        p = self.params
+        if p.phase_window_s <= 0:
+            return None
+        if self._lag_at != self._count:
+            window = p.samples(p.phase_window_s)
+            self._lag_s = phase_lag(self.y_cd, self._period, window, p.spacing_tolerance)
+            self._lag_at = self._count
+        return self._lag_s
 
     def _hold(self) -> int:
         return int(self.params.hold_cycles * self._s_cyc)
