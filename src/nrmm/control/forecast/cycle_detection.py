@@ -155,7 +155,7 @@ class CycleDetectionParameters:
     confirm_s: float = 1.0
     cycles_averaged: int = 1
     anchor_tau_s: float = 0.0
-    phase_window_s: float = 8.0
+    phase_window_s: float = 4.0
     detect_every: int = 1
 
     def __post_init__(self) -> None:
@@ -195,9 +195,9 @@ class CycleDetectionParameters:
             )
         if not self.anchor_tau_s >= 0:
             raise ValueError(f"anchor_tau_s: expected >= 0, got {self.anchor_tau_s!r}")
-        if not 0 <= self.phase_window_s <= self.min_cycle_s:
+        if not 0 <= self.phase_window_s <= self.max_cycle_s:
             raise ValueError(
-                f"phase_window_s: expected 0 <= window <= min_cycle_s = {self.min_cycle_s}, "
+                f"phase_window_s: expected 0 <= window <= max_cycle_s = {self.max_cycle_s}, "
                 f"got {self.phase_window_s!r}"
             )
         if self.cycles_averaged < 1:
