@@ -1,6 +1,6 @@
 """Choosing the cycle detection's phase window on training tables, in the closed loop.
 
-    python tools/phase_window_trial.py [--windows 0 4 8 16] [--variations varied identical] [--workers 2]
+    python tools/phase_window_trial.py [--windows 0 4 8 16] [--variations varied identical]
 
 ``hybrid-mpc`` as shipped (economic master, cycle detection) with
 ``CycleDetectionParameters.phase_window_s`` at each window (0: the forecast one period back, the
