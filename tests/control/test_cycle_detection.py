@@ -259,6 +259,8 @@ def test_invalid_input_is_rejected_or_counted():
         CycleDetectionParameters(history_s=50.0)
     with pytest.raises(ValueError, match="fallback"):
         CycleDetectionParameters(fallback="zero")
+    with pytest.raises(ValueError, match="phase_window_s"):
+        CycleDetectionParameters(phase_window_s=-1.0)
 
 
 @pytest.mark.slow
