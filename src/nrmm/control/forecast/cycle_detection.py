@@ -59,7 +59,9 @@ forecast lag the load by that much); a forecast for ``now + τ`` is y_CD linearl
 ``now + τ − k t_cyc`` (k the number of whole cycles that brings it into the last cycle), i.e.
 the predicted *master-rate* (0.25 s mean) load. t_cyc is not a whole number of master samples:
 the detected period is refined between samples (:func:`refined_period`), since a period off by
-up to half a sample would shift the forecast by that much per cycle of the horizon.
+up to half a sample would shift the forecast by that much per cycle of the horizon. With
+``phase_window_s`` (an extension, on by default) the first cycle ahead is read from where now lies
+in the last cycle (:func:`phase_lag`), not exactly one period back.
 """
 
 from __future__ import annotations
