@@ -11,7 +11,7 @@ cycles and checks the choice on held-out ones:
    repeated ten times back to back; the economic master (cycle detection) at Q_S = 0 (before),
    0.03, 0.1, 0.3 and 1, ``hybrid-rule`` and ECMS;
 2. **held-out**: the same on seeds 601 and 602 (never used for the choice), Q_S = 0 and the
-   chosen value;
+   chosen value, and the shipped default R_e whatever the choice;
 3. the **move weight** R_e on the ICE torque moves (``move_weight_g``, g per (N·m)²) the same
    way, at the default Q_S: 1e-6 (before), 3e-6, 1e-5, 3e-5 on the training tables, the
    chosen one against 1e-6 on the held-out ones.
@@ -37,6 +37,7 @@ from _cache import cached_json, commits_of
 from _results import markdown_table, write_results_page
 
 from nrmm.control import make_strategy
+from nrmm.control.mpc.master_parameters import MasterMpcParameters
 from nrmm.control.strategies.dp_speed import solve_speed_dp
 from nrmm.cycles import CYCLE_TYPES, generate_cycle
 from nrmm.powertrain import ParallelHybridPlant
@@ -48,6 +49,7 @@ TRAINING_SEEDS, HELD_OUT_SEEDS = (21, 22), (601, 602)
 WEIGHTS = (0.0, 0.03, 0.1, 0.3, 1.0)  # Q_S candidates, g per (% SoC)² and s
 MOVE_WEIGHTS = (1e-6, 3e-6, 1e-5, 3e-5)  # R_e candidates, g per (N·m)², at the default Q_S
 BASELINES = ("hybrid-rule", "ecms")
+SHIPPED_MOVE = MasterMpcParameters().move_weight_g  # the default R_e, always run held-out too
 OPTIMUM = "optimum"
 
 
@@ -154,8 +156,9 @@ def main() -> int:
     chosen = choose(train_fuel)
     chosen_move = choose(train_fuel, MOVE_WEIGHTS, _move_row)
     held_labels = [f"{t}:{s}" for t in CYCLE_TYPES for s in HELD_OUT_SEEDS]
+    held_moves = dict.fromkeys(_move_row(w) for w in (MOVE_WEIGHTS[0], chosen_move, SHIPPED_MOVE))
     held_rows = [OPTIMUM, *BASELINES, _row_name(0.0), *([_row_name(chosen)] * (chosen != 0.0)),
-                 *dict.fromkeys([_move_row(MOVE_WEIGHTS[0]), _move_row(chosen_move)])]  # fmt: skip
+                 *held_moves]  # fmt: skip
     held = compute([(lab, row) for lab in held_labels for row in held_rows], args.workers,
                    args.force)  # fmt: skip
     held_fuel = corrected(held)
@@ -175,7 +178,8 @@ def main() -> int:
         "## Held-out tables (seeds 601, 602; never used for the choice)",
         fuel_table(held, held_fuel),
         *(versus(held_fuel, _row_name(w)) for w in sorted({0.0, chosen})),
-        *(versus(held_fuel, _move_row(w)) for w in sorted({MOVE_WEIGHTS[0], chosen_move})),
+        *(versus(held_fuel, _move_row(w))
+          for w in sorted({MOVE_WEIGHTS[0], chosen_move, SHIPPED_MOVE})),
     ])  # fmt: skip
     page = write_results_page(
         "economic-repeated", "The economic master over ten repetitions: its SoC and move weights",
