@@ -33,10 +33,11 @@ if TYPE_CHECKING:
 __all__ = ["periodic_forecast", "phase_lag", "refined_period"]
 
 
-def _vertex(left: float, mid: float, right: float) -> float:
-    """Offset (−0.5 .. 0.5) of the extremum of the parabola through three equidistant points."""
+def _peak_offset(left: float, mid: float, right: float) -> float:
+    """Offset (−0.5 .. 0.5) of the maximum of the parabola through three equidistant points;
+    0 when the parabola has no maximum (not curved downwards)."""
     curvature = left - 2.0 * mid + right
-    if curvature == 0.0 or not np.isfinite(curvature):
+    if not curvature < 0.0:
         return 0.0
     return float(np.clip(0.5 * (left - right) / curvature, -0.5, 0.5))
 
@@ -51,9 +52,7 @@ def refined_period(y_cd: np.ndarray, s_cyc: int, params: CycleDetectionParameter
     r = normalised_cross_correlation(y[-(2 * s_cyc + tol + 1) :], y[-s_cyc:])
     lags = np.arange(max(s_cyc - tol, 1), min(s_cyc + tol, r.size - 2) + 1)
     best = int(lags[np.argmax(r[lags])])
-    if not r[best - 1] - 2.0 * r[best] + r[best + 1] < 0.0:  # no interior maximum
-        return float(best)
-    return best + _vertex(r[best - 1], r[best], r[best + 1])
+    return best + _peak_offset(r[best - 1], r[best], r[best + 1])
 
 
 def phase_lag(y_cd: np.ndarray, period: float, window: int, tolerance: float) -> float:
